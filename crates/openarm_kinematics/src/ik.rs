@@ -1,0 +1,185 @@
+//! Inverse kinematics: damped least squares (Levenberg–Marquardt with
+//! error-dependent damping) with joint-limit clamping, bounded iterations
+//! and seeded restarts.
+
+use nalgebra::{Isometry3, SMatrix, SVector, Vector3};
+use rand::{Rng, SeedableRng, rngs::SmallRng};
+
+use crate::{ArmModel, JOINT_COUNT, JointVector};
+
+/// What the tool frame should reach.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum IkTarget {
+    /// Full 6-DoF pose of the tool frame in the base frame.
+    Pose(Isometry3<f64>),
+    /// Position of the tool frame's origin in the base frame; orientation free.
+    Position(Vector3<f64>),
+}
+
+/// Solver settings. `Default` gives 0.01 mm / 0.01 mrad tolerances,
+/// 100 iterations per attempt and up to 8 restarts.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IkOptions {
+    /// Maximum iterations of one attempt.
+    pub max_iterations: usize,
+    /// Restarts from random in-limit configurations after a failed first
+    /// attempt from the seed (0 = only the seed).
+    pub max_restarts: usize,
+    /// Converged when the position error is below this.
+    pub position_tolerance_m: f64,
+    /// Converged when the orientation error is below this (pose targets).
+    pub orientation_tolerance_rad: f64,
+    /// Constant part of the damping (keeps the step bounded near singularities).
+    pub min_damping: f64,
+    /// Largest joint step per iteration (norm), rad.
+    pub max_step_rad: f64,
+    /// Seed of the restart generator: same inputs, same answer.
+    pub restart_seed: u64,
+}
+
+impl Default for IkOptions {
+    fn default() -> Self {
+        Self {
+            max_iterations: 100,
+            max_restarts: 8,
+            position_tolerance_m: 1e-5,
+            orientation_tolerance_rad: 1e-5,
+            min_damping: 1e-6,
+            max_step_rad: 0.5,
+            restart_seed: 0x0A12_5EED,
+        }
+    }
+}
+
+/// The answer of the solver: always the best configuration found, with how
+/// far off it is. Check `converged` before commanding it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IkSolution {
+    /// Best joint vector found (always within the joint limits).
+    pub q_rad: JointVector,
+    /// Whether both errors are below their tolerances.
+    pub converged: bool,
+    /// Distance between the tool origin and the target position.
+    pub position_error_m: f64,
+    /// Angle between the tool orientation and the target (0 for position targets).
+    pub orientation_error_rad: f64,
+    /// Iterations used, all attempts together.
+    pub iterations: usize,
+    /// Attempts made (1 = the seed alone).
+    pub attempts: usize,
+}
+
+impl ArmModel {
+    /// Solve for the tool frame reaching `target`, starting from `seed_rad`
+    /// (normally the current joints; clamped into the limits first).
+    pub fn solve_ik(&self, target: &IkTarget, seed_rad: &JointVector, options: &IkOptions) -> IkSolution {
+        let mut rng = SmallRng::seed_from_u64(options.restart_seed);
+        let (lower, upper) = self.position_limits_rad();
+        let mut best: Option<IkSolution> = None;
+        let mut iterations = 0;
+        let mut attempts = 0;
+        for attempt in 0..=options.max_restarts {
+            attempts = attempt + 1;
+            let start = if attempt == 0 {
+                self.clamp_to_limits(seed_rad)
+            } else {
+                JointVector::from_fn(|i, _| rng.random_range(lower[i]..=upper[i]))
+            };
+            let (q, used) = self.ik_attempt(target, start, options);
+            iterations += used;
+            let (position_error_m, orientation_error_rad) = self.ik_errors(target, &q);
+            let converged = position_error_m <= options.position_tolerance_m
+                && orientation_error_rad <= options.orientation_tolerance_rad;
+            let candidate = IkSolution {
+                q_rad: q,
+                converged,
+                position_error_m,
+                orientation_error_rad,
+                iterations,
+                attempts,
+            };
+            let better = match &best {
+                None => true,
+                Some(b) => {
+                    position_error_m + orientation_error_rad * 0.1 < b.position_error_m + b.orientation_error_rad * 0.1
+                }
+            };
+            if better {
+                best = Some(candidate);
+            }
+            if converged {
+                break;
+            }
+        }
+        let mut best = best.unwrap_or_else(|| unreachable!("at least one attempt runs"));
+        best.iterations = iterations;
+        best.attempts = attempts;
+        best
+    }
+
+    /// Position and orientation error of `q` against the target.
+    pub fn ik_errors(&self, target: &IkTarget, q_rad: &JointVector) -> (f64, f64) {
+        let tool = self.base_from_tcp(q_rad);
+        match target {
+            IkTarget::Pose(goal) => {
+                let dp = goal.translation.vector - tool.translation.vector;
+                let dr = (goal.rotation * tool.rotation.inverse()).angle();
+                (dp.norm(), dr)
+            }
+            IkTarget::Position(p) => ((p - tool.translation.vector).norm(), 0.0),
+        }
+    }
+
+    fn ik_attempt(&self, target: &IkTarget, mut q: JointVector, options: &IkOptions) -> (JointVector, usize) {
+        for iteration in 0..options.max_iterations {
+            let poses = self.link_poses(&q);
+            let tool = self.base_from_frame_index(&poses, self.tool_frame);
+            let jacobian = self.jacobian_from_poses(&poses, &tool.translation.vector, JOINT_COUNT);
+            let step = match target {
+                IkTarget::Pose(goal) => {
+                    let dp = goal.translation.vector - tool.translation.vector;
+                    let dr = (goal.rotation * tool.rotation.inverse()).scaled_axis();
+                    if dp.norm() <= options.position_tolerance_m && dr.norm() <= options.orientation_tolerance_rad {
+                        return (q, iteration);
+                    }
+                    let mut error = SVector::<f64, 6>::zeros();
+                    error.fixed_rows_mut::<3>(0).copy_from(&dp);
+                    error.fixed_rows_mut::<3>(3).copy_from(&dr);
+                    dls_step(&jacobian, &error, options.min_damping)
+                }
+                IkTarget::Position(p) => {
+                    let dp = p - tool.translation.vector;
+                    if dp.norm() <= options.position_tolerance_m {
+                        return (q, iteration);
+                    }
+                    let j3: SMatrix<f64, 3, JOINT_COUNT> = jacobian.fixed_rows::<3>(0).into_owned();
+                    dls_step(&j3, &dp, options.min_damping)
+                }
+            };
+            let Some(mut step) = step else {
+                return (q, iteration);
+            };
+            let norm = step.norm();
+            if norm > options.max_step_rad {
+                step *= options.max_step_rad / norm;
+            }
+            q = self.clamp_to_limits(&(q + step));
+        }
+        (q, options.max_iterations)
+    }
+}
+
+/// Levenberg–Marquardt step (JᵀJ + λI) Δq = Jᵀe with λ = ½‖e‖² + λ_min
+/// (Sugihara 2011): large damping far away, Gauss–Newton close in.
+fn dls_step<const R: usize>(
+    jacobian: &SMatrix<f64, R, JOINT_COUNT>,
+    error: &SVector<f64, R>,
+    min_damping: f64,
+) -> Option<JointVector> {
+    let lambda = 0.5 * error.norm_squared() + min_damping;
+    let mut a = jacobian.transpose() * jacobian;
+    for i in 0..JOINT_COUNT {
+        a[(i, i)] += lambda;
+    }
+    a.cholesky().map(|c| c.solve(&(jacobian.transpose() * error)))
+}
