@@ -1,0 +1,9 @@
+//! Simulated Damiao motors and OpenArm arms that attach to any [`crate::CanBus`].
+
+mod arm;
+mod motor;
+mod node;
+
+pub use arm::{Friction, OPENARM_FRICTION, ScriptedOperator, SimArm, SimArmConfig};
+pub use motor::{ControlMode, MotorFault, Reply, SimMotor, SimMotorConfig};
+pub use node::SimNode;

@@ -1,0 +1,127 @@
+//! Runs a [`SimArm`] on a bus in its own thread: it answers every frame as
+//! it arrives and integrates physics as the clock moves.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use super::arm::SimArm;
+use crate::bus::{BusError, CanBus};
+use crate::clock::SharedClock;
+use crate::frame::{BusEvent, CanFrame};
+
+/// A simulated arm attached to a bus, served by a background thread.
+/// Dropping it stops the thread.
+#[derive(Debug)]
+pub struct SimNode {
+    arm: Arc<Mutex<SimArm>>,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<Result<(), BusError>>>,
+    bus_name: String,
+}
+
+/// How often the thread wakes to integrate physics when no frame arrives.
+const IDLE_WAKE: Duration = Duration::from_millis(1);
+
+impl SimNode {
+    /// Attach `arm` to `bus` and start serving it. Physics follows `clock`.
+    pub fn spawn<B: CanBus + 'static>(arm: SimArm, mut bus: B, clock: SharedClock) -> Self {
+        let arm = Arc::new(Mutex::new(arm));
+        let stop = Arc::new(AtomicBool::new(false));
+        let bus_name = bus.name().to_owned();
+        let thread = {
+            let arm = Arc::clone(&arm);
+            let stop = Arc::clone(&stop);
+            std::thread::Builder::new()
+                .name(format!("sim-arm {bus_name}"))
+                .spawn(move || serve(&arm, &mut bus, &*clock, &stop))
+                .ok()
+        };
+        Self {
+            arm,
+            stop,
+            thread,
+            bus_name,
+        }
+    }
+
+    /// Lock the arm (inspect the true state, inject faults, set the operator).
+    pub fn arm(&self) -> MutexGuard<'_, SimArm> {
+        self.arm.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Name of the bus the arm is on.
+    pub fn bus_name(&self) -> &str {
+        &self.bus_name
+    }
+
+    /// Stop the thread; returns the bus error that ended it early, if any.
+    pub fn stop(mut self) -> Result<(), BusError> {
+        self.shutdown()
+    }
+
+    fn shutdown(&mut self) -> Result<(), BusError> {
+        self.stop.store(true, Ordering::SeqCst);
+        match self.thread.take() {
+            Some(t) => t.join().unwrap_or(Ok(())),
+            None => Ok(()),
+        }
+    }
+}
+
+impl Drop for SimNode {
+    fn drop(&mut self) {
+        self.shutdown().ok();
+    }
+}
+
+fn lock(arm: &Mutex<SimArm>) -> MutexGuard<'_, SimArm> {
+    arm.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+fn send_reply<B: CanBus>(bus: &mut B, frame: &CanFrame) -> Result<(), BusError> {
+    match bus.send(frame) {
+        // A full queue loses this answer, as it would on hardware.
+        Err(BusError::TxQueueFull { .. }) => Ok(()),
+        other => other,
+    }
+}
+
+fn serve<B: CanBus>(
+    arm: &Mutex<SimArm>,
+    bus: &mut B,
+    clock: &dyn crate::clock::Clock,
+    stop: &AtomicBool,
+) -> Result<(), BusError> {
+    let mut delayed: Vec<(Instant, CanFrame)> = Vec::new();
+    while !stop.load(Ordering::SeqCst) {
+        let now = Instant::now();
+        let mut i = 0;
+        while i < delayed.len() {
+            if delayed[i].0 <= now {
+                let (_, frame) = delayed.remove(i);
+                send_reply(bus, &frame)?;
+            } else {
+                i += 1;
+            }
+        }
+        let next_delayed = delayed.iter().map(|(t, _)| t.saturating_duration_since(now)).min();
+        let timeout = next_delayed.map_or(IDLE_WAKE, |d| d.min(IDLE_WAKE));
+        let received = bus.receive(timeout)?;
+        let mut guard = lock(arm);
+        guard.advance_to(clock.now());
+        if let Some(rx) = received {
+            if let BusEvent::Frame(frame) = rx.event {
+                for reply in guard.handle_frame(&frame) {
+                    if reply.delay.is_zero() {
+                        send_reply(bus, &reply.frame)?;
+                    } else {
+                        delayed.push((Instant::now() + reply.delay, reply.frame));
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
