@@ -9,8 +9,8 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use openarm_can::codec::{self, Command, MotorLimits, MotorType, RegisterValue, Rid};
 use openarm_can::sim::{MotorFault, ScriptedOperator, SimArm, SimArmConfig, SimNode};
 use openarm_can::{
-    Arm, ArmConfig, CanBus, CanFrame, FrameFormat, LimitsSource, MitCommand, MonotonicClock, SharedClock,
-    SocketCanBus, VirtualBus,
+    Arm, ArmConfig, CanBus, CanFrame, FrameFormat, LimitsSource, MitCommand, MonotonicClock, SharedClock, SocketCanBus,
+    VirtualBus,
 };
 use openarm_kinematics::{JOINT_COUNT, JointVector, ModelVersion, RobotModel, Side};
 use serde::Serialize;
@@ -279,8 +279,11 @@ pub fn parse_payload(parts: &[String]) -> Result<(Option<u32>, Vec<u8>)> {
         }
         None => (None, joined.as_str()),
     };
-    let clean: String = data.chars().filter(|c| !c.is_whitespace() && *c != ':' && *c != '.').collect();
-    if clean.len() % 2 != 0 {
+    let clean: String = data
+        .chars()
+        .filter(|c| !c.is_whitespace() && *c != ':' && *c != '.')
+        .collect();
+    if !clean.len().is_multiple_of(2) {
         bail!("hex payload `{clean}` has an odd number of digits");
     }
     let bytes = (0..clean.len())
@@ -367,7 +370,11 @@ pub fn encode(args: &EncodeArgs, json: bool) -> Result<String> {
     if args.id > 0x7FE {
         bail!("send id {:#x} is out of range (0x000-0x7FE)", args.id);
     }
-    let format = if args.classic { FrameFormat::Classic } else { FrameFormat::Fd { brs: true } };
+    let format = if args.classic {
+        FrameFormat::Classic
+    } else {
+        FrameFormat::Fd { brs: true }
+    };
     let frame = codec::encode(&command, args.id, &mt.default_limits(), format);
     Ok(if json {
         serde_json::to_string_pretty(&frame_out(&frame))?
@@ -595,7 +602,12 @@ fn limits_note(report: &openarm_can::LimitsReport) -> Option<String> {
             } else {
                 format!(
                     "; they match {}: is the motor type in the map wrong?",
-                    report.matching_types.iter().map(|m| m.name()).collect::<Vec<_>>().join(", ")
+                    report
+                        .matching_types
+                        .iter()
+                        .map(|m| m.name())
+                        .collect::<Vec<_>>()
+                        .join(", ")
                 )
             }
         )),
@@ -637,7 +649,7 @@ fn status(session: &mut Session, json: bool) -> Result<String> {
                     LimitsSource::RegistersDiffer { .. } => "registers (differ from table)".to_owned(),
                 },
                 note: limits_note(&limits[i]).or_else(|| {
-                    (!st.is_some()).then(|| {
+                    st.is_none().then(|| {
                         format!(
                             "no answer within {:?}: check power, ids, bit rate/FD and termination",
                             session.arm.config().reply_timeout
@@ -688,7 +700,12 @@ fn status(session: &mut Session, json: bool) -> Result<String> {
                     m.temperature_rotor_c.unwrap_or(0)
                 )
             }
-            _ => s += &format!("{:<8} {}/{}  {:<8} NO ANSWER\n", m.motor, m.send_id, m.recv_id, m.motor_type),
+            _ => {
+                s += &format!(
+                    "{:<8} {}/{}  {:<8} NO ANSWER\n",
+                    m.motor, m.send_id, m.recv_id, m.motor_type
+                )
+            }
         }
         if let Some(note) = &m.note {
             s += &format!("         note: {note}\n");
@@ -765,7 +782,9 @@ fn discover(args: &BusArgs, max_id: u16, json: bool) -> Result<String> {
             f.send_id,
             f.recv_id,
             f.status,
-            f.limits.map(|l| format!("{}/{}/{}", l[0], l[1], l[2])).unwrap_or_else(|| "?".into()),
+            f.limits
+                .map(|l| format!("{}/{}/{}", l[0], l[1], l[2]))
+                .unwrap_or_else(|| "?".into()),
             f.matching_types.join(" or ")
         );
     }
@@ -792,7 +811,10 @@ fn registers(session: &mut Session, motor: &str, json: bool) -> Result<String> {
             .collect();
         return Ok(serde_json::to_string_pretty(&map)?);
     }
-    Ok(rows.iter().map(|(r, v)| format!("{:>3} {:<10} {v}\n", r.0, r.name().unwrap_or("?"))).collect())
+    Ok(rows
+        .iter()
+        .map(|(r, v)| format!("{:>3} {:<10} {v}\n", r.0, r.name().unwrap_or("?")))
+        .collect())
 }
 
 /// Pace a loop at a fixed rate against the monotonic clock.
@@ -834,7 +856,10 @@ fn monitor(session: &mut Session, rate_hz: f64, duration_secs: Option<f64>, json
                 .iter()
                 .map(|s| s.map(|s| serde_json::json!({"q": s.position_rad, "dq": s.velocity_rad_s, "tau": s.torque_nm, "status": s.status.code()})))
                 .collect();
-            println!("{}", serde_json::json!({"t_secs": t, "motors": line, "missing": report.missing}));
+            println!(
+                "{}",
+                serde_json::json!({"t_secs": t, "motors": line, "missing": report.missing})
+            );
         } else {
             let q: Vec<String> = states
                 .iter()
@@ -882,7 +907,8 @@ fn demo(session: &mut Session, phase_secs: f64, json: bool) -> Result<String> {
     let mut ticker = Ticker::new(1000.0);
     let mut durations = Vec::new();
     let mut missed = 0u64;
-    let measured = |arm: &Arm<Box<dyn CanBus>>| JointVector::from_fn(|i, _| arm.state(i).map_or(0.0, |s| s.position_rad));
+    let measured =
+        |arm: &Arm<Box<dyn CanBus>>| JointVector::from_fn(|i, _| arm.state(i).map_or(0.0, |s| s.position_rad));
     let mut run = |arm: &mut Arm<Box<dyn CanBus>>, target: &dyn Fn(f64) -> (JointVector, JointVector)| -> Result<f64> {
         let mut worst = 0.0f64;
         for k in 0..cycles {
@@ -915,7 +941,10 @@ fn demo(session: &mut Session, phase_secs: f64, json: bool) -> Result<String> {
     let hold_err = run(&mut session.arm, &|_| (hold, JointVector::zeros()))?;
     let w = 2.0 * std::f64::consts::PI * 0.5;
     let track_err = run(&mut session.arm, &|t| {
-        (hold + JointVector::repeat(0.2 * (w * t).sin()), JointVector::repeat(0.2 * w * (w * t).cos()))
+        (
+            hold + JointVector::repeat(0.2 * (w * t).sin()),
+            JointVector::repeat(0.2 * w * (w * t).cos()),
+        )
     })?;
     session.arm.disable_all()?;
     let before = measured(&session.arm);
@@ -925,7 +954,11 @@ fn demo(session: &mut Session, phase_secs: f64, json: bool) -> Result<String> {
     }
     let after = measured(&session.arm);
     durations.sort();
-    let pct = |p: f64| durations.get(((durations.len() as f64 - 1.0) * p) as usize).map_or(0.0, |d| d.as_secs_f64() * 1e6);
+    let pct = |p: f64| {
+        durations
+            .get(((durations.len() as f64 - 1.0) * p) as usize)
+            .map_or(0.0, |d| d.as_secs_f64() * 1e6)
+    };
     let out = DemoOut {
         hold_max_error_rad: hold_err,
         track_max_error_rad: track_err,
@@ -972,7 +1005,9 @@ pub fn run(cli: &Cli) -> Result<String> {
             let r = rid(register)?;
             let v = session.arm.read_register(i, r)?;
             if json {
-                serde_json::to_string(&serde_json::json!({"motor": motor, "rid": r.0, "register": r.name(), "value": v.as_f64()}))?
+                serde_json::to_string(
+                    &serde_json::json!({"motor": motor, "rid": r.0, "register": r.name(), "value": v.as_f64()}),
+                )?
             } else {
                 format!("{motor} {r} = {v}")
             }
@@ -990,7 +1025,14 @@ pub fn run(cli: &Cli) -> Result<String> {
             if *save {
                 session.arm.save_to_flash(i)?;
             }
-            format!("{motor} {r} = {echoed}{}", if *save { " (saved to flash)" } else { " (not saved: lost at power-off)" })
+            format!(
+                "{motor} {r} = {echoed}{}",
+                if *save {
+                    " (saved to flash)"
+                } else {
+                    " (not saved: lost at power-off)"
+                }
+            )
         }
         CanCommand::SetZero { motor } => {
             let mut done = Vec::new();

@@ -90,7 +90,11 @@ pub enum KinCommand {
 pub fn parse_numbers(s: &str, n: usize, what: &str) -> Result<Vec<f64>> {
     let v: Vec<f64> = s
         .split(',')
-        .map(|x| x.trim().parse::<f64>().with_context(|| format!("{what}: `{x}` is not a number")))
+        .map(|x| {
+            x.trim()
+                .parse::<f64>()
+                .with_context(|| format!("{what}: `{x}` is not a number"))
+        })
         .collect::<Result<_>>()?;
     if v.len() != n {
         bail!("{what} needs {n} comma-separated numbers, got {}", v.len());
@@ -102,7 +106,11 @@ pub fn parse_numbers(s: &str, n: usize, what: &str) -> Result<Vec<f64>> {
 }
 
 fn joints(s: &str) -> Result<JointVector> {
-    Ok(JointVector::from_row_slice(&parse_numbers(s, JOINT_COUNT, "joint vector")?))
+    Ok(JointVector::from_row_slice(&parse_numbers(
+        s,
+        JOINT_COUNT,
+        "joint vector",
+    )?))
 }
 
 #[derive(Serialize)]
@@ -130,8 +138,17 @@ fn pose_out(frame: &str, p: &Isometry3<f64>) -> PoseOut {
 fn pose_text(p: &PoseOut) -> String {
     format!(
         "{}: xyz [{:.6}, {:.6}, {:.6}] m  quat wxyz [{:.6}, {:.6}, {:.6}, {:.6}]  rpy [{:.6}, {:.6}, {:.6}] rad",
-        p.frame, p.xyz_m[0], p.xyz_m[1], p.xyz_m[2], p.quat_wxyz[0], p.quat_wxyz[1], p.quat_wxyz[2], p.quat_wxyz[3],
-        p.rpy_rad[0], p.rpy_rad[1], p.rpy_rad[2]
+        p.frame,
+        p.xyz_m[0],
+        p.xyz_m[1],
+        p.xyz_m[2],
+        p.quat_wxyz[0],
+        p.quat_wxyz[1],
+        p.quat_wxyz[2],
+        p.quat_wxyz[3],
+        p.rpy_rad[0],
+        p.rpy_rad[1],
+        p.rpy_rad[2]
     )
 }
 
@@ -153,7 +170,10 @@ pub fn run(cli: &Cli) -> Result<(String, bool)> {
             let model = arm.arm()?;
             let q = joints(q)?;
             if !model.within_limits(&q) {
-                eprintln!("warning: q is outside the joint limits of the {} {} arm", model.version, model.side);
+                eprintln!(
+                    "warning: q is outside the joint limits of the {} {} arm",
+                    model.version, model.side
+                );
             }
             let names: Vec<String> = match frame.as_deref() {
                 Some("all") => model.frames.iter().map(|f| f.name.clone()).collect(),
@@ -165,13 +185,23 @@ pub fn run(cli: &Cli) -> Result<(String, bool)> {
                 poses.push(pose_out(n, &model.base_from_frame(&q, n)?));
             }
             let text = if json {
-                if poses.len() == 1 { serde_json::to_string_pretty(&poses[0])? } else { serde_json::to_string_pretty(&poses)? }
+                if poses.len() == 1 {
+                    serde_json::to_string_pretty(&poses[0])?
+                } else {
+                    serde_json::to_string_pretty(&poses)?
+                }
             } else {
                 poses.iter().map(pose_text).collect::<Vec<_>>().join("\n")
             };
             Ok((text, true))
         }
-        KinCommand::Ik { arm, xyz, rpy, quat, seed } => {
+        KinCommand::Ik {
+            arm,
+            xyz,
+            rpy,
+            quat,
+            seed,
+        } => {
             let model = arm.arm()?;
             let p = parse_numbers(xyz, 3, "--xyz")?;
             let position = Vector3::new(p[0], p[1], p[2]);
@@ -212,8 +242,16 @@ pub fn run(cli: &Cli) -> Result<(String, bool)> {
             } else {
                 format!(
                     "{}: q [{}] rad\n  position error {:.3e} m, orientation error {:.3e} rad, {} iterations, {} attempts",
-                    if out.converged { "converged" } else { "NOT converged (best found)" },
-                    out.q_rad.iter().map(|x| format!("{x:.6}")).collect::<Vec<_>>().join(", "),
+                    if out.converged {
+                        "converged"
+                    } else {
+                        "NOT converged (best found)"
+                    },
+                    out.q_rad
+                        .iter()
+                        .map(|x| format!("{x:.6}"))
+                        .collect::<Vec<_>>()
+                        .join(", "),
                     out.position_error_m,
                     out.orientation_error_rad,
                     out.iterations,
@@ -229,14 +267,21 @@ pub fn run(cli: &Cli) -> Result<(String, bool)> {
             let text = if json {
                 serde_json::to_string_pretty(&serde_json::json!({ "gravity_torques_nm": v }))?
             } else {
-                format!("gravity torques [N m]: [{}]", v.iter().map(|x| format!("{x:.6}")).collect::<Vec<_>>().join(", "))
+                format!(
+                    "gravity torques [N m]: [{}]",
+                    v.iter().map(|x| format!("{x:.6}")).collect::<Vec<_>>().join(", ")
+                )
             };
             Ok((text, true))
         }
         KinCommand::Frames { arm } => {
             let model = arm.arm()?;
             let names: Vec<&str> = model.frames.iter().map(|f| f.name.as_str()).collect();
-            let text = if json { serde_json::to_string(&names)? } else { names.join("\n") };
+            let text = if json {
+                serde_json::to_string(&names)?
+            } else {
+                names.join("\n")
+            };
             Ok((text, true))
         }
     }

@@ -54,8 +54,7 @@ impl ArmModel {
             let com_offset = link.rotation * body.com_in_link_m;
             let accel_com = accel_origin + alpha.cross(&com_offset) + omega.cross(&omega.cross(&com_offset));
             let rot = link.rotation.to_rotation_matrix();
-            let inertia_in_base: Matrix3<f64> =
-                rot.matrix() * body.inertia_about_com_kg_m2 * rot.matrix().transpose();
+            let inertia_in_base: Matrix3<f64> = rot.matrix() * body.inertia_about_com_kg_m2 * rot.matrix().transpose();
 
             force[i] = accel_com * body.mass_kg;
             moment[i] = inertia_in_base * alpha + omega.cross(&(inertia_in_base * omega));
@@ -88,7 +87,12 @@ impl ArmModel {
     /// Gravity torques g(q): the joint torques that hold the arm still at `q`
     /// under standard gravity.
     pub fn gravity_torques(&self, q_rad: &JointVector) -> JointVector {
-        self.inverse_dynamics(q_rad, &JointVector::zeros(), &JointVector::zeros(), STANDARD_GRAVITY_M_S2)
+        self.inverse_dynamics(
+            q_rad,
+            &JointVector::zeros(),
+            &JointVector::zeros(),
+            STANDARD_GRAVITY_M_S2,
+        )
     }
 
     /// Coriolis, centrifugal and gravity torques: c(q, q̇) + g(q).

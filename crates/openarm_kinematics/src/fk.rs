@@ -67,7 +67,12 @@ impl ArmModel {
     }
 
     /// Columns for joints `0..moving` at `point_in_base`.
-    pub(crate) fn jacobian_from_poses(&self, poses: &LinkPoses, point_in_base: &Vector3<f64>, moving: usize) -> Jacobian {
+    pub(crate) fn jacobian_from_poses(
+        &self,
+        poses: &LinkPoses,
+        point_in_base: &Vector3<f64>,
+        moving: usize,
+    ) -> Jacobian {
         let mut jacobian = Jacobian::zeros();
         for (i, joint) in self.joints.iter().enumerate().take(moving) {
             // The child link frame sits on the joint axis (URDF convention).

@@ -157,8 +157,7 @@ impl Inertial {
         let com = (self.com_in_link_m * self.mass_kg + other.com_in_link_m * other.mass_kg) / mass_kg;
         let shift = |body: &Inertial| {
             let d = body.com_in_link_m - com;
-            body.inertia_about_com_kg_m2
-                + (Matrix3::identity() * d.norm_squared() - d * d.transpose()) * body.mass_kg
+            body.inertia_about_com_kg_m2 + (Matrix3::identity() * d.norm_squared() - d * d.transpose()) * body.mass_kg
         };
         Self {
             mass_kg,
@@ -219,7 +218,12 @@ impl ArmModel {
             .position(|f| f.name == name)
             .ok_or_else(|| KinematicsError::UnknownFrame {
                 name: name.to_owned(),
-                known: self.frames.iter().map(|f| f.name.as_str()).collect::<Vec<_>>().join(", "),
+                known: self
+                    .frames
+                    .iter()
+                    .map(|f| f.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
             })
     }
 
@@ -427,10 +431,7 @@ impl DescriptionFile {
         let mut left = None;
         let mut right = None;
         for arm in self.arms {
-            let side: Side = arm
-                .side
-                .parse()
-                .map_err(|what| KinematicsError::Description { what })?;
+            let side: Side = arm.side.parse().map_err(|what| KinematicsError::Description { what })?;
             let model = arm.into_model(version, side, &self.tool_frame, &self.wrist_frame)?;
             let slot = match side {
                 Side::Left => &mut left,
@@ -444,7 +445,10 @@ impl DescriptionFile {
         }
         Ok(RobotModel {
             version,
-            base_from_root: self.base_from_root.map(|p| p.isometry()).unwrap_or_else(Isometry3::identity),
+            base_from_root: self
+                .base_from_root
+                .map(|p| p.isometry())
+                .unwrap_or_else(Isometry3::identity),
             left: left.ok_or(KinematicsError::MissingArm(Side::Left))?,
             right: right.ok_or(KinematicsError::MissingArm(Side::Right))?,
         })
@@ -477,7 +481,11 @@ impl ArmSpec {
             let axis = Unit::try_new(Vector3::from(j.axis), 1e-9).ok_or_else(|| KinematicsError::Description {
                 what: format!("{where_}: axis {:?} has zero length", j.axis),
             })?;
-            if !(j.limits.lower_rad <= j.limits.upper_rad) {
+            let ordered = matches!(
+                j.limits.lower_rad.partial_cmp(&j.limits.upper_rad),
+                Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
+            );
+            if !ordered {
                 return Err(KinematicsError::Description {
                     what: format!(
                         "{where_}: lower limit {} is above upper limit {}",
@@ -488,7 +496,11 @@ impl ArmSpec {
             let expected = format!("joint{}", i + 1);
             if j.name != expected {
                 return Err(KinematicsError::Description {
-                    what: format!("{side} arm: joint {} is named `{}`, expected `{expected}`", i + 1, j.name),
+                    what: format!(
+                        "{side} arm: joint {} is named `{}`, expected `{expected}`",
+                        i + 1,
+                        j.name
+                    ),
                 });
             }
             joints.push(Joint {
@@ -513,9 +525,12 @@ impl ArmSpec {
                     what: format!("{where_}: name used twice"),
                 });
             }
-            let parent = frames.iter().find(|g| g.name == f.parent).ok_or_else(|| KinematicsError::Description {
-                what: format!("{where_}: parent `{}` is not defined above it", f.parent),
-            })?;
+            let parent = frames
+                .iter()
+                .find(|g| g.name == f.parent)
+                .ok_or_else(|| KinematicsError::Description {
+                    what: format!("{where_}: parent `{}` is not defined above it", f.parent),
+                })?;
             let link_index = parent.link_index;
             let link_from_frame = parent.link_from_frame * PoseSpec { xyz: f.xyz, rpy: f.rpy }.isometry();
             if let Some(spec) = &f.inertial {
@@ -535,9 +550,12 @@ impl ArmSpec {
             });
         }
         let find = |name: &str| {
-            frames.iter().position(|f| f.name == name).ok_or_else(|| KinematicsError::Description {
-                what: format!("{side} arm has no frame `{name}`"),
-            })
+            frames
+                .iter()
+                .position(|f| f.name == name)
+                .ok_or_else(|| KinematicsError::Description {
+                    what: format!("{side} arm has no frame `{name}`"),
+                })
         };
         let tool = find(tool_frame)?;
         let wrist = find(wrist_frame)?;

@@ -8,7 +8,11 @@ fn v10_text() -> String {
 
 #[test]
 fn unknown_key_is_named() {
-    let text = v10_text().replacen("tool_frame = \"hand_tcp\"", "tool_frame = \"hand_tcp\"\ntool_frme = \"x\"", 1);
+    let text = v10_text().replacen(
+        "tool_frame = \"hand_tcp\"",
+        "tool_frame = \"hand_tcp\"\ntool_frme = \"x\"",
+        1,
+    );
     let err = RobotModel::from_toml_str(&text).unwrap_err().to_string();
     assert!(err.contains("tool_frme"), "{err}");
 }

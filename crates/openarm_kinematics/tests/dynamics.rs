@@ -32,7 +32,14 @@ fn gravity_is_the_gradient_of_potential_energy() {
                 let mut qm = q;
                 qm[k] -= h;
                 let dv = (arm.potential_energy_j(&qp) - arm.potential_energy_j(&qm)) / (2.0 * h);
-                assert!((g[k] - dv).abs() < 1e-6, "{} {} joint {k}: rnea {} vs dV/dq {}", arm.version, arm.side, g[k], dv);
+                assert!(
+                    (g[k] - dv).abs() < 1e-6,
+                    "{} {} joint {k}: rnea {} vs dV/dq {}",
+                    arm.version,
+                    arm.side,
+                    g[k],
+                    dv
+                );
             }
         }
     }
@@ -51,7 +58,12 @@ fn gravity_at_rest_is_plausible() {
     let g1 = arm.gravity_torques(&raised);
     assert!(g1[1].abs() > 3.0 && g1[1].abs() < 15.0, "J2 torque {}", g1[1]);
     // Twice the gravity, twice the torque.
-    let g2 = arm.inverse_dynamics(&raised, &JointVector::zeros(), &JointVector::zeros(), 2.0 * STANDARD_GRAVITY_M_S2);
+    let g2 = arm.inverse_dynamics(
+        &raised,
+        &JointVector::zeros(),
+        &JointVector::zeros(),
+        2.0 * STANDARD_GRAVITY_M_S2,
+    );
     assert!((g2 - g1 * 2.0).norm() < 1e-9);
 }
 
@@ -67,7 +79,12 @@ fn mass_matrix_matches_kinetic_energy_and_is_positive_definite() {
             assert!(m.cholesky().is_some(), "M not SPD at {q:?}");
             let ke_m = 0.5 * qd.dot(&(m * qd));
             let ke = arm.kinetic_energy_j(&q, &qd);
-            assert!((ke_m - ke).abs() < 1e-10 * (1.0 + ke), "{} {}: {ke_m} vs {ke}", arm.version, arm.side);
+            assert!(
+                (ke_m - ke).abs() < 1e-10 * (1.0 + ke),
+                "{} {}: {ke_m} vs {ke}",
+                arm.version,
+                arm.side
+            );
         }
     }
 }

@@ -60,12 +60,26 @@ fn v10_zero_pose_frames_match_the_table() {
 fn v10_test_vector_right() {
     let arm = RobotModel::v10().arm(Side::Right).clone();
     let q = q_test();
-    assert_vec(&arm.base_from_wrist(&q).translation.vector, [0.265983, -0.251359, 0.440933], PRINTED, "right link7");
+    assert_vec(
+        &arm.base_from_wrist(&q).translation.vector,
+        [0.265983, -0.251359, 0.440933],
+        PRINTED,
+        "right link7",
+    );
     let tcp = arm.base_from_tcp(&q);
-    assert_vec(&tcp.translation.vector, [0.429494, -0.304887, 0.494366], PRINTED, "right hand_tcp");
+    assert_vec(
+        &tcp.translation.vector,
+        [0.429494, -0.304887, 0.494366],
+        PRINTED,
+        "right hand_tcp",
+    );
     assert_rot(
         tcp.rotation.to_rotation_matrix().matrix(),
-        [[-0.262909, -0.349867, 0.899151], [0.148510, -0.935504, -0.320588], [0.953322, 0.049248, 0.297911]],
+        [
+            [-0.262909, -0.349867, 0.899151],
+            [0.148510, -0.935504, -0.320588],
+            [0.953322, 0.049248, 0.297911],
+        ],
         PRINTED,
         "right hand_tcp R",
     );
@@ -75,12 +89,26 @@ fn v10_test_vector_right() {
 fn v10_test_vector_left() {
     let arm = RobotModel::v10().arm(Side::Left).clone();
     let q = q_test();
-    assert_vec(&arm.base_from_wrist(&q).translation.vector, [0.074374, 0.055639, 0.335649], PRINTED, "left link7");
+    assert_vec(
+        &arm.base_from_wrist(&q).translation.vector,
+        [0.074374, 0.055639, 0.335649],
+        PRINTED,
+        "left link7",
+    );
     let tcp = arm.base_from_tcp(&q);
-    assert_vec(&tcp.translation.vector, [0.081024, 0.013996, 0.160498], PRINTED, "left hand_tcp");
+    assert_vec(
+        &tcp.translation.vector,
+        [0.081024, 0.013996, 0.160498],
+        PRINTED,
+        "left hand_tcp",
+    );
     assert_rot(
         tcp.rotation.to_rotation_matrix().matrix(),
-        [[0.964874, -0.260948, 0.030398], [-0.244984, -0.935503, -0.254591], [0.094872, 0.238202, -0.966571]],
+        [
+            [0.964874, -0.260948, 0.030398],
+            [-0.244984, -0.935503, -0.254591],
+            [0.094872, 0.238202, -0.966571],
+        ],
         PRINTED,
         "left hand_tcp R",
     );
@@ -95,22 +123,45 @@ fn v20_test_vectors_in_the_root_frame() {
         (
             Side::Right,
             [0.265983, -0.251360, -0.257066],
-            [[-0.004250, -0.504558, -0.863368], [-0.039158, 0.862797, -0.504032], [0.999224, 0.031666, -0.023424]],
+            [
+                [-0.004250, -0.504558, -0.863368],
+                [-0.039158, 0.862797, -0.504032],
+                [0.999224, 0.031666, -0.023424],
+            ],
         ),
         (
             Side::Left,
             [0.074374, 0.055640, -0.362351],
-            [[0.928063, -0.138516, -0.345704], [-0.072508, 0.843293, -0.532541], [0.365296, 0.519298, 0.772586]],
+            [
+                [0.928063, -0.138516, -0.345704],
+                [-0.072508, 0.843293, -0.532541],
+                [0.365296, 0.519298, 0.772586],
+            ],
         ),
     ];
     for (side, p, r) in cases {
         let root_from_ee = root_from_base * robot.arm(side).base_from_tcp(&q);
-        assert_vec(&root_from_ee.translation.vector, p, PRINTED, &format!("{side} ee_control_point"));
-        assert_rot(root_from_ee.rotation.to_rotation_matrix().matrix(), r, PRINTED, &format!("{side} ee R"));
+        assert_vec(
+            &root_from_ee.translation.vector,
+            p,
+            PRINTED,
+            &format!("{side} ee_control_point"),
+        );
+        assert_rot(
+            root_from_ee.rotation.to_rotation_matrix().matrix(),
+            r,
+            PRINTED,
+            &format!("{side} ee R"),
+        );
     }
     // v20 zero pose: the wrist centre hangs 0.436 m below the shoulder.
     let wrist = robot.arm(Side::Right).base_from_wrist(&JointVector::zeros());
-    assert_vec(&wrist.translation.vector, [0.0, -0.1535, 0.262], 1e-9, "v20 right wrist at q=0");
+    assert_vec(
+        &wrist.translation.vector,
+        [0.0, -0.1535, 0.262],
+        1e-9,
+        "v20 right wrist at q=0",
+    );
 }
 
 #[test]
@@ -122,7 +173,9 @@ fn wrist_centres_of_v10_and_v20_agree() {
     let v20 = RobotModel::v20();
     let mut rng_state = 12345u64;
     let mut next = || {
-        rng_state = rng_state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        rng_state = rng_state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (rng_state >> 11) as f64 / (1u64 << 53) as f64
     };
     for side in Side::BOTH {
@@ -131,7 +184,11 @@ fn wrist_centres_of_v10_and_v20_agree() {
             let q = JointVector::from_fn(|i, _| lo[i] + (hi[i] - lo[i]) * next());
             let a = v10.arm(side).base_from_wrist(&q).translation.vector;
             let b = v20.arm(side).base_from_wrist(&q).translation.vector;
-            assert!((a - b).norm() < 3e-6, "{side} wrist differs by {:e} at {q:?}", (a - b).norm());
+            assert!(
+                (a - b).norm() < 3e-6,
+                "{side} wrist differs by {:e} at {q:?}",
+                (a - b).norm()
+            );
         }
     }
 }
@@ -144,5 +201,8 @@ fn named_frames_and_errors() {
     let tcp = arm.base_from_frame(&q, "hand_tcp").unwrap();
     assert_eq!(tcp, arm.base_from_tcp(&q));
     let err = arm.base_from_frame(&q, "elbow").unwrap_err().to_string();
-    assert!(err.contains("unknown frame `elbow`") && err.contains("hand_tcp"), "{err}");
+    assert!(
+        err.contains("unknown frame `elbow`") && err.contains("hand_tcp"),
+        "{err}"
+    );
 }

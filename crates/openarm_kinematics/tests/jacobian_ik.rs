@@ -42,8 +42,20 @@ fn jacobian_matches_finite_differences() {
                 let w = (tp.rotation * tm.rotation.inverse()).scaled_axis() / (2.0 * h);
                 let col = j.column(k);
                 for r in 0..3 {
-                    assert!((col[r] - v[r]).abs() < 1e-7, "{} {} linear col {k}: {} vs {}", arm.version, arm.side, col[r], v[r]);
-                    assert!((col[r + 3] - w[r]).abs() < 1e-7, "{} {} angular col {k}", arm.version, arm.side);
+                    assert!(
+                        (col[r] - v[r]).abs() < 1e-7,
+                        "{} {} linear col {k}: {} vs {}",
+                        arm.version,
+                        arm.side,
+                        col[r],
+                        v[r]
+                    );
+                    assert!(
+                        (col[r + 3] - w[r]).abs() < 1e-7,
+                        "{} {} angular col {k}",
+                        arm.version,
+                        arm.side
+                    );
                 }
             }
             let _ = t0;
@@ -72,7 +84,10 @@ fn ik_round_trip_full_pose() {
             let reached = arm.base_from_tcp(&sol.q_rad);
             let dp = (reached.translation.vector - target.translation.vector).norm();
             let dr = (reached.rotation * target.rotation.inverse()).angle();
-            assert_eq!(sol.converged, dp <= options.position_tolerance_m && dr <= options.orientation_tolerance_rad);
+            assert_eq!(
+                sol.converged,
+                dp <= options.position_tolerance_m && dr <= options.orientation_tolerance_rad
+            );
             if dp <= 1e-4 && dr <= 1e-4 {
                 ok += 1;
             } else {
@@ -80,7 +95,12 @@ fn ik_round_trip_full_pose() {
             }
         }
         let rate = ok as f64 / trials as f64;
-        assert!(rate >= 0.99, "{} {}: {ok}/{trials} converged; failures {failures:?}", arm.version, arm.side);
+        assert!(
+            rate >= 0.99,
+            "{} {}: {ok}/{trials} converged; failures {failures:?}",
+            arm.version,
+            arm.side
+        );
     }
 }
 
@@ -102,7 +122,12 @@ fn ik_position_only_from_a_fixed_home() {
                 assert!(sol.converged);
             }
         }
-        assert!(ok as f64 / trials as f64 >= 0.99, "{} {}: {ok}/{trials}", arm.version, arm.side);
+        assert!(
+            ok as f64 / trials as f64 >= 0.99,
+            "{} {}: {ok}/{trials}",
+            arm.version,
+            arm.side
+        );
     }
 }
 
@@ -138,8 +163,14 @@ fn deltas_round_trip_in_every_frame() {
     }
     // A hand-computed case: translate 1 cm along base x, rotate 0.1 rad about base z,
     // from a tool rotated +90° about z: in the tool frame that is −1 cm along y.
-    let a = Isometry3::from_parts(Default::default(), UnitQuaternion::from_scaled_axis(Vector3::z() * std::f64::consts::FRAC_PI_2));
-    let d = EeDelta { translation_m: Vector3::new(0.01, 0.0, 0.0), rotation_rad: Vector3::new(0.0, 0.0, 0.1) };
+    let a = Isometry3::from_parts(
+        Default::default(),
+        UnitQuaternion::from_scaled_axis(Vector3::z() * std::f64::consts::FRAC_PI_2),
+    );
+    let d = EeDelta {
+        translation_m: Vector3::new(0.01, 0.0, 0.0),
+        rotation_rad: Vector3::new(0.0, 0.0, 0.1),
+    };
     let b = apply_delta(&a, &d, DeltaFrame::Base);
     let in_tool = pose_delta(&a, &b, DeltaFrame::Tool);
     assert!((in_tool.translation_m - Vector3::new(0.0, -0.01, 0.0)).norm() < 1e-12);

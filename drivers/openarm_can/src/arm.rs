@@ -34,7 +34,11 @@ impl ArmConfig {
     pub fn openarm(fd: bool) -> Self {
         Self {
             motors: crate::openarm_motor_map().to_vec(),
-            format: if fd { FrameFormat::Fd { brs: true } } else { FrameFormat::Classic },
+            format: if fd {
+                FrameFormat::Fd { brs: true }
+            } else {
+                FrameFormat::Classic
+            },
             reply_timeout: Duration::from_millis(2),
             config_timeout: Duration::from_millis(20),
             stale_after: Duration::from_millis(20),
@@ -83,7 +87,11 @@ pub struct LinkStats {
 impl LinkStats {
     /// Fraction of commands without an in-time answer.
     pub fn miss_rate(&self) -> f64 {
-        if self.commands_sent == 0 { 0.0 } else { self.missed as f64 / self.commands_sent as f64 }
+        if self.commands_sent == 0 {
+            0.0
+        } else {
+            self.missed as f64 / self.commands_sent as f64
+        }
     }
 
     /// No answer for longer than `after` at `now` (or never, once asked).
@@ -233,10 +241,10 @@ impl<B: CanBus> Arm<B> {
 
     /// Index of a motor by name (`j4`, `gripper`) or number (`3`).
     pub fn motor_index(&self, name: &str) -> Result<usize, ArmError> {
-        if let Ok(i) = name.parse::<usize>() {
-            if i < self.slots.len() {
-                return Ok(i);
-            }
+        if let Ok(i) = name.parse::<usize>()
+            && i < self.slots.len()
+        {
+            return Ok(i);
         }
         self.slots
             .iter()
@@ -433,11 +441,11 @@ impl<B: CanBus> Arm<B> {
             return false;
         };
         let data = frame.data();
-        if let Some(rid) = slot.pending_register {
-            if codec::is_register_reply_for(data, slot.spec.send_id, rid) {
-                slot.register_reply = codec::decode_register_reply(data).ok();
-                return Self::mark_answer(slot, timestamp);
-            }
+        if let Some(rid) = slot.pending_register
+            && codec::is_register_reply_for(data, slot.spec.send_id, rid)
+        {
+            slot.register_reply = codec::decode_register_reply(data).ok();
+            return Self::mark_answer(slot, timestamp);
         }
         if data.len() >= 3 && data[2] == 0xAA {
             // Echo of a save-to-flash request.
@@ -561,12 +569,12 @@ impl<B: CanBus> Arm<B> {
 
     /// Save all registers of one motor to flash (motor must be disabled).
     pub fn save_to_flash(&mut self, index: usize) -> Result<(), ArmError> {
-        if let Some(st) = self.state(index) {
-            if st.status == MotorStatus::Enabled {
-                return Err(ArmError::SaveWhileEnabled {
-                    motor: self.slots[index].spec.name.clone(),
-                });
-            }
+        if let Some(st) = self.state(index)
+            && st.status == MotorStatus::Enabled
+        {
+            return Err(ArmError::SaveWhileEnabled {
+                motor: self.slots[index].spec.name.clone(),
+            });
         }
         self.command_one(index, &Command::SaveToFlash)
     }

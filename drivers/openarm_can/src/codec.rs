@@ -137,13 +137,10 @@ impl std::str::FromStr for MotorType {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let norm = s.trim().to_ascii_uppercase().replace(['-', ' '], "_");
         let norm = norm.strip_prefix("DM_J").map(|r| format!("DM{r}")).unwrap_or(norm);
-        MotorType::ALL
-            .into_iter()
-            .find(|m| m.name() == norm)
-            .ok_or_else(|| {
-                let names: Vec<_> = MotorType::ALL.iter().map(|m| m.name()).collect();
-                format!("unknown motor type `{s}`; known: {}", names.join(", "))
-            })
+        MotorType::ALL.into_iter().find(|m| m.name() == norm).ok_or_else(|| {
+            let names: Vec<_> = MotorType::ALL.iter().map(|m| m.name()).collect();
+            format!("unknown motor type `{s}`; known: {}", names.join(", "))
+        })
     }
 }
 
@@ -362,10 +359,9 @@ pub fn command_can_id(command: &Command, esc_id: u16) -> u32 {
         Command::PosVel { .. } => POS_VEL_ID_OFFSET + u32::from(esc_id),
         Command::Vel { .. } => VEL_ID_OFFSET + u32::from(esc_id),
         Command::PosForce { .. } => POS_FORCE_ID_OFFSET + u32::from(esc_id),
-        Command::Refresh
-        | Command::ReadRegister(_)
-        | Command::WriteRegister(..)
-        | Command::SaveToFlash => CONFIG_CAN_ID,
+        Command::Refresh | Command::ReadRegister(_) | Command::WriteRegister(..) | Command::SaveToFlash => {
+            CONFIG_CAN_ID
+        }
         _ => u32::from(esc_id),
     }
 }
@@ -424,7 +420,10 @@ pub fn decode_command(frame: &CanFrame, esc_id: u16, limits: &MotorLimits) -> Op
             OP_READ => Some(Command::ReadRegister(Rid(d[3]))),
             OP_WRITE if d.len() >= 8 => {
                 let raw = [d[4], d[5], d[6], d[7]];
-                Some(Command::WriteRegister(Rid(d[3]), RegisterValue::from_le_bytes(Rid(d[3]), raw)))
+                Some(Command::WriteRegister(
+                    Rid(d[3]),
+                    RegisterValue::from_le_bytes(Rid(d[3]), raw),
+                ))
             }
             // Accept both the maker's `AA 00` and Damiao's `AA 01`.
             OP_SAVE => Some(Command::SaveToFlash),
@@ -563,11 +562,14 @@ pub enum DecodeError {
 /// Decode a state feedback frame with the motor's mapping ranges. Frames
 /// shorter than 8 bytes are rejected, as the maker's decoder does.
 pub fn decode_feedback(data: &[u8], limits: &MotorLimits) -> Result<Feedback, DecodeError> {
-    let d: &[u8; 8] = data.get(..8).and_then(|s| s.try_into().ok()).ok_or(DecodeError::TooShort {
-        what: "state feedback frame",
-        need: 8,
-        got: data.len(),
-    })?;
+    let d: &[u8; 8] = data
+        .get(..8)
+        .and_then(|s| s.try_into().ok())
+        .ok_or(DecodeError::TooShort {
+            what: "state feedback frame",
+            need: 8,
+            got: data.len(),
+        })?;
     let q = (u32::from(d[1]) << 8) | u32::from(d[2]);
     let dq = (u32::from(d[3]) << 4) | (u32::from(d[4]) >> 4);
     let tau = ((u32::from(d[4]) & 0x0F) << 8) | u32::from(d[5]);

@@ -28,7 +28,9 @@ pub enum ArmError {
         waited: Duration,
     },
     /// A motor reports a fault.
-    #[error("motor {motor} (send id {send_id:#04x}) reports {status}; clear it with `openarm-can clear-error` after fixing the cause")]
+    #[error(
+        "motor {motor} (send id {send_id:#04x}) reports {status}; clear it with `openarm-can clear-error` after fixing the cause"
+    )]
     MotorFault {
         /// Joint name.
         motor: String,

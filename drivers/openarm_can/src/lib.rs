@@ -49,7 +49,9 @@ mod motor_map;
 pub mod sim;
 
 pub use arm::{Arm, ArmConfig, CycleReport, LimitsReport, LimitsSource, LinkStats, MotorState, UnmatchedFrames};
-pub use bus::{BusError, BusStatus, CanBus, FaultInjection, SocketCanBus, SocketCanOpenError, VirtualBus, VirtualEndpoint};
+pub use bus::{
+    BusError, BusStatus, CanBus, FaultInjection, SocketCanBus, SocketCanOpenError, VirtualBus, VirtualEndpoint,
+};
 pub use clock::{Clock, ManualClock, MonotonicClock, SharedClock};
 pub use codec::{Command, MitCommand, MotorLimits, MotorStatus, MotorType, RegisterValue, Rid};
 pub use error::ArmError;

@@ -30,7 +30,11 @@ pub fn openarm_motor_map() -> [MotorSpec; 8] {
         MotorType::DM4310,
     ];
     std::array::from_fn(|i| MotorSpec {
-        name: if i == 7 { "gripper".to_owned() } else { format!("j{}", i + 1) },
+        name: if i == 7 {
+            "gripper".to_owned()
+        } else {
+            format!("j{}", i + 1)
+        },
         motor_type: types[i],
         send_id: (i + 1) as u16,
         recv_id: (i + 1 + 0x10) as u16,

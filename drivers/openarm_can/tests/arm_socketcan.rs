@@ -20,7 +20,12 @@ fn open(iface: &str, fd: bool, clock: SharedClock) -> SocketCanBus {
 }
 
 fn buses(iface: &'static str, fd: bool) -> impl Fn(SharedClock) -> BusPair {
-    move |clock| (Box::new(open(iface, fd, clock.clone())), Box::new(open(iface, fd, clock)))
+    move |clock| {
+        (
+            Box::new(open(iface, fd, clock.clone())),
+            Box::new(open(iface, fd, clock)),
+        )
+    }
 }
 
 #[test]
@@ -103,13 +108,18 @@ fn frames_keep_their_format_and_error_frames_are_seen() {
         assert_eq!(b.status().state, want);
     }
     let s = b.status();
-    assert_eq!((s.error_frames, s.bus_off_count, s.error_counters), (2, 1, Some((140, 3))));
+    assert_eq!(
+        (s.error_frames, s.bus_off_count, s.error_counters),
+        (2, 1, Some((140, 3)))
+    );
 }
 
 #[test]
 fn fd_on_a_classic_interface_is_refused_at_open() {
     let clock: SharedClock = std::sync::Arc::new(MonotonicClock::new());
-    let err = SocketCanBus::open("vcanc0", true, clock.clone()).unwrap_err().to_string();
+    let err = SocketCanBus::open("vcanc0", true, clock.clone())
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("interface is classic (mtu 16)"), "{err}");
     let mut classic = SocketCanBus::open("vcanc0", false, clock).unwrap();
     let fd = CanFrame::new(0x1, &[0; 8], FrameFormat::Fd { brs: true }).unwrap();

@@ -96,7 +96,16 @@ fn simulation_is_deterministic() {
 }
 
 fn frame(id: u32, fd: bool) -> CanFrame {
-    CanFrame::new(id, &[id as u8; 8], if fd { FrameFormat::Fd { brs: true } } else { FrameFormat::Classic }).unwrap()
+    CanFrame::new(
+        id,
+        &[id as u8; 8],
+        if fd {
+            FrameFormat::Fd { brs: true }
+        } else {
+            FrameFormat::Classic
+        },
+    )
+    .expect("valid test frame")
 }
 
 #[test]
@@ -115,7 +124,10 @@ fn virtual_bus_delivers_to_every_other_endpoint_in_order() {
         }
         assert!(rx.receive(Duration::ZERO).unwrap().is_none());
     }
-    assert!(a.receive(Duration::ZERO).unwrap().is_none(), "a node does not hear itself");
+    assert!(
+        a.receive(Duration::ZERO).unwrap().is_none(),
+        "a node does not hear itself"
+    );
 }
 
 #[test]
@@ -160,11 +172,17 @@ fn virtual_bus_latency_loss_and_corruption_are_seeded() {
     assert_ne!(run(8).0, first, "another seed, other faults");
 
     let bus = VirtualBus::new("latency", true, Arc::new(ManualClock::new()));
-    bus.set_faults(FaultInjection { latency: Duration::from_millis(30), ..FaultInjection::default() });
+    bus.set_faults(FaultInjection {
+        latency: Duration::from_millis(30),
+        ..FaultInjection::default()
+    });
     let mut a = bus.endpoint();
     let mut b = bus.endpoint();
     a.send(&frame(1, true)).unwrap();
-    assert!(b.receive(Duration::ZERO).unwrap().is_none(), "not delivered before the latency");
+    assert!(
+        b.receive(Duration::ZERO).unwrap().is_none(),
+        "not delivered before the latency"
+    );
     let start = std::time::Instant::now();
     assert!(b.receive(Duration::from_secs(5)).unwrap().is_some());
     assert!(start.elapsed() >= Duration::from_millis(20));
@@ -185,5 +203,8 @@ fn error_frames_update_bus_status() {
     bus.inject_error_frame(ErrorFrameInfo::decode(0x100, &[0; 8]));
     a.receive(Duration::ZERO).unwrap().unwrap();
     let s = a.status();
-    assert_eq!((s.state, s.bus_off_count, s.restarts, s.error_frames), (ControllerState::Active, 1, 1, 3));
+    assert_eq!(
+        (s.state, s.bus_off_count, s.restarts, s.error_frames),
+        (ControllerState::Active, 1, 1, 3)
+    );
 }

@@ -11,7 +11,9 @@ use openarm_can::{CanFrame, FrameFormat};
 const FD: FrameFormat = FrameFormat::Fd { brs: true };
 
 fn hex(s: &str) -> Vec<u8> {
-    s.split_whitespace().map(|b| u8::from_str_radix(b, 16).unwrap()).collect()
+    s.split_whitespace()
+        .map(|b| u8::from_str_radix(b, 16).expect("test vector is hex"))
+        .collect()
 }
 
 fn frame(cmd: Command, motor: MotorType, id: u16) -> CanFrame {
@@ -19,7 +21,13 @@ fn frame(cmd: Command, motor: MotorType, id: u16) -> CanFrame {
 }
 
 fn mit(q: f64, dq: f64, kp: f64, kd: f64, tau: f64) -> Command {
-    Command::Mit(MitCommand { position_rad: q, velocity_rad_s: dq, kp, kd, torque_ff_nm: tau })
+    Command::Mit(MitCommand {
+        position_rad: q,
+        velocity_rad_s: dq,
+        kp,
+        kd,
+        torque_ff_nm: tau,
+    })
 }
 
 fn assert_frame(f: &CanFrame, id: u32, bytes: &str) {
@@ -30,16 +38,44 @@ fn assert_frame(f: &CanFrame, id: u32, bytes: &str) {
 #[test]
 fn mit_examples() {
     // Example 1, worked by hand in openarm.md: q 34078 = 0x851E, dq 0x7FF, kp 0x051, kd 0x333, t 0x7FF.
-    assert_frame(&frame(mit(0.5, 0.0, 10.0, 1.0, 0.0), MotorType::DM4340, 0x04), 0x004, "85 1E 7F F0 51 33 37 FF");
-    assert_frame(&frame(mit(0.5, 1.0, 10.0, 1.0, 0.0), MotorType::DM4340, 0x04), 0x004, "85 1E 8C C0 51 33 37 FF");
+    assert_frame(
+        &frame(mit(0.5, 0.0, 10.0, 1.0, 0.0), MotorType::DM4340, 0x04),
+        0x004,
+        "85 1E 7F F0 51 33 37 FF",
+    );
+    assert_frame(
+        &frame(mit(0.5, 1.0, 10.0, 1.0, 0.0), MotorType::DM4340, 0x04),
+        0x004,
+        "85 1E 8C C0 51 33 37 FF",
+    );
     // The same with the pre-PR-#146 table (VMAX 8) gives the old bytes.
-    let old = MotorLimits { p_max_rad: 12.5, v_max_rad_s: 8.0, t_max_nm: 28.0 };
+    let old = MotorLimits {
+        p_max_rad: 12.5,
+        v_max_rad_s: 8.0,
+        t_max_nm: 28.0,
+    };
     let f = codec::encode(&mit(0.5, 1.0, 10.0, 1.0, 0.0), 0x04, &old, FD);
     assert_frame(&f, 0x004, "85 1E 8F F0 51 33 37 FF");
-    assert_frame(&frame(mit(-1.0, 0.5, 240.0, 3.0, 2.5), MotorType::DM8009, 0x01), 0x001, "75 C2 81 67 AD 99 98 5E");
-    assert_frame(&frame(mit(0.25, -1.0, 24.0, 0.2, -0.3), MotorType::DM4310, 0x07), 0x007, "82 8E 7B B0 C4 0A 37 C2");
-    assert_frame(&frame(mit(0.0, 0.0, 0.0, 0.0, 0.0), MotorType::DM4340, 0x04), 0x004, "7F FF 7F F0 00 00 07 FF");
-    assert_frame(&frame(mit(20.0, 100.0, 600.0, 9.0, 50.0), MotorType::DM4310, 0x07), 0x007, "FF FF FF FF FF FF FF FF");
+    assert_frame(
+        &frame(mit(-1.0, 0.5, 240.0, 3.0, 2.5), MotorType::DM8009, 0x01),
+        0x001,
+        "75 C2 81 67 AD 99 98 5E",
+    );
+    assert_frame(
+        &frame(mit(0.25, -1.0, 24.0, 0.2, -0.3), MotorType::DM4310, 0x07),
+        0x007,
+        "82 8E 7B B0 C4 0A 37 C2",
+    );
+    assert_frame(
+        &frame(mit(0.0, 0.0, 0.0, 0.0, 0.0), MotorType::DM4340, 0x04),
+        0x004,
+        "7F FF 7F F0 00 00 07 FF",
+    );
+    assert_frame(
+        &frame(mit(20.0, 100.0, 600.0, 9.0, 50.0), MotorType::DM4310, 0x07),
+        0x007,
+        "FF FF FF FF FF FF FF FF",
+    );
 }
 
 #[test]
@@ -50,15 +86,27 @@ fn special_and_config_frames() {
     assert_frame(&frame(Command::SetZero, m, 4), 0x004, "FF FF FF FF FF FF FF FE");
     assert_frame(&frame(Command::ClearError, m, 4), 0x004, "FF FF FF FF FF FF FF FB");
     assert_frame(&frame(Command::Refresh, m, 4), 0x7FF, "04 00 CC 00 00 00 00 00");
-    assert_frame(&frame(Command::ReadRegister(Rid::MST_ID), m, 4), 0x7FF, "04 00 33 07 00 00 00 00");
-    assert_frame(&frame(Command::ReadRegister(Rid::VMAX), m, 4), 0x7FF, "04 00 33 16 00 00 00 00");
+    assert_frame(
+        &frame(Command::ReadRegister(Rid::MST_ID), m, 4),
+        0x7FF,
+        "04 00 33 07 00 00 00 00",
+    );
+    assert_frame(
+        &frame(Command::ReadRegister(Rid::VMAX), m, 4),
+        0x7FF,
+        "04 00 33 16 00 00 00 00",
+    );
     assert_frame(
         &frame(Command::WriteRegister(Rid::CTRL_MODE, RegisterValue::U32(1)), m, 4),
         0x7FF,
         "04 00 55 0A 01 00 00 00",
     );
     assert_frame(
-        &frame(Command::WriteRegister(Rid::CTRL_MODE, RegisterValue::U32(4)), MotorType::DM4310, 8),
+        &frame(
+            Command::WriteRegister(Rid::CTRL_MODE, RegisterValue::U32(4)),
+            MotorType::DM4310,
+            8,
+        ),
         0x7FF,
         "08 00 55 0A 04 00 00 00",
     );
@@ -67,13 +115,28 @@ fn special_and_config_frames() {
 
 #[test]
 fn other_modes() {
-    let pv = |q, v| Command::PosVel { position_rad: q, velocity_rad_s: v };
-    assert_frame(&frame(pv(1.0, 2.0), MotorType::DM4310, 0x07), 0x107, "00 00 80 3F 00 00 00 40");
-    assert_frame(&frame(pv(-0.25, 1.5), MotorType::DM8009, 0x02), 0x102, "00 00 80 BE 00 00 C0 3F");
+    let pv = |q, v| Command::PosVel {
+        position_rad: q,
+        velocity_rad_s: v,
+    };
+    assert_frame(
+        &frame(pv(1.0, 2.0), MotorType::DM4310, 0x07),
+        0x107,
+        "00 00 80 3F 00 00 00 40",
+    );
+    assert_frame(
+        &frame(pv(-0.25, 1.5), MotorType::DM8009, 0x02),
+        0x102,
+        "00 00 80 BE 00 00 C0 3F",
+    );
     let f = frame(Command::Vel { velocity_rad_s: 1.5 }, MotorType::DM4340, 0x04);
     assert_frame(&f, 0x204, "00 00 C0 3F");
     assert_eq!(f.data().len(), 4, "VEL has a 4-byte payload");
-    let pf = Command::PosForce { position_rad: -0.5, velocity_rad_s: 5.0, current_pu: 0.5 };
+    let pf = Command::PosForce {
+        position_rad: -0.5,
+        velocity_rad_s: 5.0,
+        current_pu: 0.5,
+    };
     assert_frame(&frame(pf, MotorType::DM4310, 0x08), 0x308, "00 00 00 BF F4 01 88 13");
 }
 

@@ -9,7 +9,12 @@ use openarm_can::{BusError, MonotonicClock, SocketCanBus};
 #[test]
 fn missing_interface_is_a_clear_error() {
     let err = SocketCanBus::open("nosuchcan7", true, Arc::new(MonotonicClock::new())).unwrap_err();
-    let BusError::Unavailable { interface, source, hint } = &err else {
+    let BusError::Unavailable {
+        interface,
+        source,
+        hint,
+    } = &err
+    else {
         panic!("expected Unavailable, got {err:?}");
     };
     assert_eq!(interface, "nosuchcan7");

@@ -121,7 +121,9 @@ pub enum BusError {
         reason: &'static str,
     },
     /// The transmit queue is full (ENOBUFS); the frame was not sent.
-    #[error("transmit queue of `{interface}` is full; frame {frame} was not sent (raise txqueuelen, or the bus is down)")]
+    #[error(
+        "transmit queue of `{interface}` is full; frame {frame} was not sent (raise txqueuelen, or the bus is down)"
+    )]
     TxQueueFull {
         /// Interface name.
         interface: String,

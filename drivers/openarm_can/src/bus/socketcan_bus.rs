@@ -11,8 +11,8 @@ use std::io;
 use std::time::Duration;
 
 use socketcan::{
-    CanAnyFrame, CanDataFrame, CanFdFrame, CanFdSocket, EmbeddedFrame, ExtendedId, Id, Socket,
-    SocketOptions, StandardId, id::FdFlags,
+    CanAnyFrame, CanDataFrame, CanFdFrame, CanFdSocket, EmbeddedFrame, ExtendedId, Id, Socket, SocketOptions,
+    StandardId, id::FdFlags,
 };
 
 use super::{BusError, BusStatus, CanBus};
@@ -62,14 +62,14 @@ impl SocketCanBus {
         if fd {
             // An FD frame on a classic interface fails with EINVAL at send
             // time; say so at open time instead.
-            if let Ok(mtu) = std::fs::read_to_string(format!("/sys/class/net/{interface}/mtu")) {
-                if mtu.trim() == "16" {
-                    return Err(BusError::Unavailable {
-                        interface: interface.to_owned(),
-                        source: io::Error::from(io::ErrorKind::Unsupported),
-                        hint: "CAN-FD was requested but the interface is classic (mtu 16): `ip link set can0 type can bitrate 1000000 dbitrate 5000000 fd on` (vcan: `ip link set vcan0 mtu 72`), or open it as classic",
-                    });
-                }
+            if let Ok(mtu) = std::fs::read_to_string(format!("/sys/class/net/{interface}/mtu"))
+                && mtu.trim() == "16"
+            {
+                return Err(BusError::Unavailable {
+                    interface: interface.to_owned(),
+                    source: io::Error::from(io::ErrorKind::Unsupported),
+                    hint: "CAN-FD was requested but the interface is classic (mtu 16): `ip link set can0 type can bitrate 1000000 dbitrate 5000000 fd on` (vcan: `ip link set vcan0 mtu 72`), or open it as classic",
+                });
             }
         }
         let io = |e| BusError::Io {
@@ -164,7 +164,9 @@ impl CanBus for SocketCanBus {
             let event = match frame {
                 CanAnyFrame::Normal(f) => {
                     let (id, extended) = raw_id(f.id());
-                    CanFrame::with_id_kind(id, extended, f.data(), FrameFormat::Classic).ok().map(BusEvent::Frame)
+                    CanFrame::with_id_kind(id, extended, f.data(), FrameFormat::Classic)
+                        .ok()
+                        .map(BusEvent::Frame)
                 }
                 CanAnyFrame::Fd(f) => {
                     let (id, extended) = raw_id(f.id());
@@ -174,7 +176,9 @@ impl CanBus for SocketCanBus {
                 }
                 CanAnyFrame::Remote(f) => {
                     let (id, extended) = raw_id(f.id());
-                    CanFrame::with_id_kind(id, extended, &[], FrameFormat::Classic).ok().map(BusEvent::Frame)
+                    CanFrame::with_id_kind(id, extended, &[], FrameFormat::Classic)
+                        .ok()
+                        .map(BusEvent::Frame)
                 }
                 CanAnyFrame::Error(e) => Some(BusEvent::Error(ErrorFrameInfo::decode(e.error_bits(), e.data()))),
             };

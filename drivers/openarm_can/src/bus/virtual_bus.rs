@@ -194,18 +194,18 @@ impl CanBus for VirtualEndpoint {
         loop {
             let now = Instant::now();
             let q = &mut state.queues[self.index];
-            if let Some(&(at, event)) = q.pending.front() {
-                if at <= now {
-                    q.pending.pop_front();
-                    match &event {
-                        BusEvent::Frame(_) => q.status.frames_received += 1,
-                        BusEvent::Error(info) => q.status.record_error_frame(info),
-                    }
-                    return Ok(Some(Received {
-                        event,
-                        timestamp: self.shared.clock.now(),
-                    }));
+            if let Some(&(at, event)) = q.pending.front()
+                && at <= now
+            {
+                q.pending.pop_front();
+                match &event {
+                    BusEvent::Frame(_) => q.status.frames_received += 1,
+                    BusEvent::Error(info) => q.status.record_error_frame(info),
                 }
+                return Ok(Some(Received {
+                    event,
+                    timestamp: self.shared.clock.now(),
+                }));
             }
             if now >= deadline {
                 return Ok(None);

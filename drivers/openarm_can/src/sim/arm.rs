@@ -40,14 +40,46 @@ impl Friction {
 
 /// The teleop friction table (follower values; J6 Fc 0.093), J1..J7 + gripper.
 pub const OPENARM_FRICTION: [Friction; 8] = [
-    Friction { coulomb_nm: 0.306, k: 28.417, viscous_nm_s: 0.063 },
-    Friction { coulomb_nm: 0.306, k: 28.417, viscous_nm_s: 0.063 },
-    Friction { coulomb_nm: 0.40, k: 29.065, viscous_nm_s: 0.604 },
-    Friction { coulomb_nm: 0.166, k: 130.038, viscous_nm_s: 0.813 },
-    Friction { coulomb_nm: 0.050, k: 151.771, viscous_nm_s: 0.029 },
-    Friction { coulomb_nm: 0.093, k: 242.287, viscous_nm_s: 0.072 },
-    Friction { coulomb_nm: 0.172, k: 7.888, viscous_nm_s: 0.084 },
-    Friction { coulomb_nm: 0.0512, k: 4.0, viscous_nm_s: 0.084 },
+    Friction {
+        coulomb_nm: 0.306,
+        k: 28.417,
+        viscous_nm_s: 0.063,
+    },
+    Friction {
+        coulomb_nm: 0.306,
+        k: 28.417,
+        viscous_nm_s: 0.063,
+    },
+    Friction {
+        coulomb_nm: 0.40,
+        k: 29.065,
+        viscous_nm_s: 0.604,
+    },
+    Friction {
+        coulomb_nm: 0.166,
+        k: 130.038,
+        viscous_nm_s: 0.813,
+    },
+    Friction {
+        coulomb_nm: 0.050,
+        k: 151.771,
+        viscous_nm_s: 0.029,
+    },
+    Friction {
+        coulomb_nm: 0.093,
+        k: 242.287,
+        viscous_nm_s: 0.072,
+    },
+    Friction {
+        coulomb_nm: 0.172,
+        k: 7.888,
+        viscous_nm_s: 0.084,
+    },
+    Friction {
+        coulomb_nm: 0.0512,
+        k: 4.0,
+        viscous_nm_s: 0.084,
+    },
 ];
 
 /// A scripted operator: a hand holding the arm and moving it along a
@@ -120,7 +152,11 @@ impl SimArmConfig {
     /// An OpenArm with the motor map of openarm.md §1.3, answering in FD
     /// with BRS when `fd`, physics at 1 kHz, starting at q = 0 (hanging).
     pub fn openarm(model: ArmModel, fd: bool) -> Self {
-        let format = if fd { FrameFormat::Fd { brs: true } } else { FrameFormat::Classic };
+        let format = if fd {
+            FrameFormat::Fd { brs: true }
+        } else {
+            FrameFormat::Classic
+        };
         let map = openarm_motor_map();
         let motors = map.map(|m| SimMotorConfig::new(m.motor_type, m.send_id, m.recv_id, format));
         // Rotor inertia × gear ratio²: an assumption (Damiao does not
@@ -132,7 +168,7 @@ impl SimArmConfig {
             armature_kg_m2,
             friction: OPENARM_FRICTION,
             gripper_inertia_kg_m2: 0.002,
-            gripper_range_rad: (-1.0472, 0.0),
+            gripper_range_rad: (-std::f64::consts::FRAC_PI_3, 0.0),
             stop_stiffness_nm_rad: 400.0,
             stop_damping_nm_s_rad: 4.0,
             physics_step: Duration::from_millis(1),
@@ -245,7 +281,11 @@ impl SimArm {
             if !motor.is_addressed_by(frame) {
                 continue;
             }
-            let (q, qd) = if i < JOINT_COUNT { (self.q[i], self.qd[i]) } else { (self.gripper_q, self.gripper_qd) };
+            let (q, qd) = if i < JOINT_COUNT {
+                (self.q[i], self.qd[i])
+            } else {
+                (self.gripper_q, self.gripper_qd)
+            };
             if let Some(r) = motor.handle_frame(frame, now, q, qd) {
                 replies.push(r);
             }
@@ -322,7 +362,8 @@ impl SimArm {
         let mut dg = d + f.damping(self.gripper_qd) + ds;
         if let Some(op) = &self.operator {
             let (q_op, qd_op) = op.target(g, now);
-            tg += op.stiffness_nm_rad * 0.1 * (q_op - self.gripper_q) + op.damping_nm_s_rad * 0.1 * (qd_op - self.gripper_qd);
+            tg += op.stiffness_nm_rad * 0.1 * (q_op - self.gripper_q)
+                + op.damping_nm_s_rad * 0.1 * (qd_op - self.gripper_qd);
             kg += op.stiffness_nm_rad * 0.1;
             dg += op.damping_nm_s_rad * 0.1;
         }

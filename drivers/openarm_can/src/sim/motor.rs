@@ -109,9 +109,18 @@ pub struct Reply {
 enum Setpoint {
     None,
     Mit(MitCommand),
-    PosVel { position_rad: f64, velocity_rad_s: f64 },
-    Vel { velocity_rad_s: f64 },
-    PosForce { position_rad: f64, velocity_rad_s: f64, current_pu: f64 },
+    PosVel {
+        position_rad: f64,
+        velocity_rad_s: f64,
+    },
+    Vel {
+        velocity_rad_s: f64,
+    },
+    PosForce {
+        position_rad: f64,
+        velocity_rad_s: f64,
+        current_pu: f64,
+    },
 }
 
 /// Gains of the simulated inner loops of the non-MIT modes (an
@@ -164,7 +173,14 @@ impl SimMotor {
         registers.insert(Rid::PMAX.0, f(config.limits.p_max_rad as f32));
         registers.insert(Rid::VMAX.0, f(config.limits.v_max_rad_s as f32));
         registers.insert(Rid::TMAX.0, f(config.limits.t_max_nm as f32));
-        registers.insert(Rid::CAN_BR.0, u(if matches!(config.reply_format, FrameFormat::Fd { .. }) { 9 } else { 4 }));
+        registers.insert(
+            Rid::CAN_BR.0,
+            u(if matches!(config.reply_format, FrameFormat::Fd { .. }) {
+                9
+            } else {
+                4
+            }),
+        );
         registers.insert(Rid::SUB_VER.0, u(0));
         let ambient = config.ambient_c;
         Self {
@@ -421,7 +437,12 @@ impl SimMotor {
     /// the stiffness/damping of that torque with respect to q and q̇ (for
     /// the simulator's implicit integration; zero when saturated or off).
     /// Also applies the comm-loss protection.
-    pub fn control_torque(&mut self, now: Duration, joint_position_rad: f64, joint_velocity_rad_s: f64) -> (f64, f64, f64) {
+    pub fn control_torque(
+        &mut self,
+        now: Duration,
+        joint_position_rad: f64,
+        joint_velocity_rad_s: f64,
+    ) -> (f64, f64, f64) {
         let timeout_ms = self.reg_u32(Rid::TIMEOUT);
         if self.enabled
             && timeout_ms > 0
@@ -447,7 +468,8 @@ impl SimMotor {
                     position_rad,
                     velocity_rad_s,
                 } => {
-                    let v = (INNER_KP / INNER_KD * (position_rad - q)).clamp(-velocity_rad_s.abs(), velocity_rad_s.abs());
+                    let v =
+                        (INNER_KP / INNER_KD * (position_rad - q)).clamp(-velocity_rad_s.abs(), velocity_rad_s.abs());
                     (INNER_KD * (v - qd), 0.0, INNER_KD, t_max)
                 }
                 Setpoint::Vel { velocity_rad_s } => (INNER_KD * (velocity_rad_s - qd), 0.0, INNER_KD, t_max),
@@ -456,14 +478,19 @@ impl SimMotor {
                     velocity_rad_s,
                     current_pu,
                 } => {
-                    let v = (INNER_KP / INNER_KD * (position_rad - q)).clamp(-velocity_rad_s.abs(), velocity_rad_s.abs());
+                    let v =
+                        (INNER_KP / INNER_KD * (position_rad - q)).clamp(-velocity_rad_s.abs(), velocity_rad_s.abs());
                     (INNER_KD * (v - qd), 0.0, INNER_KD, t_max * current_pu.clamp(0.0, 1.0))
                 }
             }
         };
         let torque = raw.clamp(-cap, cap);
         self.applied_torque_nm = torque;
-        if raw.abs() > cap { (torque, 0.0, 0.0) } else { (torque, k, d) }
+        if raw.abs() > cap {
+            (torque, 0.0, 0.0)
+        } else {
+            (torque, k, d)
+        }
     }
 
     /// Advance the thermal model by `dt` and trip on over-temperature.

@@ -111,14 +111,14 @@ fn serve<B: CanBus>(
         let received = bus.receive(timeout)?;
         let mut guard = lock(arm);
         guard.advance_to(clock.now());
-        if let Some(rx) = received {
-            if let BusEvent::Frame(frame) = rx.event {
-                for reply in guard.handle_frame(&frame) {
-                    if reply.delay.is_zero() {
-                        send_reply(bus, &reply.frame)?;
-                    } else {
-                        delayed.push((Instant::now() + reply.delay, reply.frame));
-                    }
+        if let Some(rx) = received
+            && let BusEvent::Frame(frame) = rx.event
+        {
+            for reply in guard.handle_frame(&frame) {
+                if reply.delay.is_zero() {
+                    send_reply(bus, &reply.frame)?;
+                } else {
+                    delayed.push((Instant::now() + reply.delay, reply.frame));
                 }
             }
         }

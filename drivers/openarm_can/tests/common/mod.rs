@@ -1,6 +1,10 @@
 //! Arm scenarios shared by the virtual-bus and the SocketCAN (vcan) test
 //! suites: the same code runs over both backends.
-#![allow(dead_code, reason = "each test binary uses a subset")]
+#![allow(
+    dead_code,
+    clippy::unwrap_used,
+    reason = "shared test scenarios: each test binary uses a subset, and a panic is a test failure"
+)]
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -69,7 +73,11 @@ impl Rig {
     /// MIT commands holding `q` with the teleop gains and a gravity feed-forward
     /// computed from the measured pose.
     pub fn hold_commands(&self, q: &JointVector, gravity_ff: bool) -> [MitCommand; 8] {
-        let ff = if gravity_ff { self.model.gravity_torques(&self.measured_q()) } else { JointVector::zeros() };
+        let ff = if gravity_ff {
+            self.model.gravity_torques(&self.measured_q())
+        } else {
+            JointVector::zeros()
+        };
         std::array::from_fn(|i| MitCommand {
             position_rad: if i < JOINT_COUNT { q[i] } else { -0.3 },
             velocity_rad_s: 0.0,
@@ -103,7 +111,10 @@ pub fn hold_then_fall(buses: Buses, fd: bool) {
     }
     let truth = rig.sim.arm().joint_positions_rad();
     let err = (truth - q_hold).abs().max();
-    assert!(err < 3e-3, "with gravity feed-forward the pose holds: max error {err} rad, q {truth:?}");
+    assert!(
+        err < 3e-3,
+        "with gravity feed-forward the pose holds: max error {err} rad, q {truth:?}"
+    );
     // The measured state agrees with the truth to the encoder resolution.
     assert!((rig.measured_q() - truth).abs().max() < 2e-3);
 
@@ -136,7 +147,12 @@ pub fn hold_then_fall(buses: Buses, fd: bool) {
         (after[1] - before[1]).abs() > 0.3 || (after[3] - before[3]).abs() > 0.3,
         "disabled arm did not fall: {before:?} -> {after:?}"
     );
-    assert!(rig.arm.states().iter().all(|s| s.unwrap().status == MotorStatus::Disabled));
+    assert!(
+        rig.arm
+            .states()
+            .iter()
+            .all(|s| s.unwrap().status == MotorStatus::Disabled)
+    );
 }
 
 /// Pure gravity compensation (kp = kd = 0, τ = g(q)) keeps the arm where it is.
@@ -239,7 +255,10 @@ pub fn silent_motor_goes_stale(buses: Buses, fd: bool) {
         }
     }
     let at = became_stale_at.expect("silent motor never reported stale");
-    assert!((stale_after_ms..=stale_after_ms + 2).contains(&at), "stale after {at} ms, configured {stale_after_ms} ms");
+    assert!(
+        (stale_after_ms..=stale_after_ms + 2).contains(&at),
+        "stale after {at} ms, configured {stale_after_ms} ms"
+    );
     let link = rig.arm.link_stats(2).unwrap();
     assert_eq!(link.missed, 40);
     assert!(link.miss_rate() > 0.5);
@@ -255,7 +274,10 @@ pub fn injected_faults_are_reported(buses: Buses, fd: bool) {
     rig.sim.arm().inject_fault(6, MotorFault::OverTemperature);
     let cmds = rig.hold_commands(&q0, false);
     let report = rig.cycle(&cmds);
-    assert_eq!(report.faults, vec![(4, MotorStatus::OverCurrent), (6, MotorStatus::CoilOverTemperature)]);
+    assert_eq!(
+        report.faults,
+        vec![(4, MotorStatus::OverCurrent), (6, MotorStatus::CoilOverTemperature)]
+    );
     assert!(!rig.sim.arm().motors()[4].is_enabled());
     assert!(rig.arm.state(6).unwrap().temperature_rotor_c > 100);
 }
@@ -274,14 +296,20 @@ pub fn registers_and_limits(buses: Buses, fd: bool) {
         other => panic!("J4: {other:?}"),
     }
     assert_eq!(rig.arm.limits(3).unwrap().v_max_rad_s, 8.0);
-    assert_eq!(reports[7].matching_types, vec![MotorType::DM4310_48V, MotorType::DMH6215, MotorType::DMG6220]
-        .into_iter()
-        .filter(|m| m.default_limits() == MotorType::DM4310_48V.default_limits())
-        .collect::<Vec<_>>());
+    assert_eq!(
+        reports[7].matching_types,
+        vec![MotorType::DM4310_48V, MotorType::DMH6215, MotorType::DMG6220]
+            .into_iter()
+            .filter(|m| m.default_limits() == MotorType::DM4310_48V.default_limits())
+            .collect::<Vec<_>>()
+    );
 
     use openarm_can::{RegisterValue, Rid};
     assert_eq!(rig.arm.read_register(0, Rid::MST_ID).unwrap(), RegisterValue::U32(0x11));
-    assert_eq!(rig.arm.write_register(0, Rid::TIMEOUT, RegisterValue::U32(50)).unwrap(), RegisterValue::U32(50));
+    assert_eq!(
+        rig.arm.write_register(0, Rid::TIMEOUT, RegisterValue::U32(50)).unwrap(),
+        RegisterValue::U32(50)
+    );
     assert_eq!(rig.arm.read_register(0, Rid::TIMEOUT).unwrap(), RegisterValue::U32(50));
     rig.arm.save_to_flash(0).unwrap();
 
@@ -299,7 +327,10 @@ pub fn registers_and_limits(buses: Buses, fd: bool) {
     let truth = rig.sim.arm().joint_velocities_rad_s()[3];
     let measured = rig.arm.state(3).unwrap().velocity_rad_s;
     assert!(truth.abs() > 0.5, "J4 should be moving, v = {truth}");
-    assert!((truth - measured).abs() < 0.02, "J4 velocity: true {truth}, reported {measured}");
+    assert!(
+        (truth - measured).abs() < 0.02,
+        "J4 velocity: true {truth}, reported {measured}"
+    );
 }
 
 /// An FD bus whose motors answer in classic frames (enactic/openarm_teleop#8)
@@ -320,7 +351,16 @@ pub fn unmatched_frames_are_counted(buses: Buses, extra: &dyn Fn() -> Box<dyn Ca
     let mut rig = Rig::new(buses, fd, |_| {});
     let mut extra = extra();
     rig.arm.refresh_all().unwrap();
-    let stray = CanFrame::new(0x155, &[1, 2, 3], if fd { FrameFormat::Fd { brs: true } } else { FrameFormat::Classic }).unwrap();
+    let stray = CanFrame::new(
+        0x155,
+        &[1, 2, 3],
+        if fd {
+            FrameFormat::Fd { brs: true }
+        } else {
+            FrameFormat::Classic
+        },
+    )
+    .unwrap();
     extra.send(&stray).unwrap();
     extra.send(&stray).unwrap();
     rig.arm.refresh_all().unwrap();
