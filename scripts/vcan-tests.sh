@@ -6,7 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 where=vm
 [[ "${1:-}" == "--host" ]] && where=host
-bin=$(cargo test -p openarm_can --features vcan-tests --test arm_socketcan --no-run --message-format=json 2>/dev/null \
+bin=$(cargo test -p openarm_can --features vcan-tests --test arm_socketcan --no-run --message-format=json \
   | grep -o '"executable":"[^"]*arm_socketcan[^"]*"' | tail -n 1 | cut -d'"' -f4)
 [[ -x "$bin" ]] || { echo "vcan-tests: could not build the arm_socketcan test binary" >&2; exit 1; }
 echo "vcan-tests: running $bin ($where)"

@@ -22,7 +22,9 @@ fn benches(c: &mut Criterion) {
     c.bench_function("ik pose, seed 0.3 rad away", |b| {
         b.iter(|| arm.solve_ik(&IkTarget::Pose(target), black_box(&far), &IkOptions::default()))
     });
-    c.bench_function("gravity torques (RNEA)", |b| b.iter(|| arm.gravity_torques(black_box(&q))));
+    c.bench_function("gravity torques (RNEA)", |b| {
+        b.iter(|| arm.gravity_torques(black_box(&q)))
+    });
     c.bench_function("mass matrix", |b| b.iter(|| arm.mass_matrix(black_box(&q))));
     c.bench_function("forward dynamics", |b| {
         b.iter(|| arm.forward_dynamics(black_box(&q), &qd, &JointVector::zeros(), &JointVector::zeros()))

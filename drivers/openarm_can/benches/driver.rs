@@ -11,7 +11,13 @@ use openarm_kinematics::{RobotModel, Side};
 
 fn codec_benches(c: &mut Criterion) {
     let limits = MotorType::DM4340.default_limits();
-    let cmd = Command::Mit(MitCommand { position_rad: 0.5, velocity_rad_s: 1.0, kp: 240.0, kd: 3.0, torque_ff_nm: 2.5 });
+    let cmd = Command::Mit(MitCommand {
+        position_rad: 0.5,
+        velocity_rad_s: 1.0,
+        kp: 240.0,
+        kd: 3.0,
+        torque_ff_nm: 2.5,
+    });
     let fb = Feedback {
         id_nibble: 4,
         status: MotorStatus::Enabled,
@@ -27,7 +33,9 @@ fn codec_benches(c: &mut Criterion) {
     group.bench_function("encode MIT frame", |b| {
         b.iter(|| codec::encode(black_box(&cmd), 4, &limits, FrameFormat::Fd { brs: true }))
     });
-    group.bench_function("decode feedback", |b| b.iter(|| codec::decode_feedback(black_box(&payload), &limits)));
+    group.bench_function("decode feedback", |b| {
+        b.iter(|| codec::decode_feedback(black_box(&payload), &limits))
+    });
     group.bench_function("encode + decode", |b| {
         b.iter(|| {
             let f = codec::encode(black_box(&cmd), 4, &limits, FrameFormat::Fd { brs: true });
@@ -43,19 +51,31 @@ fn arm_cycle(c: &mut Criterion) {
     let clock: SharedClock = Arc::new(MonotonicClock::new());
     let bus = VirtualBus::new("bench", true, clock.clone());
     let model = RobotModel::v10().arm(Side::Right).clone();
-    let _sim = SimNode::spawn(SimArm::new(SimArmConfig::openarm(model, true)), bus.endpoint(), clock.clone());
+    let _sim = SimNode::spawn(
+        SimArm::new(SimArmConfig::openarm(model, true)),
+        bus.endpoint(),
+        clock.clone(),
+    );
     let mut arm = Arm::new(bus.endpoint(), ArmConfig::openarm(true), clock).expect("arm");
     arm.enable_all().expect("enable");
-    let cmds = [MitCommand { kd: 1.0, ..MitCommand::zero_torque() }; 8];
+    let cmds = [MitCommand {
+        kd: 1.0,
+        ..MitCommand::zero_torque()
+    }; 8];
     let mut group = c.benchmark_group("arm");
     group.throughput(Throughput::Elements(1));
+    let (mut cycles, mut short) = (0u64, 0u64);
     group.bench_function("cycle 8 commands + 8 replies (virtual bus, sim thread)", |b| {
         b.iter(|| {
             let r = arm.mit_all(black_box(&cmds)).expect("cycle");
-            assert_eq!(r.replies, 8);
+            cycles += 1;
+            // A cycle whose replies missed the 2 ms deadline (the simulator
+            // thread was descheduled) is counted, not hidden.
+            short += u64::from(r.replies != 8);
         })
     });
     group.finish();
+    println!("arm cycles: {cycles}, cycles with a reply past the 2 ms deadline: {short}");
 }
 
 criterion_group!(benches, codec_benches, arm_cycle);

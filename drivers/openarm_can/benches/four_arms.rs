@@ -33,15 +33,27 @@ fn main() {
     let proc_start = cpu_secs("/proc/self/stat");
     let wall_start = Instant::now();
     let mut workers = Vec::new();
-    for (name, side) in [("left_leader", Side::Left), ("right_leader", Side::Right), ("left_follower", Side::Left), ("right_follower", Side::Right)] {
+    for (name, side) in [
+        ("left_leader", Side::Left),
+        ("right_leader", Side::Right),
+        ("left_follower", Side::Left),
+        ("right_follower", Side::Right),
+    ] {
         let clock = clock.clone();
         let model = robot.arm(side).clone();
         workers.push(std::thread::spawn(move || {
             let bus = VirtualBus::new(name, true, clock.clone());
-            let _sim = SimNode::spawn(SimArm::new(SimArmConfig::openarm(model, true)), bus.endpoint(), clock.clone());
+            let _sim = SimNode::spawn(
+                SimArm::new(SimArmConfig::openarm(model, true)),
+                bus.endpoint(),
+                clock.clone(),
+            );
             let mut arm = Arm::new(bus.endpoint(), ArmConfig::openarm(true), clock).expect("arm");
             arm.enable_all().expect("enable");
-            let cmds = [MitCommand { kd: 1.0, ..MitCommand::zero_torque() }; 8];
+            let cmds = [MitCommand {
+                kd: 1.0,
+                ..MitCommand::zero_torque()
+            }; 8];
             let cpu0 = cpu_secs("/proc/thread-self/stat");
             let mut latencies = Vec::with_capacity(cycles);
             let mut missed = 0;
@@ -81,8 +93,21 @@ fn main() {
     all.sort();
     let pct = |p: f64| all[((all.len() - 1) as f64 * p) as usize].as_secs_f64() * 1e6;
     println!("four arms at 1 kHz for {secs} s ({cycles} cycles per arm, wall {wall:.2} s)");
-    println!("  driver threads: {:.1} us CPU per 1 kHz cycle (all four arms), {:.1} % of one core", driver_cpu / cycles as f64 * 1e6, driver_cpu / wall * 100.0);
-    println!("  whole process (drivers + 4 simulated arms): {:.1} us CPU per cycle, {:.1} % of one core", proc_cpu / cycles as f64 * 1e6, proc_cpu / wall * 100.0);
-    println!("  cycle latency (8 commands + 8 replies): p50 {:.0} us, p99 {:.0} us, max {:.0} us", pct(0.5), pct(0.99), pct(1.0));
+    println!(
+        "  driver threads: {:.1} us CPU per 1 kHz cycle (all four arms), {:.1} % of one core",
+        driver_cpu / cycles as f64 * 1e6,
+        driver_cpu / wall * 100.0
+    );
+    println!(
+        "  whole process (drivers + 4 simulated arms): {:.1} us CPU per cycle, {:.1} % of one core",
+        proc_cpu / cycles as f64 * 1e6,
+        proc_cpu / wall * 100.0
+    );
+    println!(
+        "  cycle latency (8 commands + 8 replies): p50 {:.0} us, p99 {:.0} us, max {:.0} us",
+        pct(0.5),
+        pct(0.99),
+        pct(1.0)
+    );
     println!("  missed replies {missed}, loop overruns {overruns}");
 }

@@ -330,32 +330,37 @@ impl<B: CanBus> Arm<B> {
     }
 
     fn broadcast(&mut self, command: Command, timeout: Duration) -> Result<CycleReport, ArmError> {
-        let commands = vec![command; self.slots.len()];
-        self.command_all_with_timeout(&commands, timeout)
+        self.cycle(self.slots.len(), |_| command, timeout)
     }
 
     /// One MIT command per motor, then collect the answers (one control cycle).
     pub fn mit_all(&mut self, commands: &[MitCommand]) -> Result<CycleReport, ArmError> {
-        let commands: Vec<Command> = commands.iter().map(|c| Command::Mit(*c)).collect();
-        self.command_all_with_timeout(&commands, self.config.reply_timeout)
+        self.cycle(commands.len(), |i| Command::Mit(commands[i]), self.config.reply_timeout)
     }
 
     /// Any command per motor, then collect the answers.
     pub fn command_all(&mut self, commands: &[Command]) -> Result<CycleReport, ArmError> {
-        self.command_all_with_timeout(commands, self.config.reply_timeout)
+        self.cycle(commands.len(), |i| commands[i], self.config.reply_timeout)
     }
 
-    fn command_all_with_timeout(&mut self, commands: &[Command], timeout: Duration) -> Result<CycleReport, ArmError> {
-        if commands.len() != self.slots.len() {
+    /// Send `command(i)` to every motor i, then collect the answers. No
+    /// allocation on this path (it runs at 1 kHz).
+    fn cycle(
+        &mut self,
+        count: usize,
+        command: impl Fn(usize) -> Command,
+        timeout: Duration,
+    ) -> Result<CycleReport, ArmError> {
+        if count != self.slots.len() {
             return Err(ArmError::CommandCount {
                 expected: self.slots.len(),
-                got: commands.len(),
+                got: count,
             });
         }
         self.drain()?;
         let start = Instant::now();
-        for (i, command) in commands.iter().enumerate() {
-            self.send_to(i, command)?;
+        for i in 0..count {
+            self.send_to(i, &command(i))?;
         }
         self.collect(start, start + timeout)
     }

@@ -313,21 +313,24 @@ pub fn encode(command: &Command, esc_id: u16, limits: &MotorLimits, format: Fram
     let id_l = (esc_id & 0xFF) as u8;
     let id_h = (esc_id >> 8) as u8;
     let special = |code: u8| [0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, code];
-    let (id, data): (u32, Vec<u8>) = match *command {
-        Command::Enable => (esc, special(CMD_ENABLE).to_vec()),
-        Command::Disable => (esc, special(CMD_DISABLE).to_vec()),
-        Command::SetZero => (esc, special(CMD_SET_ZERO).to_vec()),
-        Command::ClearError => (esc, special(CMD_CLEAR_ERROR).to_vec()),
-        Command::Mit(ref mit) => (esc, mit_payload(mit, limits).to_vec()),
+    let f32_pair = |a: f64, b: f64| {
+        let mut d = [0u8; 8];
+        d[..4].copy_from_slice(&(a as f32).to_le_bytes());
+        d[4..].copy_from_slice(&(b as f32).to_le_bytes());
+        d
+    };
+    // (id, payload, length): no allocation, this runs in the 1 kHz loop.
+    let (id, data, len): (u32, [u8; 8], usize) = match *command {
+        Command::Enable => (esc, special(CMD_ENABLE), 8),
+        Command::Disable => (esc, special(CMD_DISABLE), 8),
+        Command::SetZero => (esc, special(CMD_SET_ZERO), 8),
+        Command::ClearError => (esc, special(CMD_CLEAR_ERROR), 8),
+        Command::Mit(ref mit) => (esc, mit_payload(mit, limits), 8),
         Command::PosVel {
             position_rad,
             velocity_rad_s,
-        } => {
-            let mut d = (position_rad as f32).to_le_bytes().to_vec();
-            d.extend_from_slice(&(velocity_rad_s as f32).to_le_bytes());
-            (POS_VEL_ID_OFFSET + esc, d)
-        }
-        Command::Vel { velocity_rad_s } => (VEL_ID_OFFSET + esc, (velocity_rad_s as f32).to_le_bytes().to_vec()),
+        } => (POS_VEL_ID_OFFSET + esc, f32_pair(position_rad, velocity_rad_s), 8),
+        Command::Vel { velocity_rad_s } => (VEL_ID_OFFSET + esc, f32_pair(velocity_rad_s, 0.0), 4),
         Command::PosForce {
             position_rad,
             velocity_rad_s,
@@ -335,22 +338,22 @@ pub fn encode(command: &Command, esc_id: u16, limits: &MotorLimits, format: Fram
         } => {
             let v = (velocity_rad_s.clamp(0.0, 100.0) * 100.0) as u16;
             let i = (current_pu.clamp(0.0, 1.0) * 10000.0) as u16;
-            let mut d = (position_rad as f32).to_le_bytes().to_vec();
-            d.extend_from_slice(&v.to_le_bytes());
-            d.extend_from_slice(&i.to_le_bytes());
-            (POS_FORCE_ID_OFFSET + esc, d)
+            let mut d = f32_pair(position_rad, 0.0);
+            d[4..6].copy_from_slice(&v.to_le_bytes());
+            d[6..8].copy_from_slice(&i.to_le_bytes());
+            (POS_FORCE_ID_OFFSET + esc, d, 8)
         }
         // The maker stores the id in a uint8_t here, so ID_H is always 0.
-        Command::Refresh => (CONFIG_CAN_ID, vec![id_l, 0, OP_REFRESH, 0, 0, 0, 0, 0]),
-        Command::ReadRegister(rid) => (CONFIG_CAN_ID, vec![id_l, id_h, OP_READ, rid.0, 0, 0, 0, 0]),
+        Command::Refresh => (CONFIG_CAN_ID, [id_l, 0, OP_REFRESH, 0, 0, 0, 0, 0], 8),
+        Command::ReadRegister(rid) => (CONFIG_CAN_ID, [id_l, id_h, OP_READ, rid.0, 0, 0, 0, 0], 8),
         Command::WriteRegister(rid, value) => {
-            let mut d = vec![id_l, id_h, OP_WRITE, rid.0];
-            d.extend_from_slice(&value.to_le_bytes());
-            (CONFIG_CAN_ID, d)
+            let v = value.to_le_bytes();
+            (CONFIG_CAN_ID, [id_l, id_h, OP_WRITE, rid.0, v[0], v[1], v[2], v[3]], 8)
         }
-        Command::SaveToFlash => (CONFIG_CAN_ID, vec![id_l, id_h, OP_SAVE, 0, 0, 0, 0, 0]),
+        Command::SaveToFlash => (CONFIG_CAN_ID, [id_l, id_h, OP_SAVE, 0, 0, 0, 0, 0], 8),
     };
-    CanFrame::new(id, &data, format).unwrap_or_else(|e| unreachable!("Damiao frames are valid by construction: {e}"))
+    CanFrame::new(id, &data[..len], format)
+        .unwrap_or_else(|e| unreachable!("Damiao frames are valid by construction: {e}"))
 }
 
 /// The CAN id a command to `esc_id` is sent on.

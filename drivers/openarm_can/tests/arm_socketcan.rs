@@ -2,8 +2,8 @@
 //! the SocketCAN backend. Needs vcan0..vcan9 (FD, MTU 72) and vcanc0
 //! (classic, MTU 16): `scripts/vcan-tests.sh` boots a kernel that has them.
 //! Every test uses its own interface, so parallel tests never see each
-//! other's frames.
-#![cfg(feature = "vcan-tests")]
+//! other's frames. Built only with `--features vcan-tests` (Cargo.toml
+//! `required-features`).
 
 mod common;
 

@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Install what the build and the tests need on a Debian machine (idempotent).
+# - a C compiler and pkg-config-free build: gcc (present on the CI image)
+# - the SocketCAN test VM: qemu-system-x86, xz-utils, cpio
+#   (the kernel .deb is downloaded, never installed, by tests/vcan_vm/vcan-vm.sh)
+set -euo pipefail
+sudo=""
+[[ $(id -u) -ne 0 ]] && sudo="sudo"
+need=()
+for pkg in gcc qemu-system-x86 xz-utils cpio; do
+  dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
+done
+# The VM harness downloads the kernel package: the apt lists must know it.
+if ((${#need[@]})) || ! apt-cache policy linux-image-amd64 2>/dev/null | grep -q 'Candidate: [0-9]'; then
+  $sudo apt-get update -qq
+fi
+if ((${#need[@]})); then
+  echo "setup: installing ${need[*]}"
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${need[@]}"
+fi
+command -v cargo >/dev/null || { echo "setup: cargo is missing: install Rust 1.95 (rustup)" >&2; exit 1; }
