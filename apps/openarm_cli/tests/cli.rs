@@ -278,3 +278,54 @@ fn ik_through_the_cli_reaches_the_fk_pose() {
     let o = kin(&["--json", "ik", "--arm", "right", "--xyz", "2,0,0.7"]);
     assert_eq!(o.status.code(), Some(3));
 }
+
+#[test]
+fn monitor_prints_json_lines_and_stops() {
+    let o = can(&[
+        "--sim",
+        "--timeout-ms",
+        "500",
+        "--json",
+        "monitor",
+        "--rate-hz",
+        "20",
+        "--duration-secs",
+        "0.2",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let lines: Vec<serde_json::Value> = stdout(&o).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert!(lines.len() >= 3, "{lines:?}");
+    assert!(
+        lines
+            .iter()
+            .all(|l| l["motors"].as_array().unwrap().len() == 8 && l["missing"].as_array().unwrap().is_empty())
+    );
+    let o = can(&["--sim", "monitor", "--rate-hz", "0"]);
+    assert!(stderr(&o).contains("--rate-hz must be in (0, 1000]"), "{}", stderr(&o));
+}
+
+#[test]
+fn set_zero_and_registers_run_on_a_simulated_arm() {
+    let o = can(&["--sim", "--timeout-ms", "500", "set-zero", "--motor", "all"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stdout(&o).contains("j1, j2, j3, j4, j5, j6, j7, gripper"),
+        "{}",
+        stdout(&o)
+    );
+    let j = json(&can(&[
+        "--sim",
+        "--timeout-ms",
+        "500",
+        "--json",
+        "registers",
+        "--motor",
+        "gripper",
+    ]));
+    assert_eq!(
+        (j["ESC_ID"].as_f64(), j["MST_ID"].as_f64(), j["TMAX"].as_f64()),
+        (Some(8.0), Some(24.0), Some(10.0))
+    );
+    let o = can(&["--sim", "read", "--motor", "j9", "VMAX"]);
+    assert!(stderr(&o).contains("no motor `j9`"), "{}", stderr(&o));
+}

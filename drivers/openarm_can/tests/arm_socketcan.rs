@@ -125,3 +125,8 @@ fn fd_on_a_classic_interface_is_refused_at_open() {
     let fd = CanFrame::new(0x1, &[0; 8], FrameFormat::Fd { brs: true }).unwrap();
     assert!(classic.send(&fd).unwrap_err().to_string().contains("opened as classic"));
 }
+
+#[test]
+fn delayed_answers_are_late_not_shifted() {
+    common::delayed_answers_are_late_not_shifted(&buses("vcan10", true), true);
+}

@@ -208,3 +208,54 @@ fn error_frames_update_bus_status() {
         (ControllerState::Active, 1, 1, 3)
     );
 }
+
+#[test]
+fn delayed_answers_are_late_not_shifted() {
+    common::delayed_answers_are_late_not_shifted(&buses(true), true);
+}
+
+#[test]
+fn scripted_operator_moves_a_passive_leader() {
+    use openarm_can::sim::{ScriptedOperator, SimArm, SimArmConfig};
+    use openarm_kinematics::JOINT_COUNT;
+    // A leader arm in teleop: motors give gravity compensation only, the
+    // operator's hand moves it along the script. Pure simulation, no bus.
+    let model = common::model();
+    let mut sim = SimArm::new(SimArmConfig::openarm(model.clone(), true));
+    let op = ScriptedOperator::gentle_motion();
+    let home = openarm_kinematics::JointVector::from_fn(|i, _| op.home_rad[i]);
+    sim.set_joint_positions(&home, op.home_rad[7]);
+    sim.set_operator(Some(op.clone()));
+    // Gravity compensation through the motors' MIT feed-forward.
+    for i in 0..8 {
+        let enable = CanFrame::new(
+            (i + 1) as u32,
+            &[0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFC],
+            FrameFormat::Fd { brs: true },
+        )
+        .unwrap();
+        assert_eq!(sim.handle_frame(&enable).len(), 1);
+    }
+    let mut worst = 0.0f64;
+    let mut travelled = 0.0f64;
+    for k in 0..5000u64 {
+        let g = model.gravity_torques(&sim.joint_positions_rad());
+        for i in 0..JOINT_COUNT {
+            let cmd = openarm_can::Command::Mit(openarm_can::MitCommand {
+                torque_ff_nm: g[i],
+                ..openarm_can::MitCommand::zero_torque()
+            });
+            let limits = sim.motors()[i].limits();
+            let frame = openarm_can::codec::encode(&cmd, (i + 1) as u16, &limits, FrameFormat::Fd { brs: true });
+            sim.handle_frame(&frame);
+        }
+        sim.step();
+        let t = Duration::from_millis(k + 1);
+        let target = openarm_kinematics::JointVector::from_fn(|i, _| op.target(i, t).0);
+        worst = worst.max((sim.joint_positions_rad() - target).abs().max());
+        travelled = travelled.max((sim.joint_positions_rad() - home).abs().max());
+    }
+    assert!(travelled > 0.3, "the hand barely moved the arm: {travelled} rad");
+    assert!(worst < 0.1, "the arm lags the hand by up to {worst} rad");
+    assert_eq!(sim.dynamics_failures(), 0);
+}

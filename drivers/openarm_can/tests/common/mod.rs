@@ -368,3 +368,34 @@ pub fn unmatched_frames_are_counted(buses: Buses, extra: &dyn Fn() -> Box<dyn Ca
     assert_eq!(u.count, 2);
     assert_eq!(u.last, Some(stray));
 }
+
+/// A motor that answers late: its answers miss the cycle deadline, are
+/// counted as late when they arrive, and never make a cycle look complete
+/// twice.
+pub fn delayed_answers_are_late_not_shifted(buses: Buses, fd: bool) {
+    let mut rig = Rig::new(buses, fd, |_| {});
+    let q0 = hold_pose();
+    rig.start_at(&q0);
+    rig.arm.set_reply_timeout(Duration::from_millis(30));
+    // Far later than the five cycles below take, so none lands inside them.
+    rig.sim
+        .arm()
+        .inject_fault(5, MotorFault::DelayedAnswer(Duration::from_millis(1500)));
+    for _ in 0..5 {
+        let cmds = rig.hold_commands(&q0, false);
+        let report = rig.cycle(&cmds);
+        assert_eq!(report.missing, vec![5], "{report:?}");
+        assert_eq!(report.replies, 7);
+    }
+    rig.sim.arm().motor_mut(5).unwrap().clear_injected_link_faults();
+    // Keep cycling until the five late answers have arrived and been counted.
+    let start = std::time::Instant::now();
+    while rig.arm.link_stats(5).unwrap().late_replies < 5 {
+        assert!(start.elapsed() < Duration::from_secs(20), "late answers never arrived");
+        let cmds = rig.hold_commands(&q0, false);
+        let report = rig.cycle(&cmds);
+        assert_eq!(report.replies, 8, "{report:?}");
+    }
+    let link = rig.arm.link_stats(5).unwrap();
+    assert_eq!((link.missed, link.late_replies), (5, 5), "{link:?}");
+}
