@@ -894,9 +894,7 @@ fn demo(session: &mut Session, phase_secs: f64, json: bool) -> Result<String> {
     let Some(sim) = session.sim.as_ref() else {
         bail!("demo drives a simulated arm: add --sim");
     };
-    // Teleop gains, openarm.md §4.4.
-    const KP: [f64; 8] = [240.0, 240.0, 240.0, 240.0, 24.0, 31.0, 25.0, 16.0];
-    const KD: [f64; 8] = [3.0, 3.0, 3.0, 3.0, 0.2, 0.2, 0.2, 0.2];
+    use openarm_can::{TELEOP_KD as KD, TELEOP_KP as KP};
     let model = sim.arm().model().clone();
     let hold = JointVector::from_row_slice(&[0.2, 0.6, 0.1, 1.2, 0.2, 0.1, 0.3]);
     sim.arm().set_joint_positions(&hold, -0.3);

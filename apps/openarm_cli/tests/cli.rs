@@ -329,3 +329,25 @@ fn set_zero_and_registers_run_on_a_simulated_arm() {
     let o = can(&["--sim", "read", "--motor", "j9", "VMAX"]);
     assert!(stderr(&o).contains("no motor `j9`"), "{}", stderr(&o));
 }
+
+#[test]
+fn the_demo_holds_tracks_and_falls() {
+    // The README's main job, shortened: 0.4 s per phase at 1 kHz in real time.
+    let j = json(&can(&[
+        "--sim",
+        "--timeout-ms",
+        "500",
+        "--json",
+        "demo",
+        "--phase-secs",
+        "0.4",
+    ]));
+    assert!(j["hold_max_error_rad"].as_f64().unwrap() < 0.01, "{j}");
+    assert!(j["track_max_error_rad"].as_f64().unwrap() < 0.05, "{j}");
+    assert!(
+        j["fall_j4_rad"].as_f64().unwrap() < -0.05,
+        "the disabled elbow must fall: {j}"
+    );
+    assert_eq!(j["missed_replies"], 0, "{j}");
+    assert_eq!(j["cycles"], 800);
+}

@@ -56,4 +56,4 @@ pub use clock::{Clock, ManualClock, MonotonicClock, SharedClock};
 pub use codec::{Command, MitCommand, MotorLimits, MotorStatus, MotorType, RegisterValue, Rid};
 pub use error::ArmError;
 pub use frame::{BusEvent, CanFrame, ControllerState, ErrorFrameInfo, FrameError, FrameFormat, Received};
-pub use motor_map::{MotorSpec, openarm_motor_map};
+pub use motor_map::{MotorSpec, TELEOP_KD, TELEOP_KP, openarm_motor_map};

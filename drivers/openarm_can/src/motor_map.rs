@@ -40,3 +40,9 @@ pub fn openarm_motor_map() -> [MotorSpec; 8] {
         recv_id: (i + 1 + 0x10) as u16,
     })
 }
+
+/// Kp of Enactic's leader/follower teleop, J1..J7 and gripper
+/// (openarm_teleop `config/follower.yaml`, openarm.md §4.4).
+pub const TELEOP_KP: [f64; 8] = [240.0, 240.0, 240.0, 240.0, 24.0, 31.0, 25.0, 16.0];
+/// Kd of Enactic's leader/follower teleop, J1..J7 and gripper.
+pub const TELEOP_KD: [f64; 8] = [3.0, 3.0, 3.0, 3.0, 0.2, 0.2, 0.2, 0.2];

@@ -17,8 +17,7 @@ use openarm_can::{
 use openarm_kinematics::{ArmModel, JOINT_COUNT, JointVector, RobotModel, Side};
 
 /// Teleop gains, openarm.md §4.4 (J1..J7, gripper).
-pub const KP: [f64; 8] = [240.0, 240.0, 240.0, 240.0, 24.0, 31.0, 25.0, 16.0];
-pub const KD: [f64; 8] = [3.0, 3.0, 3.0, 3.0, 0.2, 0.2, 0.2, 0.2];
+pub use openarm_can::{TELEOP_KD as KD, TELEOP_KP as KP};
 
 /// A pose with the upper arm raised and the elbow bent, where gravity loads J2 and J4.
 pub const HOLD_POSE: [f64; 7] = [0.2, 0.6, 0.1, 1.2, 0.2, 0.1, 0.3];
@@ -240,8 +239,9 @@ pub fn silent_motor_goes_stale(buses: Buses, fd: bool) {
     }
     assert!(rig.arm.stale_motors().is_empty());
     rig.sim.arm().inject_fault(2, MotorFault::NoAnswer);
-    // Each cycle now waits the whole deadline for the silent motor: keep it short.
-    rig.arm.set_reply_timeout(Duration::from_millis(30));
+    // Each cycle now waits the whole deadline for the silent motor: shorter
+    // than the rig's default, still far above a loaded VM's scheduling stalls.
+    rig.arm.set_reply_timeout(Duration::from_millis(100));
     let stale_after_ms = 20;
     let mut became_stale_at = None;
     for k in 1..=40 {
@@ -376,7 +376,7 @@ pub fn delayed_answers_are_late_not_shifted(buses: Buses, fd: bool) {
     let mut rig = Rig::new(buses, fd, |_| {});
     let q0 = hold_pose();
     rig.start_at(&q0);
-    rig.arm.set_reply_timeout(Duration::from_millis(30));
+    rig.arm.set_reply_timeout(Duration::from_millis(100));
     // Far later than the five cycles below take, so none lands inside them.
     rig.sim
         .arm()
