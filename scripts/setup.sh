@@ -2,6 +2,7 @@
 # Install what the build and the tests need on a Debian machine (idempotent).
 # - a C compiler and pkg-config-free build: gcc (present on the CI image)
 # - the SocketCAN test VM: qemu-system-x86, xz-utils, cpio
+# - python3 with mcap-ros2-support, to decode the wire format independently
 #   (the kernel .deb is downloaded, never installed, by tests/vcan_vm/vcan-vm.sh)
 set -euo pipefail
 sudo=""
@@ -17,5 +18,10 @@ fi
 if ((${#need[@]})); then
   echo "setup: installing ${need[*]}"
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${need[@]}"
+fi
+# The independent decoder check of the wire contract (Python mcap-ros2-support).
+if ! python3 -c 'import mcap_ros2' 2>/dev/null; then
+  echo "setup: installing mcap-ros2-support (pip)"
+  python3 -m pip install -q --disable-pip-version-check mcap-ros2-support==0.6.0
 fi
 command -v cargo >/dev/null || { echo "setup: cargo is missing: install Rust 1.95 (rustup)" >&2; exit 1; }

@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
-# All tests: the workspace on this machine, then the SocketCAN suite inside
+# All tests: the workspace on this machine, the message encoding checked
+# by Python's mcap-ros2-support decoder, then the SocketCAN suite inside
 # a QEMU guest with a real Linux CAN stack (tests/vcan_vm). Run
 # scripts/setup.sh once first.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --workspace
+# The wire contract, decoded by an independent implementation.
+cargo run -q -p openarm_msgs --example dump_samples | python3 crates/openarm_msgs/tests/check_with_mcap_ros2.py
 scripts/vcan-tests.sh

@@ -1,0 +1,182 @@
+//! Prints one sample of every message type as JSON lines: type name,
+//! schema, CDR bytes (hex) and the field values, for the independent decoder
+//! check in `tests/check_with_mcap_ros2.py` (Python `mcap-ros2-support`).
+
+use openarm_msgs::*;
+use serde::Serialize;
+
+fn line<M: Message + Serialize>(msg: &M) -> String {
+    let hex: String = encode(msg).iter().map(|b| format!("{b:02x}")).collect();
+    serde_json::json!({
+        "type": M::TYPE_NAME,
+        "schema": M::SCHEMA,
+        "cdr_hex": hex,
+        "value": serde_json::to_value(msg).expect("plain data"),
+    })
+    .to_string()
+}
+
+fn header(frame: &str) -> Header {
+    Header {
+        stamp: Time {
+            sec: 1_765_000_000,
+            nanosec: 123_456_789,
+        },
+        frame_id: frame.into(),
+    }
+}
+
+fn main() {
+    let names: Vec<String> = (1..=7).map(|i| format!("j{i}")).chain(["gripper".to_owned()]).collect();
+    let q: Vec<f64> = (0..8).map(|i| 0.1 * f64::from(i) - 0.3).collect();
+    let link = MotorLink {
+        name: "j3".into(),
+        commands_sent: 1000,
+        replies: 998,
+        late_replies: 1,
+        missed: 2,
+        miss_rate: 0.002,
+        stale: false,
+    };
+    let bus = BusHealth {
+        arm: "left_follower".into(),
+        interface: "can3".into(),
+        cycles: 1000,
+        overruns: 3,
+        period_p50_us: 1000.2,
+        period_p99_us: 1040.5,
+        period_max_us: 2100.0,
+        bus_state: 2,
+        frames_sent: 8000,
+        frames_received: 7998,
+        error_frames: 1,
+        unmatched_frames: 0,
+        motors: vec![
+            link.clone(),
+            MotorLink {
+                name: "j4".into(),
+                stale: true,
+                ..link.clone()
+            },
+        ],
+        faults: vec!["j4 (0x04): over-current (0xA)".into()],
+    };
+    let mut gates = [0.0; 16];
+    gates[5] = 0.75;
+    gates[6] = 0.25;
+    let tele = ArmTelemetry {
+        arm: "right_follower".into(),
+        frame_rotation: [0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+        translation_gates: gates,
+        rotation_gates: [1.0 / 16.0; 16],
+        dominant_axis: 1,
+    };
+    let lines = [
+        line(&Time {
+            sec: -1,
+            nanosec: 999_999_999,
+        }),
+        line(&header("base")),
+        line(&JointState {
+            header: header("left_follower"),
+            name: names.clone(),
+            position: q.clone(),
+            velocity: q.clone(),
+            effort: vec![],
+        }),
+        line(&ArmState {
+            header: header("left_follower"),
+            seq: 12345,
+            name: names.clone(),
+            position: q.clone(),
+            velocity: q.iter().map(|v| -v).collect(),
+            effort: q.iter().map(|v| v * 10.0).collect(),
+            temperature_mos_c: vec![30, 31, 32, 33, 34, 35, 36, 255],
+            temperature_rotor_c: vec![0; 8],
+            status: vec![1, 1, 1, 0xA, 1, 1, 0, 0xD],
+            received_at: vec![Time { sec: 5, nanosec: 6 }; 8],
+        }),
+        line(&JointCommand {
+            header: header("right_follower"),
+            seq: u64::MAX,
+            name: names,
+            position: q.clone(),
+            velocity: vec![0.0; 8],
+            kp: vec![240.0; 8],
+            kd: vec![3.0; 8],
+            effort: q,
+        }),
+        line(&ModeRequest {
+            header: header(""),
+            request_id: 99,
+            mode: ModeRequest::AUTONOMOUS,
+            requester: "console".into(),
+        }),
+        line(&ModeState {
+            header: header(""),
+            mode: 1,
+            target_mode: 2,
+            transition_progress: 0.625,
+            last_request_id: 99,
+            last_request_accepted: false,
+            last_request_reason: "autonomous needs a live command stream".into(),
+        }),
+        line(&link),
+        line(&bus.clone()),
+        line(&Health {
+            header: header(""),
+            buses: vec![
+                bus.clone(),
+                BusHealth {
+                    arm: "x".into(),
+                    motors: vec![],
+                    ..bus
+                },
+            ],
+        }),
+        line(&CanFrame {
+            stamp: Time { sec: 1, nanosec: 2 },
+            direction: CanFrame::RX,
+            id: 0x14,
+            flags: 6,
+            data: vec![0x14, 0x85, 0x1E, 0x80, 0x07, 0xFF, 0x28, 0x23],
+        }),
+        line(&CanFrames {
+            header: header("left_follower"),
+            bus: "can3".into(),
+            seq: 7,
+            frames: vec![
+                CanFrame {
+                    stamp: Time { sec: 1, nanosec: 2 },
+                    direction: CanFrame::TX,
+                    id: 0x7FF,
+                    flags: 6,
+                    data: vec![4, 0, 0xCC, 0, 0, 0, 0, 0],
+                },
+                CanFrame {
+                    stamp: Time { sec: 1, nanosec: 3 },
+                    direction: CanFrame::RX,
+                    id: 0x20000040,
+                    flags: 9,
+                    data: vec![0; 8],
+                },
+            ],
+        }),
+        line(&tele.clone()),
+        line(&PolicyTelemetry {
+            header: header(""),
+            chunk_index: 3,
+            inference_latency_s: 0.0042,
+            arms: vec![
+                tele.clone(),
+                ArmTelemetry {
+                    arm: "left_follower".into(),
+                    ..tele
+                },
+            ],
+        }),
+    ];
+    for l in lines {
+        println!("{l}");
+    }
+}

@@ -1,0 +1,5 @@
+# Published by the policy node with every inference step.
+std_msgs/Header header
+uint64 chunk_index
+float64 inference_latency_s
+openarm_msgs/ArmTelemetry[] arms

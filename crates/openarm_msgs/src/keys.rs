@@ -1,0 +1,97 @@
+//! Zenoh key expressions, all in one place.
+//!
+//! | key | type | publisher |
+//! |---|---|---|
+//! | `openarm/<robot>/<arm>/state` | [`crate::ArmState`] | robot node, every cycle (or a divisor) |
+//! | `openarm/<robot>/<arm>/joint_state` | [`crate::JointState`] | robot node (standard type, for tools) |
+//! | `openarm/<robot>/<arm>/command` | [`crate::JointCommand`] | policy (autonomous mode) |
+//! | `openarm/<robot>/<arm>/can` | [`crate::CanFrames`] | robot node, one per cycle |
+//! | `openarm/<robot>/mode/request` | [`crate::ModeRequest`] | console, CLI |
+//! | `openarm/<robot>/mode/state` | [`crate::ModeState`] | robot node |
+//! | `openarm/<robot>/health` | [`crate::Health`] | robot node |
+//! | `openarm/<robot>/policy/telemetry` | [`crate::PolicyTelemetry`] | policy node |
+//!
+//! `<arm>` is one of [`ARMS`]. `<robot>` names the robot so that several
+//! share one network; it must be a single key chunk.
+
+use std::fmt;
+
+/// Prefix of every key.
+pub const ROOT: &str = "openarm";
+
+/// The four arms of a lab robot.
+pub const ARMS: [&str; 4] = ["left_leader", "right_leader", "left_follower", "right_follower"];
+
+/// A robot name that is not a valid single key chunk.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "robot name `{0}` is not a valid Zenoh key chunk: use letters, digits, '_' or '-' (no '/', '*', '$', '?', '#', spaces)"
+)]
+pub struct InvalidRobotName(pub String);
+
+/// The keys of one robot.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RobotKeys {
+    robot: String,
+}
+
+impl RobotKeys {
+    /// Keys for robot `robot` (for example `lab1`).
+    pub fn new(robot: &str) -> Result<Self, InvalidRobotName> {
+        let ok = !robot.is_empty() && robot.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+        if !ok {
+            return Err(InvalidRobotName(robot.to_owned()));
+        }
+        Ok(Self {
+            robot: robot.to_owned(),
+        })
+    }
+
+    /// The robot name.
+    pub fn robot(&self) -> &str {
+        &self.robot
+    }
+
+    /// `openarm/<robot>/<arm>/state`
+    pub fn arm_state(&self, arm: &str) -> String {
+        format!("{ROOT}/{}/{arm}/state", self.robot)
+    }
+    /// `openarm/<robot>/<arm>/joint_state`
+    pub fn joint_state(&self, arm: &str) -> String {
+        format!("{ROOT}/{}/{arm}/joint_state", self.robot)
+    }
+    /// `openarm/<robot>/<arm>/command`
+    pub fn command(&self, arm: &str) -> String {
+        format!("{ROOT}/{}/{arm}/command", self.robot)
+    }
+    /// `openarm/<robot>/<arm>/can`
+    pub fn can_frames(&self, arm: &str) -> String {
+        format!("{ROOT}/{}/{arm}/can", self.robot)
+    }
+    /// `openarm/<robot>/mode/request`
+    pub fn mode_request(&self) -> String {
+        format!("{ROOT}/{}/mode/request", self.robot)
+    }
+    /// `openarm/<robot>/mode/state`
+    pub fn mode_state(&self) -> String {
+        format!("{ROOT}/{}/mode/state", self.robot)
+    }
+    /// `openarm/<robot>/health`
+    pub fn health(&self) -> String {
+        format!("{ROOT}/{}/health", self.robot)
+    }
+    /// `openarm/<robot>/policy/telemetry`
+    pub fn policy_telemetry(&self) -> String {
+        format!("{ROOT}/{}/policy/telemetry", self.robot)
+    }
+    /// `openarm/<robot>/**`: everything of this robot (for recorders).
+    pub fn all(&self) -> String {
+        format!("{ROOT}/{}/**", self.robot)
+    }
+}
+
+impl fmt::Display for RobotKeys {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{ROOT}/{}", self.robot)
+    }
+}

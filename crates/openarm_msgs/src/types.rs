@@ -1,0 +1,394 @@
+//! The message types. Field order and types mirror `msg/*.msg` exactly:
+//! CDR has no field names, so the order *is* the contract.
+
+use serde::{Deserialize, Serialize};
+
+use crate::Message;
+
+/// `=` × 80, the separator between message definitions in `ros2msg` schemas.
+macro_rules! sep {
+    () => {
+        "================================================================================\n"
+    };
+}
+
+const TIME_MSG: &str = include_str!("../msg/builtin_interfaces__Time.msg");
+
+macro_rules! dep_time {
+    () => {
+        concat!(
+            sep!(),
+            "MSG: builtin_interfaces/Time\n",
+            include_str!("../msg/builtin_interfaces__Time.msg")
+        )
+    };
+}
+macro_rules! dep_header {
+    () => {
+        concat!(
+            sep!(),
+            "MSG: std_msgs/Header\n",
+            include_str!("../msg/std_msgs__Header.msg"),
+            dep_time!()
+        )
+    };
+}
+
+/// `builtin_interfaces/msg/Time`: seconds and nanoseconds (UNIX clock here).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub struct Time {
+    /// Seconds.
+    pub sec: i32,
+    /// Nanoseconds, 0..1e9.
+    pub nanosec: u32,
+}
+
+impl Time {
+    /// From nanoseconds since the UNIX epoch (saturating at the i32 range).
+    pub fn from_nanos(nanos: u64) -> Self {
+        Self {
+            sec: i32::try_from(nanos / 1_000_000_000).unwrap_or(i32::MAX),
+            nanosec: (nanos % 1_000_000_000) as u32,
+        }
+    }
+
+    /// Nanoseconds since the epoch (negative times clamp to 0).
+    pub fn as_nanos(&self) -> u64 {
+        u64::try_from(self.sec).unwrap_or(0) * 1_000_000_000 + u64::from(self.nanosec)
+    }
+}
+
+impl Message for Time {
+    const TYPE_NAME: &'static str = "builtin_interfaces/msg/Time";
+    const SCHEMA: &'static str = TIME_MSG;
+}
+
+/// `std_msgs/msg/Header`.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Header {
+    /// Time of validity.
+    pub stamp: Time,
+    /// Frame or source name.
+    pub frame_id: String,
+}
+
+impl Message for Header {
+    const TYPE_NAME: &'static str = "std_msgs/msg/Header";
+    const SCHEMA: &'static str = concat!(include_str!("../msg/std_msgs__Header.msg"), dep_time!());
+}
+
+/// `sensor_msgs/msg/JointState`, for tools that only know the standard type.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct JointState {
+    /// Stamp and frame.
+    pub header: Header,
+    /// Joint names.
+    pub name: Vec<String>,
+    /// rad
+    pub position: Vec<f64>,
+    /// rad/s
+    pub velocity: Vec<f64>,
+    /// N m
+    pub effort: Vec<f64>,
+}
+
+impl Message for JointState {
+    const TYPE_NAME: &'static str = "sensor_msgs/msg/JointState";
+    const SCHEMA: &'static str = concat!(include_str!("../msg/sensor_msgs__JointState.msg"), dep_header!());
+}
+
+/// `openarm_msgs/msg/ArmState`: one arm, one control cycle.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ArmState {
+    /// Stamp: receive time of the cycle's newest feedback frame; frame_id: the arm.
+    pub header: Header,
+    /// +1 per message of this arm.
+    pub seq: u64,
+    /// j1..j7, gripper.
+    pub name: Vec<String>,
+    /// rad
+    pub position: Vec<f64>,
+    /// rad/s
+    pub velocity: Vec<f64>,
+    /// N m
+    pub effort: Vec<f64>,
+    /// °C per motor.
+    pub temperature_mos_c: Vec<u8>,
+    /// °C per motor.
+    pub temperature_rotor_c: Vec<u8>,
+    /// Damiao status nibble per motor.
+    pub status: Vec<u8>,
+    /// Receive time of each motor's last feedback.
+    pub received_at: Vec<Time>,
+}
+
+impl Message for ArmState {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/ArmState";
+    const SCHEMA: &'static str = concat!(include_str!("../msg/ArmState.msg"), dep_header!());
+}
+
+/// `openarm_msgs/msg/JointCommand`: MIT targets for one arm (autonomous mode).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct JointCommand {
+    /// Stamp: when computed; frame_id: the arm.
+    pub header: Header,
+    /// +1 per command of this source.
+    pub seq: u64,
+    /// j1..j7, gripper.
+    pub name: Vec<String>,
+    /// rad
+    pub position: Vec<f64>,
+    /// rad/s
+    pub velocity: Vec<f64>,
+    /// N m/rad
+    pub kp: Vec<f64>,
+    /// N m s/rad
+    pub kd: Vec<f64>,
+    /// Feed-forward torque, N m.
+    pub effort: Vec<f64>,
+}
+
+impl Message for JointCommand {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/JointCommand";
+    const SCHEMA: &'static str = concat!(include_str!("../msg/JointCommand.msg"), dep_header!());
+}
+
+/// `openarm_msgs/msg/ModeRequest`.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ModeRequest {
+    /// Stamp: when asked.
+    pub header: Header,
+    /// Echoed in [`ModeState::last_request_id`].
+    pub request_id: u64,
+    /// One of the mode constants.
+    pub mode: u8,
+    /// Who asks.
+    pub requester: String,
+}
+
+#[expect(missing_docs, reason = "mode constants as in the .msg")]
+impl ModeRequest {
+    pub const IDLE: u8 = 0;
+    pub const HOLD: u8 = 1;
+    pub const TELEOP: u8 = 2;
+    pub const AUTONOMOUS: u8 = 3;
+    pub const ESTOP: u8 = 4;
+    pub const RESET: u8 = 5;
+}
+
+impl Message for ModeRequest {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/ModeRequest";
+    const SCHEMA: &'static str = concat!(include_str!("../msg/ModeRequest.msg"), dep_header!());
+}
+
+/// `openarm_msgs/msg/ModeState`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ModeState {
+    /// Stamp.
+    pub header: Header,
+    /// Current mode.
+    pub mode: u8,
+    /// Mode being ramped into.
+    pub target_mode: u8,
+    /// 0..1 progress of the ramp.
+    pub transition_progress: f64,
+    /// Id of the last request handled.
+    pub last_request_id: u64,
+    /// Whether it was accepted.
+    pub last_request_accepted: bool,
+    /// Why it was refused.
+    pub last_request_reason: String,
+}
+
+impl Message for ModeState {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/ModeState";
+    const SCHEMA: &'static str = concat!(include_str!("../msg/ModeState.msg"), dep_header!());
+}
+
+/// `openarm_msgs/msg/MotorLink`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MotorLink {
+    /// Joint name.
+    pub name: String,
+    /// Commands sent.
+    pub commands_sent: u64,
+    /// In-time replies.
+    pub replies: u64,
+    /// Late replies.
+    pub late_replies: u64,
+    /// Cycles without a reply.
+    pub missed: u64,
+    /// missed / commands_sent.
+    pub miss_rate: f64,
+    /// No reply for longer than the stale time.
+    pub stale: bool,
+}
+
+impl Message for MotorLink {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/MotorLink";
+    const SCHEMA: &'static str = include_str!("../msg/MotorLink.msg");
+}
+
+/// `openarm_msgs/msg/BusHealth`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct BusHealth {
+    /// Arm name.
+    pub arm: String,
+    /// CAN interface.
+    pub interface: String,
+    /// Loop cycles so far.
+    pub cycles: u64,
+    /// Cycles that overran their period.
+    pub overruns: u64,
+    /// Loop period median, µs.
+    pub period_p50_us: f64,
+    /// Loop period 99th percentile, µs.
+    pub period_p99_us: f64,
+    /// Loop period maximum, µs.
+    pub period_max_us: f64,
+    /// 0 active, 1 warning, 2 passive, 3 bus-off.
+    pub bus_state: u8,
+    /// Frames sent.
+    pub frames_sent: u64,
+    /// Frames received.
+    pub frames_received: u64,
+    /// Error frames.
+    pub error_frames: u64,
+    /// Frames no motor claimed.
+    pub unmatched_frames: u64,
+    /// Per-motor link statistics.
+    pub motors: Vec<MotorLink>,
+    /// Active faults, human-readable.
+    pub faults: Vec<String>,
+}
+
+impl Message for BusHealth {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/BusHealth";
+    const SCHEMA: &'static str = concat!(
+        include_str!("../msg/BusHealth.msg"),
+        sep!(),
+        "MSG: openarm_msgs/MotorLink\n",
+        include_str!("../msg/MotorLink.msg")
+    );
+}
+
+/// `openarm_msgs/msg/Health`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Health {
+    /// Stamp.
+    pub header: Header,
+    /// One entry per bus.
+    pub buses: Vec<BusHealth>,
+}
+
+impl Message for Health {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/Health";
+    const SCHEMA: &'static str = concat!(
+        include_str!("../msg/Health.msg"),
+        dep_header!(),
+        sep!(),
+        "MSG: openarm_msgs/BusHealth\n",
+        include_str!("../msg/BusHealth.msg"),
+        sep!(),
+        "MSG: openarm_msgs/MotorLink\n",
+        include_str!("../msg/MotorLink.msg")
+    );
+}
+
+/// `openarm_msgs/msg/CanFrame`.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CanFrame {
+    /// Receive or send time.
+    pub stamp: Time,
+    /// [`CanFrame::RX`] or [`CanFrame::TX`].
+    pub direction: u8,
+    /// CAN identifier (11 or 29 bits).
+    pub id: u32,
+    /// `FLAG_*` bits.
+    pub flags: u8,
+    /// Payload (0..64 bytes; error frames: the 8 error bytes).
+    pub data: Vec<u8>,
+}
+
+#[expect(missing_docs, reason = "constants as in the .msg")]
+impl CanFrame {
+    pub const RX: u8 = 0;
+    pub const TX: u8 = 1;
+    pub const FLAG_EXTENDED: u8 = 1;
+    pub const FLAG_FD: u8 = 2;
+    pub const FLAG_BRS: u8 = 4;
+    pub const FLAG_ERROR: u8 = 8;
+}
+
+impl Message for CanFrame {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/CanFrame";
+    const SCHEMA: &'static str = concat!(include_str!("../msg/CanFrame.msg"), dep_time!());
+}
+
+/// `openarm_msgs/msg/CanFrames`: one bus, one cycle.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CanFrames {
+    /// Stamp: end of the cycle.
+    pub header: Header,
+    /// Bus (arm) name.
+    pub bus: String,
+    /// +1 per message of this bus.
+    pub seq: u64,
+    /// The frames, in bus order.
+    pub frames: Vec<CanFrame>,
+}
+
+impl Message for CanFrames {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/CanFrames";
+    const SCHEMA: &'static str = concat!(
+        include_str!("../msg/CanFrames.msg"),
+        dep_header!(),
+        sep!(),
+        "MSG: openarm_msgs/CanFrame\n",
+        include_str!("../msg/CanFrame.msg")
+    );
+}
+
+/// `openarm_msgs/msg/ArmTelemetry`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ArmTelemetry {
+    /// Arm name.
+    pub arm: String,
+    /// R_t, row-major.
+    pub frame_rotation: [f64; 9],
+    /// 16 translation gates.
+    pub translation_gates: [f64; 16],
+    /// 16 rotation gates.
+    pub rotation_gates: [f64; 16],
+    /// 0 = x, 1 = y, 2 = z.
+    pub dominant_axis: u8,
+}
+
+impl Message for ArmTelemetry {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/ArmTelemetry";
+    const SCHEMA: &'static str = include_str!("../msg/ArmTelemetry.msg");
+}
+
+/// `openarm_msgs/msg/PolicyTelemetry`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PolicyTelemetry {
+    /// Stamp: when the step finished.
+    pub header: Header,
+    /// Which action chunk.
+    pub chunk_index: u64,
+    /// Model step time, s.
+    pub inference_latency_s: f64,
+    /// One entry per arm.
+    pub arms: Vec<ArmTelemetry>,
+}
+
+impl Message for PolicyTelemetry {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/PolicyTelemetry";
+    const SCHEMA: &'static str = concat!(
+        include_str!("../msg/PolicyTelemetry.msg"),
+        dep_header!(),
+        sep!(),
+        "MSG: openarm_msgs/ArmTelemetry\n",
+        include_str!("../msg/ArmTelemetry.msg")
+    );
+}

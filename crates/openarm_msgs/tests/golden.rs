@@ -1,0 +1,291 @@
+//! Golden bytes, laid out by hand from the CDR rules (XCDR1 LE: each
+//! primitive aligned to its size from the start of the payload, strings as
+//! u32 length incl. NUL + bytes + NUL, sequences as u32 count + elements,
+//! fixed arrays without a count). The padding counts are written out
+//! explicitly, computed in the comments, not by the code under test.
+
+use openarm_msgs::*;
+
+/// A hand assembler: every byte and every pad is spelled out by the test.
+#[derive(Default)]
+struct Bytes(Vec<u8>);
+
+impl Bytes {
+    fn new() -> Self {
+        Bytes(CDR_LE_HEADER.to_vec())
+    }
+    fn pad(mut self, n: usize) -> Self {
+        self.0.extend(std::iter::repeat_n(0u8, n));
+        self
+    }
+    fn u8(mut self, v: u8) -> Self {
+        self.0.push(v);
+        self
+    }
+    fn u32(mut self, v: u32) -> Self {
+        self.0.extend_from_slice(&v.to_le_bytes());
+        self
+    }
+    fn i32(mut self, v: i32) -> Self {
+        self.0.extend_from_slice(&v.to_le_bytes());
+        self
+    }
+    fn u64(mut self, v: u64) -> Self {
+        self.0.extend_from_slice(&v.to_le_bytes());
+        self
+    }
+    fn f64(mut self, v: f64) -> Self {
+        self.0.extend_from_slice(&v.to_le_bytes());
+        self
+    }
+    /// u32 length (incl. NUL), bytes, NUL — no alignment, pad before it yourself.
+    fn str(self, s: &str) -> Self {
+        let mut b = self.u32(s.len() as u32 + 1);
+        b.0.extend_from_slice(s.as_bytes());
+        b.u8(0)
+    }
+}
+
+fn check<M: Message + PartialEq + std::fmt::Debug>(msg: &M, want: Bytes) {
+    let got = encode(msg);
+    assert_eq!(got, want.0, "{}: encoded bytes differ", M::TYPE_NAME);
+    let decoded = decode::<M>(&want.0).unwrap_or_else(|e| panic!("{}: {e}", M::TYPE_NAME));
+    assert_eq!(&decoded, msg, "{}: decode", M::TYPE_NAME);
+}
+
+fn header(sec: i32, nanosec: u32, frame: &str) -> Header {
+    Header {
+        stamp: Time { sec, nanosec },
+        frame_id: frame.into(),
+    }
+}
+
+#[test]
+fn time() {
+    // 500 000 000 = 0x1DCD6500.
+    let b = Bytes::new().i32(1).u32(500_000_000);
+    assert_eq!(&b.0[4..], &[1, 0, 0, 0, 0x00, 0x65, 0xCD, 0x1D]);
+    check(
+        &Time {
+            sec: 1,
+            nanosec: 500_000_000,
+        },
+        b,
+    );
+}
+
+#[test]
+fn header_bytes() {
+    check(&header(2, 3, "ab"), Bytes::new().i32(2).u32(3).str("ab"));
+}
+
+#[test]
+fn mode_request() {
+    // stamp 0..8, frame_id "" 8..13, pad 3, request_id 16..24, mode 24,
+    // pad 3, requester "ui" 28..35.
+    let msg = ModeRequest {
+        header: header(1, 0, ""),
+        request_id: 7,
+        mode: ModeRequest::TELEOP,
+        requester: "ui".into(),
+    };
+    check(
+        &msg,
+        Bytes::new().i32(1).u32(0).str("").pad(3).u64(7).u8(2).pad(3).str("ui"),
+    );
+}
+
+#[test]
+fn mode_state() {
+    // stamp 0..8, "" 8..13, mode 13, target 14, pad 1, progress 16..24,
+    // id 24..32, accepted 32, pad 3, reason "no" 36..43.
+    let msg = ModeState {
+        header: header(0, 0, ""),
+        mode: 1,
+        target_mode: 2,
+        transition_progress: 0.5,
+        last_request_id: 9,
+        last_request_accepted: true,
+        last_request_reason: "no".into(),
+    };
+    check(
+        &msg,
+        Bytes::new()
+            .i32(0)
+            .u32(0)
+            .str("")
+            .u8(1)
+            .u8(2)
+            .pad(1)
+            .f64(0.5)
+            .u64(9)
+            .u8(1)
+            .pad(3)
+            .str("no"),
+    );
+}
+
+#[test]
+fn arm_state() {
+    // stamp 0..8, "l" 8..14, pad 2, seq 16..24, name: count 24..28, "j1"
+    // 28..35, pad 1, position: count 36..40, 1.0 40..48, velocity: count
+    // 48..52, pad 4, -1.0 56..64, effort: count 64..68, pad 4, 0.25 72..80,
+    // mos: count 80..84, 40 at 84, pad 3, rotor: count 88..92, 35 at 92,
+    // pad 3, status: count 96..100, 1 at 100, pad 3, received_at: count
+    // 104..108, Time 108..116.
+    let msg = ArmState {
+        header: header(5, 6, "l"),
+        seq: 1,
+        name: vec!["j1".into()],
+        position: vec![1.0],
+        velocity: vec![-1.0],
+        effort: vec![0.25],
+        temperature_mos_c: vec![40],
+        temperature_rotor_c: vec![35],
+        status: vec![1],
+        received_at: vec![Time { sec: 5, nanosec: 6 }],
+    };
+    let want = Bytes::new()
+        .i32(5)
+        .u32(6)
+        .str("l")
+        .pad(2)
+        .u64(1)
+        .u32(1)
+        .str("j1")
+        .pad(1)
+        .u32(1)
+        .f64(1.0)
+        .u32(1)
+        .pad(4)
+        .f64(-1.0)
+        .u32(1)
+        .pad(4)
+        .f64(0.25)
+        .u32(1)
+        .u8(40)
+        .pad(3)
+        .u32(1)
+        .u8(35)
+        .pad(3)
+        .u32(1)
+        .u8(1)
+        .pad(3)
+        .u32(1)
+        .i32(5)
+        .u32(6);
+    assert_eq!(want.0.len(), 4 + 116);
+    check(&msg, want);
+}
+
+#[test]
+fn can_frames() {
+    // stamp 0..8, "" 8..13, pad 3, bus "b" 16..22, pad 2, seq 24..32,
+    // frames count 32..36, frame: stamp 36..44, direction 44, pad 3, id
+    // 48..52, flags 52, pad 3, data count 56..60, 0xCC at 60.
+    let msg = CanFrames {
+        header: header(0, 0, ""),
+        bus: "b".into(),
+        seq: 3,
+        frames: vec![CanFrame {
+            stamp: Time { sec: 1, nanosec: 2 },
+            direction: CanFrame::TX,
+            id: 0x7FF,
+            flags: CanFrame::FLAG_FD | CanFrame::FLAG_BRS,
+            data: vec![0xCC],
+        }],
+    };
+    let want = Bytes::new()
+        .i32(0)
+        .u32(0)
+        .str("")
+        .pad(3)
+        .str("b")
+        .pad(2)
+        .u64(3)
+        .u32(1)
+        .i32(1)
+        .u32(2)
+        .u8(1)
+        .pad(3)
+        .u32(0x7FF)
+        .u8(6)
+        .pad(3)
+        .u32(1)
+        .u8(0xCC);
+    check(&msg, want);
+}
+
+#[test]
+fn arm_telemetry_fixed_arrays_have_no_count() {
+    // "r" 0..6, pad 2, 9 f64 8..80, 16 f64 80..208, 16 f64 208..336, axis 336.
+    let mut tg = [0.0; 16];
+    tg[3] = 1.0;
+    let msg = ArmTelemetry {
+        arm: "r".into(),
+        frame_rotation: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        translation_gates: tg,
+        rotation_gates: [0.0; 16],
+        dominant_axis: 2,
+    };
+    let mut want = Bytes::new().str("r").pad(2);
+    for v in msg.frame_rotation.iter().chain(tg.iter()).chain([0.0; 16].iter()) {
+        want = want.f64(*v);
+    }
+    let want = want.u8(2);
+    assert_eq!(want.0.len(), 4 + 337);
+    check(&msg, want);
+}
+
+#[test]
+fn motor_link() {
+    // "j4" 0..7, pad 1, four u64 8..40, miss_rate 40..48, stale 48.
+    let msg = MotorLink {
+        name: "j4".into(),
+        commands_sent: 10,
+        replies: 9,
+        late_replies: 1,
+        missed: 1,
+        miss_rate: 0.1,
+        stale: false,
+    };
+    check(
+        &msg,
+        Bytes::new()
+            .str("j4")
+            .pad(1)
+            .u64(10)
+            .u64(9)
+            .u64(1)
+            .u64(1)
+            .f64(0.1)
+            .u8(0),
+    );
+}
+
+#[test]
+fn joint_state_standard_type() {
+    // stamp 0..8, "" 8..13, pad 3, name count 16..20, position count
+    // 20..24, one f64: 24..32 (aligned), velocity count 32..36, effort
+    // count 36..40.
+    let msg = JointState {
+        header: header(0, 0, ""),
+        name: vec![],
+        position: vec![2.0],
+        velocity: vec![],
+        effort: vec![],
+    };
+    check(
+        &msg,
+        Bytes::new()
+            .i32(0)
+            .u32(0)
+            .str("")
+            .pad(3)
+            .u32(0)
+            .u32(1)
+            .f64(2.0)
+            .u32(0)
+            .u32(0),
+    );
+}
