@@ -181,6 +181,27 @@ pub struct Arm<B: CanBus> {
     clock: SharedClock,
     slots: Vec<Slot>,
     unmatched: UnmatchedFrames,
+    frame_log: Option<Vec<LoggedFrame>>,
+}
+
+/// Sent or received.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FrameDirection {
+    /// Received from the bus.
+    Rx,
+    /// Sent to the bus.
+    Tx,
+}
+
+/// One frame in the [`Arm::frame_log`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LoggedFrame {
+    /// Send or receive time (driver clock).
+    pub timestamp: Duration,
+    /// Direction.
+    pub direction: FrameDirection,
+    /// The frame or error report.
+    pub event: BusEvent,
 }
 
 impl<B: CanBus> Arm<B> {
@@ -226,6 +247,7 @@ impl<B: CanBus> Arm<B> {
             clock,
             slots,
             unmatched: UnmatchedFrames::default(),
+            frame_log: None,
         })
     }
 
@@ -351,6 +373,11 @@ impl<B: CanBus> Arm<B> {
         command: impl Fn(usize) -> Command,
         timeout: Duration,
     ) -> Result<CycleReport, ArmError> {
+        let start = self.send_each(count, command)?;
+        self.collect(start, start + timeout)
+    }
+
+    fn send_each(&mut self, count: usize, command: impl Fn(usize) -> Command) -> Result<Instant, ArmError> {
         if count != self.slots.len() {
             return Err(ArmError::CommandCount {
                 expected: self.slots.len(),
@@ -362,7 +389,43 @@ impl<B: CanBus> Arm<B> {
         for i in 0..count {
             self.send_to(i, &command(i))?;
         }
-        self.collect(start, start + timeout)
+        Ok(start)
+    }
+
+    /// First half of a cycle: send one MIT command per motor, do not wait.
+    /// Lets one thread drive several buses in parallel: send on every bus,
+    /// then [`Arm::collect_replies`] on each. Returns the send time.
+    pub fn send_mit(&mut self, commands: &[MitCommand]) -> Result<Instant, ArmError> {
+        self.send_each(commands.len(), |i| Command::Mit(commands[i]))
+    }
+
+    /// First half of a cycle with any command per motor (see [`Arm::send_mit`]).
+    pub fn send_commands(&mut self, commands: &[Command]) -> Result<Instant, ArmError> {
+        self.send_each(commands.len(), |i| commands[i])
+    }
+
+    /// Second half of a cycle: collect answers until every motor answered
+    /// or `deadline`. `started` is what the send returned.
+    pub fn collect_replies(&mut self, started: Instant, deadline: Instant) -> Result<CycleReport, ArmError> {
+        self.collect(started, deadline)
+    }
+
+    /// Record every frame sent and received (for CAN-level logging); read
+    /// with [`Arm::frame_log`], empty with [`Arm::clear_frame_log`].
+    pub fn set_frame_logging(&mut self, enabled: bool) {
+        self.frame_log = enabled.then(|| Vec::with_capacity(256));
+    }
+
+    /// Frames sent and received since the last [`Arm::clear_frame_log`].
+    pub fn frame_log(&self) -> &[LoggedFrame] {
+        self.frame_log.as_deref().unwrap_or(&[])
+    }
+
+    /// Empty the frame log (keeps its capacity: no allocation per cycle).
+    pub fn clear_frame_log(&mut self) {
+        if let Some(log) = &mut self.frame_log {
+            log.clear();
+        }
     }
 
     fn send_to(&mut self, index: usize, command: &Command) -> Result<(), ArmError> {
@@ -375,6 +438,13 @@ impl<B: CanBus> Arm<B> {
         slot.register_reply = None;
         slot.raw_reply = None;
         self.bus.send(&frame)?;
+        if let Some(log) = &mut self.frame_log {
+            log.push(LoggedFrame {
+                timestamp: self.clock.now(),
+                direction: FrameDirection::Tx,
+                event: BusEvent::Frame(frame),
+            });
+        }
         slot.awaiting = true;
         slot.link.commands_sent += 1;
         Ok(())
@@ -431,6 +501,13 @@ impl<B: CanBus> Arm<B> {
 
     /// Route one received event; true when it answered an awaited command.
     fn dispatch(&mut self, event: BusEvent, timestamp: Duration) -> bool {
+        if let Some(log) = &mut self.frame_log {
+            log.push(LoggedFrame {
+                timestamp,
+                direction: FrameDirection::Rx,
+                event,
+            });
+        }
         let frame = match event {
             BusEvent::Frame(f) => f,
             // The bus backend already counted it in its status.

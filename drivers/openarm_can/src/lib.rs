@@ -48,7 +48,10 @@ mod frame;
 mod motor_map;
 pub mod sim;
 
-pub use arm::{Arm, ArmConfig, CycleReport, LimitsReport, LimitsSource, LinkStats, MotorState, UnmatchedFrames};
+pub use arm::{
+    Arm, ArmConfig, CycleReport, FrameDirection, LimitsReport, LimitsSource, LinkStats, LoggedFrame, MotorState,
+    UnmatchedFrames,
+};
 pub use bus::{
     BusError, BusStatus, CanBus, FaultInjection, SocketCanBus, SocketCanOpenError, VirtualBus, VirtualEndpoint,
 };

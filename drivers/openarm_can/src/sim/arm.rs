@@ -314,6 +314,7 @@ impl SimArm {
         let dt = self.config.physics_step.as_secs_f64();
         let now = self.time;
         let mut tau = JointVector::zeros();
+        let mut friction = JointVector::zeros();
         let mut stiffness = JointVector::zeros();
         let mut damping = JointVector::zeros();
         for i in 0..JOINT_COUNT {
@@ -322,7 +323,7 @@ impl SimArm {
             stiffness[i] += k;
             damping[i] += d;
             let f = &self.config.friction[i];
-            tau[i] += f.torque_nm(self.qd[i]);
+            friction[i] = f.torque_nm(self.qd[i]);
             damping[i] += f.damping(self.qd[i]);
             let limits = &self.config.model.joints[i].limits;
             let (t, k, d) = self.stop_torque(self.q[i], self.qd[i], limits.lower_rad, limits.upper_rad);
@@ -342,10 +343,21 @@ impl SimArm {
         for i in 0..JOINT_COUNT {
             m[(i, i)] += self.config.armature_kg_m2[i] + dt * damping[i] + dt * dt * stiffness[i];
         }
-        let rhs = (tau - bias - stiffness.component_mul(&self.qd) * dt) * dt;
+        let rhs = (tau + friction - bias - stiffness.component_mul(&self.qd) * dt) * dt;
         match m.cholesky() {
             Some(c) => {
+                let before = self.qd;
                 self.qd += c.solve(&rhs);
+                // Stiction (Karnopp): a joint at rest, or one whose velocity
+                // crosses zero, stays at rest while the torque driving it
+                // (everything but friction) is below the Coulomb level.
+                for i in 0..JOINT_COUNT {
+                    let drive = tau[i] - bias[i];
+                    let at_rest = before[i] == 0.0 || before[i].signum() != self.qd[i].signum();
+                    if at_rest && drive.abs() <= self.config.friction[i].coulomb_nm {
+                        self.qd[i] = 0.0;
+                    }
+                }
                 self.q += self.qd * dt;
             }
             None => self.dynamics_failures += 1,

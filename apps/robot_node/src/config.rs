@@ -1,0 +1,246 @@
+//! The robot node's configuration file (TOML). The commented default is
+//! `config/robot.toml`; it is also what the node runs without `--config`.
+
+use std::path::PathBuf;
+
+use openarm_kinematics::{ModelVersion, Side};
+use serde::Deserialize;
+
+/// The shipped, commented default configuration.
+pub const DEFAULT_CONFIG: &str = include_str!("../config/robot.toml");
+
+/// Leader or follower.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    /// Moved by the operator; gravity-compensated.
+    Leader,
+    /// Follows the leader (teleop) or the policy (autonomous).
+    Follower,
+}
+
+/// Leader–follower coupling.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TeleopKind {
+    /// Leader in torque mode, follower tracks (openarm.md §4.2).
+    Unilateral,
+    /// Both sides track each other (§4.3).
+    Bilateral,
+}
+
+/// Mode at start-up.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InitialMode {
+    /// Damping only.
+    Idle,
+    /// Hold the pose found at start-up.
+    Hold,
+}
+
+/// Zenoh settings.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZenohConfig {
+    /// A Zenoh JSON5 config file (multi-machine); overrides the endpoints.
+    #[serde(default)]
+    pub config_file: Option<PathBuf>,
+    /// Endpoints to listen on.
+    #[serde(default)]
+    pub listen: Vec<String>,
+    /// Endpoints to connect to.
+    #[serde(default)]
+    pub connect: Vec<String>,
+}
+
+/// MIT gains.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Gains {
+    /// Kp per joint (J1..J7, gripper).
+    pub kp: [f64; 8],
+    /// Kd per joint.
+    pub kd: [f64; 8],
+    /// Kd of idle / e-stop damping.
+    pub damping_kd: [f64; 8],
+}
+
+/// Safety settings.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SafetyConfig {
+    /// Velocity limit per joint, rad/s.
+    pub velocity_limit_rad_s: [f64; 8],
+    /// Torque limit per joint, N m.
+    pub torque_limit_nm: [f64; 8],
+    /// Largest target step in one cycle before a latched stop, rad.
+    pub max_step_rad: f64,
+    /// Autonomous command watchdog, ms.
+    pub command_timeout_ms: f64,
+    /// Stale motor time, ms.
+    pub stale_motor_ms: f64,
+    /// Aligning ramp speed, rad/s.
+    pub ramp_speed_rad_s: f64,
+    /// Alignment tolerance, rad.
+    pub align_tolerance_rad: f64,
+    /// Gripper motor position limits, rad.
+    pub gripper_limits_rad: [f64; 2],
+}
+
+/// One bus (one arm).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BusConfig {
+    /// Arm name, also its Zenoh key chunk (`left_follower`, …).
+    pub name: String,
+    /// SocketCAN interface.
+    pub interface: String,
+    /// CAN-FD with BRS (true) or classic CAN (false).
+    pub fd: bool,
+    /// Leader or follower.
+    pub role: Role,
+    /// Which side.
+    pub side: SideName,
+}
+
+/// `left` / `right` in the file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SideName {
+    /// Left arm.
+    Left,
+    /// Right arm.
+    Right,
+}
+
+impl From<SideName> for Side {
+    fn from(s: SideName) -> Side {
+        match s {
+            SideName::Left => Side::Left,
+            SideName::Right => Side::Right,
+        }
+    }
+}
+
+/// The whole file.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    /// Robot name (Zenoh key chunk).
+    pub robot: String,
+    /// `v10` or `v20`.
+    pub model: String,
+    /// Loop rate, Hz.
+    pub rate_hz: f64,
+    /// Publish states every N cycles.
+    pub publish_divisor: u32,
+    /// Health publish rate, Hz.
+    pub health_rate_hz: f64,
+    /// Unilateral or bilateral.
+    pub teleop: TeleopKind,
+    /// Gravity feed-forward on followers.
+    pub follower_gravity_compensation: bool,
+    /// Mode after start-up.
+    pub initial_mode: InitialMode,
+    /// Zenoh.
+    pub zenoh: ZenohConfig,
+    /// Gains.
+    pub gains: Gains,
+    /// Safety.
+    pub safety: SafetyConfig,
+    /// Buses.
+    pub bus: Vec<BusConfig>,
+}
+
+/// A configuration that is valid TOML but makes no sense.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// Syntax, wrong type, unknown or missing key.
+    #[error("{0}")]
+    Toml(#[from] toml::de::Error),
+    /// Inconsistent values.
+    #[error("invalid configuration: {0}")]
+    Invalid(String),
+}
+
+impl RobotConfig {
+    /// Parse and validate.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let config: RobotConfig = toml::from_str(text)?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The shipped default.
+    pub fn default_config() -> Self {
+        Self::from_toml(DEFAULT_CONFIG).unwrap_or_else(|e| unreachable!("shipped config/robot.toml is invalid: {e}"))
+    }
+
+    /// Model version.
+    pub fn model_version(&self) -> ModelVersion {
+        self.model.parse().unwrap_or(ModelVersion::V10)
+    }
+
+    /// The loop period.
+    pub fn period(&self) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(1.0 / self.rate_hz)
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |m: String| Err(ConfigError::Invalid(m));
+        openarm_msgs::keys::RobotKeys::new(&self.robot).map_err(|e| ConfigError::Invalid(e.to_string()))?;
+        if self.model.parse::<ModelVersion>().is_err() {
+            return bad(format!("model = \"{}\": expected \"v10\" or \"v20\"", self.model));
+        }
+        if !(self.rate_hz >= 10.0 && self.rate_hz <= 2000.0) {
+            return bad(format!("rate_hz = {}: must be within 10..2000", self.rate_hz));
+        }
+        if self.publish_divisor == 0 {
+            return bad("publish_divisor must be at least 1".into());
+        }
+        if !(self.health_rate_hz > 0.0 && self.health_rate_hz <= self.rate_hz) {
+            return bad(format!(
+                "health_rate_hz = {} must be in (0, rate_hz]",
+                self.health_rate_hz
+            ));
+        }
+        if self.bus.is_empty() {
+            return bad("no [[bus]] configured".into());
+        }
+        let mut names = std::collections::BTreeSet::new();
+        let mut slots = std::collections::BTreeSet::new();
+        for b in &self.bus {
+            if !names.insert(b.name.clone()) {
+                return bad(format!("bus name `{}` is used twice", b.name));
+            }
+            if !slots.insert((b.role == Role::Leader, b.side == SideName::Left)) {
+                return bad(format!("two buses are the {:?} {:?} arm", b.side, b.role));
+            }
+            openarm_msgs::keys::RobotKeys::new(&b.name)
+                .map_err(|_| ConfigError::Invalid(format!("bus name `{}` must be a single key chunk", b.name)))?;
+        }
+        for (i, (kp, kd)) in self.gains.kp.iter().zip(&self.gains.kd).enumerate() {
+            if !(0.0..=500.0).contains(kp) || !(0.0..=5.0).contains(kd) {
+                return bad(format!(
+                    "gains for joint {}: kp must be 0..500 and kd 0..5, got {kp} / {kd}",
+                    i + 1
+                ));
+            }
+        }
+        let s = &self.safety;
+        if !(s.max_step_rad > 0.0 && s.command_timeout_ms > 0.0 && s.stale_motor_ms > 0.0 && s.ramp_speed_rad_s > 0.0) {
+            return bad(
+                "safety: max_step_rad, command_timeout_ms, stale_motor_ms and ramp_speed_rad_s must be > 0".into(),
+            );
+        }
+        if s.velocity_limit_rad_s
+            .iter()
+            .chain(&s.torque_limit_nm)
+            .any(|v| !(*v > 0.0))
+        {
+            return bad("safety: velocity and torque limits must be > 0".into());
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,662 @@
+//! The control logic of one robot, as pure code: modes, leader→follower
+//! teleop, autonomous commands, the aligning ramp and the safety layer.
+//! No I/O and no allocation per cycle: the node's loop (and the tests)
+//! feed it the arms' feedback and the time, and send what it returns.
+
+use std::time::Duration;
+
+use openarm_can::{MitCommand, MotorStatus};
+use openarm_kinematics::{ArmModel, JOINT_COUNT, JointVector, RobotModel};
+use openarm_msgs::ModeRequest;
+
+use crate::config::{InitialMode, RobotConfig, Role, TeleopKind};
+
+/// Motors per arm (7 joints + gripper).
+pub const MOTORS: usize = 8;
+
+/// Friction model of Enactic's teleop (openarm.md §4.4), as coded:
+/// `Fc·tanh(0.1·k·ω) + Fv·ω + Fo` (leader values; J1..J7, gripper).
+const FRICTION: [(f64, f64, f64, f64); MOTORS] = [
+    (0.306, 28.417, 0.063, 0.088),
+    (0.306, 28.417, 0.0630, 0.088),
+    (0.40, 29.065, 0.604, 0.008),
+    (0.166, 130.038, 0.813, -0.058),
+    (0.050, 151.771, 0.029, 0.005),
+    (0.083, 242.287, 0.072, 0.009),
+    (0.172, 7.888, 0.084, -0.059),
+    (0.0512, 4.000, 0.084, -0.050),
+];
+
+/// Friction torque the teleop compensates at joint velocity `qd`.
+pub fn friction_compensation_nm(joint: usize, qd_rad_s: f64) -> f64 {
+    let (fc, k, fv, fo) = FRICTION[joint];
+    fc * (0.1 * k * qd_rad_s).tanh() + fv * qd_rad_s + fo
+}
+
+/// Robot mode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// Damping with gravity compensation (nothing is held).
+    Idle,
+    /// Hold the pose.
+    Hold,
+    /// Followers follow leaders.
+    Teleop,
+    /// Followers follow joint commands from Zenoh.
+    Autonomous,
+    /// Latched stop (damping with gravity compensation) until RESET.
+    Estop,
+}
+
+impl Mode {
+    /// The `ModeState`/`ModeRequest` constant.
+    pub fn to_msg(self) -> u8 {
+        match self {
+            Mode::Idle => ModeRequest::IDLE,
+            Mode::Hold => ModeRequest::HOLD,
+            Mode::Teleop => ModeRequest::TELEOP,
+            Mode::Autonomous => ModeRequest::AUTONOMOUS,
+            Mode::Estop => ModeRequest::ESTOP,
+        }
+    }
+}
+
+/// Why an arm is not healthy.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ArmFault {
+    /// A motor reports a fault status.
+    Motor {
+        /// Motor index (0 = J1, 7 = gripper).
+        motor: usize,
+        /// The status.
+        status: MotorStatus,
+    },
+    /// A motor has not answered for longer than the stale time.
+    Stale {
+        /// Motor index.
+        motor: usize,
+    },
+    /// The bus is off.
+    BusOff,
+}
+
+impl std::fmt::Display for ArmFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let name = |m: usize| {
+            if m == 7 {
+                "gripper".to_owned()
+            } else {
+                format!("j{}", m + 1)
+            }
+        };
+        match self {
+            ArmFault::Motor { motor, status } => write!(f, "{} (0x{:02X}): {status}", name(*motor), motor + 1),
+            ArmFault::Stale { motor } => write!(f, "{} (0x{:02X}): no answer (stale)", name(*motor), motor + 1),
+            ArmFault::BusOff => f.write_str("bus-off"),
+        }
+    }
+}
+
+/// What the loop measured on one arm this cycle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ArmFeedback {
+    /// Positions, rad (J1..J7, gripper).
+    pub position_rad: [f64; MOTORS],
+    /// Velocities, rad/s.
+    pub velocity_rad_s: [f64; MOTORS],
+    /// Every motor has answered at least once.
+    pub valid: bool,
+    /// The first problem found, if any.
+    pub fault: Option<ArmFault>,
+}
+
+impl ArmFeedback {
+    /// No feedback yet.
+    pub fn empty() -> Self {
+        Self {
+            position_rad: [0.0; MOTORS],
+            velocity_rad_s: [0.0; MOTORS],
+            valid: false,
+            fault: None,
+        }
+    }
+}
+
+/// A joint command for one arm in autonomous mode.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AutonomousCommand {
+    /// Per-motor MIT targets.
+    pub motors: [MitCommand; MOTORS],
+    /// When it was received (loop clock).
+    pub received_at: Duration,
+}
+
+#[derive(Debug)]
+struct ArmCtl {
+    role: Role,
+    model: ArmModel,
+    /// Index of the arm on the other side of the teleop pair.
+    partner: Option<usize>,
+    /// Last commanded position targets.
+    target: [f64; MOTORS],
+    has_target: bool,
+    /// Pose held in Hold.
+    hold: [f64; MOTORS],
+    lower: [f64; MOTORS],
+    upper: [f64; MOTORS],
+    command: Option<AutonomousCommand>,
+}
+
+/// The last mode request and its answer.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RequestOutcome {
+    /// Request id.
+    pub id: u64,
+    /// Accepted?
+    pub accepted: bool,
+    /// Reason for a refusal, or for a mode change the node made by itself.
+    pub reason: String,
+}
+
+/// One robot's control logic.
+#[derive(Debug)]
+pub struct Controller {
+    config: RobotConfig,
+    arms: Vec<ArmCtl>,
+    mode: Mode,
+    target_mode: Mode,
+    ramp_start_error_rad: f64,
+    progress: f64,
+    latched_stop: Option<String>,
+    last_request: RequestOutcome,
+    dt_secs: f64,
+}
+
+impl Controller {
+    /// A controller for `config`; arm `i` is `config.bus[i]`.
+    pub fn new(config: RobotConfig) -> Self {
+        let robot = RobotModel::builtin(config.model_version());
+        let mut arms: Vec<ArmCtl> = config
+            .bus
+            .iter()
+            .map(|b| {
+                let model = robot.arm(b.side.into()).clone();
+                let (lo, hi) = model.position_limits_rad();
+                let mut lower = [0.0; MOTORS];
+                let mut upper = [0.0; MOTORS];
+                for j in 0..JOINT_COUNT {
+                    lower[j] = lo[j];
+                    upper[j] = hi[j];
+                }
+                lower[7] = config.safety.gripper_limits_rad[0];
+                upper[7] = config.safety.gripper_limits_rad[1];
+                ArmCtl {
+                    role: b.role,
+                    model,
+                    partner: None,
+                    target: [0.0; MOTORS],
+                    has_target: false,
+                    hold: [0.0; MOTORS],
+                    lower,
+                    upper,
+                    command: None,
+                }
+            })
+            .collect();
+        for i in 0..arms.len() {
+            let (role, side) = (config.bus[i].role, config.bus[i].side);
+            arms[i].partner = config.bus.iter().position(|b| b.side == side && b.role != role);
+        }
+        let mode = match config.initial_mode {
+            InitialMode::Idle => Mode::Idle,
+            InitialMode::Hold => Mode::Hold,
+        };
+        let dt_secs = 1.0 / config.rate_hz;
+        Self {
+            config,
+            arms,
+            mode,
+            target_mode: mode,
+            ramp_start_error_rad: 0.0,
+            progress: 1.0,
+            latched_stop: None,
+            last_request: RequestOutcome::default(),
+            dt_secs,
+        }
+    }
+
+    /// Current mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Mode being ramped into (== mode when none).
+    pub fn target_mode(&self) -> Mode {
+        self.target_mode
+    }
+
+    /// 0..1 progress of the aligning ramp.
+    pub fn transition_progress(&self) -> f64 {
+        self.progress
+    }
+
+    /// The last request's outcome (or the node's own mode change and why).
+    pub fn last_request(&self) -> &RequestOutcome {
+        &self.last_request
+    }
+
+    /// A stop the safety layer latched, if any.
+    pub fn latched_stop(&self) -> Option<&str> {
+        self.latched_stop.as_deref()
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &RobotConfig {
+        &self.config
+    }
+
+    /// Last commanded position targets of arm `i`.
+    pub fn targets(&self, i: usize) -> [f64; MOTORS] {
+        self.arms[i].target
+    }
+
+    /// Store an autonomous command for arm `i`.
+    pub fn set_command(&mut self, i: usize, command: AutonomousCommand) {
+        if let Some(arm) = self.arms.get_mut(i) {
+            arm.command = Some(command);
+        }
+    }
+
+    fn command_live(&self, i: usize, now: Duration) -> bool {
+        let timeout = Duration::from_secs_f64(self.config.safety.command_timeout_ms / 1000.0);
+        self.arms[i]
+            .command
+            .is_some_and(|c| now.saturating_sub(c.received_at) <= timeout)
+    }
+
+    fn followers(&self) -> impl Iterator<Item = usize> + '_ {
+        (0..self.arms.len()).filter(|&i| self.arms[i].role == Role::Follower)
+    }
+
+    fn refuse(&mut self, id: u64, reason: String) -> Result<(), String> {
+        self.last_request = RequestOutcome {
+            id,
+            accepted: false,
+            reason: reason.clone(),
+        };
+        Err(reason)
+    }
+
+    fn accept(&mut self, id: u64) {
+        self.last_request = RequestOutcome {
+            id,
+            accepted: true,
+            reason: String::new(),
+        };
+    }
+
+    /// Handle a mode request; `Err` carries the reason it was refused.
+    pub fn request_mode(&mut self, mode: u8, id: u64, now: Duration, feedback: &[ArmFeedback]) -> Result<(), String> {
+        match mode {
+            ModeRequest::ESTOP => {
+                self.enter(Mode::Estop, feedback);
+                self.accept(id);
+                return Ok(());
+            }
+            ModeRequest::RESET => {
+                if self.mode != Mode::Estop && self.latched_stop.is_none() {
+                    return self.refuse(id, "nothing to reset: no e-stop or latched stop".into());
+                }
+                self.latched_stop = None;
+                self.enter(Mode::Idle, feedback);
+                self.accept(id);
+                return Ok(());
+            }
+            _ => {}
+        }
+        if self.mode == Mode::Estop {
+            return self.refuse(id, "e-stop is latched: send RESET first".into());
+        }
+        let wanted = match mode {
+            ModeRequest::IDLE => Mode::Idle,
+            ModeRequest::HOLD => Mode::Hold,
+            ModeRequest::TELEOP => Mode::Teleop,
+            ModeRequest::AUTONOMOUS => Mode::Autonomous,
+            other => return self.refuse(id, format!("unknown mode {other}")),
+        };
+        if matches!(wanted, Mode::Teleop | Mode::Autonomous) {
+            if let Some(reason) = &self.latched_stop {
+                let reason = format!("a safety stop is latched ({reason}): send RESET first");
+                return self.refuse(id, reason);
+            }
+            if let Some((i, fault)) = feedback.iter().enumerate().find_map(|(i, f)| f.fault.map(|x| (i, x))) {
+                let reason = format!("{} has a fault: {fault}", self.config.bus[i].name);
+                return self.refuse(id, reason);
+            }
+            if let Some(i) = (0..self.arms.len()).find(|&i| !feedback.get(i).is_some_and(|f| f.valid)) {
+                let reason = format!("{} has no valid feedback yet", self.config.bus[i].name);
+                return self.refuse(id, reason);
+            }
+        }
+        if wanted == Mode::Teleop {
+            let orphan = self.followers().find(|&i| self.arms[i].partner.is_none());
+            if let Some(i) = orphan {
+                let reason = format!("{} has no leader on this node", self.config.bus[i].name);
+                return self.refuse(id, reason);
+            }
+            if self.followers().next().is_none() {
+                return self.refuse(id, "no follower arm configured".into());
+            }
+        }
+        if wanted == Mode::Autonomous {
+            let silent = self.followers().find(|&i| !self.command_live(i, now));
+            if let Some(i) = silent {
+                let reason = format!(
+                    "autonomous needs a live command stream: no command for {} in the last {} ms",
+                    self.config.bus[i].name, self.config.safety.command_timeout_ms
+                );
+                return self.refuse(id, reason);
+            }
+        }
+        self.enter(wanted, feedback);
+        self.accept(id);
+        Ok(())
+    }
+
+    /// Change mode: Idle/Hold/Estop at once, Teleop/Autonomous through the ramp.
+    fn enter(&mut self, wanted: Mode, feedback: &[ArmFeedback]) {
+        let from_limp = matches!(self.mode, Mode::Idle | Mode::Estop);
+        for (i, arm) in self.arms.iter_mut().enumerate() {
+            let measured = feedback.get(i).map(|f| f.position_rad);
+            // Leaders float in teleop, so their last target is stale: they
+            // (and every arm coming out of a limp mode) hold where they are.
+            if !arm.has_target || from_limp || arm.role == Role::Leader {
+                if let Some(q) = measured {
+                    arm.target = q;
+                    arm.has_target = true;
+                }
+            }
+            arm.hold = arm.target;
+        }
+        match wanted {
+            Mode::Teleop | Mode::Autonomous => {
+                // Stay in (or fall back to) Hold until aligned.
+                if !matches!(self.mode, Mode::Hold) {
+                    self.mode = Mode::Hold;
+                }
+                self.target_mode = wanted;
+                self.ramp_start_error_rad = f64::NAN;
+                self.progress = 0.0;
+            }
+            other => {
+                self.mode = other;
+                self.target_mode = other;
+                self.progress = 1.0;
+            }
+        }
+    }
+
+    fn stop(&mut self, reason: String, feedback: &[ArmFeedback], latch: bool) {
+        if self.mode == Mode::Estop {
+            return;
+        }
+        if latch {
+            self.latched_stop = Some(reason.clone());
+        }
+        if self.mode != Mode::Hold || self.target_mode != Mode::Hold {
+            self.enter(Mode::Hold, feedback);
+            self.last_request.reason = reason;
+        }
+    }
+
+    /// Once per cycle, before the commands: faults and the autonomous
+    /// watchdog send the robot to Hold (and say why).
+    pub fn supervise(&mut self, now: Duration, feedback: &[ArmFeedback]) {
+        if let Some((i, fault)) = feedback.iter().enumerate().find_map(|(i, f)| f.fault.map(|x| (i, x))) {
+            if matches!(self.mode, Mode::Teleop | Mode::Autonomous) || self.target_mode != self.mode {
+                let reason = format!("{}: {fault}; holding", self.config.bus[i].name);
+                self.stop(reason, feedback, false);
+            }
+        }
+        let autonomous = self.mode == Mode::Autonomous || self.target_mode == Mode::Autonomous;
+        if autonomous {
+            let silent = self.followers().find(|&i| !self.command_live(i, now));
+            if let Some(i) = silent {
+                let reason = format!(
+                    "autonomous commands for {} are older than {} ms; holding",
+                    self.config.bus[i].name, self.config.safety.command_timeout_ms
+                );
+                self.stop(reason, feedback, false);
+            }
+        }
+    }
+
+    /// Commands for every arm of `role` this cycle (the loop sends leaders
+    /// first, then followers with the leaders' fresh feedback).
+    /// `out[i]` is filled for the arms of that role.
+    pub fn commands(&mut self, role: Role, feedback: &[ArmFeedback], out: &mut [[MitCommand; MOTORS]]) {
+        let mut ramp_error = 0.0f64;
+        for i in 0..self.arms.len() {
+            if self.arms[i].role != role {
+                continue;
+            }
+            let fb = feedback[i];
+            let cmds = match role {
+                Role::Leader => self.leader_commands(i, &fb, feedback),
+                Role::Follower => {
+                    let (cmds, err) = self.follower_commands(i, &fb, feedback);
+                    ramp_error = ramp_error.max(err);
+                    cmds
+                }
+            };
+            match cmds {
+                Ok(c) => out[i] = c,
+                Err(reason) => {
+                    // A jump: latched stop, and hold this very cycle.
+                    self.stop(reason, feedback, true);
+                    out[i] = self.hold_commands(i, &fb);
+                }
+            }
+        }
+        if role == Role::Follower && self.target_mode != self.mode && self.latched_stop.is_none() {
+            if self.ramp_start_error_rad.is_nan() {
+                self.ramp_start_error_rad = ramp_error.max(1e-9);
+            }
+            self.progress = (1.0 - ramp_error / self.ramp_start_error_rad).clamp(0.0, 1.0);
+            if ramp_error <= self.config.safety.align_tolerance_rad {
+                self.mode = self.target_mode;
+                self.progress = 1.0;
+            }
+        }
+    }
+
+    fn gravity(&self, i: usize, fb: &ArmFeedback) -> [f64; MOTORS] {
+        let q = JointVector::from_fn(|j, _| fb.position_rad[j]);
+        let g = self.arms[i].model.gravity_torques(&q);
+        let mut out = [0.0; MOTORS];
+        for j in 0..JOINT_COUNT {
+            out[j] = g[j];
+        }
+        out
+    }
+
+    fn damping_commands(&self, i: usize, fb: &ArmFeedback) -> [MitCommand; MOTORS] {
+        let g = self.gravity(i, fb);
+        std::array::from_fn(|j| MitCommand {
+            position_rad: 0.0,
+            velocity_rad_s: 0.0,
+            kp: 0.0,
+            kd: self.config.gains.damping_kd[j],
+            torque_ff_nm: g[j],
+        })
+    }
+
+    fn hold_commands(&self, i: usize, fb: &ArmFeedback) -> [MitCommand; MOTORS] {
+        let g = self.gravity(i, fb);
+        let arm = &self.arms[i];
+        std::array::from_fn(|j| MitCommand {
+            position_rad: arm.hold[j],
+            velocity_rad_s: 0.0,
+            kp: self.config.gains.kp[j],
+            kd: self.config.gains.kd[j],
+            torque_ff_nm: g[j],
+        })
+    }
+
+    fn leader_commands(
+        &mut self,
+        i: usize,
+        fb: &ArmFeedback,
+        all: &[ArmFeedback],
+    ) -> Result<[MitCommand; MOTORS], String> {
+        let teleop_active = matches!(self.mode, Mode::Teleop) || self.target_mode == Mode::Teleop;
+        match self.mode {
+            Mode::Idle | Mode::Estop => Ok(self.damping_commands(i, fb)),
+            Mode::Hold if !teleop_active => Ok(self.hold_commands(i, fb)),
+            _ if self.config.teleop == TeleopKind::Bilateral && self.mode == Mode::Teleop => {
+                let partner = self.arms[i].partner.map(|p| all[p]).unwrap_or(*fb);
+                let g = self.gravity(i, fb);
+                Ok(std::array::from_fn(|j| MitCommand {
+                    position_rad: partner.position_rad[j],
+                    velocity_rad_s: partner.velocity_rad_s[j],
+                    kp: self.config.gains.kp[j],
+                    kd: self.config.gains.kd[j],
+                    torque_ff_nm: g[j] + friction_compensation_nm(j, fb.velocity_rad_s[j]),
+                }))
+            }
+            // Teleop (and its ramp) and autonomous: the leader floats under
+            // gravity compensation + 0.3 × friction (openarm.md §4.2).
+            _ => {
+                let g = self.gravity(i, fb);
+                Ok(std::array::from_fn(|j| MitCommand {
+                    torque_ff_nm: g[j] + 0.3 * friction_compensation_nm(j, fb.velocity_rad_s[j]),
+                    ..MitCommand::zero_torque()
+                }))
+            }
+        }
+    }
+
+    /// Follower commands and the remaining alignment error of the ramp.
+    fn follower_commands(
+        &mut self,
+        i: usize,
+        fb: &ArmFeedback,
+        all: &[ArmFeedback],
+    ) -> (Result<[MitCommand; MOTORS], String>, f64) {
+        let source_mode = if self.target_mode != self.mode {
+            self.target_mode
+        } else {
+            self.mode
+        };
+        let g = self.gravity(i, fb);
+        let gains = &self.config.gains;
+        let (source, kp, kd, ff, velocity): (
+            [f64; MOTORS],
+            [f64; MOTORS],
+            [f64; MOTORS],
+            [f64; MOTORS],
+            [f64; MOTORS],
+        ) = match source_mode {
+            Mode::Idle | Mode::Estop => return (Ok(self.damping_commands(i, fb)), 0.0),
+            Mode::Hold => return (Ok(self.hold_commands(i, fb)), 0.0),
+            Mode::Teleop => {
+                let leader = self.arms[i].partner.map(|p| all[p]).unwrap_or(*fb);
+                let ff = if self.config.follower_gravity_compensation {
+                    g
+                } else {
+                    [0.0; MOTORS]
+                };
+                let mut ff_bilateral = ff;
+                if self.config.teleop == TeleopKind::Bilateral {
+                    for (j, v) in ff_bilateral.iter_mut().enumerate() {
+                        *v = g[j] + friction_compensation_nm(j, fb.velocity_rad_s[j]);
+                    }
+                }
+                (
+                    leader.position_rad,
+                    gains.kp,
+                    gains.kd,
+                    ff_bilateral,
+                    leader.velocity_rad_s,
+                )
+            }
+            Mode::Autonomous => match self.arms[i].command {
+                Some(c) => (
+                    c.motors.map(|m| m.position_rad),
+                    c.motors.map(|m| m.kp),
+                    c.motors.map(|m| m.kd),
+                    c.motors.map(|m| m.torque_ff_nm),
+                    c.motors.map(|m| m.velocity_rad_s),
+                ),
+                None => return (Ok(self.hold_commands(i, fb)), 0.0),
+            },
+        };
+        let ramping = self.target_mode != self.mode;
+        let safety = &self.config.safety;
+        let arm = &self.arms[i];
+        let mut out = [MitCommand::zero_torque(); MOTORS];
+        let mut ramp_error = 0.0f64;
+        let mut next_target = arm.target;
+        for j in 0..MOTORS {
+            if !source[j].is_finite()
+                || !kp[j].is_finite()
+                || !kd[j].is_finite()
+                || !ff[j].is_finite()
+                || !velocity[j].is_finite()
+            {
+                return (
+                    Err(format!(
+                        "{}: non-finite command for motor {}",
+                        self.config.bus[i].name,
+                        j + 1
+                    )),
+                    0.0,
+                );
+            }
+            let wanted = source[j].clamp(arm.lower[j], arm.upper[j]);
+            let step = wanted - arm.target[j];
+            ramp_error = ramp_error.max(step.abs());
+            if !ramping && step.abs() > safety.max_step_rad {
+                return (
+                    Err(format!(
+                        "{} motor {} target jumped {:.3} rad in one cycle (limit {} rad)",
+                        self.config.bus[i].name,
+                        j + 1,
+                        step.abs(),
+                        safety.max_step_rad
+                    )),
+                    0.0,
+                );
+            }
+            let max_step = if ramping {
+                safety.ramp_speed_rad_s * self.dt_secs
+            } else {
+                safety.velocity_limit_rad_s[j] * self.dt_secs
+            };
+            let target = arm.target[j] + step.clamp(-max_step, max_step);
+            next_target[j] = target;
+            let kp_j = kp[j].clamp(0.0, 500.0);
+            let tau_lim = safety.torque_limit_nm[j];
+            let tau_ff = if ramping { g[j] } else { ff[j] }.clamp(-tau_lim, tau_lim);
+            // Torque limit: |kp (p - q)| + |tau_ff| <= tau_lim.
+            let position = if kp_j > 0.0 {
+                let reach = ((tau_lim - tau_ff.abs()) / kp_j).max(0.0);
+                target.clamp(fb.position_rad[j] - reach, fb.position_rad[j] + reach)
+            } else {
+                target
+            };
+            let v_lim = safety.velocity_limit_rad_s[j];
+            out[j] = MitCommand {
+                position_rad: position,
+                velocity_rad_s: if ramping { 0.0 } else { velocity[j].clamp(-v_lim, v_lim) },
+                kp: if ramping { gains.kp[j] } else { kp_j },
+                kd: if ramping { gains.kd[j] } else { kd[j].clamp(0.0, 5.0) },
+                torque_ff_nm: tau_ff,
+            };
+        }
+        let arm = &mut self.arms[i];
+        arm.target = next_target;
+        arm.hold = next_target;
+        (Ok(out), ramp_error)
+    }
+}

@@ -1,0 +1,13 @@
+//! The OpenArm robot node: the only process that opens the CAN buses. It
+//! runs the control loop of all four arms, leader→follower teleop, the
+//! modes and the safety layer, and talks to everything else over Zenoh.
+//!
+//! * [`config`]: the TOML file.
+//! * [`control`]: modes, teleop, autonomous, ramp, safety — pure logic.
+//! * [`node`]: buses and arms, one control cycle.
+//! * [`runtime`]: the real-time loop, Zenoh publishers and subscribers.
+
+pub mod config;
+pub mod control;
+pub mod node;
+pub mod runtime;

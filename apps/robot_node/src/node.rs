@@ -1,0 +1,369 @@
+//! The robot node: opens every bus, runs the control cycle (leaders, then
+//! followers with the leaders' fresh feedback), and turns arm states into
+//! snapshots for the publisher. `RobotNode::cycle` is one control tick; the
+//! real-time loop and the Zenoh side are in `runtime`.
+
+use std::time::{Duration, Instant};
+
+use openarm_can::sim::{ScriptedOperator, SimArm, SimArmConfig, SimNode};
+use openarm_can::{
+    Arm, ArmConfig, BusStatus, CanBus, ControllerState, LinkStats, LoggedFrame, MitCommand, MotorState, SharedClock,
+    SocketCanBus, VirtualBus,
+};
+use openarm_kinematics::{JOINT_COUNT, JointVector, RobotModel};
+
+use crate::config::{RobotConfig, Role};
+use crate::control::{ArmFault, ArmFeedback, Controller, MOTORS};
+
+/// Where the motors are.
+#[derive(Clone, Debug)]
+pub enum Backend {
+    /// SocketCAN interfaces from the configuration.
+    Hardware,
+    /// Simulated arms on virtual buses; leaders moved by a scripted
+    /// operator when `operator` is set.
+    Sim {
+        /// Let a scripted hand move the leader arms.
+        operator: Option<ScriptedOperator>,
+    },
+}
+
+/// Most frames one bus logs in one cycle (8 commands, 8 replies, late
+/// replies, error frames).
+pub const MAX_FRAMES_PER_CYCLE: usize = 48;
+
+/// What one arm did in one cycle (plain data: copied to the publisher).
+#[derive(Clone, Copy, Debug)]
+pub struct ArmSnapshot {
+    /// Latest motor states.
+    pub states: [Option<MotorState>; MOTORS],
+    /// Link statistics per motor.
+    pub links: [LinkStats; MOTORS],
+    /// Stale motors (bit i = motor i).
+    pub stale_mask: u8,
+    /// Bus status.
+    pub bus: BusStatus,
+    /// Frames that matched no motor.
+    pub unmatched: u64,
+    /// The arm's fault, if any.
+    pub fault: Option<ArmFault>,
+    /// Frames of this cycle.
+    pub frames: [Option<LoggedFrame>; MAX_FRAMES_PER_CYCLE],
+    /// Frames that did not fit in `frames`.
+    pub frames_dropped: u32,
+}
+
+/// One control cycle of the whole robot.
+#[derive(Clone, Copy, Debug)]
+pub struct Snapshot {
+    /// Cycle number.
+    pub cycle: u64,
+    /// Loop clock at the start of the cycle.
+    pub started_at: Duration,
+    /// Time since the previous cycle started, µs.
+    pub period_us: f64,
+    /// Time the cycle's work took, µs.
+    pub busy_us: f64,
+    /// Arms in configuration order (only the first `arm_count` are used).
+    pub arms: [Option<ArmSnapshot>; 4],
+}
+
+/// Why the node could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeError {
+    /// A bus or motor failed at start-up.
+    #[error("{bus}: {source}")]
+    Arm {
+        /// Bus name.
+        bus: String,
+        /// The driver error.
+        #[source]
+        source: openarm_can::ArmError,
+    },
+    /// More arms than the node handles.
+    #[error("at most 4 buses are supported, {0} configured")]
+    TooManyBuses(usize),
+}
+
+/// The robot: its arms, the control logic, the loop clock.
+pub struct RobotNode {
+    config: RobotConfig,
+    arms: Vec<Arm<Box<dyn CanBus>>>,
+    sims: Vec<SimNode>,
+    _virtual_buses: Vec<VirtualBus>,
+    controller: Controller,
+    feedback: Vec<ArmFeedback>,
+    commands: Vec<[MitCommand; MOTORS]>,
+    clock: SharedClock,
+    cycle: u64,
+    last_start: Option<Duration>,
+    reply_timeout: Duration,
+}
+
+impl std::fmt::Debug for RobotNode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RobotNode")
+            .field("robot", &self.config.robot)
+            .field("cycle", &self.cycle)
+            .finish()
+    }
+}
+
+impl RobotNode {
+    /// Open every bus of `config`, enable the motors, read their scaling
+    /// limits, and take the first feedback. `reply_timeout` is the real-time
+    /// deadline of each half cycle.
+    pub fn open(
+        config: RobotConfig,
+        backend: Backend,
+        clock: SharedClock,
+        reply_timeout: Duration,
+    ) -> Result<Self, NodeError> {
+        if config.bus.len() > 4 {
+            return Err(NodeError::TooManyBuses(config.bus.len()));
+        }
+        let robot = RobotModel::builtin(config.model_version());
+        let mut arms = Vec::new();
+        let mut sims = Vec::new();
+        let mut virtual_buses = Vec::new();
+        for bus in &config.bus {
+            let err = |source| NodeError::Arm {
+                bus: bus.name.clone(),
+                source,
+            };
+            let mut arm_config = ArmConfig::openarm(bus.fd);
+            arm_config.reply_timeout = reply_timeout;
+            arm_config.config_timeout = reply_timeout.max(Duration::from_millis(20));
+            arm_config.stale_after = Duration::from_secs_f64(config.safety.stale_motor_ms / 1000.0);
+            let can: Box<dyn CanBus> = match &backend {
+                Backend::Hardware => {
+                    Box::new(SocketCanBus::open(&bus.interface, bus.fd, clock.clone()).map_err(|e| err(e.into()))?)
+                }
+                Backend::Sim { operator } => {
+                    let vbus = VirtualBus::new(&bus.name, bus.fd, clock.clone());
+                    let mut sim = SimArm::new(SimArmConfig::openarm(robot.arm(bus.side.into()).clone(), bus.fd));
+                    if bus.role == Role::Leader {
+                        sim.set_operator(operator.clone());
+                        if let Some(op) = operator {
+                            let home = JointVector::from_fn(|i, _| op.home_rad[i]);
+                            sim.set_joint_positions(&home, op.home_rad[7]);
+                        }
+                    }
+                    sims.push(SimNode::spawn(sim, vbus.endpoint(), clock.clone()));
+                    let endpoint = vbus.endpoint();
+                    virtual_buses.push(vbus);
+                    Box::new(endpoint)
+                }
+            };
+            let mut arm = Arm::new(can, arm_config, clock.clone()).map_err(err)?;
+            arm.read_motor_limits().map_err(err)?;
+            arm.enable_all().map_err(err)?;
+            arm.refresh_all().map_err(err)?;
+            arm.set_frame_logging(true);
+            arms.push(arm);
+        }
+        let n = arms.len();
+        let mut node = Self {
+            controller: Controller::new(config.clone()),
+            config,
+            arms,
+            sims,
+            _virtual_buses: virtual_buses,
+            feedback: vec![ArmFeedback::empty(); n],
+            commands: vec![[MitCommand::zero_torque(); MOTORS]; n],
+            clock,
+            cycle: 0,
+            last_start: None,
+            reply_timeout,
+        };
+        for i in 0..n {
+            node.feedback[i] = node.read_feedback(i);
+        }
+        // Start in the configured mode from where the arms are.
+        let initial = node.controller.mode().to_msg();
+        node.controller
+            .request_mode(initial, 0, node.clock.now(), &node.feedback)
+            .ok();
+        Ok(node)
+    }
+
+    /// The control logic (modes, commands).
+    pub fn controller(&mut self) -> &mut Controller {
+        &mut self.controller
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &RobotConfig {
+        &self.config
+    }
+
+    /// Latest feedback of every arm.
+    pub fn feedback(&self) -> &[ArmFeedback] {
+        &self.feedback
+    }
+
+    /// The simulated arms (empty on hardware), in configuration order.
+    pub fn sims(&self) -> &[SimNode] {
+        &self.sims
+    }
+
+    /// The virtual buses of a simulated robot (empty on hardware), to inject
+    /// bus faults in tests.
+    pub fn virtual_buses(&self) -> &[VirtualBus] {
+        &self._virtual_buses
+    }
+
+    /// The arm drivers.
+    pub fn arm(&self, i: usize) -> &Arm<Box<dyn CanBus>> {
+        &self.arms[i]
+    }
+
+    /// Commands sent to arm `i` in the last cycle.
+    pub fn last_commands(&self, i: usize) -> [MitCommand; MOTORS] {
+        self.commands[i]
+    }
+
+    fn read_feedback(&self, i: usize) -> ArmFeedback {
+        let arm = &self.arms[i];
+        let mut fb = ArmFeedback::empty();
+        fb.valid = true;
+        for m in 0..MOTORS.min(arm.motor_count()) {
+            match arm.state(m) {
+                Some(s) => {
+                    fb.position_rad[m] = s.position_rad;
+                    fb.velocity_rad_s[m] = s.velocity_rad_s;
+                    if s.status.is_fault() && fb.fault.is_none() {
+                        fb.fault = Some(ArmFault::Motor {
+                            motor: m,
+                            status: s.status,
+                        });
+                    }
+                }
+                None => fb.valid = false,
+            }
+        }
+        if fb.fault.is_none() {
+            if let Some(&m) = arm.stale_motors().first() {
+                fb.fault = Some(ArmFault::Stale { motor: m });
+            }
+        }
+        if arm.bus_status().state == ControllerState::BusOff {
+            fb.fault = Some(ArmFault::BusOff);
+        }
+        fb
+    }
+
+    /// Apply a mode request.
+    pub fn request_mode(&mut self, mode: u8, id: u64) -> Result<(), String> {
+        let now = self.clock.now();
+        self.controller.request_mode(mode, id, now, &self.feedback)
+    }
+
+    fn half_cycle(&mut self, role: Role) -> Result<(), openarm_can::ArmError> {
+        self.controller.commands(role, &self.feedback, &mut self.commands);
+        let mut started = Vec::new();
+        for i in 0..self.arms.len() {
+            if self.config.bus[i].role == role {
+                started.push((i, self.arms[i].send_mit(&self.commands[i])?));
+            }
+        }
+        for (i, t) in started {
+            self.arms[i].collect_replies(t, t + self.reply_timeout)?;
+            self.feedback[i] = self.read_feedback(i);
+        }
+        Ok(())
+    }
+
+    /// One control cycle: supervise, leaders, then followers (so the
+    /// leader's feedback of this cycle drives the follower in the same
+    /// cycle). Returns the snapshot to publish.
+    pub fn cycle(&mut self) -> Snapshot {
+        let started_at = self.clock.now();
+        let wall = Instant::now();
+        for arm in &mut self.arms {
+            arm.clear_frame_log();
+        }
+        self.controller.supervise(started_at, &self.feedback);
+        for role in [Role::Leader, Role::Follower] {
+            if let Err(e) = self.half_cycle(role) {
+                // A bus error (interface gone, queue full): the feedback of
+                // that arm turns stale and the controller holds.
+                let _ = e;
+            }
+        }
+        let period_us = self
+            .last_start
+            .map_or(0.0, |t| (started_at.saturating_sub(t)).as_secs_f64() * 1e6);
+        self.last_start = Some(started_at);
+        self.cycle += 1;
+        let mut arms = [None; 4];
+        for (i, slot) in arms.iter_mut().enumerate().take(self.arms.len()) {
+            *slot = Some(self.arm_snapshot(i));
+        }
+        Snapshot {
+            cycle: self.cycle,
+            started_at,
+            period_us,
+            busy_us: wall.elapsed().as_secs_f64() * 1e6,
+            arms,
+        }
+    }
+
+    fn arm_snapshot(&self, i: usize) -> ArmSnapshot {
+        let arm = &self.arms[i];
+        let mut frames = [None; MAX_FRAMES_PER_CYCLE];
+        let log = arm.frame_log();
+        for (slot, f) in frames.iter_mut().zip(log) {
+            *slot = Some(*f);
+        }
+        let mut stale_mask = 0u8;
+        for m in arm.stale_motors() {
+            stale_mask |= 1 << m;
+        }
+        ArmSnapshot {
+            states: std::array::from_fn(|m| arm.state(m)),
+            links: std::array::from_fn(|m| arm.link_stats(m).unwrap_or_default()),
+            stale_mask,
+            bus: arm.bus_status(),
+            unmatched: arm.unmatched().count,
+            fault: self.feedback[i].fault,
+            frames,
+            frames_dropped: log.len().saturating_sub(MAX_FRAMES_PER_CYCLE) as u32,
+        }
+    }
+
+    /// Safe shutdown: damping with gravity compensation for `settle` cycles,
+    /// then disable every motor.
+    pub fn shutdown(&mut self, settle_cycles: u32) {
+        self.controller
+            .request_mode(
+                openarm_msgs::ModeRequest::ESTOP,
+                u64::MAX,
+                self.clock.now(),
+                &self.feedback,
+            )
+            .ok();
+        for _ in 0..settle_cycles {
+            self.cycle();
+        }
+        for arm in &mut self.arms {
+            arm.disable_all().ok();
+        }
+    }
+
+    /// Joint positions of arm `i` as a joint vector (J1..J7).
+    pub fn joint_positions(&self, i: usize) -> JointVector {
+        JointVector::from_fn(|j, _| self.feedback[i].position_rad[j])
+    }
+
+    /// Clear faults of arm `i` (clear-error then enable on faulted motors).
+    pub fn clear_faults(&mut self, i: usize) -> Result<(), openarm_can::ArmError> {
+        for m in 0..JOINT_COUNT + 1 {
+            if self.arms[i].state(m).is_some_and(|s| s.status.is_fault()) {
+                self.arms[i].command_one(m, &openarm_can::Command::ClearError)?;
+                self.arms[i].command_one(m, &openarm_can::Command::Enable)?;
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,300 @@
+//! # openarm_transport
+//!
+//! Typed Zenoh publish/subscribe over [`openarm_msgs`], and the Zenoh
+//! configurations of the stack. Call sites never touch bytes: publishers
+//! take messages, subscribers hand out decoded messages (or the decode
+//! error, with the key it came on).
+//!
+//! ## Configurations
+//! * [`local_node_config`]: the robot node's default. Peer mode, listens on
+//!   `tcp/127.0.0.1:7447` only, multicast scouting off: works with zero
+//!   setup on one machine and nothing leaves the host.
+//! * [`local_client_config`]: every other process's default: connects to
+//!   the node at `tcp/127.0.0.1:7447`, listens nowhere, no scouting.
+//! * [`endpoints_config`]: explicit listen/connect endpoints (tests use
+//!   `unixsock-stream/<path>`: no ports to race for).
+//! * [`config_from_file`]: a Zenoh JSON5 config for multi-machine use
+//!   (example: `config/zenoh-multi-machine.json5`).
+//!
+//! Compiled transports: TCP and Unix stream sockets (the crate features of
+//! `zenoh` are trimmed to these).
+
+use std::marker::PhantomData;
+use std::path::Path;
+use std::sync::Arc;
+
+use openarm_msgs::{DecodeError, Message, encode};
+use zenoh::Wait;
+use zenoh::bytes::Encoding;
+use zenoh::qos::CongestionControl;
+
+pub use openarm_msgs;
+pub use zenoh;
+
+/// Default endpoint of the robot node.
+pub const DEFAULT_NODE_ENDPOINT: &str = "tcp/127.0.0.1:7447";
+
+/// What went wrong with Zenoh.
+#[derive(Debug, thiserror::Error)]
+pub enum TransportError {
+    /// A configuration value was refused.
+    #[error("invalid Zenoh configuration `{key}` = {value}: {source}")]
+    Config {
+        /// The key.
+        key: String,
+        /// The value.
+        value: String,
+        /// What Zenoh said.
+        #[source]
+        source: zenoh::Error,
+    },
+    /// The configuration file could not be read or parsed.
+    #[error("cannot load Zenoh configuration {path}: {source}")]
+    ConfigFile {
+        /// The file.
+        path: String,
+        /// What Zenoh said.
+        #[source]
+        source: zenoh::Error,
+    },
+    /// The session could not be opened (endpoint in use, bad endpoint, …).
+    #[error("cannot open the Zenoh session: {source} (is another robot node already listening on the same endpoint?)")]
+    Open {
+        /// What Zenoh said.
+        #[source]
+        source: zenoh::Error,
+    },
+    /// Declaring a publisher, subscriber or queryable failed.
+    #[error("cannot declare {what} on `{key}`: {source}")]
+    Declare {
+        /// Publisher, subscriber, queryable.
+        what: &'static str,
+        /// The key expression.
+        key: String,
+        /// What Zenoh said.
+        #[source]
+        source: zenoh::Error,
+    },
+    /// A put failed.
+    #[error("cannot publish on `{key}`: {source}")]
+    Put {
+        /// The key expression.
+        key: String,
+        /// What Zenoh said.
+        #[source]
+        source: zenoh::Error,
+    },
+}
+
+fn insert(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), TransportError> {
+    config
+        .insert_json5(key, value)
+        .map_err(|source| TransportError::Config {
+            key: key.to_owned(),
+            value: value.to_owned(),
+            source,
+        })
+}
+
+fn json_list(items: &[&str]) -> String {
+    let quoted: Vec<String> = items.iter().map(|e| format!("\"{e}\"")).collect();
+    format!("[{}]", quoted.join(","))
+}
+
+/// Peer mode with explicit endpoints, no multicast scouting (nothing
+/// leaves the host unless an endpoint says so).
+pub fn endpoints_config(listen: &[&str], connect: &[&str]) -> Result<zenoh::Config, TransportError> {
+    let mut config = zenoh::Config::default();
+    insert(&mut config, "mode", "\"peer\"")?;
+    insert(&mut config, "scouting/multicast/enabled", "false")?;
+    insert(&mut config, "listen/endpoints", &json_list(listen))?;
+    insert(&mut config, "connect/endpoints", &json_list(connect))?;
+    Ok(config)
+}
+
+/// The robot node's default: listen on `tcp/127.0.0.1:7447` only.
+pub fn local_node_config() -> Result<zenoh::Config, TransportError> {
+    endpoints_config(&[DEFAULT_NODE_ENDPOINT], &[])
+}
+
+/// Everyone else's default: connect to the local node.
+pub fn local_client_config() -> Result<zenoh::Config, TransportError> {
+    endpoints_config(&[], &[DEFAULT_NODE_ENDPOINT])
+}
+
+/// A Zenoh JSON5 configuration file.
+pub fn config_from_file(path: &Path) -> Result<zenoh::Config, TransportError> {
+    zenoh::Config::from_file(path).map_err(|source| TransportError::ConfigFile {
+        path: path.display().to_string(),
+        source,
+    })
+}
+
+/// An open Zenoh session.
+#[derive(Clone)]
+pub struct Session {
+    inner: zenoh::Session,
+}
+
+impl std::fmt::Debug for Session {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Session")
+            .field("zid", &self.inner.zid().to_string())
+            .finish()
+    }
+}
+
+impl Session {
+    /// Open a session.
+    pub fn open(config: zenoh::Config) -> Result<Self, TransportError> {
+        let inner = zenoh::open(config)
+            .wait()
+            .map_err(|source| TransportError::Open { source })?;
+        Ok(Self { inner })
+    }
+
+    /// The underlying Zenoh session.
+    pub fn zenoh(&self) -> &zenoh::Session {
+        &self.inner
+    }
+
+    /// A publisher of `M` on `key`. `reliable` streams block instead of
+    /// dropping under congestion (modes, commands); sensor streams drop.
+    pub fn publisher<M: Message>(&self, key: &str, reliable: bool) -> Result<Publisher<M>, TransportError> {
+        let inner = self
+            .inner
+            .declare_publisher(key.to_owned())
+            .encoding(Encoding::APPLICATION_CDR.with_schema(M::TYPE_NAME))
+            .congestion_control(if reliable {
+                CongestionControl::Block
+            } else {
+                CongestionControl::Drop
+            })
+            .wait()
+            .map_err(|source| TransportError::Declare {
+                what: "publisher",
+                key: key.to_owned(),
+                source,
+            })?;
+        Ok(Publisher {
+            inner,
+            key: key.to_owned(),
+            _message: PhantomData,
+        })
+    }
+
+    /// Subscribe to `M` on `key` (wildcards allowed); `callback` runs on a
+    /// Zenoh thread with the key the sample came on and the decoded message.
+    pub fn subscribe<M, F>(&self, key: &str, callback: F) -> Result<Subscription, TransportError>
+    where
+        M: Message + Send + 'static,
+        F: Fn(&str, Result<M, DecodeError>) + Send + Sync + 'static,
+    {
+        let inner = self
+            .inner
+            .declare_subscriber(key.to_owned())
+            .callback(move |sample| {
+                let bytes = sample.payload().to_bytes();
+                callback(sample.key_expr().as_str(), openarm_msgs::decode::<M>(&bytes));
+            })
+            .wait()
+            .map_err(|source| TransportError::Declare {
+                what: "subscriber",
+                key: key.to_owned(),
+                source,
+            })?;
+        Ok(Subscription { _inner: inner })
+    }
+
+    /// Answer queries on `<prefix>/<type name>` with that type's ros2msg
+    /// schema, for tools that decode without this repository.
+    pub fn serve_schemas(
+        &self,
+        prefix: &str,
+        schemas: &[(&'static str, &'static str)],
+    ) -> Result<Queryable, TransportError> {
+        let table: Arc<Vec<(String, &'static str)>> = Arc::new(
+            schemas
+                .iter()
+                .map(|(name, schema)| (format!("{prefix}/{name}"), *schema))
+                .collect(),
+        );
+        let key = format!("{prefix}/**");
+        let inner = self
+            .inner
+            .declare_queryable(key.clone())
+            .callback(move |query| {
+                for (name, schema) in table.iter() {
+                    let matches = zenoh::key_expr::KeyExpr::try_from(name.as_str())
+                        .map(|k| query.key_expr().intersects(&k))
+                        .unwrap_or(false);
+                    if matches {
+                        query.reply(name.clone(), *schema).wait().ok();
+                    }
+                }
+            })
+            .wait()
+            .map_err(|source| TransportError::Declare {
+                what: "queryable",
+                key,
+                source,
+            })?;
+        Ok(Queryable { _inner: inner })
+    }
+}
+
+/// A typed publisher.
+pub struct Publisher<M> {
+    inner: zenoh::pubsub::Publisher<'static>,
+    key: String,
+    _message: PhantomData<fn(&M)>,
+}
+
+impl<M> std::fmt::Debug for Publisher<M> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Publisher").field("key", &self.key).finish()
+    }
+}
+
+impl<M: Message> Publisher<M> {
+    /// Encode and publish.
+    pub fn put(&self, message: &M) -> Result<(), TransportError> {
+        self.put_encoded(encode(message))
+    }
+
+    /// Publish bytes already encoded with [`openarm_msgs::encode`] (the same
+    /// bytes a recorder writes to MCAP).
+    pub fn put_encoded(&self, bytes: Vec<u8>) -> Result<(), TransportError> {
+        self.inner.put(bytes).wait().map_err(|source| TransportError::Put {
+            key: self.key.clone(),
+            source,
+        })
+    }
+
+    /// The key expression.
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+}
+
+/// Keeps a subscription alive; dropping it unsubscribes.
+pub struct Subscription {
+    _inner: zenoh::pubsub::Subscriber<()>,
+}
+
+impl std::fmt::Debug for Subscription {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Subscription")
+    }
+}
+
+/// Keeps a queryable alive; dropping it undeclares it.
+pub struct Queryable {
+    _inner: zenoh::query::Queryable<()>,
+}
+
+impl std::fmt::Debug for Queryable {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Queryable")
+    }
+}
