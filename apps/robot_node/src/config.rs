@@ -237,7 +237,7 @@ impl RobotConfig {
         if s.velocity_limit_rad_s
             .iter()
             .chain(&s.torque_limit_nm)
-            .any(|v| !(*v > 0.0))
+            .any(|v| v.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater))
         {
             return bad("safety: velocity and torque limits must be > 0".into());
         }

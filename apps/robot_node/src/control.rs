@@ -14,6 +14,15 @@ use crate::config::{InitialMode, RobotConfig, Role, TeleopKind};
 /// Motors per arm (7 joints + gripper).
 pub const MOTORS: usize = 8;
 
+/// Per-motor position, kp, kd, feed-forward and velocity of a command source.
+type Sources = (
+    [f64; MOTORS],
+    [f64; MOTORS],
+    [f64; MOTORS],
+    [f64; MOTORS],
+    [f64; MOTORS],
+);
+
 /// Friction model of Enactic's teleop (openarm.md §4.4), as coded:
 /// `Fc·tanh(0.1·k·ω) + Fv·ω + Fo` (leader values; J1..J7, gripper).
 const FRICTION: [(f64, f64, f64, f64); MOTORS] = [
@@ -203,9 +212,8 @@ impl Controller {
                 }
             })
             .collect();
-        for i in 0..arms.len() {
-            let (role, side) = (config.bus[i].role, config.bus[i].side);
-            arms[i].partner = config.bus.iter().position(|b| b.side == side && b.role != role);
+        for (arm, bus) in arms.iter_mut().zip(&config.bus) {
+            arm.partner = config.bus.iter().position(|b| b.side == bus.side && b.role != bus.role);
         }
         let mode = match config.initial_mode {
             InitialMode::Idle => Mode::Idle,
@@ -370,11 +378,11 @@ impl Controller {
             let measured = feedback.get(i).map(|f| f.position_rad);
             // Leaders float in teleop, so their last target is stale: they
             // (and every arm coming out of a limp mode) hold where they are.
-            if !arm.has_target || from_limp || arm.role == Role::Leader {
-                if let Some(q) = measured {
-                    arm.target = q;
-                    arm.has_target = true;
-                }
+            if (!arm.has_target || from_limp || arm.role == Role::Leader)
+                && let Some(q) = measured
+            {
+                arm.target = q;
+                arm.has_target = true;
             }
             arm.hold = arm.target;
         }
@@ -412,11 +420,11 @@ impl Controller {
     /// Once per cycle, before the commands: faults and the autonomous
     /// watchdog send the robot to Hold (and say why).
     pub fn supervise(&mut self, now: Duration, feedback: &[ArmFeedback]) {
-        if let Some((i, fault)) = feedback.iter().enumerate().find_map(|(i, f)| f.fault.map(|x| (i, x))) {
-            if matches!(self.mode, Mode::Teleop | Mode::Autonomous) || self.target_mode != self.mode {
-                let reason = format!("{}: {fault}; holding", self.config.bus[i].name);
-                self.stop(reason, feedback, false);
-            }
+        if let Some((i, fault)) = feedback.iter().enumerate().find_map(|(i, f)| f.fault.map(|x| (i, x)))
+            && (matches!(self.mode, Mode::Teleop | Mode::Autonomous) || self.target_mode != self.mode)
+        {
+            let reason = format!("{}: {fault}; holding", self.config.bus[i].name);
+            self.stop(reason, feedback, false);
         }
         let autonomous = self.mode == Mode::Autonomous || self.target_mode == Mode::Autonomous;
         if autonomous {
@@ -550,13 +558,7 @@ impl Controller {
         };
         let g = self.gravity(i, fb);
         let gains = &self.config.gains;
-        let (source, kp, kd, ff, velocity): (
-            [f64; MOTORS],
-            [f64; MOTORS],
-            [f64; MOTORS],
-            [f64; MOTORS],
-            [f64; MOTORS],
-        ) = match source_mode {
+        let (source, kp, kd, ff, velocity): Sources = match source_mode {
             Mode::Idle | Mode::Estop => return (Ok(self.damping_commands(i, fb)), 0.0),
             Mode::Hold => return (Ok(self.hold_commands(i, fb)), 0.0),
             Mode::Teleop => {

@@ -1,1 +1,133 @@
-fn main() {}
+//! `openarm-node`: the robot node. See `openarm-node --help`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use openarm_can::sim::ScriptedOperator;
+use openarm_can::{MonotonicClock, SharedClock};
+use robot_node::config::{DEFAULT_CONFIG, RobotConfig};
+use robot_node::node::{Backend, RobotNode};
+
+/// The OpenArm robot node: the only process that opens the CAN buses.
+///
+/// Runs the control loop of every configured arm (default 1 kHz),
+/// leader→follower teleop, the modes (idle, hold, teleop, autonomous,
+/// e-stop) and the safety layer, and talks to the rest of the stack over
+/// Zenoh (keys under openarm/<robot>/...; see crates/openarm_msgs).
+///
+/// Without --config it runs the shipped configuration (four arms on
+/// can0..can3; print it with --print-config). With --sim the same node runs
+/// on simulated arms, with a scripted operator moving the leaders.
+/// Ctrl-C or SIGTERM brings the arms to a safe state and disables them.
+#[derive(Debug, Parser)]
+#[command(name = "openarm-node", version)]
+struct Args {
+    /// Robot configuration (TOML).
+    #[arg(short, long)]
+    config: Option<PathBuf>,
+    /// Run on simulated arms instead of CAN hardware.
+    #[arg(long)]
+    sim: bool,
+    /// With --sim: no scripted operator (the leaders rest).
+    #[arg(long, requires = "sim")]
+    no_operator: bool,
+    /// Override the robot name (Zenoh key prefix).
+    #[arg(long)]
+    robot: Option<String>,
+    /// Override the Zenoh listen endpoints (repeatable), e.g. tcp/127.0.0.1:7447.
+    #[arg(long)]
+    listen: Vec<String>,
+    /// Override the Zenoh connect endpoints (repeatable).
+    #[arg(long)]
+    connect: Vec<String>,
+    /// Stop by itself after this long (default: until Ctrl-C / SIGTERM).
+    #[arg(long)]
+    duration_secs: Option<f64>,
+    /// Print the default configuration and exit.
+    #[arg(long)]
+    print_config: bool,
+}
+
+fn run(args: Args) -> Result<()> {
+    if args.print_config {
+        print!("{DEFAULT_CONFIG}");
+        return Ok(());
+    }
+    let mut config = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+            RobotConfig::from_toml(&text)
+                .with_context(|| format!("{} is not a valid robot configuration", path.display()))?
+        }
+        None => RobotConfig::default_config(),
+    };
+    if let Some(robot) = &args.robot {
+        openarm_msgs::keys::RobotKeys::new(robot).context("--robot")?;
+        config.robot = robot.clone();
+    }
+    if !args.listen.is_empty() || !args.connect.is_empty() {
+        config.zenoh.listen = args.listen.clone();
+        config.zenoh.connect = args.connect.clone();
+        config.zenoh.config_file = None;
+    }
+    let zenoh_config = match &config.zenoh.config_file {
+        Some(file) => openarm_transport::config_from_file(file)?,
+        None => {
+            let listen: Vec<&str> = config.zenoh.listen.iter().map(String::as_str).collect();
+            let connect: Vec<&str> = config.zenoh.connect.iter().map(String::as_str).collect();
+            openarm_transport::endpoints_config(&listen, &connect)?
+        }
+    };
+    let backend = if args.sim {
+        Backend::Sim {
+            operator: (!args.no_operator).then(|| Box::new(ScriptedOperator::gentle_motion())),
+        }
+    } else {
+        Backend::Hardware
+    };
+    let clock: SharedClock = Arc::new(MonotonicClock::new());
+    // Each half cycle (leaders, then followers) gets 40 % of the period.
+    let reply_timeout = config.period().mul_f64(0.4);
+    let node =
+        RobotNode::open(config.clone(), backend, clock.clone(), reply_timeout).context("cannot start the robot")?;
+    let session = openarm_transport::Session::open(zenoh_config)?;
+    let running = robot_node::runtime::spawn(node, session, clock)?;
+    let stop = running.stop_flag();
+    {
+        let stop = Arc::clone(&stop);
+        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).context("cannot install the signal handler")?;
+    }
+    eprintln!(
+        "openarm-node: robot `{}`, {} arms{}, {} Hz, Zenoh {:?}; Ctrl-C to stop",
+        config.robot,
+        config.bus.len(),
+        if args.sim { " (simulated)" } else { "" },
+        config.rate_hz,
+        config.zenoh.listen
+    );
+    if let Some(secs) = args.duration_secs {
+        let stop = Arc::clone(&stop);
+        std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_secs_f64(secs));
+            stop.store(true, Ordering::SeqCst);
+        });
+    }
+    running.join();
+    eprintln!("openarm-node: arms in a safe state and disabled; bye");
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

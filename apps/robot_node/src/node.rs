@@ -24,7 +24,7 @@ pub enum Backend {
     /// operator when `operator` is set.
     Sim {
         /// Let a scripted hand move the leader arms.
-        operator: Option<ScriptedOperator>,
+        operator: Option<Box<ScriptedOperator>>,
     },
 }
 
@@ -78,7 +78,7 @@ pub enum NodeError {
         bus: String,
         /// The driver error.
         #[source]
-        source: openarm_can::ArmError,
+        source: Box<openarm_can::ArmError>,
     },
     /// More arms than the node handles.
     #[error("at most 4 buses are supported, {0} configured")]
@@ -127,9 +127,9 @@ impl RobotNode {
         let mut sims = Vec::new();
         let mut virtual_buses = Vec::new();
         for bus in &config.bus {
-            let err = |source| NodeError::Arm {
+            let err = |source: openarm_can::ArmError| NodeError::Arm {
                 bus: bus.name.clone(),
-                source,
+                source: Box::new(source),
             };
             let mut arm_config = ArmConfig::openarm(bus.fd);
             arm_config.reply_timeout = reply_timeout;
@@ -143,7 +143,7 @@ impl RobotNode {
                     let vbus = VirtualBus::new(&bus.name, bus.fd, clock.clone());
                     let mut sim = SimArm::new(SimArmConfig::openarm(robot.arm(bus.side.into()).clone(), bus.fd));
                     if bus.role == Role::Leader {
-                        sim.set_operator(operator.clone());
+                        sim.set_operator(operator.as_deref().cloned());
                         if let Some(op) = operator {
                             let home = JointVector::from_fn(|i, _| op.home_rad[i]);
                             sim.set_joint_positions(&home, op.home_rad[7]);
@@ -242,10 +242,10 @@ impl RobotNode {
                 None => fb.valid = false,
             }
         }
-        if fb.fault.is_none() {
-            if let Some(&m) = arm.stale_motors().first() {
-                fb.fault = Some(ArmFault::Stale { motor: m });
-            }
+        if fb.fault.is_none()
+            && let Some(m) = (0..arm.motor_count()).find(|&m| arm.is_stale(m))
+        {
+            fb.fault = Some(ArmFault::Stale { motor: m });
         }
         if arm.bus_status().state == ControllerState::BusOff {
             fb.fault = Some(ArmFault::BusOff);
@@ -261,15 +261,18 @@ impl RobotNode {
 
     fn half_cycle(&mut self, role: Role) -> Result<(), openarm_can::ArmError> {
         self.controller.commands(role, &self.feedback, &mut self.commands);
-        let mut started = Vec::new();
-        for i in 0..self.arms.len() {
+        // Send on every bus of this role, then collect: the buses work in parallel.
+        let mut started: [Option<Instant>; 4] = [None; 4];
+        for (i, slot) in started.iter_mut().enumerate().take(self.arms.len()) {
             if self.config.bus[i].role == role {
-                started.push((i, self.arms[i].send_mit(&self.commands[i])?));
+                *slot = Some(self.arms[i].send_mit(&self.commands[i])?);
             }
         }
-        for (i, t) in started {
-            self.arms[i].collect_replies(t, t + self.reply_timeout)?;
-            self.feedback[i] = self.read_feedback(i);
+        for (i, t) in started.iter().enumerate() {
+            if let Some(t) = *t {
+                self.arms[i].collect_replies(t, t + self.reply_timeout)?;
+                self.feedback[i] = self.read_feedback(i);
+            }
         }
         Ok(())
     }
@@ -317,8 +320,10 @@ impl RobotNode {
             *slot = Some(*f);
         }
         let mut stale_mask = 0u8;
-        for m in arm.stale_motors() {
-            stale_mask |= 1 << m;
+        for m in 0..arm.motor_count().min(8) {
+            if arm.is_stale(m) {
+                stale_mask |= 1 << m;
+            }
         }
         ArmSnapshot {
             states: std::array::from_fn(|m| arm.state(m)),

@@ -1,1 +1,592 @@
+//! The running node: the real-time control thread (owns the buses), the
+//! publisher thread (encodes and publishes; the control loop never waits
+//! on the network), and the Zenoh subscriptions that feed mode requests
+//! and autonomous commands back into the loop.
 
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use openarm_can::{BusEvent, ControllerState, FrameDirection, FrameFormat, MitCommand, SharedClock};
+use openarm_msgs::keys::RobotKeys;
+use openarm_msgs::{
+    ArmState, BusHealth, CanFrame, CanFrames, Header, Health, JointCommand, Message, ModeRequest, ModeState, MotorLink,
+    Time,
+};
+use openarm_transport::{Publisher, Session, Subscription, TransportError};
+
+use crate::config::Role;
+use crate::control::{AutonomousCommand, MOTORS};
+use crate::node::{RobotNode, Snapshot};
+
+/// Motor names on the wire, in order.
+pub const MOTOR_NAMES: [&str; MOTORS] = ["j1", "j2", "j3", "j4", "j5", "j6", "j7", "gripper"];
+
+/// Counters of the running node.
+#[derive(Debug, Default)]
+pub struct RuntimeStats {
+    /// Control cycles run.
+    pub cycles: AtomicU64,
+    /// Cycles that overran their period.
+    pub overruns: AtomicU64,
+    /// Snapshots the publisher could not take (channel full).
+    pub snapshots_dropped: AtomicU64,
+    /// Mode requests handled.
+    pub mode_requests: AtomicU64,
+    /// Joint commands refused by the wire check (wrong arm, wrong length, garbage).
+    pub commands_refused: AtomicU64,
+    /// Puts that failed.
+    pub publish_errors: AtomicU64,
+}
+
+/// Mode information sent to the publisher with every cycle.
+#[derive(Clone, Debug, PartialEq)]
+struct ModeInfo {
+    mode: u8,
+    target_mode: u8,
+    progress: f64,
+    last_id: u64,
+    accepted: bool,
+    reason: String,
+}
+
+enum Item {
+    Cycle(Box<Snapshot>),
+    Mode(ModeInfo),
+}
+
+/// A running node. Stop it with [`Running::stop`] (or set the flag from a
+/// signal handler and [`Running::join`]).
+pub struct Running {
+    stop: Arc<AtomicBool>,
+    control: Option<JoinHandle<()>>,
+    publisher: Option<JoinHandle<()>>,
+    stats: Arc<RuntimeStats>,
+    _subscriptions: Vec<Subscription>,
+    _schemas: openarm_transport::Queryable,
+    // Dropping the last handle closes the session (and every publisher).
+    _session: Session,
+}
+
+impl std::fmt::Debug for Running {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Running").field("stats", &self.stats).finish()
+    }
+}
+
+impl Running {
+    /// The stop flag (set it to request a safe shutdown).
+    pub fn stop_flag(&self) -> Arc<AtomicBool> {
+        Arc::clone(&self.stop)
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> &RuntimeStats {
+        &self.stats
+    }
+
+    /// Wait until the loop has stopped (safe state reached, motors disabled).
+    pub fn join(mut self) {
+        if let Some(t) = self.control.take() {
+            t.join().ok();
+        }
+        if let Some(t) = self.publisher.take() {
+            t.join().ok();
+        }
+    }
+
+    /// Request a safe shutdown and wait for it.
+    pub fn stop(self) {
+        self.stop.store(true, Ordering::SeqCst);
+        self.join();
+    }
+}
+
+/// Every schema the node publishes, for the schema queryable.
+pub fn schemas() -> Vec<(&'static str, &'static str)> {
+    vec![
+        (ArmState::TYPE_NAME, ArmState::SCHEMA),
+        (CanFrames::TYPE_NAME, CanFrames::SCHEMA),
+        (Health::TYPE_NAME, Health::SCHEMA),
+        (ModeState::TYPE_NAME, ModeState::SCHEMA),
+        (ModeRequest::TYPE_NAME, ModeRequest::SCHEMA),
+        (JointCommand::TYPE_NAME, JointCommand::SCHEMA),
+    ]
+}
+
+/// UNIX time of the loop clock.
+#[derive(Clone, Copy, Debug)]
+struct WallClock {
+    unix_at_origin_nanos: u64,
+    mono_at_origin: Duration,
+}
+
+impl WallClock {
+    fn new(clock: &SharedClock) -> Self {
+        let unix = SystemTime::now().duration_since(UNIX_EPOCH).unwrap_or_default();
+        Self {
+            unix_at_origin_nanos: unix.as_nanos() as u64,
+            mono_at_origin: clock.now(),
+        }
+    }
+    fn stamp(&self, t: Duration) -> Time {
+        let since = t.saturating_sub(self.mono_at_origin).as_nanos() as u64;
+        Time::from_nanos(self.unix_at_origin_nanos + since)
+    }
+}
+
+/// Start the node on `session`: publishers, subscriptions, the control
+/// thread at the configured rate and the publisher thread.
+pub fn spawn(mut node: RobotNode, session: Session, clock: SharedClock) -> Result<Running, TransportError> {
+    let config = node.config().clone();
+    let keys = RobotKeys::new(&config.robot).map_err(|e| TransportError::Config {
+        key: "robot".into(),
+        value: config.robot.clone(),
+        source: e.to_string().into(),
+    })?;
+    let stats = Arc::new(RuntimeStats::default());
+    let stop = Arc::new(AtomicBool::new(false));
+    let wall = WallClock::new(&clock);
+
+    // Inputs from Zenoh.
+    let (mode_tx, mode_rx) = sync_channel::<ModeRequest>(64);
+    let mut subscriptions = Vec::new();
+    subscriptions.push(session.subscribe::<ModeRequest, _>(&keys.mode_request(), {
+        let stats = Arc::clone(&stats);
+        move |_, msg| match msg {
+            Ok(req) => {
+                mode_tx.try_send(req).ok();
+            }
+            Err(_) => {
+                stats.commands_refused.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    })?);
+    let command_slots: Vec<Arc<Mutex<Option<JointCommand>>>> =
+        config.bus.iter().map(|_| Arc::new(Mutex::new(None))).collect();
+    for (i, bus) in config.bus.iter().enumerate() {
+        if bus.role != Role::Follower {
+            continue;
+        }
+        let slot = Arc::clone(&command_slots[i]);
+        let stats = Arc::clone(&stats);
+        subscriptions.push(session.subscribe::<JointCommand, _>(
+            &keys.command(&bus.name),
+            move |_, msg| match msg {
+                Ok(cmd)
+                    if cmd.position.len() == MOTORS
+                        && cmd.velocity.len() == MOTORS
+                        && cmd.kp.len() == MOTORS
+                        && cmd.kd.len() == MOTORS
+                        && cmd.effort.len() == MOTORS =>
+                {
+                    if let Ok(mut s) = slot.lock() {
+                        *s = Some(cmd);
+                    }
+                }
+                _ => {
+                    stats.commands_refused.fetch_add(1, Ordering::Relaxed);
+                }
+            },
+        )?);
+    }
+    let schemas_q = session.serve_schemas(&format!("{}/schema", keys), &schemas())?;
+
+    // Publishers (owned by the publisher thread).
+    let states: Vec<Publisher<ArmState>> = config
+        .bus
+        .iter()
+        .map(|b| session.publisher::<ArmState>(&keys.arm_state(&b.name), true))
+        .collect::<Result<_, _>>()?;
+    let frames: Vec<Publisher<CanFrames>> = config
+        .bus
+        .iter()
+        .map(|b| session.publisher::<CanFrames>(&keys.can_frames(&b.name), true))
+        .collect::<Result<_, _>>()?;
+    let health = session.publisher::<Health>(&keys.health(), true)?;
+    let mode_pub = session.publisher::<ModeState>(&keys.mode_state(), true)?;
+
+    let (tx, rx) = sync_channel::<Item>(1024);
+    // Snapshot boxes come back from the publisher for reuse: no allocation
+    // per cycle once the pool is warm.
+    let (pool_tx, pool_rx) = sync_channel::<Box<Snapshot>>(1024);
+    let publisher = {
+        let stats = Arc::clone(&stats);
+        let config = config.clone();
+        std::thread::Builder::new()
+            .name("node-publisher".into())
+            .spawn(move || {
+                publish_loop(
+                    rx, &pool_tx, &config, wall, &states, &frames, &health, &mode_pub, &stats,
+                )
+            })
+            .ok()
+    };
+    let control = {
+        let stats = Arc::clone(&stats);
+        let stop = Arc::clone(&stop);
+        std::thread::Builder::new()
+            .name("node-control".into())
+            .spawn(move || {
+                control_loop(
+                    &mut node,
+                    &clock,
+                    &tx,
+                    &pool_rx,
+                    &mode_rx,
+                    &command_slots,
+                    &stop,
+                    &stats,
+                )
+            })
+            .ok()
+    };
+    Ok(Running {
+        stop,
+        control,
+        publisher,
+        stats,
+        _subscriptions: subscriptions,
+        _schemas: schemas_q,
+        _session: session,
+    })
+}
+
+fn mode_info(node: &mut RobotNode) -> ModeInfo {
+    let c = node.controller();
+    let last = c.last_request().clone();
+    ModeInfo {
+        mode: c.mode().to_msg(),
+        target_mode: c.target_mode().to_msg(),
+        progress: c.transition_progress(),
+        last_id: last.id,
+        accepted: last.accepted,
+        reason: last.reason,
+    }
+}
+
+fn to_autonomous(cmd: &JointCommand, now: Duration) -> AutonomousCommand {
+    AutonomousCommand {
+        motors: std::array::from_fn(|j| MitCommand {
+            position_rad: cmd.position[j],
+            velocity_rad_s: cmd.velocity[j],
+            kp: cmd.kp[j],
+            kd: cmd.kd[j],
+            torque_ff_nm: cmd.effort[j],
+        }),
+        received_at: now,
+    }
+}
+
+#[expect(clippy::too_many_arguments, reason = "the control thread's whole world")]
+fn control_loop(
+    node: &mut RobotNode,
+    clock: &SharedClock,
+    tx: &SyncSender<Item>,
+    pool: &Receiver<Box<Snapshot>>,
+    mode_rx: &Receiver<ModeRequest>,
+    command_slots: &[Arc<Mutex<Option<JointCommand>>>],
+    stop: &AtomicBool,
+    stats: &RuntimeStats,
+) {
+    let period = node.config().period();
+    let mut next = Instant::now();
+    let mut last_mode = mode_info(node);
+    tx.try_send(Item::Mode(last_mode.clone())).ok();
+    while !stop.load(Ordering::SeqCst) {
+        while let Ok(req) = mode_rx.try_recv() {
+            stats.mode_requests.fetch_add(1, Ordering::Relaxed);
+            if req.mode == ModeRequest::RESET {
+                for i in 0..node.config().bus.len() {
+                    node.clear_faults(i).ok();
+                }
+            }
+            node.request_mode(req.mode, req.request_id).ok();
+        }
+        let now = clock.now();
+        for (i, slot) in command_slots.iter().enumerate() {
+            let taken = slot.try_lock().ok().and_then(|mut s| s.take());
+            if let Some(cmd) = taken {
+                node.controller().set_command(i, to_autonomous(&cmd, now));
+            }
+        }
+        let snapshot = node.cycle();
+        stats.cycles.fetch_add(1, Ordering::Relaxed);
+        let boxed = match pool.try_recv() {
+            Ok(mut b) => {
+                *b = snapshot;
+                b
+            }
+            Err(_) => Box::new(snapshot),
+        };
+        match tx.try_send(Item::Cycle(boxed)) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_)) => {
+                stats.snapshots_dropped.fetch_add(1, Ordering::Relaxed);
+            }
+            Err(TrySendError::Disconnected(_)) => break,
+        }
+        let info = mode_info(node);
+        if info != last_mode {
+            tx.try_send(Item::Mode(info.clone())).ok();
+            last_mode = info;
+        }
+        next += period;
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        } else {
+            stats.overruns.fetch_add(1, Ordering::Relaxed);
+            next = now;
+        }
+    }
+    // Safe state, then torque off.
+    node.shutdown(200);
+    tx.try_send(Item::Mode(mode_info(node))).ok();
+}
+
+#[expect(clippy::too_many_arguments, reason = "the publisher thread owns every publisher")]
+fn publish_loop(
+    rx: Receiver<Item>,
+    pool: &SyncSender<Box<Snapshot>>,
+    config: &crate::config::RobotConfig,
+    wall: WallClock,
+    states: &[Publisher<ArmState>],
+    frames: &[Publisher<CanFrames>],
+    health: &Publisher<Health>,
+    mode_pub: &Publisher<ModeState>,
+    stats: &RuntimeStats,
+) {
+    let health_every = (config.rate_hz / config.health_rate_hz).round().max(1.0) as u64;
+    let mut periods: Vec<f64> = Vec::with_capacity(4096);
+    let mut last_mode: Option<ModeInfo> = None;
+    let mut last_mode_sent = Instant::now();
+    let report = |r: Result<(), TransportError>| {
+        if r.is_err() {
+            stats.publish_errors.fetch_add(1, Ordering::Relaxed);
+        }
+    };
+    for item in rx {
+        let snapshot = match item {
+            Item::Mode(info) => {
+                report(mode_pub.put(&mode_state(&info, wall.stamp_now())));
+                last_mode = Some(info);
+                last_mode_sent = Instant::now();
+                continue;
+            }
+            Item::Cycle(s) => s,
+        };
+        if snapshot.period_us > 0.0 {
+            if periods.len() == periods.capacity() {
+                periods.drain(..periods.len() / 2);
+            }
+            periods.push(snapshot.period_us);
+        }
+        let publish_states = snapshot.cycle % u64::from(config.publish_divisor) == 0;
+        for (i, bus) in config.bus.iter().enumerate() {
+            let Some(arm) = snapshot.arms.get(i).copied().flatten() else {
+                continue;
+            };
+            if publish_states {
+                report(states[i].put(&arm_state(
+                    &bus.name,
+                    snapshot.cycle / u64::from(config.publish_divisor),
+                    &arm,
+                    &wall,
+                )));
+            }
+            report(frames[i].put(&can_frames(&bus.name, snapshot.cycle, &arm, &wall, snapshot.started_at)));
+        }
+        if snapshot.cycle % health_every == 0 {
+            report(health.put(&health_msg(config, &snapshot, &mut periods, stats, &wall)));
+        }
+        if let Some(info) = &last_mode
+            && last_mode_sent.elapsed() >= Duration::from_millis(100)
+        {
+            report(mode_pub.put(&mode_state(info, wall.stamp(snapshot.started_at))));
+            last_mode_sent = Instant::now();
+        }
+        pool.try_send(snapshot).ok();
+    }
+}
+
+impl WallClock {
+    fn stamp_now(&self) -> Time {
+        let unix = SystemTime::now().duration_since(UNIX_EPOCH).unwrap_or_default();
+        Time::from_nanos(unix.as_nanos() as u64)
+    }
+}
+
+fn mode_state(info: &ModeInfo, stamp: Time) -> ModeState {
+    ModeState {
+        header: Header {
+            stamp,
+            frame_id: String::new(),
+        },
+        mode: info.mode,
+        target_mode: info.target_mode,
+        transition_progress: info.progress,
+        last_request_id: info.last_id,
+        last_request_accepted: info.accepted,
+        last_request_reason: info.reason.clone(),
+    }
+}
+
+fn arm_state(name: &str, seq: u64, arm: &crate::node::ArmSnapshot, wall: &WallClock) -> ArmState {
+    let newest = arm
+        .states
+        .iter()
+        .flatten()
+        .map(|s| s.received_at)
+        .max()
+        .unwrap_or_default();
+    let get =
+        |f: fn(&openarm_can::MotorState) -> f64| arm.states.iter().map(|s| s.map_or(f64::NAN, |s| f(&s))).collect();
+    ArmState {
+        header: Header {
+            stamp: wall.stamp(newest),
+            frame_id: name.to_owned(),
+        },
+        seq,
+        name: MOTOR_NAMES.iter().map(|s| (*s).to_owned()).collect(),
+        position: get(|s| s.position_rad),
+        velocity: get(|s| s.velocity_rad_s),
+        effort: get(|s| s.torque_nm),
+        temperature_mos_c: arm
+            .states
+            .iter()
+            .map(|s| s.map_or(0, |s| s.temperature_mos_c))
+            .collect(),
+        temperature_rotor_c: arm
+            .states
+            .iter()
+            .map(|s| s.map_or(0, |s| s.temperature_rotor_c))
+            .collect(),
+        status: arm.states.iter().map(|s| s.map_or(0xFF, |s| s.status.code())).collect(),
+        received_at: arm
+            .states
+            .iter()
+            .map(|s| s.map_or(Time::default(), |s| wall.stamp(s.received_at)))
+            .collect(),
+    }
+}
+
+fn can_frames(name: &str, seq: u64, arm: &crate::node::ArmSnapshot, wall: &WallClock, at: Duration) -> CanFrames {
+    let frames = arm
+        .frames
+        .iter()
+        .flatten()
+        .map(|f| {
+            let direction = match f.direction {
+                FrameDirection::Rx => CanFrame::RX,
+                FrameDirection::Tx => CanFrame::TX,
+            };
+            match f.event {
+                BusEvent::Frame(frame) => {
+                    let mut flags = 0;
+                    if frame.is_extended() {
+                        flags |= CanFrame::FLAG_EXTENDED;
+                    }
+                    if let FrameFormat::Fd { brs } = frame.format() {
+                        flags |= CanFrame::FLAG_FD;
+                        if brs {
+                            flags |= CanFrame::FLAG_BRS;
+                        }
+                    }
+                    CanFrame {
+                        stamp: wall.stamp(f.timestamp),
+                        direction,
+                        id: frame.id(),
+                        flags,
+                        data: frame.data().to_vec(),
+                    }
+                }
+                BusEvent::Error(info) => CanFrame {
+                    stamp: wall.stamp(f.timestamp),
+                    direction,
+                    id: info.class_bits,
+                    flags: CanFrame::FLAG_ERROR,
+                    data: Vec::new(),
+                },
+            }
+        })
+        .collect();
+    CanFrames {
+        header: Header {
+            stamp: wall.stamp(at),
+            frame_id: name.to_owned(),
+        },
+        bus: name.to_owned(),
+        seq,
+        frames,
+    }
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
+}
+
+fn health_msg(
+    config: &crate::config::RobotConfig,
+    snapshot: &Snapshot,
+    periods: &mut [f64],
+    stats: &RuntimeStats,
+    wall: &WallClock,
+) -> Health {
+    let mut sorted = periods.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let buses = config
+        .bus
+        .iter()
+        .enumerate()
+        .filter_map(|(i, bus)| {
+            let arm = snapshot.arms.get(i).copied().flatten()?;
+            Some(BusHealth {
+                arm: bus.name.clone(),
+                interface: bus.interface.clone(),
+                cycles: stats.cycles.load(Ordering::Relaxed),
+                overruns: stats.overruns.load(Ordering::Relaxed),
+                period_p50_us: percentile(&sorted, 0.5),
+                period_p99_us: percentile(&sorted, 0.99),
+                period_max_us: sorted.last().copied().unwrap_or(0.0),
+                bus_state: match arm.bus.state {
+                    ControllerState::Active => BusHealth::default().bus_state,
+                    ControllerState::Warning => 1,
+                    ControllerState::Passive => 2,
+                    ControllerState::BusOff => 3,
+                },
+                frames_sent: arm.bus.frames_sent,
+                frames_received: arm.bus.frames_received,
+                error_frames: arm.bus.error_frames,
+                unmatched_frames: arm.unmatched,
+                motors: (0..MOTORS)
+                    .map(|m| {
+                        let l = arm.links[m];
+                        MotorLink {
+                            name: MOTOR_NAMES[m].to_owned(),
+                            commands_sent: l.commands_sent,
+                            replies: l.replies,
+                            late_replies: l.late_replies,
+                            missed: l.missed,
+                            miss_rate: l.miss_rate(),
+                            stale: arm.stale_mask & (1 << m) != 0,
+                        }
+                    })
+                    .collect(),
+                faults: arm.fault.map(|f| vec![f.to_string()]).unwrap_or_default(),
+            })
+        })
+        .collect();
+    Health {
+        header: Header {
+            stamp: wall.stamp(snapshot.started_at),
+            frame_id: String::new(),
+        },
+        buses,
+    }
+}

@@ -1,6 +1,7 @@
 //! The robot node's control cycle on four simulated arms, in lockstep with
 //! a manual clock (deterministic): teleop, modes, ramps, safety, watchdog,
 //! e-stop, faults.
+#![allow(clippy::unwrap_used, reason = "test helpers: a panic is a test failure")]
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -22,7 +23,9 @@ fn sim_robot(operator: Option<ScriptedOperator>) -> (RobotNode, ManualClock) {
     let clock = ManualClock::new();
     let node = RobotNode::open(
         RobotConfig::default_config(),
-        Backend::Sim { operator },
+        Backend::Sim {
+            operator: operator.map(Box::new),
+        },
         Arc::new(clock.clone()),
         Duration::from_millis(200),
     )
@@ -152,9 +155,8 @@ fn hold_teleop_autonomous_hold_without_steps() {
         for (k, &f) in FOLLOWERS.iter().enumerate() {
             let target = node.controller().targets(f);
             let q = truth(node, f);
-            for j in 0..MOTORS {
-                let d = (target[j] - prev[k].0[j]).abs();
-                worst_step = worst_step.max(d);
+            for (t, p) in target.iter().zip(&prev[k].0) {
+                worst_step = worst_step.max((t - p).abs());
             }
             worst_motion = worst_motion.max((q - prev[k].1).abs().max());
             prev[k] = (target, q);

@@ -2,17 +2,18 @@
 //!
 //! | key | type | publisher |
 //! |---|---|---|
-//! | `openarm/<robot>/<arm>/state` | [`crate::ArmState`] | robot node, every cycle (or a divisor) |
-//! | `openarm/<robot>/<arm>/joint_state` | [`crate::JointState`] | robot node (standard type, for tools) |
-//! | `openarm/<robot>/<arm>/command` | [`crate::JointCommand`] | policy (autonomous mode) |
-//! | `openarm/<robot>/<arm>/can` | [`crate::CanFrames`] | robot node, one per cycle |
+//! | `openarm/<robot>/arm/<arm>/state` | [`crate::ArmState`] | robot node, every cycle (or a divisor) |
+//! | `openarm/<robot>/arm/<arm>/command` | [`crate::JointCommand`] | policy (autonomous mode) |
+//! | `openarm/<robot>/arm/<arm>/can` | [`crate::CanFrames`] | robot node, one per cycle |
 //! | `openarm/<robot>/mode/request` | [`crate::ModeRequest`] | console, CLI |
 //! | `openarm/<robot>/mode/state` | [`crate::ModeState`] | robot node |
 //! | `openarm/<robot>/health` | [`crate::Health`] | robot node |
 //! | `openarm/<robot>/policy/telemetry` | [`crate::PolicyTelemetry`] | policy node |
 //!
 //! `<arm>` is one of [`ARMS`]. `<robot>` names the robot so that several
-//! share one network; it must be a single key chunk.
+//! share one network; it must be a single key chunk. Arms live under their
+//! own `arm/` level, so `openarm/<robot>/arm/*/state` matches arm states
+//! and nothing else.
 
 use std::fmt;
 
@@ -52,21 +53,21 @@ impl RobotKeys {
         &self.robot
     }
 
-    /// `openarm/<robot>/<arm>/state`
+    /// `openarm/<robot>/arm/<arm>/state`
     pub fn arm_state(&self, arm: &str) -> String {
-        format!("{ROOT}/{}/{arm}/state", self.robot)
+        format!("{ROOT}/{}/arm/{arm}/state", self.robot)
     }
-    /// `openarm/<robot>/<arm>/joint_state`
+    /// `openarm/<robot>/arm/<arm>/joint_state`
     pub fn joint_state(&self, arm: &str) -> String {
-        format!("{ROOT}/{}/{arm}/joint_state", self.robot)
+        format!("{ROOT}/{}/arm/{arm}/joint_state", self.robot)
     }
-    /// `openarm/<robot>/<arm>/command`
+    /// `openarm/<robot>/arm/<arm>/command`
     pub fn command(&self, arm: &str) -> String {
-        format!("{ROOT}/{}/{arm}/command", self.robot)
+        format!("{ROOT}/{}/arm/{arm}/command", self.robot)
     }
-    /// `openarm/<robot>/<arm>/can`
+    /// `openarm/<robot>/arm/<arm>/can`
     pub fn can_frames(&self, arm: &str) -> String {
-        format!("{ROOT}/{}/{arm}/can", self.robot)
+        format!("{ROOT}/{}/arm/{arm}/can", self.robot)
     }
     /// `openarm/<robot>/mode/request`
     pub fn mode_request(&self) -> String {
@@ -83,6 +84,10 @@ impl RobotKeys {
     /// `openarm/<robot>/policy/telemetry`
     pub fn policy_telemetry(&self) -> String {
         format!("{ROOT}/{}/policy/telemetry", self.robot)
+    }
+    /// `openarm/<robot>/arm/*/state`: the states of every arm.
+    pub fn all_arm_states(&self) -> String {
+        format!("{ROOT}/{}/arm/*/state", self.robot)
     }
     /// `openarm/<robot>/**`: everything of this robot (for recorders).
     pub fn all(&self) -> String {

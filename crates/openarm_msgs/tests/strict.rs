@@ -115,7 +115,7 @@ fn schemas_name_every_dependency() {
 #[test]
 fn keys() {
     let k = keys::RobotKeys::new("lab1").unwrap();
-    assert_eq!(k.arm_state("left_follower"), "openarm/lab1/left_follower/state");
+    assert_eq!(k.arm_state("left_follower"), "openarm/lab1/arm/left_follower/state");
     assert_eq!(k.mode_request(), "openarm/lab1/mode/request");
     assert_eq!(k.all(), "openarm/lab1/**");
     for bad in ["", "a/b", "x*", "has space", "a$"] {

@@ -294,6 +294,14 @@ impl<B: CanBus> Arm<B> {
         self.slots.get(index).map(|s| s.limits)
     }
 
+    /// Whether motor `index` has not answered for longer than `stale_after`
+    /// (no allocation; for the control loop).
+    pub fn is_stale(&self, index: usize) -> bool {
+        self.slots
+            .get(index)
+            .is_some_and(|s| s.link.is_stale(self.clock.now(), self.config.stale_after))
+    }
+
     /// Indices of motors whose last answer is older than `stale_after`.
     pub fn stale_motors(&self) -> Vec<usize> {
         let now = self.clock.now();

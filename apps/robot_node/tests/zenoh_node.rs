@@ -1,0 +1,249 @@
+//! The node on simulated arms, seen through real Zenoh sessions over a Unix
+//! socket (no ports to race for, nothing leaves the host): state streams of
+//! all four arms, mode requests and their answers, autonomous commands, the
+//! watchdog, e-stop, health and schemas.
+#![allow(clippy::unwrap_used, reason = "test helpers: a panic is a test failure")]
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, channel};
+use std::time::{Duration, Instant};
+
+use openarm_can::{MonotonicClock, SharedClock};
+use openarm_msgs::keys::RobotKeys;
+use openarm_msgs::{ArmState, Header, Health, JointCommand, Message, ModeRequest, ModeState};
+use openarm_transport::Session;
+use robot_node::config::RobotConfig;
+use robot_node::node::{Backend, RobotNode};
+use robot_node::runtime::{self, Running};
+
+fn socket(name: &str) -> String {
+    let path = std::env::temp_dir().join(format!("openarm-test-{}-{name}.sock", std::process::id()));
+    std::fs::remove_file(&path).ok();
+    format!("unixsock-stream/{}", path.display())
+}
+
+fn start(name: &str, rate_hz: f64) -> (Running, Session, RobotKeys) {
+    let endpoint = socket(name);
+    let mut config = RobotConfig::default_config();
+    config.robot = format!("test_{name}");
+    config.rate_hz = rate_hz;
+    config.health_rate_hz = 10.0;
+    let clock: SharedClock = Arc::new(MonotonicClock::new());
+    let node = RobotNode::open(
+        config.clone(),
+        Backend::Sim { operator: None },
+        clock.clone(),
+        Duration::from_millis(5),
+    )
+    .unwrap();
+    let node_session = Session::open(openarm_transport::endpoints_config(&[&endpoint], &[]).unwrap()).unwrap();
+    let running = runtime::spawn(node, node_session, clock).unwrap();
+    let client = Session::open(openarm_transport::endpoints_config(&[], &[&endpoint]).unwrap()).unwrap();
+    (running, client, RobotKeys::new(&config.robot).unwrap())
+}
+
+fn subscribe<M: Message + Send + 'static>(
+    session: &Session,
+    key: &str,
+) -> (Receiver<(String, M)>, openarm_transport::Subscription) {
+    let (tx, rx) = channel();
+    let sub = session
+        .subscribe::<M, _>(key, move |key, msg| {
+            tx.send((key.to_owned(), msg.expect("the node publishes valid messages")))
+                .ok();
+        })
+        .unwrap();
+    (rx, sub)
+}
+
+/// Wait (on messages, with a deadline) for a mode state that satisfies `pred`.
+fn wait_mode(rx: &Receiver<(String, ModeState)>, what: &str, pred: impl Fn(&ModeState) -> bool) -> ModeState {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while let Some(left) = deadline.checked_duration_since(Instant::now()) {
+        match rx.recv_timeout(left) {
+            Ok((_, m)) if pred(&m) => return m,
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    panic!("no mode state where {what}");
+}
+
+fn request(session: &Session, keys: &RobotKeys, id: u64, mode: u8) {
+    let publisher = session.publisher::<ModeRequest>(&keys.mode_request(), true).unwrap();
+    publisher
+        .put(&ModeRequest {
+            header: Header::default(),
+            request_id: id,
+            mode,
+            requester: "test".into(),
+        })
+        .unwrap();
+}
+
+#[test]
+fn four_arm_states_arrive_at_the_rate_with_contiguous_sequence_numbers() {
+    let rate_hz = 500.0;
+    let (running, client, keys) = start("rate", rate_hz);
+    let (rx, _sub) = subscribe::<ArmState>(&client, &keys.all_arm_states());
+    // Skip the start (the subscription is being established), then count 1 s.
+    let mut seen: BTreeMap<String, Vec<u64>> = BTreeMap::new();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut window_start = None;
+    while Instant::now() < deadline {
+        let (key, state) = rx.recv_timeout(Duration::from_secs(5)).expect("states keep coming");
+        assert_eq!(state.name, ["j1", "j2", "j3", "j4", "j5", "j6", "j7", "gripper"]);
+        assert_eq!(key, keys.arm_state(&state.header.frame_id));
+        let start = *window_start.get_or_insert_with(|| (Instant::now(), state.seq + 50));
+        if state.seq < start.1 {
+            continue;
+        }
+        seen.entry(state.header.frame_id.clone()).or_default().push(state.seq);
+        if start.0.elapsed() > Duration::from_millis(1200) {
+            break;
+        }
+    }
+    let elapsed = window_start.unwrap().0.elapsed().as_secs_f64();
+    assert_eq!(seen.len(), 4, "arms seen: {:?}", seen.keys().collect::<Vec<_>>());
+    for (arm, seqs) in &seen {
+        let gaps: Vec<_> = seqs.windows(2).filter(|w| w[1] != w[0] + 1).collect();
+        assert!(gaps.is_empty(), "{arm}: sequence gaps {gaps:?}");
+        let rate = seqs.len() as f64 / elapsed;
+        assert!(
+            (rate - rate_hz).abs() < 0.15 * rate_hz,
+            "{arm}: {rate:.0} Hz, configured {rate_hz}"
+        );
+    }
+    let stats = running.stats();
+    assert_eq!(stats.snapshots_dropped.load(std::sync::atomic::Ordering::Relaxed), 0);
+    running.stop();
+}
+
+#[test]
+fn modes_commands_watchdog_and_estop_over_zenoh() {
+    let (running, client, keys) = start("modes", 500.0);
+    let (modes, _m) = subscribe::<ModeState>(&client, &keys.mode_state());
+    let (states, _s) = subscribe::<ArmState>(&client, &keys.all_arm_states());
+    let (health, _h) = subscribe::<Health>(&client, &keys.health());
+    wait_mode(&modes, "the node is up in hold", |m| m.mode == ModeRequest::HOLD);
+
+    // Autonomous with no command stream: refused, with the reason.
+    request(&client, &keys, 11, ModeRequest::AUTONOMOUS);
+    let m = wait_mode(&modes, "request 11 is answered", |m| m.last_request_id == 11);
+    assert!(!m.last_request_accepted);
+    assert!(
+        m.last_request_reason.contains("autonomous needs a live command stream"),
+        "{m:?}"
+    );
+    assert_eq!(m.mode, ModeRequest::HOLD);
+
+    // A policy starts streaming: hold where the followers are.
+    let mut hold = BTreeMap::new();
+    while hold.len() < 2 {
+        let (_, s) = states.recv_timeout(Duration::from_secs(10)).unwrap();
+        if s.header.frame_id.ends_with("_follower") {
+            hold.insert(s.header.frame_id.clone(), s.position.clone());
+        }
+    }
+    drop(states);
+    let publishers: Vec<_> = hold
+        .keys()
+        .map(|arm| {
+            (
+                arm.clone(),
+                client.publisher::<JointCommand>(&keys.command(arm), true).unwrap(),
+            )
+        })
+        .collect();
+    let config = RobotConfig::default_config();
+    let send = |seq: u64| {
+        for (arm, p) in &publishers {
+            p.put(&JointCommand {
+                header: Header {
+                    frame_id: arm.clone(),
+                    ..Header::default()
+                },
+                seq,
+                name: runtime::MOTOR_NAMES.iter().map(|s| (*s).to_owned()).collect(),
+                position: hold[arm].clone(),
+                velocity: vec![0.0; 8],
+                kp: config.gains.kp.to_vec(),
+                kd: config.gains.kd.to_vec(),
+                effort: vec![0.0; 8],
+            })
+            .unwrap();
+        }
+    };
+    // Stream at 100 Hz until the node reports autonomous.
+    let mut seq = 0;
+    let mut requested = false;
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        assert!(Instant::now() < deadline, "autonomous never reached");
+        send(seq);
+        seq += 1;
+        if seq == 5 && !requested {
+            request(&client, &keys, 12, ModeRequest::AUTONOMOUS);
+            requested = true;
+        }
+        // Pace the stream by the node's own mode messages (10 Hz) or 10 ms.
+        if let Ok((_, m)) = modes.recv_timeout(Duration::from_millis(10))
+            && m.mode == ModeRequest::AUTONOMOUS
+        {
+            assert_eq!(m.last_request_id, 12);
+            break;
+        }
+    }
+    // The policy dies: the watchdog holds, and says why.
+    let m = wait_mode(&modes, "the watchdog holds", |m| m.mode == ModeRequest::HOLD);
+    assert!(m.last_request_reason.contains("older than 50 ms"), "{m:?}");
+
+    // E-stop latches; teleop is refused until RESET.
+    request(&client, &keys, 13, ModeRequest::ESTOP);
+    wait_mode(&modes, "e-stop", |m| {
+        m.mode == ModeRequest::ESTOP && m.last_request_id == 13
+    });
+    request(&client, &keys, 14, ModeRequest::TELEOP);
+    let m = wait_mode(&modes, "request 14 is answered", |m| m.last_request_id == 14);
+    assert!(m.last_request_reason.contains("e-stop is latched"), "{m:?}");
+    request(&client, &keys, 15, ModeRequest::RESET);
+    wait_mode(&modes, "reset to idle", |m| {
+        m.mode == ModeRequest::IDLE && m.last_request_id == 15
+    });
+
+    // Health: four buses, loop period near 2 ms, link statistics for 8 motors.
+    let (_, h) = health.recv_timeout(Duration::from_secs(10)).unwrap();
+    assert_eq!(h.buses.len(), 4);
+    for b in &h.buses {
+        assert_eq!(b.motors.len(), 8);
+        assert!(
+            (b.period_p50_us - 2000.0).abs() < 300.0,
+            "{}: p50 {} us",
+            b.arm,
+            b.period_p50_us
+        );
+        assert!(b.frames_sent > 0 && b.frames_received > 0);
+    }
+    running.stop();
+}
+
+#[test]
+fn schemas_are_served_for_tools() {
+    let (running, client, keys) = start("schema", 200.0);
+    let key = format!("{}/schema/{}", keys, ArmState::TYPE_NAME);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let schema = loop {
+        assert!(Instant::now() < deadline, "no schema reply");
+        let replies = client.zenoh().get(&key).timeout(Duration::from_secs(2)).wait().unwrap();
+        if let Ok(Some(reply)) = replies.recv_timeout(Duration::from_secs(3))
+            && let Ok(sample) = reply.into_result()
+        {
+            break String::from_utf8(sample.payload().to_bytes().to_vec()).unwrap();
+        }
+    };
+    assert_eq!(schema, ArmState::SCHEMA);
+    running.stop();
+}
+
+use openarm_transport::zenoh::Wait;
