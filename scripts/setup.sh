@@ -20,8 +20,10 @@ if ((${#need[@]})); then
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${need[@]}"
 fi
 # The independent decoder check of the wire contract (Python mcap-ros2-support).
-if ! python3 -c 'import mcap_ros2' 2>/dev/null; then
-  echo "setup: installing mcap-ros2-support (pip)"
-  python3 -m pip install -q --disable-pip-version-check mcap-ros2-support==0.6.0
+# Python tools that check the wire format independently: mcap-ros2-support
+# (ROS 2 CDR decoder) and eclipse-zenoh (in lockstep with the Rust zenoh 1.10.2).
+if ! python3 -c 'import mcap_ros2, zenoh' 2>/dev/null; then
+  echo "setup: installing mcap-ros2-support and eclipse-zenoh (pip)"
+  python3 -m pip install -q --disable-pip-version-check mcap-ros2-support==0.6.0 eclipse-zenoh==1.10.2
 fi
 command -v cargo >/dev/null || { echo "setup: cargo is missing: install Rust 1.95 (rustup)" >&2; exit 1; }

@@ -8,4 +8,6 @@ cd "$(dirname "$0")/.."
 cargo test --workspace
 # The wire contract, decoded by an independent implementation.
 cargo run -q -p openarm_msgs --example dump_samples | python3 crates/openarm_msgs/tests/check_with_mcap_ros2.py
+# The robot node seen by a Python Zenoh subscriber, and a clean SIGTERM shutdown.
+scripts/python-zenoh-check.sh
 scripts/vcan-tests.sh

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
@@ -116,6 +116,24 @@ fn run(args: Args) -> Result<()> {
             std::thread::sleep(Duration::from_secs_f64(secs));
             stop.store(true, Ordering::SeqCst);
         });
+    }
+    // A status line every 5 s, until the loop stops.
+    let mut last = Instant::now();
+    while !stop.load(Ordering::SeqCst) {
+        std::thread::sleep(Duration::from_millis(100));
+        if last.elapsed() >= Duration::from_secs(5) {
+            last = Instant::now();
+            let s = running.stats();
+            eprintln!(
+                "openarm-node: {} cycles, {} overruns, {} snapshots dropped, {} mode requests, {} commands refused, {} publish errors",
+                s.cycles.load(Ordering::Relaxed),
+                s.overruns.load(Ordering::Relaxed),
+                s.snapshots_dropped.load(Ordering::Relaxed),
+                s.mode_requests.load(Ordering::Relaxed),
+                s.commands_refused.load(Ordering::Relaxed),
+                s.publish_errors.load(Ordering::Relaxed)
+            );
+        }
     }
     running.join();
     eprintln!("openarm-node: arms in a safe state and disabled; bye");

@@ -64,6 +64,9 @@ pub struct Snapshot {
     pub period_us: f64,
     /// Time the cycle's work took, µs.
     pub busy_us: f64,
+    /// From the leaders' feedback being decoded to the followers' commands
+    /// being sent in the same cycle, µs.
+    pub leader_to_follower_us: f64,
     /// Arms in configuration order (only the first `arm_count` are used).
     pub arms: [Option<ArmSnapshot>; 4],
 }
@@ -259,7 +262,8 @@ impl RobotNode {
         self.controller.request_mode(mode, id, now, &self.feedback)
     }
 
-    fn half_cycle(&mut self, role: Role) -> Result<(), openarm_can::ArmError> {
+    /// Returns when the sends of this half finished.
+    fn half_cycle(&mut self, role: Role, sent: &mut Option<Instant>) -> Result<(), openarm_can::ArmError> {
         self.controller.commands(role, &self.feedback, &mut self.commands);
         // Send on every bus of this role, then collect: the buses work in parallel.
         let mut started: [Option<Instant>; 4] = [None; 4];
@@ -268,6 +272,7 @@ impl RobotNode {
                 *slot = Some(self.arms[i].send_mit(&self.commands[i])?);
             }
         }
+        *sent = Some(Instant::now());
         for (i, t) in started.iter().enumerate() {
             if let Some(t) = *t {
                 self.arms[i].collect_replies(t, t + self.reply_timeout)?;
@@ -287,13 +292,15 @@ impl RobotNode {
             arm.clear_frame_log();
         }
         self.controller.supervise(started_at, &self.feedback);
-        for role in [Role::Leader, Role::Follower] {
-            if let Err(e) = self.half_cycle(role) {
-                // A bus error (interface gone, queue full): the feedback of
-                // that arm turns stale and the controller holds.
-                let _ = e;
-            }
-        }
+        // A bus error (interface gone, queue full) is not fatal here: the
+        // arm's feedback turns stale and the controller holds.
+        let mut leaders_sent = None;
+        self.half_cycle(Role::Leader, &mut leaders_sent).ok();
+        let leaders_done = Instant::now();
+        let mut followers_sent = None;
+        self.half_cycle(Role::Follower, &mut followers_sent).ok();
+        let leader_to_follower_us =
+            followers_sent.map_or(0.0, |t| t.saturating_duration_since(leaders_done).as_secs_f64() * 1e6);
         let period_us = self
             .last_start
             .map_or(0.0, |t| (started_at.saturating_sub(t)).as_secs_f64() * 1e6);
@@ -308,6 +315,7 @@ impl RobotNode {
             started_at,
             period_us,
             busy_us: wall.elapsed().as_secs_f64() * 1e6,
+            leader_to_follower_us,
             arms,
         }
     }
