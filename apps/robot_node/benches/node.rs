@@ -14,19 +14,24 @@ use std::sync::mpsc::channel;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use openarm_can::{MonotonicClock, SharedClock};
-use openarm_msgs::keys::RobotKeys;
 use openarm_msgs::ArmState;
+use openarm_msgs::keys::RobotKeys;
 use openarm_transport::{Session, endpoints_config};
 use robot_node::config::RobotConfig;
 use robot_node::node::{Backend, RobotNode};
 
 fn pct(v: &mut [f64], p: f64) -> f64 {
     v.sort_by(f64::total_cmp);
-    v.get(((v.len().max(1) - 1) as f64 * p) as usize).copied().unwrap_or(f64::NAN)
+    v.get(((v.len().max(1) - 1) as f64 * p) as usize)
+        .copied()
+        .unwrap_or(f64::NAN)
 }
 
 fn unix_nanos() -> u64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).unwrap_or_default().as_nanos() as u64
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or_default()
+        .as_nanos() as u64
 }
 
 fn cpu_secs(pid: u32) -> f64 {
@@ -44,7 +49,13 @@ fn main() {
     let mut config = RobotConfig::default_config();
     config.robot = "bench".into();
     let operator = Some(Box::new(openarm_can::sim::ScriptedOperator::gentle_motion()));
-    let mut node = RobotNode::open(config.clone(), Backend::Sim { operator }, clock, Duration::from_micros(400)).expect("node");
+    let mut node = RobotNode::open(
+        config.clone(),
+        Backend::Sim { operator },
+        clock,
+        Duration::from_micros(400),
+    )
+    .expect("node");
     node.request_mode(openarm_msgs::ModeRequest::TELEOP, 1).ok();
     let (mut l2f, mut busy) = (Vec::new(), Vec::new());
     let period = Duration::from_millis(1);
@@ -60,8 +71,16 @@ fn main() {
         }
     }
     println!("in-process, 4 simulated arms at 1 kHz, teleop, {cycles} cycles:");
-    println!("  leader feedback -> follower command: p50 {:.1} us, p99 {:.1} us", pct(&mut l2f, 0.5), pct(&mut l2f, 0.99));
-    println!("  cycle work (2 half cycles, 4 buses): p50 {:.0} us, p99 {:.0} us", pct(&mut busy, 0.5), pct(&mut busy, 0.99));
+    println!(
+        "  leader feedback -> follower command: p50 {:.1} us, p99 {:.1} us",
+        pct(&mut l2f, 0.5),
+        pct(&mut l2f, 0.99)
+    );
+    println!(
+        "  cycle work (2 half cycles, 4 buses): p50 {:.0} us, p99 {:.0} us",
+        pct(&mut busy, 0.5),
+        pct(&mut busy, 0.99)
+    );
     drop(node);
 
     // 2. Across processes.
@@ -69,7 +88,15 @@ fn main() {
     std::fs::remove_file(&sock).ok();
     let endpoint = format!("unixsock-stream/{}", sock.display());
     let mut child = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
-        .args(["--sim", "--robot", "bench", "--listen", &endpoint, "--duration-secs", &format!("{}", secs + 15.0)])
+        .args([
+            "--sim",
+            "--robot",
+            "bench",
+            "--listen",
+            &endpoint,
+            "--duration-secs",
+            &format!("{}", secs + 15.0),
+        ])
         .stderr(Stdio::null())
         .spawn()
         .expect("openarm-node starts");
@@ -79,7 +106,8 @@ fn main() {
     let _sub = session
         .subscribe::<ArmState, _>(&keys.all_arm_states(), move |_, m| {
             if let Ok(m) = m {
-                tx.send((m.header.stamp.as_nanos(), unix_nanos(), openarm_msgs::encode(&m).len())).ok();
+                tx.send((m.header.stamp.as_nanos(), unix_nanos(), openarm_msgs::encode(&m).len()))
+                    .ok();
             }
         })
         .expect("subscribe");
@@ -102,9 +130,21 @@ fn main() {
     let wall = t0.elapsed().as_secs_f64();
     let cpu = cpu_secs(child.id()) - cpu0;
     println!("across processes (openarm-node --sim, Zenoh over a Unix socket), {secs} s:");
-    println!("  ArmState messages received: {} ({:.0}/s, {} B each)", lat.len(), lat.len() as f64 / wall, size);
-    println!("  CAN feedback stamp -> Zenoh receive: p50 {:.0} us, p99 {:.0} us", pct(&mut lat, 0.5), pct(&mut lat, 0.99));
-    println!("  node CPU (control + publisher + 4 simulated arms): {:.0} % of one core", cpu / wall * 100.0);
+    println!(
+        "  ArmState messages received: {} ({:.0}/s, {} B each)",
+        lat.len(),
+        lat.len() as f64 / wall,
+        size
+    );
+    println!(
+        "  CAN feedback stamp -> Zenoh receive: p50 {:.0} us, p99 {:.0} us",
+        pct(&mut lat, 0.5),
+        pct(&mut lat, 0.99)
+    );
+    println!(
+        "  node CPU (control + publisher + 4 simulated arms): {:.0} % of one core",
+        cpu / wall * 100.0
+    );
     child.kill().ok();
     child.wait().ok();
 
@@ -146,8 +186,15 @@ fn main() {
         }
         std::thread::sleep(Duration::from_millis(1));
     }
-    println!("raw Zenoh ping-pong of {} B, same machine, Unix socket, 1 kHz:", payload.len());
-    println!("  round trip p50 {:.0} us, p99 {:.0} us (one way ~ half)", pct(&mut rtt, 0.5), pct(&mut rtt, 0.99));
+    println!(
+        "raw Zenoh ping-pong of {} B, same machine, Unix socket, 1 kHz:",
+        payload.len()
+    );
+    println!(
+        "  round trip p50 {:.0} us, p99 {:.0} us (one way ~ half)",
+        pct(&mut rtt, 0.5),
+        pct(&mut rtt, 0.99)
+    );
 }
 
 use openarm_transport::zenoh::Wait;

@@ -102,6 +102,58 @@ pub struct BusConfig {
     pub role: Role,
     /// Which side.
     pub side: SideName,
+    /// Motor map: exactly 8 motors (J1..J7, gripper). Default: the OpenArm map.
+    #[serde(default)]
+    pub motors: Option<Vec<MotorEntry>>,
+}
+
+/// One motor of a bus's motor map.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotorEntry {
+    /// Damiao model (DM4310, DM4340, DM8009, ...).
+    #[serde(rename = "type")]
+    pub motor_type: String,
+    /// Command id (ESC_ID).
+    pub send_id: u16,
+    /// Feedback id (MST_ID).
+    pub recv_id: u16,
+}
+
+impl BusConfig {
+    /// The motor map of this bus.
+    pub fn motor_map(&self) -> Result<Vec<openarm_can::MotorSpec>, ConfigError> {
+        let Some(entries) = &self.motors else {
+            return Ok(openarm_can::openarm_motor_map().to_vec());
+        };
+        if entries.len() != 8 {
+            return Err(ConfigError::Invalid(format!(
+                "bus `{}`: motors must list 8 motors (J1..J7, gripper), got {}",
+                self.name,
+                entries.len()
+            )));
+        }
+        entries
+            .iter()
+            .enumerate()
+            .map(|(i, e)| {
+                let motor_type = e
+                    .motor_type
+                    .parse()
+                    .map_err(|m: String| ConfigError::Invalid(format!("bus `{}` motor {}: {m}", self.name, i + 1)))?;
+                Ok(openarm_can::MotorSpec {
+                    name: if i == 7 {
+                        "gripper".to_owned()
+                    } else {
+                        format!("j{}", i + 1)
+                    },
+                    motor_type,
+                    send_id: e.send_id,
+                    recv_id: e.recv_id,
+                })
+            })
+            .collect()
+    }
 }
 
 /// `left` / `right` in the file.
@@ -219,6 +271,7 @@ impl RobotConfig {
             }
             openarm_msgs::keys::RobotKeys::new(&b.name)
                 .map_err(|_| ConfigError::Invalid(format!("bus name `{}` must be a single key chunk", b.name)))?;
+            b.motor_map()?;
         }
         for (i, (kp, kd)) in self.gains.kp.iter().zip(&self.gains.kd).enumerate() {
             if !(0.0..=500.0).contains(kp) || !(0.0..=5.0).contains(kd) {

@@ -83,6 +83,9 @@ pub enum NodeError {
         #[source]
         source: Box<openarm_can::ArmError>,
     },
+    /// The configuration does not make sense.
+    #[error("{0}")]
+    Config(String),
     /// More arms than the node handles.
     #[error("at most 4 buses are supported, {0} configured")]
     TooManyBuses(usize),
@@ -135,6 +138,7 @@ impl RobotNode {
                 source: Box::new(source),
             };
             let mut arm_config = ArmConfig::openarm(bus.fd);
+            arm_config.motors = bus.motor_map().map_err(|e| NodeError::Config(e.to_string()))?;
             arm_config.reply_timeout = reply_timeout;
             arm_config.config_timeout = reply_timeout.max(Duration::from_millis(20));
             arm_config.stale_after = Duration::from_secs_f64(config.safety.stale_motor_ms / 1000.0);
