@@ -9,7 +9,10 @@ fn with(replace: &str, by: &str) -> String {
 }
 
 fn err(text: &str) -> String {
-    RobotConfig::from_toml(text).unwrap_err().to_string()
+    match RobotConfig::from_toml(text) {
+        Ok(_) => panic!("accepted a broken configuration"),
+        Err(e) => e.to_string(),
+    }
 }
 
 #[test]
