@@ -203,6 +203,23 @@ pub struct RobotConfig {
     pub safety: SafetyConfig,
     /// Buses.
     pub bus: Vec<BusConfig>,
+    /// Leader arms on another node, followed over Zenoh by this node's
+    /// followers of the same side (same robot name).
+    #[serde(default)]
+    pub remote_leader: Vec<RemoteLeaderConfig>,
+}
+
+/// A leader arm that another node owns.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RemoteLeaderConfig {
+    /// Its arm name (its states arrive on `openarm/<robot>/arm/<name>/state`).
+    pub name: String,
+    /// The robot name of the node that owns it (default: this node's).
+    #[serde(default)]
+    pub robot: Option<String>,
+    /// Which side it leads.
+    pub side: SideName,
 }
 
 /// A configuration that is valid TOML but makes no sense.
@@ -259,6 +276,17 @@ impl RobotConfig {
         }
         if self.bus.is_empty() {
             return bad("no [[bus]] configured".into());
+        }
+        for r in &self.remote_leader {
+            if self.bus.iter().any(|b| b.role == Role::Leader && b.side == r.side) {
+                return bad(format!(
+                    "remote leader `{}`: this node already has a {:?} leader",
+                    r.name, r.side
+                ));
+            }
+            if self.bus.iter().any(|b| b.name == r.name) {
+                return bad(format!("remote leader `{}` has the name of a local bus", r.name));
+            }
         }
         let mut names = std::collections::BTreeSet::new();
         let mut slots = std::collections::BTreeSet::new();

@@ -87,6 +87,8 @@ pub enum ArmFault {
     },
     /// The bus is off.
     BusOff,
+    /// A remote leader's state stream stopped (or never started).
+    RemoteSilent,
 }
 
 impl std::fmt::Display for ArmFault {
@@ -102,6 +104,7 @@ impl std::fmt::Display for ArmFault {
             ArmFault::Motor { motor, status } => write!(f, "{} (0x{:02X}): {status}", name(*motor), motor + 1),
             ArmFault::Stale { motor } => write!(f, "{} (0x{:02X}): no answer (stale)", name(*motor), motor + 1),
             ArmFault::BusOff => f.write_str("bus-off"),
+            ArmFault::RemoteSilent => f.write_str("no state from the remote leader over Zenoh (stale)"),
         }
     }
 }
@@ -212,8 +215,25 @@ impl Controller {
                 }
             })
             .collect();
+        let local = config.bus.len();
         for (arm, bus) in arms.iter_mut().zip(&config.bus) {
-            arm.partner = config.bus.iter().position(|b| b.side == bus.side && b.role != bus.role);
+            arm.partner = config
+                .bus
+                .iter()
+                .position(|b| b.side == bus.side && b.role != bus.role)
+                .or_else(|| {
+                    // A follower without a local leader follows a remote one,
+                    // whose feedback sits after the local arms.
+                    (bus.role == Role::Follower)
+                        .then(|| {
+                            config
+                                .remote_leader
+                                .iter()
+                                .position(|r| r.side == bus.side)
+                                .map(|k| local + k)
+                        })
+                        .flatten()
+                });
         }
         let mode = match config.initial_mode {
             InitialMode::Idle => Mode::Idle,
@@ -273,6 +293,23 @@ impl Controller {
         if let Some(arm) = self.arms.get_mut(i) {
             arm.command = Some(command);
         }
+    }
+
+    /// Name of feedback entry `i` (local bus, or remote leader after them).
+    fn arm_name(&self, i: usize) -> &str {
+        match self.config.bus.get(i) {
+            Some(b) => &b.name,
+            None => self
+                .config
+                .remote_leader
+                .get(i - self.config.bus.len())
+                .map_or("?", |r| r.name.as_str()),
+        }
+    }
+
+    /// Feedback entries the controller expects: local arms, then remote leaders.
+    pub fn feedback_len(&self) -> usize {
+        self.config.bus.len() + self.config.remote_leader.len()
     }
 
     fn command_live(&self, i: usize, now: Duration) -> bool {
@@ -338,11 +375,11 @@ impl Controller {
                 return self.refuse(id, reason);
             }
             if let Some((i, fault)) = feedback.iter().enumerate().find_map(|(i, f)| f.fault.map(|x| (i, x))) {
-                let reason = format!("{} has a fault: {fault}", self.config.bus[i].name);
+                let reason = format!("{} has a fault: {fault}", self.arm_name(i));
                 return self.refuse(id, reason);
             }
-            if let Some(i) = (0..self.arms.len()).find(|&i| !feedback.get(i).is_some_and(|f| f.valid)) {
-                let reason = format!("{} has no valid feedback yet", self.config.bus[i].name);
+            if let Some(i) = (0..self.feedback_len()).find(|&i| !feedback.get(i).is_some_and(|f| f.valid)) {
+                let reason = format!("{} has no valid feedback yet", self.arm_name(i));
                 return self.refuse(id, reason);
             }
         }
@@ -351,9 +388,6 @@ impl Controller {
             if let Some(i) = orphan {
                 let reason = format!("{} has no leader on this node", self.config.bus[i].name);
                 return self.refuse(id, reason);
-            }
-            if self.followers().next().is_none() {
-                return self.refuse(id, "no follower arm configured".into());
             }
         }
         if wanted == Mode::Autonomous {
@@ -423,7 +457,7 @@ impl Controller {
         if let Some((i, fault)) = feedback.iter().enumerate().find_map(|(i, f)| f.fault.map(|x| (i, x)))
             && (matches!(self.mode, Mode::Teleop | Mode::Autonomous) || self.target_mode != self.mode)
         {
-            let reason = format!("{}: {fault}; holding", self.config.bus[i].name);
+            let reason = format!("{}: {fault}; holding", self.arm_name(i));
             self.stop(reason, feedback, false);
         }
         let autonomous = self.mode == Mode::Autonomous || self.target_mode == Mode::Autonomous;

@@ -170,13 +170,14 @@ impl RobotNode {
             arms.push(arm);
         }
         let n = arms.len();
+        let config_remote = config.remote_leader.len();
         let mut node = Self {
             controller: Controller::new(config.clone()),
             config,
             arms,
             sims,
             _virtual_buses: virtual_buses,
-            feedback: vec![ArmFeedback::empty(); n],
+            feedback: vec![ArmFeedback::empty(); n + config_remote],
             commands: vec![[MitCommand::zero_torque(); MOTORS]; n],
             clock,
             cycle: 0,
@@ -258,6 +259,14 @@ impl RobotNode {
             fb.fault = Some(ArmFault::BusOff);
         }
         fb
+    }
+
+    /// Feedback of remote leader `k` (from its Zenoh state stream).
+    pub fn set_remote_feedback(&mut self, k: usize, feedback: ArmFeedback) {
+        let i = self.arms.len() + k;
+        if let Some(slot) = self.feedback.get_mut(i) {
+            *slot = feedback;
+        }
     }
 
     /// Apply a mode request.

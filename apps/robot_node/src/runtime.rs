@@ -18,7 +18,7 @@ use openarm_msgs::{
 use openarm_transport::{Publisher, Session, Subscription, TransportError};
 
 use crate::config::Role;
-use crate::control::{AutonomousCommand, MOTORS};
+use crate::control::{ArmFault, ArmFeedback, AutonomousCommand, MOTORS};
 use crate::node::{RobotNode, Snapshot};
 
 /// Motor names on the wire, in order.
@@ -192,6 +192,34 @@ pub fn spawn(mut node: RobotNode, session: Session, clock: SharedClock) -> Resul
             },
         )?);
     }
+    // Remote leaders: their state streams, latest message kept (stamped on arrival).
+    let remote_slots: Vec<Arc<Mutex<Option<RemoteState>>>> = config
+        .remote_leader
+        .iter()
+        .map(|_| Arc::new(Mutex::new(None)))
+        .collect();
+    for (k, remote) in config.remote_leader.iter().enumerate() {
+        let slot = Arc::clone(&remote_slots[k]);
+        let clock = clock.clone();
+        let remote_keys = match &remote.robot {
+            Some(robot) => RobotKeys::new(robot).map_err(|e| TransportError::Config {
+                key: "remote_leader.robot".into(),
+                value: robot.clone(),
+                source: e.to_string().into(),
+            })?,
+            None => keys.clone(),
+        };
+        subscriptions.push(
+            session.subscribe::<ArmState, _>(&remote_keys.arm_state(&remote.name), move |_, msg| {
+                if let Ok(state) = msg
+                    && let Some(remote) = RemoteState::from_message(&state, clock.now())
+                    && let Ok(mut s) = slot.lock()
+                {
+                    *s = Some(remote);
+                }
+            })?,
+        );
+    }
     let schemas_q = session.serve_schemas(&format!("{}/schema", keys), &schemas())?;
 
     // Publishers (owned by the publisher thread).
@@ -230,16 +258,12 @@ pub fn spawn(mut node: RobotNode, session: Session, clock: SharedClock) -> Resul
         std::thread::Builder::new()
             .name("node-control".into())
             .spawn(move || {
-                control_loop(
-                    &mut node,
-                    &clock,
-                    &tx,
-                    &pool_rx,
-                    &mode_rx,
-                    &command_slots,
-                    &stop,
-                    &stats,
-                )
+                let inputs = Inputs {
+                    mode_rx: &mode_rx,
+                    commands: &command_slots,
+                    remotes: &remote_slots,
+                };
+                control_loop(&mut node, &clock, &tx, &pool_rx, &inputs, &stop, &stats)
             })
             .ok()
     };
@@ -280,17 +304,51 @@ fn to_autonomous(cmd: &JointCommand, now: Duration) -> AutonomousCommand {
     }
 }
 
-#[expect(clippy::too_many_arguments, reason = "the control thread's whole world")]
+/// A remote leader's latest state, as the control loop needs it.
+#[derive(Clone, Copy, Debug)]
+struct RemoteState {
+    feedback: ArmFeedback,
+    received_at: Duration,
+}
+
+impl RemoteState {
+    fn from_message(state: &ArmState, received_at: Duration) -> Option<Self> {
+        if state.position.len() != MOTORS || state.velocity.len() != MOTORS || state.status.len() != MOTORS {
+            return None;
+        }
+        let mut feedback = ArmFeedback::empty();
+        feedback.valid = state.position.iter().chain(&state.velocity).all(|v| v.is_finite());
+        for m in 0..MOTORS {
+            feedback.position_rad[m] = state.position[m];
+            feedback.velocity_rad_s[m] = state.velocity[m];
+            let status = openarm_can::MotorStatus::from_code(state.status[m]);
+            if status.is_fault() && feedback.fault.is_none() {
+                feedback.fault = Some(ArmFault::Motor { motor: m, status });
+            }
+        }
+        Some(Self { feedback, received_at })
+    }
+}
+
+/// What the Zenoh side hands the control thread.
+struct Inputs<'a> {
+    mode_rx: &'a Receiver<ModeRequest>,
+    commands: &'a [Arc<Mutex<Option<JointCommand>>>],
+    remotes: &'a [Arc<Mutex<Option<RemoteState>>>],
+}
+
 fn control_loop(
     node: &mut RobotNode,
     clock: &SharedClock,
     tx: &SyncSender<Item>,
     pool: &Receiver<Box<Snapshot>>,
-    mode_rx: &Receiver<ModeRequest>,
-    command_slots: &[Arc<Mutex<Option<JointCommand>>>],
+    inputs: &Inputs<'_>,
     stop: &AtomicBool,
     stats: &RuntimeStats,
 ) {
+    let (mode_rx, command_slots) = (inputs.mode_rx, inputs.commands);
+    let stale_after = Duration::from_secs_f64(node.config().safety.stale_motor_ms / 1000.0);
+    let mut remote_cache: Vec<Option<RemoteState>> = vec![None; inputs.remotes.len()];
     let period = node.config().period();
     let mut next = Instant::now();
     let mut last_mode = mode_info(node);
@@ -311,6 +369,23 @@ fn control_loop(
             if let Some(cmd) = taken {
                 node.controller().set_command(i, to_autonomous(&cmd, now));
             }
+        }
+        for (k, slot) in inputs.remotes.iter().enumerate() {
+            if let Some(fresh) = slot.try_lock().ok().and_then(|mut s| s.take()) {
+                remote_cache[k] = Some(fresh);
+            }
+            let feedback = match remote_cache[k] {
+                Some(r) if now.saturating_sub(r.received_at) <= stale_after => r.feedback,
+                Some(r) => ArmFeedback {
+                    fault: Some(ArmFault::RemoteSilent),
+                    ..r.feedback
+                },
+                None => ArmFeedback {
+                    fault: Some(ArmFault::RemoteSilent),
+                    ..ArmFeedback::empty()
+                },
+            };
+            node.set_remote_feedback(k, feedback);
         }
         let snapshot = node.cycle();
         stats.cycles.fetch_add(1, Ordering::Relaxed);

@@ -247,3 +247,108 @@ fn schemas_are_served_for_tools() {
 }
 
 use openarm_transport::zenoh::Wait;
+
+#[test]
+fn followers_follow_leaders_on_another_node_over_zenoh() {
+    // Node A owns the leaders (moved by the scripted operator); node B owns
+    // the followers and follows A's leaders from their Zenoh state streams.
+    let ep_a = socket("remote_a");
+    let ep_b = socket("remote_b");
+    let clock: SharedClock = Arc::new(MonotonicClock::new());
+    let mut config_a = RobotConfig::default_config();
+    config_a.robot = "test_leaders".into();
+    config_a.rate_hz = 500.0;
+    config_a.bus.retain(|b| b.role == robot_node::config::Role::Leader);
+    let mut config_b = RobotConfig::default_config();
+    config_b.robot = "test_followers".into();
+    config_b.rate_hz = 500.0;
+    config_b.bus.retain(|b| b.role == robot_node::config::Role::Follower);
+    let mut with_remote = config_b.clone();
+    with_remote.remote_leader = ["right", "left"]
+        .map(|side| robot_node::config::RemoteLeaderConfig {
+            name: format!("{side}_leader"),
+            side: if side == "left" {
+                robot_node::config::SideName::Left
+            } else {
+                robot_node::config::SideName::Right
+            },
+            robot: Some("test_leaders".into()),
+        })
+        .to_vec();
+    let operator = Some(Box::new(openarm_can::sim::ScriptedOperator::gentle_motion()));
+    let node_a = RobotNode::open(
+        config_a.clone(),
+        Backend::Sim { operator },
+        clock.clone(),
+        Duration::from_millis(5),
+    )
+    .unwrap();
+    let node_b = RobotNode::open(
+        with_remote,
+        Backend::Sim { operator: None },
+        clock.clone(),
+        Duration::from_millis(5),
+    )
+    .unwrap();
+    let session_a = Session::open(openarm_transport::endpoints_config(&[&ep_a], &[]).unwrap()).unwrap();
+    let session_b = Session::open(openarm_transport::endpoints_config(&[&ep_b], &[&ep_a]).unwrap()).unwrap();
+    let run_a = runtime::spawn(node_a, session_a, clock.clone()).unwrap();
+    let run_b = runtime::spawn(node_b, session_b, clock).unwrap();
+    let client = Session::open(openarm_transport::endpoints_config(&[], &[&ep_a, &ep_b]).unwrap()).unwrap();
+    let keys_a = RobotKeys::new("test_leaders").unwrap();
+    let keys_b = RobotKeys::new("test_followers").unwrap();
+    let (modes_a, _ma) = subscribe::<ModeState>(&client, &keys_a.mode_state());
+    let (modes_b, _mb) = subscribe::<ModeState>(&client, &keys_b.mode_state());
+    // The leaders float (teleop on a leaders-only node needs no ramp).
+    request(&client, &keys_a, 1, ModeRequest::TELEOP);
+    wait_mode(&modes_a, "leaders in teleop", |m| m.mode == ModeRequest::TELEOP);
+    // The followers ramp to the remote leaders, then follow.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut id = 10;
+    loop {
+        assert!(Instant::now() < deadline, "node B never reached teleop");
+        request(&client, &keys_b, id, ModeRequest::TELEOP);
+        let m = wait_mode(&modes_b, "request answered", |m| m.last_request_id == id);
+        if m.last_request_accepted {
+            break;
+        }
+        // Refused until the remote streams are live: say why, then retry.
+        assert!(
+            m.last_request_reason.contains("remote leader") || m.last_request_reason.contains("no valid feedback"),
+            "{m:?}"
+        );
+        id += 1;
+    }
+    wait_mode(&modes_b, "followers in teleop", |m| m.mode == ModeRequest::TELEOP);
+    // Compare leader and follower states as published, for 2 s.
+    let (states, _s) = subscribe::<ArmState>(&client, "openarm/*/arm/*/state");
+    let mut latest: BTreeMap<String, (Instant, Vec<f64>)> = BTreeMap::new();
+    let mut worst = 0.0f64;
+    let mut compared = 0;
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(2) {
+        let (_, s) = states.recv_timeout(Duration::from_secs(5)).expect("states");
+        latest.insert(s.header.frame_id.clone(), (Instant::now(), s.position.clone()));
+        for side in ["left", "right"] {
+            if let (Some(l), Some(f)) = (
+                latest.get(&format!("{side}_leader")),
+                latest.get(&format!("{side}_follower")),
+            ) {
+                if l.0.duration_since(f.0).as_millis() < 5 || f.0.duration_since(l.0).as_millis() < 5 {
+                    let err =
+                        l.1.iter()
+                            .zip(&f.1)
+                            .take(7)
+                            .map(|(a, b)| (a - b).abs())
+                            .fold(0.0, f64::max);
+                    worst = worst.max(err);
+                    compared += 1;
+                }
+            }
+        }
+    }
+    assert!(compared > 500, "only {compared} comparisons");
+    assert!(worst < 0.1, "follower off its remote leader by {worst} rad");
+    run_b.stop();
+    run_a.stop();
+}
