@@ -333,17 +333,16 @@ fn followers_follow_leaders_on_another_node_over_zenoh() {
             if let (Some(l), Some(f)) = (
                 latest.get(&format!("{side}_leader")),
                 latest.get(&format!("{side}_follower")),
-            ) {
-                if l.0.duration_since(f.0).as_millis() < 5 || f.0.duration_since(l.0).as_millis() < 5 {
-                    let err =
-                        l.1.iter()
-                            .zip(&f.1)
-                            .take(7)
-                            .map(|(a, b)| (a - b).abs())
-                            .fold(0.0, f64::max);
-                    worst = worst.max(err);
-                    compared += 1;
-                }
+            ) && (l.0.duration_since(f.0).as_millis() < 5 || f.0.duration_since(l.0).as_millis() < 5)
+            {
+                let err =
+                    l.1.iter()
+                        .zip(&f.1)
+                        .take(7)
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0, f64::max);
+                worst = worst.max(err);
+                compared += 1;
             }
         }
     }
