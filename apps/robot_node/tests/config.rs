@@ -30,7 +30,13 @@ fn mistakes_are_named() {
     assert!(err(&with("rate_hz = 1000.0", "rate_hz = 5.0")).contains("rate_hz = 5: must be within 10..2000"));
     assert!(err(&with("robot = \"openarm\"", "robot = \"lab/1\"")).contains("not a valid Zenoh key chunk"));
     assert!(err(&with("model = \"v10\"", "model = \"v3\"")).contains("expected \"v10\" or \"v20\""));
-    assert!(err(&with("name = \"left_leader\"", "name = \"right_leader\"")).contains("used twice"));
+    assert!(
+        err(&with(
+            "name = \"left_leader\"\ninterface",
+            "name = \"right_leader\"\ninterface"
+        ))
+        .contains("used twice")
+    );
     assert!(
         err(&with(
             "role = \"leader\"\nside = \"left\"",

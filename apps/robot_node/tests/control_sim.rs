@@ -379,3 +379,48 @@ fn a_jumping_command_latches_a_stop() {
     node.request_mode(ModeRequest::RESET, 8).unwrap();
     assert!(node.controller().latched_stop().is_none());
 }
+
+#[test]
+fn bilateral_teleop_tracks_too() {
+    let clock = ManualClock::new();
+    let mut config = RobotConfig::default_config();
+    config.teleop = robot_node::config::TeleopKind::Bilateral;
+    let operator = Some(Box::new(ScriptedOperator::gentle_motion()));
+    let mut node = RobotNode::open(
+        config,
+        Backend::Sim { operator },
+        Arc::new(clock.clone()),
+        Duration::from_millis(200),
+    )
+    .unwrap();
+    run(&mut node, &clock, 20);
+    switch(&mut node, &clock, ModeRequest::TELEOP, 5000);
+    let mut worst = 0.0f64;
+    for _ in 0..2000 {
+        run(&mut node, &clock, 1);
+        for (l, f) in LEADERS.iter().zip(FOLLOWERS) {
+            worst = worst.max((truth(&node, *l) - truth(&node, f)).abs().max());
+        }
+    }
+    // Both sides pull towards each other: the pair stays together.
+    assert!(worst < 0.08, "bilateral pair apart by {worst} rad");
+    // In bilateral mode the leader is position-controlled towards the follower.
+    assert!(node.last_commands(LEADERS[0]).iter().all(|c| c.kp > 0.0));
+}
+
+#[test]
+fn shutdown_damps_then_disables_every_motor() {
+    let (mut node, clock) = sim_robot(None);
+    run(&mut node, &clock, 10);
+    for s in node.sims() {
+        assert!(s.arm().motors().iter().all(|m| m.is_enabled()));
+    }
+    node.shutdown(20);
+    assert_eq!(node.controller().mode(), Mode::Estop);
+    for s in node.sims() {
+        assert!(
+            s.arm().motors().iter().all(|m| !m.is_enabled()),
+            "a motor is still enabled after shutdown"
+        );
+    }
+}

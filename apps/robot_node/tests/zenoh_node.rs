@@ -351,3 +351,111 @@ fn followers_follow_leaders_on_another_node_over_zenoh() {
     run_b.stop();
     run_a.stop();
 }
+
+#[test]
+fn injected_faults_are_published() {
+    let endpoint = socket("faults");
+    let mut config = RobotConfig::default_config();
+    config.robot = "test_faults".into();
+    config.rate_hz = 500.0;
+    let clock: SharedClock = Arc::new(MonotonicClock::new());
+    let node = RobotNode::open(
+        config.clone(),
+        Backend::Sim { operator: None },
+        clock.clone(),
+        Duration::from_millis(5),
+    )
+    .unwrap();
+    let sims: Vec<_> = node.sims().iter().map(|s| s.handle()).collect();
+    let running = runtime::spawn(
+        node,
+        Session::open(openarm_transport::endpoints_config(&[&endpoint], &[]).unwrap()).unwrap(),
+        clock,
+    )
+    .unwrap();
+    let client = Session::open(openarm_transport::endpoints_config(&[], &[&endpoint]).unwrap()).unwrap();
+    let keys = RobotKeys::new("test_faults").unwrap();
+    let (health, _h) = subscribe::<Health>(&client, &keys.health());
+    let (modes, _m) = subscribe::<ModeState>(&client, &keys.mode_state());
+    wait_mode(&modes, "up", |m| m.mode == ModeRequest::HOLD);
+    // Over-current on the left follower's J4; the right follower's bus goes silent.
+    sims[3].arm().inject_fault(3, openarm_can::sim::MotorFault::OverCurrent);
+    for m in 0..8 {
+        sims[2].arm().inject_fault(m, openarm_can::sim::MotorFault::NoAnswer);
+    }
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let (over_current, stale) = loop {
+        assert!(Instant::now() < deadline, "faults never published");
+        let (_, h) = health.recv_timeout(Duration::from_secs(5)).unwrap();
+        let faults = |arm: &str| {
+            h.buses
+                .iter()
+                .find(|b| b.arm == arm)
+                .map(|b| b.faults.join("; "))
+                .unwrap_or_default()
+        };
+        let (oc, st) = (faults("left_follower"), faults("right_follower"));
+        if oc.contains("over-current") && st.contains("stale") {
+            let stale_flags: Vec<bool> = h
+                .buses
+                .iter()
+                .find(|b| b.arm == "right_follower")
+                .unwrap()
+                .motors
+                .iter()
+                .map(|m| m.stale)
+                .collect();
+            assert!(stale_flags.iter().all(|s| *s), "{stale_flags:?}");
+            break (oc, st);
+        }
+    };
+    assert!(over_current.contains("j4 (0x04): over-current (0xA)"), "{over_current}");
+    assert!(stale.contains("no answer (stale)"), "{stale}");
+    // The robot stays in its safe state: teleop is refused with the fault.
+    request(&client, &keys, 21, ModeRequest::TELEOP);
+    let m = wait_mode(&modes, "request 21 answered", |m| m.last_request_id == 21);
+    assert!(
+        !m.last_request_accepted && m.last_request_reason.contains("has a fault"),
+        "{m:?}"
+    );
+    assert_eq!(m.mode, ModeRequest::HOLD);
+    running.stop();
+}
+
+#[test]
+fn raw_can_frames_are_published_per_cycle() {
+    let (running, client, keys) = start("can", 500.0);
+    let (rx, _sub) = subscribe::<openarm_msgs::CanFrames>(&client, &keys.can_frames("right_follower"));
+    let mut last_seq = None;
+    let mut checked = 0;
+    while checked < 200 {
+        let (_, frames) = rx.recv_timeout(Duration::from_secs(10)).expect("frames arrive");
+        if let Some(prev) = last_seq {
+            assert_eq!(frames.seq, prev + 1, "one CanFrames per cycle, no gaps");
+        }
+        last_seq = Some(frames.seq);
+        let tx: Vec<_> = frames
+            .frames
+            .iter()
+            .filter(|f| f.direction == openarm_msgs::CanFrame::TX)
+            .collect();
+        let rx_frames: Vec<_> = frames
+            .frames
+            .iter()
+            .filter(|f| f.direction == openarm_msgs::CanFrame::RX)
+            .collect();
+        // 8 MIT commands out (ids 0x01..0x08, FD + BRS), 8 feedback frames in (0x11..0x18).
+        assert_eq!(
+            tx.iter().map(|f| f.id).collect::<Vec<_>>(),
+            (1..=8).collect::<Vec<u32>>()
+        );
+        assert!(tx.iter().all(
+            |f| f.flags == openarm_msgs::CanFrame::FLAG_FD | openarm_msgs::CanFrame::FLAG_BRS && f.data.len() == 8
+        ));
+        let mut ids: Vec<u32> = rx_frames.iter().map(|f| f.id).collect();
+        ids.sort_unstable();
+        assert_eq!(ids, (0x11..=0x18).collect::<Vec<u32>>());
+        checked += 1;
+    }
+    running.stop();
+}

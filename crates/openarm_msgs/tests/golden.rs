@@ -289,3 +289,132 @@ fn joint_state_standard_type() {
             .u32(0),
     );
 }
+
+#[test]
+fn joint_command() {
+    // stamp 0..8, "r" 8..14, pad 2, seq 16..24, name: count 24..28 (0),
+    // position count 28..32 (1), 0.5 at 32..40, velocity count 40..44 (0),
+    // kp count 44..48 (1), 240.0 48..56, kd count 56..60 (1), pad 4,
+    // 3.0 64..72, effort count 72..76 (0).
+    let msg = JointCommand {
+        header: header(0, 0, "r"),
+        seq: 2,
+        name: vec![],
+        position: vec![0.5],
+        velocity: vec![],
+        kp: vec![240.0],
+        kd: vec![3.0],
+        effort: vec![],
+    };
+    let want = Bytes::new()
+        .i32(0)
+        .u32(0)
+        .str("r")
+        .pad(2)
+        .u64(2)
+        .u32(0)
+        .u32(1)
+        .f64(0.5)
+        .u32(0)
+        .u32(1)
+        .f64(240.0)
+        .u32(1)
+        .pad(4)
+        .f64(3.0)
+        .u32(0);
+    check(&msg, want);
+}
+
+#[test]
+fn can_frame_alone() {
+    // stamp 0..8, direction 8, pad 3, id 12..16, flags 16, pad 3, data count 20..24, 2 bytes.
+    let msg = CanFrame {
+        stamp: Time { sec: 3, nanosec: 4 },
+        direction: CanFrame::RX,
+        id: 0x11,
+        flags: 0,
+        data: vec![0xAB, 0xCD],
+    };
+    check(
+        &msg,
+        Bytes::new()
+            .i32(3)
+            .u32(4)
+            .u8(0)
+            .pad(3)
+            .u32(0x11)
+            .u8(0)
+            .pad(3)
+            .u32(2)
+            .u8(0xAB)
+            .u8(0xCD),
+    );
+}
+
+#[test]
+fn health_and_bus_health() {
+    // Health: stamp 0..8, "" 8..13, pad 3, buses count 16..20, BusHealth:
+    // arm "a" 20..26, pad 2, interface "c" 28..34, pad 6 (u64 aligns to
+    // 40): cycles 40..48, overruns 48..56, p50 56..64, p99 64..72, max 72..80,
+    // bus_state 80, pad 7, sent 88..96, received 96..104, errors 104..112,
+    // unmatched 112..120, motors count 120..124 (0), faults count 124..128
+    // (1), "x" 128..134.
+    let bus = BusHealth {
+        arm: "a".into(),
+        interface: "c".into(),
+        cycles: 1,
+        overruns: 2,
+        period_p50_us: 1000.0,
+        period_p99_us: 1100.0,
+        period_max_us: 1500.0,
+        bus_state: 3,
+        frames_sent: 4,
+        frames_received: 5,
+        error_frames: 6,
+        unmatched_frames: 7,
+        motors: vec![],
+        faults: vec!["x".into()],
+    };
+    let msg = Health {
+        header: header(0, 0, ""),
+        buses: vec![bus],
+    };
+    let want = Bytes::new()
+        .i32(0)
+        .u32(0)
+        .str("")
+        .pad(3)
+        .u32(1)
+        .str("a")
+        .pad(2)
+        .str("c")
+        .pad(6)
+        .u64(1)
+        .u64(2)
+        .f64(1000.0)
+        .f64(1100.0)
+        .f64(1500.0)
+        .u8(3)
+        .pad(7)
+        .u64(4)
+        .u64(5)
+        .u64(6)
+        .u64(7)
+        .u32(0)
+        .u32(1)
+        .str("x");
+    check(&msg, want);
+}
+
+#[test]
+fn policy_telemetry() {
+    // stamp 0..8, "" 8..13, pad 3, chunk 16..24, latency 24..32, arms
+    // count 32..36 (0).
+    let msg = PolicyTelemetry {
+        header: header(0, 0, ""),
+        chunk_index: 5,
+        inference_latency_s: 0.004,
+        arms: vec![],
+    };
+    check(&msg, Bytes::new().i32(0).u32(0).str("").pad(3).u64(5).f64(0.004).u32(0));
+}

@@ -6,4 +6,4 @@ mod node;
 
 pub use arm::{Friction, OPENARM_FRICTION, ScriptedOperator, SimArm, SimArmConfig};
 pub use motor::{ControlMode, MotorFault, Reply, SimMotor, SimMotorConfig};
-pub use node::SimNode;
+pub use node::{SimArmHandle, SimNode};

@@ -21,6 +21,17 @@ pub struct SimNode {
     bus_name: String,
 }
 
+/// A cloneable handle to a served [`SimArm`].
+#[derive(Debug, Clone)]
+pub struct SimArmHandle(Arc<Mutex<SimArm>>);
+
+impl SimArmHandle {
+    /// Lock the arm.
+    pub fn arm(&self) -> MutexGuard<'_, SimArm> {
+        self.0.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
 /// How often the thread wakes to integrate physics when no frame arrives.
 const IDLE_WAKE: Duration = Duration::from_millis(1);
 
@@ -49,6 +60,12 @@ impl SimNode {
     /// Lock the arm (inspect the true state, inject faults, set the operator).
     pub fn arm(&self) -> MutexGuard<'_, SimArm> {
         self.arm.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// A handle to the arm that outlives borrows of the node (fault
+    /// injection from another thread while the node is owned elsewhere).
+    pub fn handle(&self) -> SimArmHandle {
+        SimArmHandle(Arc::clone(&self.arm))
     }
 
     /// Name of the bus the arm is on.
