@@ -51,12 +51,102 @@ struct Args {
     /// Print the default configuration and exit.
     #[arg(long)]
     print_config: bool,
+    #[command(subcommand)]
+    command: Option<Client>,
 }
 
-fn run(args: Args) -> Result<()> {
+/// Talk to a running node instead of being one.
+#[derive(Debug, clap::Subcommand)]
+enum Client {
+    /// Ask a running node for a mode and print its answer (exit 3 if refused).
+    Request {
+        /// idle, hold, teleop, autonomous, estop or reset.
+        mode: String,
+        /// The node's endpoint.
+        #[arg(long, default_value = openarm_transport::DEFAULT_NODE_ENDPOINT)]
+        node: String,
+        /// How long to wait for the answer.
+        #[arg(long, default_value_t = 5.0)]
+        timeout_secs: f64,
+    },
+}
+
+/// Publish a mode request and wait for the node's answer.
+fn request_mode(robot: &str, mode: &str, endpoint: &str, timeout: Duration) -> Result<bool> {
+    use openarm_msgs::{Header, ModeRequest, ModeState};
+    let code = match mode {
+        "idle" => ModeRequest::IDLE,
+        "hold" => ModeRequest::HOLD,
+        "teleop" => ModeRequest::TELEOP,
+        "autonomous" => ModeRequest::AUTONOMOUS,
+        "estop" | "e-stop" => ModeRequest::ESTOP,
+        "reset" => ModeRequest::RESET,
+        other => anyhow::bail!("unknown mode `{other}`: idle, hold, teleop, autonomous, estop or reset"),
+    };
+    let keys = openarm_msgs::keys::RobotKeys::new(robot)?;
+    let session = openarm_transport::Session::open(openarm_transport::endpoints_config(&[], &[endpoint])?)?;
+    let (tx, rx) = std::sync::mpsc::channel();
+    let _sub = session.subscribe::<ModeState, _>(&keys.mode_state(), move |_, m| {
+        if let Ok(m) = m {
+            tx.send(m).ok();
+        }
+    })?;
+    let id = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(1, |d| d.as_nanos() as u64);
+    let publisher = session.publisher::<ModeRequest>(&keys.mode_request(), true)?;
+    let deadline = Instant::now() + timeout;
+    let mut next_send = Instant::now();
+    loop {
+        // Re-send until answered: the first put can precede the route to the node.
+        if Instant::now() >= next_send {
+            publisher.put(&ModeRequest {
+                header: Header::default(),
+                request_id: id,
+                mode: code,
+                requester: "openarm-node request".into(),
+            })?;
+            next_send = Instant::now() + Duration::from_millis(500);
+        }
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            anyhow::bail!(
+                "no answer from robot `{robot}` at {endpoint} within {timeout:?}: is openarm-node running there?"
+            );
+        }
+        match rx.recv_timeout(left.min(Duration::from_millis(100))) {
+            Ok(m) if m.last_request_id == id => {
+                if m.last_request_accepted {
+                    println!(
+                        "accepted: mode {} (target {}, progress {:.0} %)",
+                        m.mode,
+                        m.target_mode,
+                        m.transition_progress * 100.0
+                    );
+                } else {
+                    println!("refused: {}", m.last_request_reason);
+                }
+                return Ok(m.last_request_accepted);
+            }
+            _ => {}
+        }
+    }
+}
+
+fn run(args: Args) -> Result<ExitCode> {
+    if let Some(Client::Request {
+        mode,
+        node,
+        timeout_secs,
+    }) = &args.command
+    {
+        let robot = args.robot.as_deref().unwrap_or("openarm");
+        let accepted = request_mode(robot, mode, node, Duration::from_secs_f64(*timeout_secs))?;
+        return Ok(if accepted { ExitCode::SUCCESS } else { ExitCode::from(3) });
+    }
     if args.print_config {
         print!("{DEFAULT_CONFIG}");
-        return Ok(());
+        return Ok(ExitCode::SUCCESS);
     }
     let mut config = match &args.config {
         Some(path) => {
@@ -137,12 +227,12 @@ fn run(args: Args) -> Result<()> {
     }
     running.join();
     eprintln!("openarm-node: arms in a safe state and disabled; bye");
-    Ok(())
+    Ok(ExitCode::SUCCESS)
 }
 
 fn main() -> ExitCode {
     match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE

@@ -1,0 +1,66 @@
+//! `openarm-node request`: a CLI that asks a running node for a mode and
+//! reports its answer.
+#![allow(clippy::unwrap_used, reason = "test set-up: a panic is a test failure")]
+
+use std::process::Command;
+use std::sync::Arc;
+use std::time::Duration;
+
+use openarm_can::{MonotonicClock, SharedClock};
+use openarm_transport::Session;
+use robot_node::config::RobotConfig;
+use robot_node::node::{Backend, RobotNode};
+
+#[test]
+fn request_prints_the_answer_and_sets_the_exit_code() {
+    let path = std::env::temp_dir().join(format!("openarm-cli-{}.sock", std::process::id()));
+    std::fs::remove_file(&path).ok();
+    let endpoint = format!("unixsock-stream/{}", path.display());
+    let mut config = RobotConfig::default_config();
+    config.robot = "cli_test".into();
+    config.rate_hz = 200.0;
+    let clock: SharedClock = Arc::new(MonotonicClock::new());
+    let node = RobotNode::open(
+        config,
+        Backend::Sim { operator: None },
+        clock.clone(),
+        Duration::from_millis(5),
+    )
+    .unwrap();
+    let running = robot_node::runtime::spawn(
+        node,
+        Session::open(openarm_transport::endpoints_config(&[&endpoint], &[]).unwrap()).unwrap(),
+        clock,
+    )
+    .unwrap();
+    let ask = |mode: &str| {
+        Command::new(env!("CARGO_BIN_EXE_openarm-node"))
+            .args([
+                "--robot",
+                "cli_test",
+                "request",
+                mode,
+                "--node",
+                &endpoint,
+                "--timeout-secs",
+                "20",
+            ])
+            .output()
+            .unwrap()
+    };
+    let o = ask("autonomous");
+    assert_eq!(o.status.code(), Some(3), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("refused: autonomous needs a live command stream"));
+    let o = ask("estop");
+    assert!(o.status.success());
+    assert!(String::from_utf8_lossy(&o.stdout).contains("accepted: mode 4"));
+    let o = ask("flying");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown mode `flying`"));
+    running.stop();
+    // Nobody listening: a clear error, not a hang.
+    let o = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
+        .args(["request", "hold", "--node", &endpoint, "--timeout-secs", "1"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+}
