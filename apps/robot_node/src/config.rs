@@ -80,6 +80,10 @@ pub struct SafetyConfig {
     pub command_timeout_ms: f64,
     /// Stale motor time, ms.
     pub stale_motor_ms: f64,
+    /// A remote leader's state stream older than this is a fault, ms
+    /// (a network path jitters more than a CAN bus).
+    #[serde(default = "default_remote_stale_ms")]
+    pub remote_stale_ms: f64,
     /// Aligning ramp speed, rad/s.
     pub ramp_speed_rad_s: f64,
     /// Alignment tolerance, rad.
@@ -173,6 +177,10 @@ impl From<SideName> for Side {
             SideName::Right => Side::Right,
         }
     }
+}
+
+fn default_remote_stale_ms() -> f64 {
+    100.0
 }
 
 /// The whole file.

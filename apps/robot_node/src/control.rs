@@ -182,6 +182,7 @@ pub struct Controller {
     latched_stop: Option<String>,
     last_request: RequestOutcome,
     dt_secs: f64,
+    version: u64,
 }
 
 impl Controller {
@@ -250,6 +251,7 @@ impl Controller {
             latched_stop: None,
             last_request: RequestOutcome::default(),
             dt_secs,
+            version: 0,
         }
     }
 
@@ -266,6 +268,16 @@ impl Controller {
     /// 0..1 progress of the aligning ramp.
     pub fn transition_progress(&self) -> f64 {
         self.progress
+    }
+
+    /// A number that changes whenever the mode, the target mode, the last
+    /// request's outcome or the ramp progress (in whole percent) changes:
+    /// lets the loop publish mode state on change without comparing strings.
+    pub fn state_version(&self) -> u64 {
+        self.version
+            .wrapping_mul(1_000_003)
+            .wrapping_add(u64::from(self.mode.to_msg()) << 8 | u64::from(self.target_mode.to_msg()))
+            .wrapping_add(((self.progress * 100.0) as u64) << 16)
     }
 
     /// The last request's outcome (or the node's own mode change and why).
@@ -324,6 +336,7 @@ impl Controller {
     }
 
     fn refuse(&mut self, id: u64, reason: String) -> Result<(), String> {
+        self.version += 1;
         self.last_request = RequestOutcome {
             id,
             accepted: false,
@@ -333,6 +346,7 @@ impl Controller {
     }
 
     fn accept(&mut self, id: u64) {
+        self.version += 1;
         self.last_request = RequestOutcome {
             id,
             accepted: true,
@@ -448,6 +462,7 @@ impl Controller {
         if self.mode != Mode::Hold || self.target_mode != Mode::Hold {
             self.enter(Mode::Hold, feedback);
             self.last_request.reason = reason;
+            self.version += 1;
         }
     }
 

@@ -347,12 +347,12 @@ fn control_loop(
     stats: &RuntimeStats,
 ) {
     let (mode_rx, command_slots) = (inputs.mode_rx, inputs.commands);
-    let stale_after = Duration::from_secs_f64(node.config().safety.stale_motor_ms / 1000.0);
+    let stale_after = Duration::from_secs_f64(node.config().safety.remote_stale_ms / 1000.0);
     let mut remote_cache: Vec<Option<RemoteState>> = vec![None; inputs.remotes.len()];
     let period = node.config().period();
     let mut next = Instant::now();
-    let mut last_mode = mode_info(node);
-    tx.try_send(Item::Mode(last_mode.clone())).ok();
+    let mut last_version = node.controller().state_version();
+    tx.try_send(Item::Mode(mode_info(node))).ok();
     while !stop.load(Ordering::SeqCst) {
         while let Ok(req) = mode_rx.try_recv() {
             stats.mode_requests.fetch_add(1, Ordering::Relaxed);
@@ -403,10 +403,11 @@ fn control_loop(
             }
             Err(TrySendError::Disconnected(_)) => break,
         }
-        let info = mode_info(node);
-        if info != last_mode {
-            tx.try_send(Item::Mode(info.clone())).ok();
-            last_mode = info;
+        // Mode state only on change (building it clones a string).
+        let version = node.controller().state_version();
+        if version != last_version {
+            tx.try_send(Item::Mode(mode_info(node))).ok();
+            last_version = version;
         }
         next += period;
         let now = Instant::now();
