@@ -14,7 +14,7 @@ fn main() -> ExitCode {
             if ok { ExitCode::SUCCESS } else { ExitCode::from(3) }
         }
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", openarm_cli::report(&e));
             ExitCode::FAILURE
         }
     }
