@@ -663,6 +663,7 @@ fn health_msg(
             stamp: wall.stamp(snapshot.started_at),
             frame_id: String::new(),
         },
+        snapshots_dropped: stats.snapshots_dropped.load(Ordering::Relaxed),
         buses,
     }
 }

@@ -215,6 +215,7 @@ fn modes_commands_watchdog_and_estop_over_zenoh() {
     // Health: four buses, loop period near 2 ms, link statistics for 8 motors.
     let (_, h) = health.recv_timeout(Duration::from_secs(10)).unwrap();
     assert_eq!(h.buses.len(), 4);
+    assert_eq!(h.snapshots_dropped, 0);
     for b in &h.buses {
         assert_eq!(b.motors.len(), 8);
         assert!(

@@ -125,6 +125,7 @@ fn main() {
         line(&bus.clone()),
         line(&Health {
             header: header(""),
+            snapshots_dropped: 3,
             buses: vec![
                 bus.clone(),
                 BusHealth {

@@ -277,6 +277,8 @@ impl Message for BusHealth {
 pub struct Health {
     /// Stamp.
     pub header: Header,
+    /// Snapshots the publisher could not take.
+    pub snapshots_dropped: u64,
     /// One entry per bus.
     pub buses: Vec<BusHealth>,
 }

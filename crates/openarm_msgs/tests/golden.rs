@@ -353,12 +353,12 @@ fn can_frame_alone() {
 
 #[test]
 fn health_and_bus_health() {
-    // Health: stamp 0..8, "" 8..13, pad 3, buses count 16..20, BusHealth:
-    // arm "a" 20..26, pad 2, interface "c" 28..34, pad 6 (u64 aligns to
-    // 40): cycles 40..48, overruns 48..56, p50 56..64, p99 64..72, max 72..80,
-    // bus_state 80, pad 7, sent 88..96, received 96..104, errors 104..112,
-    // unmatched 112..120, motors count 120..124 (0), faults count 124..128
-    // (1), "x" 128..134.
+    // Health: stamp 0..8, "" 8..13, pad 3, snapshots_dropped 16..24, buses
+    // count 24..28, BusHealth: arm "a" 28..34, pad 2, interface "c" 36..42,
+    // pad 6 (u64 aligns to 48): cycles 48..56, overruns 56..64, p50 64..72,
+    // p99 72..80, max 80..88, bus_state 88, pad 7, sent 96..104, received
+    // 104..112, errors 112..120, unmatched 120..128, motors count 128..132
+    // (0), faults count 132..136 (1), "x" 136..142.
     let bus = BusHealth {
         arm: "a".into(),
         interface: "c".into(),
@@ -377,6 +377,7 @@ fn health_and_bus_health() {
     };
     let msg = Health {
         header: header(0, 0, ""),
+        snapshots_dropped: 9,
         buses: vec![bus],
     };
     let want = Bytes::new()
@@ -384,6 +385,7 @@ fn health_and_bus_health() {
         .u32(0)
         .str("")
         .pad(3)
+        .u64(9)
         .u32(1)
         .str("a")
         .pad(2)
