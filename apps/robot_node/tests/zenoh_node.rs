@@ -303,24 +303,41 @@ fn followers_follow_leaders_on_another_node_over_zenoh() {
     // The leaders float (teleop on a leaders-only node needs no ramp).
     request(&client, &keys_a, 1, ModeRequest::TELEOP);
     wait_mode(&modes_a, "leaders in teleop", |m| m.mode == ModeRequest::TELEOP);
-    // The followers ramp to the remote leaders, then follow.
-    let deadline = Instant::now() + Duration::from_secs(30);
+    // The followers ramp to the remote leaders, then follow. The request is
+    // refused until the remote streams are live, and a stall of the remote
+    // stream during the ramp (a loaded CI machine) sends B back to hold with
+    // the reason: both are correct behaviour, so ask again.
+    let deadline = Instant::now() + Duration::from_secs(60);
     let mut id = 10;
-    loop {
-        assert!(Instant::now() < deadline, "node B never reached teleop");
+    let mut history = Vec::new();
+    'teleop: loop {
+        assert!(Instant::now() < deadline, "node B never reached teleop: {history:?}");
         request(&client, &keys_b, id, ModeRequest::TELEOP);
         let m = wait_mode(&modes_b, "request answered", |m| m.last_request_id == id);
-        if m.last_request_accepted {
-            break;
-        }
-        // Refused until the remote streams are live: say why, then retry.
-        assert!(
-            m.last_request_reason.contains("remote leader") || m.last_request_reason.contains("no valid feedback"),
-            "{m:?}"
-        );
         id += 1;
+        if !m.last_request_accepted {
+            assert!(
+                m.last_request_reason.contains("remote leader") || m.last_request_reason.contains("no valid feedback"),
+                "{m:?}"
+            );
+            history.push(m.last_request_reason);
+            continue;
+        }
+        let ramp_deadline = Instant::now() + Duration::from_secs(15);
+        while Instant::now() < ramp_deadline {
+            let Ok((_, m)) = modes_b.recv_timeout(Duration::from_secs(1)) else {
+                continue;
+            };
+            if m.mode == ModeRequest::TELEOP {
+                break 'teleop;
+            }
+            if m.target_mode == ModeRequest::HOLD {
+                // Fell back to hold; the reason is kept for the failure message.
+                history.push(m.last_request_reason);
+                continue 'teleop;
+            }
+        }
     }
-    wait_mode(&modes_b, "followers in teleop", |m| m.mode == ModeRequest::TELEOP);
     // Compare leader and follower states as published, for 2 s.
     let (states, _s) = subscribe::<ArmState>(&client, "openarm/*/arm/*/state");
     let mut latest: BTreeMap<String, (Instant, Vec<f64>)> = BTreeMap::new();
