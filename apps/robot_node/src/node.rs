@@ -377,11 +377,6 @@ impl RobotNode {
         }
     }
 
-    /// Joint positions of arm `i` as a joint vector (J1..J7).
-    pub fn joint_positions(&self, i: usize) -> JointVector {
-        JointVector::from_fn(|j, _| self.feedback[i].position_rad[j])
-    }
-
     /// Clear faults of arm `i` (clear-error then enable on faulted motors).
     pub fn clear_faults(&mut self, i: usize) -> Result<(), openarm_can::ArmError> {
         for m in 0..JOINT_COUNT + 1 {

@@ -35,7 +35,8 @@ pub struct RuntimeStats {
     pub snapshots_dropped: AtomicU64,
     /// Mode requests handled.
     pub mode_requests: AtomicU64,
-    /// Joint commands refused by the wire check (wrong arm, wrong length, garbage).
+    /// Inputs refused by the wire check: joint commands of the wrong length
+    /// and mode requests or commands that do not decode.
     pub commands_refused: AtomicU64,
     /// Puts that failed.
     pub publish_errors: AtomicU64,

@@ -23,7 +23,9 @@ fn socket(name: &str) -> String {
     format!("unixsock-stream/{}", path.display())
 }
 
-fn start(name: &str, rate_hz: f64) -> (Running, Session, RobotKeys) {
+/// The node on simulated arms, a client session, its keys, and handles to
+/// the simulated arms (fault injection).
+fn start_with_sims(name: &str, rate_hz: f64) -> (Running, Session, RobotKeys, Vec<openarm_can::sim::SimArmHandle>) {
     let endpoint = socket(name);
     let mut config = RobotConfig::default_config();
     config.robot = format!("test_{name}");
@@ -37,10 +39,16 @@ fn start(name: &str, rate_hz: f64) -> (Running, Session, RobotKeys) {
         Duration::from_millis(5),
     )
     .unwrap();
+    let sims = node.sims().iter().map(|s| s.handle()).collect();
     let node_session = Session::open(openarm_transport::endpoints_config(&[&endpoint], &[]).unwrap()).unwrap();
     let running = runtime::spawn(node, node_session, clock).unwrap();
     let client = Session::open(openarm_transport::endpoints_config(&[], &[&endpoint]).unwrap()).unwrap();
-    (running, client, RobotKeys::new(&config.robot).unwrap())
+    (running, client, RobotKeys::new(&config.robot).unwrap(), sims)
+}
+
+fn start(name: &str, rate_hz: f64) -> (Running, Session, RobotKeys) {
+    let (running, client, keys, _) = start_with_sims(name, rate_hz);
+    (running, client, keys)
 }
 
 fn subscribe<M: Message + Send + 'static>(
@@ -372,27 +380,7 @@ fn followers_follow_leaders_on_another_node_over_zenoh() {
 
 #[test]
 fn injected_faults_are_published() {
-    let endpoint = socket("faults");
-    let mut config = RobotConfig::default_config();
-    config.robot = "test_faults".into();
-    config.rate_hz = 500.0;
-    let clock: SharedClock = Arc::new(MonotonicClock::new());
-    let node = RobotNode::open(
-        config.clone(),
-        Backend::Sim { operator: None },
-        clock.clone(),
-        Duration::from_millis(5),
-    )
-    .unwrap();
-    let sims: Vec<_> = node.sims().iter().map(|s| s.handle()).collect();
-    let running = runtime::spawn(
-        node,
-        Session::open(openarm_transport::endpoints_config(&[&endpoint], &[]).unwrap()).unwrap(),
-        clock,
-    )
-    .unwrap();
-    let client = Session::open(openarm_transport::endpoints_config(&[], &[&endpoint]).unwrap()).unwrap();
-    let keys = RobotKeys::new("test_faults").unwrap();
+    let (running, client, keys, sims) = start_with_sims("faults", 500.0);
     let (health, _h) = subscribe::<Health>(&client, &keys.health());
     let (modes, _m) = subscribe::<ModeState>(&client, &keys.mode_state());
     wait_mode(&modes, "up", |m| m.mode == ModeRequest::HOLD);
