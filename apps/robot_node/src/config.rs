@@ -4,13 +4,13 @@
 use std::path::PathBuf;
 
 use openarm_kinematics::{ModelVersion, Side};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// The shipped, commented default configuration.
 pub const DEFAULT_CONFIG: &str = include_str!("../config/robot.toml");
 
 /// Leader or follower.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Role {
     /// Moved by the operator; gravity-compensated.
@@ -19,8 +19,18 @@ pub enum Role {
     Follower,
 }
 
+impl Role {
+    /// `leader` / `follower`, as in the file.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Role::Leader => "leader",
+            Role::Follower => "follower",
+        }
+    }
+}
+
 /// Leader–follower coupling.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TeleopKind {
     /// Leader in torque mode, follower tracks (openarm.md §4.2).
@@ -30,7 +40,7 @@ pub enum TeleopKind {
 }
 
 /// Mode at start-up.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum InitialMode {
     /// Damping only.
@@ -40,7 +50,7 @@ pub enum InitialMode {
 }
 
 /// Zenoh settings.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ZenohConfig {
     /// A Zenoh JSON5 config file (multi-machine); overrides the endpoints.
@@ -55,7 +65,7 @@ pub struct ZenohConfig {
 }
 
 /// MIT gains.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Gains {
     /// Kp per joint (J1..J7, gripper).
@@ -67,7 +77,7 @@ pub struct Gains {
 }
 
 /// Safety settings.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct SafetyConfig {
     /// Velocity limit per joint, rad/s.
@@ -93,7 +103,7 @@ pub struct SafetyConfig {
 }
 
 /// One bus (one arm).
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct BusConfig {
     /// Arm name, also its Zenoh key chunk (`left_follower`, …).
@@ -112,7 +122,7 @@ pub struct BusConfig {
 }
 
 /// One motor of a bus's motor map.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct MotorEntry {
     /// Damiao model (DM4310, DM4340, DM8009, ...).
@@ -161,13 +171,23 @@ impl BusConfig {
 }
 
 /// `left` / `right` in the file.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SideName {
     /// Left arm.
     Left,
     /// Right arm.
     Right,
+}
+
+impl SideName {
+    /// `left` / `right`, as in the file.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SideName::Left => "left",
+            SideName::Right => "right",
+        }
+    }
 }
 
 impl From<SideName> for Side {
@@ -184,7 +204,7 @@ fn default_remote_stale_ms() -> f64 {
 }
 
 /// The whole file.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobotConfig {
     /// Robot name (Zenoh key chunk).
@@ -218,7 +238,7 @@ pub struct RobotConfig {
 }
 
 /// A leader arm that another node owns.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RemoteLeaderConfig {
     /// Its arm name (its states arrive on `openarm/<robot>/arm/<name>/state`).
@@ -247,6 +267,11 @@ impl RobotConfig {
         let config: RobotConfig = toml::from_str(text)?;
         config.validate()?;
         Ok(config)
+    }
+
+    /// The configuration as TOML (parses back to an equal configuration).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_else(|e| format!("# configuration not serialisable: {e}\n"))
     }
 
     /// The shipped default.

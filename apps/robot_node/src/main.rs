@@ -84,7 +84,7 @@ fn request_mode(robot: &str, mode: &str, endpoint: &str, timeout: Duration) -> R
         other => anyhow::bail!("unknown mode `{other}`: idle, hold, teleop, autonomous, estop or reset"),
     };
     let keys = openarm_msgs::keys::RobotKeys::new(robot)?;
-    let session = openarm_transport::Session::open(openarm_transport::endpoints_config(&[], &[endpoint])?)?;
+    let session = openarm_transport::Session::open(openarm_transport::client_config(&[endpoint])?)?;
     let (tx, rx) = std::sync::mpsc::channel();
     let _sub = session.subscribe::<ModeState, _>(&keys.mode_state(), move |_, m| {
         if let Ok(m) = m {
@@ -170,7 +170,9 @@ fn run(args: Args) -> Result<ExitCode> {
         None => {
             let listen: Vec<&str> = config.zenoh.listen.iter().map(String::as_str).collect();
             let connect: Vec<&str> = config.zenoh.connect.iter().map(String::as_str).collect();
-            openarm_transport::endpoints_config(&listen, &connect)?
+            // A router: every other process connects to the node alone and
+            // the node forwards between them.
+            openarm_transport::router_config(&listen, &connect)?
         }
     };
     let backend = if args.sim {

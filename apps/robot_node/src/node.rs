@@ -100,6 +100,8 @@ pub struct RobotNode {
     controller: Controller,
     feedback: Vec<ArmFeedback>,
     commands: Vec<[MitCommand; MOTORS]>,
+    startup_frames: Vec<Vec<LoggedFrame>>,
+    time_origin: (u64, Duration),
     clock: SharedClock,
     cycle: u64,
     last_start: Option<Duration>,
@@ -129,7 +131,7 @@ impl RobotNode {
             return Err(NodeError::TooManyBuses(config.bus.len()));
         }
         let robot = RobotModel::builtin(config.model_version());
-        let mut arms = Vec::new();
+        let mut buses = Vec::new();
         let mut sims = Vec::new();
         let mut virtual_buses = Vec::new();
         for bus in &config.bus {
@@ -137,11 +139,6 @@ impl RobotNode {
                 bus: bus.name.clone(),
                 source: Box::new(source),
             };
-            let mut arm_config = ArmConfig::openarm(bus.fd);
-            arm_config.motors = bus.motor_map().map_err(|e| NodeError::Config(e.to_string()))?;
-            arm_config.reply_timeout = reply_timeout;
-            arm_config.config_timeout = reply_timeout.max(Duration::from_millis(20));
-            arm_config.stale_after = Duration::from_secs_f64(config.safety.stale_motor_ms / 1000.0);
             let can: Box<dyn CanBus> = match &backend {
                 Backend::Hardware => {
                     Box::new(SocketCanBus::open(&bus.interface, bus.fd, clock.clone()).map_err(|e| err(e.into()))?)
@@ -162,11 +159,66 @@ impl RobotNode {
                     Box::new(endpoint)
                 }
             };
+            buses.push(can);
+        }
+        Self::start(config, buses, sims, virtual_buses, clock, reply_timeout)
+    }
+
+    /// Open on buses the caller made, one per configured bus and in the
+    /// configuration's order (a replay of recorded frames, a test bench).
+    pub fn open_on_buses(
+        config: RobotConfig,
+        buses: Vec<Box<dyn CanBus>>,
+        clock: SharedClock,
+        reply_timeout: Duration,
+    ) -> Result<Self, NodeError> {
+        if buses.len() != config.bus.len() {
+            return Err(NodeError::Config(format!(
+                "{} buses given for {} configured",
+                buses.len(),
+                config.bus.len()
+            )));
+        }
+        Self::start(config, buses, Vec::new(), Vec::new(), clock, reply_timeout)
+    }
+
+    fn start(
+        config: RobotConfig,
+        buses: Vec<Box<dyn CanBus>>,
+        sims: Vec<SimNode>,
+        virtual_buses: Vec<VirtualBus>,
+        clock: SharedClock,
+        reply_timeout: Duration,
+    ) -> Result<Self, NodeError> {
+        if config.bus.len() > 4 {
+            return Err(NodeError::TooManyBuses(config.bus.len()));
+        }
+        // UNIX time of the loop clock, fixed before the first frame.
+        let unix_now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap_or_default();
+        let time_origin = (unix_now.as_nanos() as u64, clock.now());
+        let mut arms = Vec::new();
+        let mut startup_frames = Vec::new();
+        for (bus, can) in config.bus.iter().zip(buses) {
+            let err = |source: openarm_can::ArmError| NodeError::Arm {
+                bus: bus.name.clone(),
+                source: Box::new(source),
+            };
+            let mut arm_config = ArmConfig::openarm(bus.fd);
+            arm_config.motors = bus.motor_map().map_err(|e| NodeError::Config(e.to_string()))?;
+            arm_config.reply_timeout = reply_timeout;
+            arm_config.config_timeout = reply_timeout.max(Duration::from_millis(20));
+            arm_config.stale_after = Duration::from_secs_f64(config.safety.stale_motor_ms / 1000.0);
             let mut arm = Arm::new(can, arm_config, clock.clone()).map_err(err)?;
+            // The start-up exchange is logged too: published as cycle 0, it
+            // lets a replay answer a fresh node's start-up from the recording.
+            arm.set_frame_logging(true);
             arm.read_motor_limits().map_err(err)?;
             arm.enable_all().map_err(err)?;
             arm.refresh_all().map_err(err)?;
-            arm.set_frame_logging(true);
+            startup_frames.push(arm.frame_log().to_vec());
+            arm.clear_frame_log();
             arms.push(arm);
         }
         let n = arms.len();
@@ -179,6 +231,8 @@ impl RobotNode {
             _virtual_buses: virtual_buses,
             feedback: vec![ArmFeedback::empty(); n + config_remote],
             commands: vec![[MitCommand::zero_torque(); MOTORS]; n],
+            startup_frames,
+            time_origin,
             clock,
             cycle: 0,
             last_start: None,
@@ -224,6 +278,60 @@ impl RobotNode {
     /// The arm drivers.
     pub fn arm(&self, i: usize) -> &Arm<Box<dyn CanBus>> {
         &self.arms[i]
+    }
+
+    /// Frames of arm `i`'s start-up exchange (limit reads, enable, refresh).
+    pub fn startup_frames(&self, i: usize) -> &[LoggedFrame] {
+        self.startup_frames.get(i).map_or(&[], Vec::as_slice)
+    }
+
+    /// UNIX nanoseconds and loop-clock time of one instant taken before the
+    /// first frame: every published stamp is `unix + (t - loop)`.
+    pub fn time_origin(&self) -> (u64, Duration) {
+        self.time_origin
+    }
+
+    /// Cycles run so far (the number of the last cycle).
+    pub fn cycles(&self) -> u64 {
+        self.cycle
+    }
+
+    /// What this node runs, for `openarm/<robot>/node/info`: configuration,
+    /// motor types and the scaling limits read from the motors.
+    pub fn info(&self) -> openarm_msgs::NodeInfo {
+        let arms = self
+            .config
+            .bus
+            .iter()
+            .zip(&self.arms)
+            .map(|(bus, arm)| {
+                let specs = bus.motor_map().unwrap_or_default();
+                let limits: Vec<_> = (0..arm.motor_count()).filter_map(|m| arm.limits(m)).collect();
+                openarm_msgs::ArmInfo {
+                    name: bus.name.clone(),
+                    role: bus.role.as_str().to_owned(),
+                    side: bus.side.as_str().to_owned(),
+                    interface: bus.interface.clone(),
+                    fd: bus.fd,
+                    motor_names: specs.iter().map(|m| m.name.clone()).collect(),
+                    motor_types: specs.iter().map(|m| format!("{:?}", m.motor_type)).collect(),
+                    position_limit_rad: limits.iter().map(|l| l.p_max_rad).collect(),
+                    velocity_limit_rad_s: limits.iter().map(|l| l.v_max_rad_s).collect(),
+                    torque_limit_nm: limits.iter().map(|l| l.t_max_nm).collect(),
+                }
+            })
+            .collect();
+        openarm_msgs::NodeInfo {
+            header: openarm_msgs::Header::default(),
+            robot: self.config.robot.clone(),
+            software_version: env!("CARGO_PKG_VERSION").to_owned(),
+            schema_version: openarm_msgs::SCHEMA_VERSION,
+            rate_hz: self.config.rate_hz,
+            publish_divisor: self.config.publish_divisor,
+            model: self.config.model.clone(),
+            config_toml: self.config.to_toml(),
+            arms,
+        }
     }
 
     /// Commands sent to arm `i` in the last cycle.

@@ -9,11 +9,11 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use openarm_can::{BusEvent, ControllerState, FrameDirection, FrameFormat, MitCommand, SharedClock};
+use openarm_can::{BusEvent, ControllerState, FrameDirection, FrameFormat, LoggedFrame, MitCommand, SharedClock};
 use openarm_msgs::keys::RobotKeys;
 use openarm_msgs::{
     ArmState, BusHealth, CanFrame, CanFrames, Header, Health, JointCommand, Message, ModeRequest, ModeState, MotorLink,
-    Time,
+    NodeInfo, Time,
 };
 use openarm_transport::{Publisher, Session, Subscription, TransportError};
 
@@ -51,9 +51,14 @@ struct ModeInfo {
     last_id: u64,
     accepted: bool,
     reason: String,
+    /// The cycle in which it took effect, and that cycle's start.
+    cycle: u64,
+    at: Duration,
 }
 
 enum Item {
+    /// The start-up exchange of every bus, published once as cycle 0.
+    Startup(Vec<Vec<LoggedFrame>>),
     Cycle(Box<Snapshot>),
     Mode(ModeInfo),
 }
@@ -66,7 +71,7 @@ pub struct Running {
     publisher: Option<JoinHandle<()>>,
     stats: Arc<RuntimeStats>,
     _subscriptions: Vec<Subscription>,
-    _schemas: openarm_transport::Queryable,
+    _queryables: [openarm_transport::Queryable; 2],
     // Dropping the last handle closes the session (and every publisher).
     _session: Session,
 }
@@ -114,6 +119,7 @@ pub fn schemas() -> Vec<(&'static str, &'static str)> {
         (ModeState::TYPE_NAME, ModeState::SCHEMA),
         (ModeRequest::TYPE_NAME, ModeRequest::SCHEMA),
         (JointCommand::TYPE_NAME, JointCommand::SCHEMA),
+        (NodeInfo::TYPE_NAME, NodeInfo::SCHEMA),
     ]
 }
 
@@ -125,11 +131,10 @@ struct WallClock {
 }
 
 impl WallClock {
-    fn new(clock: &SharedClock) -> Self {
-        let unix = SystemTime::now().duration_since(UNIX_EPOCH).unwrap_or_default();
+    fn new((unix_at_origin_nanos, mono_at_origin): (u64, Duration)) -> Self {
         Self {
-            unix_at_origin_nanos: unix.as_nanos() as u64,
-            mono_at_origin: clock.now(),
+            unix_at_origin_nanos,
+            mono_at_origin,
         }
     }
     fn stamp(&self, t: Duration) -> Time {
@@ -140,7 +145,128 @@ impl WallClock {
 
 /// Start the node on `session`: publishers, subscriptions, the control
 /// thread at the configured rate and the publisher thread.
-pub fn spawn(mut node: RobotNode, session: Session, clock: SharedClock) -> Result<Running, TransportError> {
+pub fn spawn(node: RobotNode, session: Session, clock: SharedClock) -> Result<Running, TransportError> {
+    Ok(prepare(node, session, clock)?.start())
+}
+
+/// A node with everything declared on Zenoh (publishers, subscriptions,
+/// the schema and node-info queryables) whose loop has not started yet:
+/// a recorder can start an episode (it reads the node's info) and be
+/// subscribed before cycle 0 is published.
+pub struct Prepared {
+    node: RobotNode,
+    clock: SharedClock,
+    session: Session,
+    keys: RobotKeys,
+    stats: Arc<RuntimeStats>,
+    subscriptions: Vec<Subscription>,
+    queryables: [openarm_transport::Queryable; 2],
+    inputs: PreparedInputs,
+    outputs: PreparedOutputs,
+}
+
+impl std::fmt::Debug for Prepared {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Prepared").field("robot", &self.keys.robot()).finish()
+    }
+}
+
+struct PreparedInputs {
+    mode_rx: Receiver<ModeRequest>,
+    command_slots: Vec<Arc<Mutex<Option<JointCommand>>>>,
+    remote_slots: Vec<Arc<Mutex<Option<RemoteState>>>>,
+}
+
+struct PreparedOutputs {
+    states: Vec<Publisher<ArmState>>,
+    frames: Vec<Publisher<CanFrames>>,
+    health: Publisher<Health>,
+    mode_pub: Publisher<ModeState>,
+    wall: WallClock,
+}
+
+impl Prepared {
+    /// Wait until something subscribes to every bus's CAN frames (a
+    /// recorder), at most `timeout`; true when it does.
+    pub fn wait_for_subscribers(&self, timeout: Duration) -> bool {
+        let deadline = Instant::now() + timeout;
+        self.outputs
+            .frames
+            .iter()
+            .all(|p| p.wait_matched(deadline.saturating_duration_since(Instant::now())))
+    }
+
+    /// Start the control and publisher threads.
+    pub fn start(self) -> Running {
+        let Prepared {
+            mut node,
+            clock,
+            session,
+            keys: _,
+            stats,
+            subscriptions,
+            queryables,
+            inputs,
+            outputs,
+        } = self;
+        let config = node.config().clone();
+        let (tx, rx) = sync_channel::<Item>(1024);
+        let startup: Vec<Vec<LoggedFrame>> = (0..config.bus.len()).map(|i| node.startup_frames(i).to_vec()).collect();
+        tx.try_send(Item::Startup(startup)).ok();
+        // Snapshot boxes come back from the publisher for reuse: no allocation
+        // per cycle once the pool is warm.
+        let (pool_tx, pool_rx) = sync_channel::<Box<Snapshot>>(1024);
+        let publisher = {
+            let stats = Arc::clone(&stats);
+            let config = config.clone();
+            std::thread::Builder::new()
+                .name("node-publisher".into())
+                .spawn(move || {
+                    let o = outputs;
+                    publish_loop(
+                        rx,
+                        &pool_tx,
+                        &config,
+                        o.wall,
+                        &o.states,
+                        &o.frames,
+                        &o.health,
+                        &o.mode_pub,
+                        &stats,
+                    )
+                })
+                .ok()
+        };
+        let stop = Arc::new(AtomicBool::new(false));
+        let control = {
+            let stats = Arc::clone(&stats);
+            let stop = Arc::clone(&stop);
+            std::thread::Builder::new()
+                .name("node-control".into())
+                .spawn(move || {
+                    let inputs = Inputs {
+                        mode_rx: &inputs.mode_rx,
+                        commands: &inputs.command_slots,
+                        remotes: &inputs.remote_slots,
+                    };
+                    control_loop(&mut node, &clock, &tx, &pool_rx, &inputs, &stop, &stats)
+                })
+                .ok()
+        };
+        Running {
+            stop,
+            control,
+            publisher,
+            stats,
+            _subscriptions: subscriptions,
+            _queryables: queryables,
+            _session: session,
+        }
+    }
+}
+
+/// Declare the node on `session` without starting its loop (see [`Prepared`]).
+pub fn prepare(node: RobotNode, session: Session, clock: SharedClock) -> Result<Prepared, TransportError> {
     let config = node.config().clone();
     let keys = RobotKeys::new(&config.robot).map_err(|e| TransportError::Config {
         key: "robot".into(),
@@ -148,8 +274,7 @@ pub fn spawn(mut node: RobotNode, session: Session, clock: SharedClock) -> Resul
         source: e.to_string().into(),
     })?;
     let stats = Arc::new(RuntimeStats::default());
-    let stop = Arc::new(AtomicBool::new(false));
-    let wall = WallClock::new(&clock);
+    let wall = WallClock::new(node.time_origin());
 
     // Inputs from Zenoh.
     let (mode_tx, mode_rx) = sync_channel::<ModeRequest>(64);
@@ -222,6 +347,12 @@ pub fn spawn(mut node: RobotNode, session: Session, clock: SharedClock) -> Resul
         );
     }
     let schemas_q = session.serve_schemas(&format!("{}/schema", keys), &schemas())?;
+    let info = node.info();
+    let info_q = session.serve(&keys.node_info(), move || {
+        let mut info = info.clone();
+        info.header.stamp = wall.stamp_now();
+        info
+    })?;
 
     // Publishers (owned by the publisher thread).
     let states: Vec<Publisher<ArmState>> = config
@@ -237,49 +368,31 @@ pub fn spawn(mut node: RobotNode, session: Session, clock: SharedClock) -> Resul
     let health = session.publisher::<Health>(&keys.health(), true)?;
     let mode_pub = session.publisher::<ModeState>(&keys.mode_state(), true)?;
 
-    let (tx, rx) = sync_channel::<Item>(1024);
-    // Snapshot boxes come back from the publisher for reuse: no allocation
-    // per cycle once the pool is warm.
-    let (pool_tx, pool_rx) = sync_channel::<Box<Snapshot>>(1024);
-    let publisher = {
-        let stats = Arc::clone(&stats);
-        let config = config.clone();
-        std::thread::Builder::new()
-            .name("node-publisher".into())
-            .spawn(move || {
-                publish_loop(
-                    rx, &pool_tx, &config, wall, &states, &frames, &health, &mode_pub, &stats,
-                )
-            })
-            .ok()
-    };
-    let control = {
-        let stats = Arc::clone(&stats);
-        let stop = Arc::clone(&stop);
-        std::thread::Builder::new()
-            .name("node-control".into())
-            .spawn(move || {
-                let inputs = Inputs {
-                    mode_rx: &mode_rx,
-                    commands: &command_slots,
-                    remotes: &remote_slots,
-                };
-                control_loop(&mut node, &clock, &tx, &pool_rx, &inputs, &stop, &stats)
-            })
-            .ok()
-    };
-    Ok(Running {
-        stop,
-        control,
-        publisher,
+    Ok(Prepared {
+        node,
+        clock,
+        session,
+        keys,
         stats,
-        _subscriptions: subscriptions,
-        _schemas: schemas_q,
-        _session: session,
+        subscriptions,
+        queryables: [schemas_q, info_q],
+        inputs: PreparedInputs {
+            mode_rx,
+            command_slots,
+            remote_slots,
+        },
+        outputs: PreparedOutputs {
+            states,
+            frames,
+            health,
+            mode_pub,
+            wall,
+        },
     })
 }
 
-fn mode_info(node: &mut RobotNode) -> ModeInfo {
+fn mode_info(node: &mut RobotNode, at: Duration) -> ModeInfo {
+    let cycle = node.cycles();
     let c = node.controller();
     let last = c.last_request().clone();
     ModeInfo {
@@ -289,6 +402,8 @@ fn mode_info(node: &mut RobotNode) -> ModeInfo {
         last_id: last.id,
         accepted: last.accepted,
         reason: last.reason,
+        cycle,
+        at,
     }
 }
 
@@ -353,7 +468,7 @@ fn control_loop(
     let period = node.config().period();
     let mut next = Instant::now();
     let mut last_version = node.controller().state_version();
-    tx.try_send(Item::Mode(mode_info(node))).ok();
+    tx.try_send(Item::Mode(mode_info(node, clock.now()))).ok();
     while !stop.load(Ordering::SeqCst) {
         while let Ok(req) = mode_rx.try_recv() {
             stats.mode_requests.fetch_add(1, Ordering::Relaxed);
@@ -389,6 +504,7 @@ fn control_loop(
             node.set_remote_feedback(k, feedback);
         }
         let snapshot = node.cycle();
+        let cycle_start = snapshot.started_at;
         stats.cycles.fetch_add(1, Ordering::Relaxed);
         let boxed = match pool.try_recv() {
             Ok(mut b) => {
@@ -407,7 +523,7 @@ fn control_loop(
         // Mode state only on change (building it clones a string).
         let version = node.controller().state_version();
         if version != last_version {
-            tx.try_send(Item::Mode(mode_info(node))).ok();
+            tx.try_send(Item::Mode(mode_info(node, cycle_start))).ok();
             last_version = version;
         }
         next += period;
@@ -421,7 +537,7 @@ fn control_loop(
     }
     // Safe state, then torque off.
     node.shutdown(200);
-    tx.try_send(Item::Mode(mode_info(node))).ok();
+    tx.try_send(Item::Mode(mode_info(node, clock.now()))).ok();
 }
 
 #[expect(clippy::too_many_arguments, reason = "the publisher thread owns every publisher")]
@@ -447,8 +563,14 @@ fn publish_loop(
     };
     for item in rx {
         let snapshot = match item {
+            Item::Startup(logs) => {
+                for (i, (bus, log)) in config.bus.iter().zip(&logs).enumerate() {
+                    report(frames[i].put(&can_frames(&bus.name, 0, log.iter(), &wall, wall.mono_at_origin)));
+                }
+                continue;
+            }
             Item::Mode(info) => {
-                report(mode_pub.put(&mode_state(&info, wall.stamp_now())));
+                report(mode_pub.put(&mode_state(&info, wall.stamp(info.at))));
                 last_mode = Some(info);
                 last_mode_sent = Instant::now();
                 continue;
@@ -474,7 +596,8 @@ fn publish_loop(
                     &wall,
                 )));
             }
-            report(frames[i].put(&can_frames(&bus.name, snapshot.cycle, &arm, &wall, snapshot.started_at)));
+            let log = arm.frames.iter().flatten();
+            report(frames[i].put(&can_frames(&bus.name, snapshot.cycle, log, &wall, snapshot.started_at)));
         }
         if snapshot.cycle % health_every == 0 {
             report(health.put(&health_msg(config, &snapshot, &mut periods, stats, &wall)));
@@ -482,7 +605,7 @@ fn publish_loop(
         if let Some(info) = &last_mode
             && last_mode_sent.elapsed() >= Duration::from_millis(100)
         {
-            report(mode_pub.put(&mode_state(info, wall.stamp(snapshot.started_at))));
+            report(mode_pub.put(&mode_state(info, wall.stamp(info.at))));
             last_mode_sent = Instant::now();
         }
         pool.try_send(snapshot).ok();
@@ -508,6 +631,7 @@ fn mode_state(info: &ModeInfo, stamp: Time) -> ModeState {
         last_request_id: info.last_id,
         last_request_accepted: info.accepted,
         last_request_reason: info.reason.clone(),
+        cycle: info.cycle,
     }
 }
 
@@ -550,11 +674,14 @@ fn arm_state(name: &str, seq: u64, arm: &crate::node::ArmSnapshot, wall: &WallCl
     }
 }
 
-fn can_frames(name: &str, seq: u64, arm: &crate::node::ArmSnapshot, wall: &WallClock, at: Duration) -> CanFrames {
-    let frames = arm
-        .frames
-        .iter()
-        .flatten()
+fn can_frames<'a>(
+    name: &str,
+    seq: u64,
+    log: impl Iterator<Item = &'a LoggedFrame>,
+    wall: &WallClock,
+    at: Duration,
+) -> CanFrames {
+    let frames = log
         .map(|f| {
             let direction = match f.direction {
                 FrameDirection::Rx => CanFrame::RX,

@@ -14,3 +14,7 @@ uint64 last_request_id
 bool last_request_accepted
 # Why the last request was refused (empty when accepted).
 string last_request_reason
+# Control cycle in which this state took effect (the CanFrames.seq of that
+# cycle; 0 = before the first cycle). Lets a replay apply a mode change at
+# the cycle where it happened.
+uint64 cycle

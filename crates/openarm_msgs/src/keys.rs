@@ -9,6 +9,9 @@
 //! | `openarm/<robot>/mode/state` | [`crate::ModeState`] | robot node |
 //! | `openarm/<robot>/health` | [`crate::Health`] | robot node |
 //! | `openarm/<robot>/policy/telemetry` | [`crate::PolicyTelemetry`] | policy node |
+//! | `openarm/<robot>/node/info` | [`crate::NodeInfo`] | robot node (queryable) |
+//! | `openarm/<robot>/collector/control` | [`crate::EpisodeCommand`] | console, CLI, pedal |
+//! | `openarm/<robot>/collector/state` | [`crate::CollectorState`] | collector |
 //!
 //! `<arm>` is one of [`ARMS`]. `<robot>` names the robot so that several
 //! share one network; it must be a single key chunk. Arms live under their
@@ -85,6 +88,18 @@ impl RobotKeys {
     pub fn policy_telemetry(&self) -> String {
         format!("{ROOT}/{}/policy/telemetry", self.robot)
     }
+    /// `openarm/<robot>/node/info` (queryable)
+    pub fn node_info(&self) -> String {
+        format!("{ROOT}/{}/node/info", self.robot)
+    }
+    /// `openarm/<robot>/collector/control`
+    pub fn collector_control(&self) -> String {
+        format!("{ROOT}/{}/collector/control", self.robot)
+    }
+    /// `openarm/<robot>/collector/state`
+    pub fn collector_state(&self) -> String {
+        format!("{ROOT}/{}/collector/state", self.robot)
+    }
     /// `openarm/<robot>/arm/*/state`: the states of every arm.
     pub fn all_arm_states(&self) -> String {
         format!("{ROOT}/{}/arm/*/state", self.robot)
@@ -92,6 +107,35 @@ impl RobotKeys {
     /// `openarm/<robot>/**`: everything of this robot (for recorders).
     pub fn all(&self) -> String {
         format!("{ROOT}/{}/**", self.robot)
+    }
+}
+
+/// The message type (name, ros2msg schema) of a key of the contract,
+/// `None` for keys outside it. Recorders use it to name MCAP schemas.
+pub fn topic_type(key: &str) -> Option<(&'static str, &'static str)> {
+    use crate::{
+        ArmState, CanFrames, CollectorState, EpisodeCommand, Health, JointCommand, Message, ModeRequest, ModeState,
+        NodeInfo, PolicyTelemetry,
+    };
+    fn of<M: Message>() -> Option<(&'static str, &'static str)> {
+        Some((M::TYPE_NAME, M::SCHEMA))
+    }
+    let parts: Vec<&str> = key.split('/').collect();
+    if parts.len() < 3 || parts[0] != ROOT {
+        return None;
+    }
+    match &parts[2..] {
+        ["arm", _, "state"] => of::<ArmState>(),
+        ["arm", _, "command"] => of::<JointCommand>(),
+        ["arm", _, "can"] => of::<CanFrames>(),
+        ["mode", "request"] => of::<ModeRequest>(),
+        ["mode", "state"] => of::<ModeState>(),
+        ["health"] => of::<Health>(),
+        ["policy", "telemetry"] => of::<PolicyTelemetry>(),
+        ["node", "info"] => of::<NodeInfo>(),
+        ["collector", "control"] => of::<EpisodeCommand>(),
+        ["collector", "state"] => of::<CollectorState>(),
+        _ => None,
     }
 }
 

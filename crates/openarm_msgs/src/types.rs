@@ -198,6 +198,9 @@ pub struct ModeState {
     pub last_request_accepted: bool,
     /// Why it was refused.
     pub last_request_reason: String,
+    /// Control cycle in which this state took effect (`CanFrames::seq` of
+    /// that cycle; 0 = before the first cycle).
+    pub cycle: u64,
 }
 
 impl Message for ModeState {
@@ -392,5 +395,172 @@ impl Message for PolicyTelemetry {
         sep!(),
         "MSG: openarm_msgs/ArmTelemetry\n",
         include_str!("../msg/ArmTelemetry.msg")
+    );
+}
+
+/// `openarm_msgs/msg/EpisodeCommand`: drives the collector.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeCommand {
+    /// Stamp: when asked.
+    pub header: Header,
+    /// Echoed in [`CollectorState::last_request_id`].
+    pub request_id: u64,
+    /// One of the command constants.
+    pub command: u8,
+    /// START: the task instruction.
+    pub task: String,
+    /// START: who demonstrates.
+    pub operator: String,
+    /// Who asks.
+    pub requester: String,
+}
+
+#[expect(missing_docs, reason = "command constants as in the .msg")]
+impl EpisodeCommand {
+    pub const START: u8 = 0;
+    pub const STOP: u8 = 1;
+    pub const DISCARD: u8 = 2;
+    pub const MARK_SUCCESS: u8 = 3;
+    pub const MARK_FAILURE: u8 = 4;
+    pub const RESET_DONE: u8 = 5;
+}
+
+impl Message for EpisodeCommand {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/EpisodeCommand";
+    const SCHEMA: &'static str = concat!(include_str!("../msg/EpisodeCommand.msg"), dep_header!());
+}
+
+/// `openarm_msgs/msg/StreamStats`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StreamStats {
+    /// Zenoh key.
+    pub topic: String,
+    /// Messages received.
+    pub messages: u64,
+    /// Sequence gaps.
+    pub gaps: u64,
+    /// Messages missing by sequence number.
+    pub missing: u64,
+    /// Effective rate, Hz.
+    pub rate_hz: f64,
+    /// Longest interval between two messages, s.
+    pub largest_interval_s: f64,
+}
+
+impl Message for StreamStats {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/StreamStats";
+    const SCHEMA: &'static str = include_str!("../msg/StreamStats.msg");
+}
+
+/// `openarm_msgs/msg/CollectorState`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CollectorState {
+    /// Stamp.
+    pub header: Header,
+    /// Dataset name.
+    pub dataset: String,
+    /// One of the phase constants.
+    pub phase: u8,
+    /// Episode recorded or last finished (-1: none).
+    pub episode_index: i64,
+    /// Task of that episode.
+    pub task: String,
+    /// "", "success" or "failure".
+    pub label: String,
+    /// Duration of that episode so far, s.
+    pub episode_duration_s: f64,
+    /// Seconds left in the reset phase.
+    pub reset_remaining_s: f64,
+    /// Finished episodes in the dataset.
+    pub episodes_in_dataset: u64,
+    /// Id of the last request handled.
+    pub last_request_id: u64,
+    /// Whether it was accepted.
+    pub last_request_accepted: bool,
+    /// Why it was refused.
+    pub last_request_reason: String,
+    /// Per-topic figures of the current episode.
+    pub streams: Vec<StreamStats>,
+}
+
+#[expect(missing_docs, reason = "phase constants as in the .msg")]
+impl CollectorState {
+    pub const IDLE: u8 = 0;
+    pub const RECORDING: u8 = 1;
+    pub const RESETTING: u8 = 2;
+}
+
+impl Message for CollectorState {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/CollectorState";
+    const SCHEMA: &'static str = concat!(
+        include_str!("../msg/CollectorState.msg"),
+        dep_header!(),
+        sep!(),
+        "MSG: openarm_msgs/StreamStats\n",
+        include_str!("../msg/StreamStats.msg")
+    );
+}
+
+/// `openarm_msgs/msg/ArmInfo`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ArmInfo {
+    /// Arm name.
+    pub name: String,
+    /// leader | follower.
+    pub role: String,
+    /// left | right.
+    pub side: String,
+    /// CAN interface.
+    pub interface: String,
+    /// CAN-FD.
+    pub fd: bool,
+    /// Motor names.
+    pub motor_names: Vec<String>,
+    /// Motor types.
+    pub motor_types: Vec<String>,
+    /// PMAX per motor, rad.
+    pub position_limit_rad: Vec<f64>,
+    /// VMAX per motor, rad/s.
+    pub velocity_limit_rad_s: Vec<f64>,
+    /// TMAX per motor, N m.
+    pub torque_limit_nm: Vec<f64>,
+}
+
+impl Message for ArmInfo {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/ArmInfo";
+    const SCHEMA: &'static str = include_str!("../msg/ArmInfo.msg");
+}
+
+/// `openarm_msgs/msg/NodeInfo`: what a robot node runs.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct NodeInfo {
+    /// Stamp.
+    pub header: Header,
+    /// Robot name.
+    pub robot: String,
+    /// Software version of the node.
+    pub software_version: String,
+    /// [`crate::SCHEMA_VERSION`] of the node.
+    pub schema_version: u32,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// State streams every this many cycles.
+    pub publish_divisor: u32,
+    /// Kinematic model version.
+    pub model: String,
+    /// The whole configuration, TOML.
+    pub config_toml: String,
+    /// The arms.
+    pub arms: Vec<ArmInfo>,
+}
+
+impl Message for NodeInfo {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/NodeInfo";
+    const SCHEMA: &'static str = concat!(
+        include_str!("../msg/NodeInfo.msg"),
+        dep_header!(),
+        sep!(),
+        "MSG: openarm_msgs/ArmInfo\n",
+        include_str!("../msg/ArmInfo.msg")
     );
 }

@@ -30,6 +30,10 @@ impl Bytes {
         self.0.extend_from_slice(&v.to_le_bytes());
         self
     }
+    fn i64(mut self, v: i64) -> Self {
+        self.0.extend_from_slice(&v.to_le_bytes());
+        self
+    }
     fn u64(mut self, v: u64) -> Self {
         self.0.extend_from_slice(&v.to_le_bytes());
         self
@@ -107,7 +111,9 @@ fn mode_state() {
         last_request_id: 9,
         last_request_accepted: true,
         last_request_reason: "no".into(),
+        cycle: 77,
     };
+    // ... reason ends at 43, pad 5, cycle 48..56.
     check(
         &msg,
         Bytes::new()
@@ -121,7 +127,9 @@ fn mode_state() {
             .u64(9)
             .u8(1)
             .pad(3)
-            .str("no"),
+            .str("no")
+            .pad(5)
+            .u64(77),
     );
 }
 
@@ -419,4 +427,169 @@ fn policy_telemetry() {
         arms: vec![],
     };
     check(&msg, Bytes::new().i32(0).u32(0).str("").pad(3).u64(5).f64(0.004).u32(0));
+}
+
+#[test]
+fn episode_command() {
+    // stamp 0..8, "" 8..13, pad 3, id 16..24, command 24, pad 3,
+    // "t" 28..34, pad 2, "o" 36..42, pad 2, "" 44..49.
+    let msg = EpisodeCommand {
+        header: header(0, 0, ""),
+        request_id: 3,
+        command: EpisodeCommand::MARK_FAILURE,
+        task: "t".into(),
+        operator: "o".into(),
+        requester: String::new(),
+    };
+    check(
+        &msg,
+        Bytes::new()
+            .i32(0)
+            .u32(0)
+            .str("")
+            .pad(3)
+            .u64(3)
+            .u8(4)
+            .pad(3)
+            .str("t")
+            .pad(2)
+            .str("o")
+            .pad(2)
+            .str(""),
+    );
+}
+
+#[test]
+fn collector_state_with_streams() {
+    // stamp 0..8, "" 8..13, pad 3, "d" 16..22, phase 22, pad 1, index 24..32,
+    // "" 32..37, pad 3, "ok" 40..47, pad 1, duration 48..56, reset 56..64,
+    // episodes 64..72, id 72..80, accepted 80, pad 3, "" 84..89, pad 3,
+    // count 92..96; StreamStats: "a" 96..102, pad 2, 5 × 8 bytes 104..144.
+    let msg = CollectorState {
+        header: header(1, 2, ""),
+        dataset: "d".into(),
+        phase: CollectorState::RESETTING,
+        episode_index: -1,
+        task: String::new(),
+        label: "ok".into(),
+        episode_duration_s: 1.5,
+        reset_remaining_s: 2.5,
+        episodes_in_dataset: 7,
+        last_request_id: 8,
+        last_request_accepted: true,
+        last_request_reason: String::new(),
+        streams: vec![StreamStats {
+            topic: "a".into(),
+            messages: 10,
+            gaps: 1,
+            missing: 2,
+            rate_hz: 1000.0,
+            largest_interval_s: 0.25,
+        }],
+    };
+    check(
+        &msg,
+        Bytes::new()
+            .i32(1)
+            .u32(2)
+            .str("")
+            .pad(3)
+            .str("d")
+            .u8(2)
+            .pad(1)
+            .i64(-1)
+            .str("")
+            .pad(3)
+            .str("ok")
+            .pad(1)
+            .f64(1.5)
+            .f64(2.5)
+            .u64(7)
+            .u64(8)
+            .u8(1)
+            .pad(3)
+            .str("")
+            .pad(3)
+            .u32(1)
+            .str("a")
+            .pad(2)
+            .u64(10)
+            .u64(1)
+            .u64(2)
+            .f64(1000.0)
+            .f64(0.25),
+    );
+}
+
+#[test]
+fn node_info_with_arm() {
+    // stamp 0..8, "" 8..13, pad 3, "r" 16..22, pad 2, "v" 24..30, pad 2,
+    // schema 32..36, pad 4, rate 40..48, divisor 48..52, "m" 52..58, pad 2,
+    // "" 60..65, pad 3, count 68..72; ArmInfo: "n" 72..78, pad 2, "" 80..85,
+    // pad 3, "" 88..93, pad 3, "" 96..101, fd 101, pad 2, names count
+    // 104..108, "j1" 108..115, pad 1, types count 116..120, pmax count
+    // 120..124, pad 4, 128..136, vmax count 136..140, tmax count 140..144,
+    // 144..152.
+    let msg = NodeInfo {
+        header: header(0, 0, ""),
+        robot: "r".into(),
+        software_version: "v".into(),
+        schema_version: 1,
+        rate_hz: 1000.0,
+        publish_divisor: 2,
+        model: "m".into(),
+        config_toml: String::new(),
+        arms: vec![ArmInfo {
+            name: "n".into(),
+            role: String::new(),
+            side: String::new(),
+            interface: String::new(),
+            fd: true,
+            motor_names: vec!["j1".into()],
+            motor_types: vec![],
+            position_limit_rad: vec![12.5],
+            velocity_limit_rad_s: vec![],
+            torque_limit_nm: vec![54.0],
+        }],
+    };
+    check(
+        &msg,
+        Bytes::new()
+            .i32(0)
+            .u32(0)
+            .str("")
+            .pad(3)
+            .str("r")
+            .pad(2)
+            .str("v")
+            .pad(2)
+            .u32(1)
+            .pad(4)
+            .f64(1000.0)
+            .u32(2)
+            .str("m")
+            .pad(2)
+            .str("")
+            .pad(3)
+            .u32(1)
+            .str("n")
+            .pad(2)
+            .str("")
+            .pad(3)
+            .str("")
+            .pad(3)
+            .str("")
+            .u8(1)
+            .pad(2)
+            .u32(1)
+            .str("j1")
+            .pad(1)
+            .u32(0)
+            .u32(1)
+            .pad(4)
+            .f64(12.5)
+            .u32(0)
+            .u32(1)
+            .f64(54.0),
+    );
 }

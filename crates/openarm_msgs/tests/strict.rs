@@ -123,3 +123,33 @@ fn keys() {
         assert!(err.contains("not a valid Zenoh key chunk"), "{err}");
     }
 }
+
+#[test]
+fn every_key_of_the_contract_has_its_type() {
+    let k = keys::RobotKeys::new("lab1").unwrap();
+    let cases = [
+        (k.arm_state("left_leader"), ArmState::TYPE_NAME),
+        (k.command("right_follower"), JointCommand::TYPE_NAME),
+        (k.can_frames("left_follower"), CanFrames::TYPE_NAME),
+        (k.mode_request(), ModeRequest::TYPE_NAME),
+        (k.mode_state(), ModeState::TYPE_NAME),
+        (k.health(), Health::TYPE_NAME),
+        (k.policy_telemetry(), PolicyTelemetry::TYPE_NAME),
+        (k.node_info(), NodeInfo::TYPE_NAME),
+        (k.collector_control(), EpisodeCommand::TYPE_NAME),
+        (k.collector_state(), CollectorState::TYPE_NAME),
+    ];
+    for (key, want) in cases {
+        let (name, schema) = keys::topic_type(&key).unwrap_or_else(|| panic!("{key}: no type"));
+        assert_eq!(name, want, "{key}");
+        assert!(!schema.is_empty());
+    }
+    for outside in [
+        "openarm/lab1/arm/x/unknown",
+        "other/lab1/health",
+        "openarm/lab1",
+        "openarm/lab1/schema/x",
+    ] {
+        assert_eq!(keys::topic_type(outside), None, "{outside}");
+    }
+}

@@ -6,11 +6,15 @@
 //! error, with the key it came on).
 //!
 //! ## Configurations
-//! * [`local_node_config`]: the robot node's default. Peer mode, listens on
-//!   `tcp/127.0.0.1:7447` only, multicast scouting off: works with zero
-//!   setup on one machine and nothing leaves the host.
-//! * [`local_client_config`]: every other process's default: connects to
-//!   the node at `tcp/127.0.0.1:7447`, listens nowhere, no scouting.
+//! * [`local_node_config`]: the robot node's default. Router mode (the
+//!   node forwards between the processes connected to it: Zenoh peers do
+//!   not forward for others), listens on `tcp/127.0.0.1:7447` only,
+//!   multicast scouting off: works with zero setup on one machine and
+//!   nothing leaves the host.
+//! * [`local_client_config`]: every other process's default: a Zenoh
+//!   client of the node at `tcp/127.0.0.1:7447` (the node routes between
+//!   its clients), listens nowhere, no scouting. [`client_config`] is the
+//!   same with other endpoints.
 //! * [`endpoints_config`]: explicit listen/connect endpoints (tests use
 //!   `unixsock-stream/<path>`: no ports to race for).
 //! * [`config_from_file`]: a Zenoh JSON5 config for multi-machine use
@@ -75,6 +79,14 @@ pub enum TransportError {
         #[source]
         source: zenoh::Error,
     },
+    /// A query failed or got no valid answer.
+    #[error("query on `{key}` failed: {reason}")]
+    Query {
+        /// The key expression.
+        key: String,
+        /// What went wrong.
+        reason: String,
+    },
     /// A put failed.
     #[error("cannot publish on `{key}`: {source}")]
     Put {
@@ -112,14 +124,33 @@ pub fn endpoints_config(listen: &[&str], connect: &[&str]) -> Result<zenoh::Conf
     Ok(config)
 }
 
-/// The robot node's default: listen on `tcp/127.0.0.1:7447` only.
-pub fn local_node_config() -> Result<zenoh::Config, TransportError> {
-    endpoints_config(&[DEFAULT_NODE_ENDPOINT], &[])
+/// Router mode with explicit endpoints, no multicast scouting: what the
+/// robot node runs, so that every process connects to the node alone and
+/// the node forwards between them (Zenoh peers do not forward for others).
+pub fn router_config(listen: &[&str], connect: &[&str]) -> Result<zenoh::Config, TransportError> {
+    let mut config = endpoints_config(listen, connect)?;
+    insert(&mut config, "mode", "\"router\"")?;
+    Ok(config)
 }
 
-/// Everyone else's default: connect to the local node.
+/// Client mode connected to `connect` (the robot node): everything goes
+/// through the node, which routes; the session listens nowhere.
+pub fn client_config(connect: &[&str]) -> Result<zenoh::Config, TransportError> {
+    let mut config = zenoh::Config::default();
+    insert(&mut config, "mode", "\"client\"")?;
+    insert(&mut config, "scouting/multicast/enabled", "false")?;
+    insert(&mut config, "connect/endpoints", &json_list(connect))?;
+    Ok(config)
+}
+
+/// The robot node's default: a router listening on `tcp/127.0.0.1:7447` only.
+pub fn local_node_config() -> Result<zenoh::Config, TransportError> {
+    router_config(&[DEFAULT_NODE_ENDPOINT], &[])
+}
+
+/// Everyone else's default: a client of the local node.
 pub fn local_client_config() -> Result<zenoh::Config, TransportError> {
-    endpoints_config(&[], &[DEFAULT_NODE_ENDPOINT])
+    client_config(&[DEFAULT_NODE_ENDPOINT])
 }
 
 /// A Zenoh JSON5 configuration file.
@@ -183,6 +214,30 @@ impl Session {
         })
     }
 
+    /// A publisher of payloads already encoded as `type_name` (a replay of
+    /// recorded bytes).
+    pub fn raw_publisher(&self, key: &str, type_name: &str, reliable: bool) -> Result<RawPublisher, TransportError> {
+        let inner = self
+            .inner
+            .declare_publisher(key.to_owned())
+            .encoding(Encoding::APPLICATION_CDR.with_schema(type_name.to_owned()))
+            .congestion_control(if reliable {
+                CongestionControl::Block
+            } else {
+                CongestionControl::Drop
+            })
+            .wait()
+            .map_err(|source| TransportError::Declare {
+                what: "publisher",
+                key: key.to_owned(),
+                source,
+            })?;
+        Ok(RawPublisher {
+            inner,
+            key: key.to_owned(),
+        })
+    }
+
     /// Subscribe to `M` on `key` (wildcards allowed); `callback` runs on a
     /// Zenoh thread with the key the sample came on and the decoded message.
     pub fn subscribe<M, F>(&self, key: &str, callback: F) -> Result<Subscription, TransportError>
@@ -204,6 +259,84 @@ impl Session {
                 source,
             })?;
         Ok(Subscription { _inner: inner })
+    }
+
+    /// Subscribe to raw payloads on `key` (wildcards allowed): `callback`
+    /// gets the key the sample came on and its bytes, untouched (what a
+    /// recorder writes).
+    pub fn subscribe_raw<F>(&self, key: &str, callback: F) -> Result<Subscription, TransportError>
+    where
+        F: Fn(&str, &[u8]) + Send + Sync + 'static,
+    {
+        let inner = self
+            .inner
+            .declare_subscriber(key.to_owned())
+            .callback(move |sample| {
+                let bytes = sample.payload().to_bytes();
+                callback(sample.key_expr().as_str(), &bytes);
+            })
+            .wait()
+            .map_err(|source| TransportError::Declare {
+                what: "subscriber",
+                key: key.to_owned(),
+                source,
+            })?;
+        Ok(Subscription { _inner: inner })
+    }
+
+    /// Answer queries on `key` with the message `answer` builds at query time.
+    pub fn serve<M, F>(&self, key: &str, answer: F) -> Result<Queryable, TransportError>
+    where
+        M: Message,
+        F: Fn() -> M + Send + Sync + 'static,
+    {
+        let reply_key = key.to_owned();
+        let inner = self
+            .inner
+            .declare_queryable(key.to_owned())
+            .callback(move |query| {
+                let bytes = encode(&answer());
+                query
+                    .reply(reply_key.clone(), bytes)
+                    .encoding(Encoding::APPLICATION_CDR.with_schema(M::TYPE_NAME))
+                    .wait()
+                    .ok();
+            })
+            .wait()
+            .map_err(|source| TransportError::Declare {
+                what: "queryable",
+                key: key.to_owned(),
+                source,
+            })?;
+        Ok(Queryable { _inner: inner })
+    }
+
+    /// Ask `key` and decode the first answer as `M`, waiting at most
+    /// `timeout`. No answer (nobody serves the key) is an error that says so.
+    pub fn get<M: Message>(&self, key: &str, timeout: std::time::Duration) -> Result<M, TransportError> {
+        let err = |reason: String| TransportError::Query {
+            key: key.to_owned(),
+            reason,
+        };
+        let replies = self
+            .inner
+            .get(key)
+            .timeout(timeout)
+            .wait()
+            .map_err(|e| err(e.to_string()))?;
+        let mut last_error = None;
+        while let Ok(reply) = replies.recv() {
+            match reply.result() {
+                Ok(sample) => match openarm_msgs::decode::<M>(&sample.payload().to_bytes()) {
+                    Ok(m) => return Ok(m),
+                    Err(e) => last_error = Some(format!("the answer is not a valid {}: {e}", M::TYPE_NAME)),
+                },
+                Err(e) => last_error = Some(format!("error reply: {e:?}")),
+            }
+        }
+        Err(err(last_error.unwrap_or_else(|| {
+            format!("no answer within {timeout:?}: is the process serving it running and connected?")
+        })))
     }
 
     /// Answer queries on `<prefix>/<type name>` with that type's ros2msg
@@ -274,6 +407,56 @@ impl<M: Message> Publisher<M> {
     /// The key expression.
     pub fn key(&self) -> &str {
         &self.key
+    }
+
+    /// Wait until at least one subscriber matches this publisher, at most
+    /// `timeout`; true when one does. Lets a publisher start only once its
+    /// recorder is listening (Zenoh drops samples nobody subscribes to).
+    pub fn wait_matched(&self, timeout: std::time::Duration) -> bool {
+        if self.inner.matching_status().wait().is_ok_and(|s| s.matching()) {
+            return true;
+        }
+        let Ok(listener) = self.inner.matching_listener().wait() else {
+            return false;
+        };
+        let deadline = std::time::Instant::now() + timeout;
+        // The status may have changed between the check and the listener.
+        if self.inner.matching_status().wait().is_ok_and(|s| s.matching()) {
+            return true;
+        }
+        loop {
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            match listener.recv_timeout(left) {
+                Ok(Some(status)) if status.matching() => return true,
+                Ok(Some(_)) => {}
+                Ok(None) | Err(_) => return false,
+            }
+        }
+    }
+}
+
+/// A publisher of raw (already encoded) payloads.
+pub struct RawPublisher {
+    inner: zenoh::pubsub::Publisher<'static>,
+    key: String,
+}
+
+impl std::fmt::Debug for RawPublisher {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RawPublisher").field("key", &self.key).finish()
+    }
+}
+
+impl RawPublisher {
+    /// Publish `bytes` as they are.
+    pub fn put(&self, bytes: &[u8]) -> Result<(), TransportError> {
+        self.inner
+            .put(bytes.to_vec())
+            .wait()
+            .map_err(|source| TransportError::Put {
+                key: self.key.clone(),
+                source,
+            })
     }
 }
 

@@ -53,7 +53,8 @@ pub use arm::{
     UnmatchedFrames,
 };
 pub use bus::{
-    BusError, BusStatus, CanBus, FaultInjection, SocketCanBus, SocketCanOpenError, VirtualBus, VirtualEndpoint,
+    BusError, BusStatus, CanBus, FaultInjection, ReplayBus, ReplayEndpoint, ReplayReport, ScriptItem, SendMismatch,
+    SocketCanBus, SocketCanOpenError, VirtualBus, VirtualEndpoint,
 };
 pub use clock::{Clock, ManualClock, MonotonicClock, SharedClock};
 pub use codec::{Command, MitCommand, MotorLimits, MotorStatus, MotorType, RegisterValue, Rid};

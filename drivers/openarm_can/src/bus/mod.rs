@@ -1,10 +1,12 @@
 //! The CAN bus abstraction and its two implementations.
 
+mod replay_bus;
 mod socketcan_bus;
 mod virtual_bus;
 
 use std::time::Duration;
 
+pub use replay_bus::{ReplayBus, ReplayEndpoint, ReplayReport, ScriptItem, SendMismatch};
 pub use socketcan_bus::{SocketCanBus, SocketCanOpenError};
 pub use virtual_bus::{FaultInjection, VirtualBus, VirtualEndpoint};
 
@@ -13,8 +15,9 @@ use crate::frame::{CanFrame, ControllerState, ErrorFrameInfo, Received};
 /// A CAN interface: send frames, receive frames and error reports with a
 /// deadline, report the controller state.
 ///
-/// Implementations: [`SocketCanBus`] (Linux SocketCAN, classic and FD) and
-/// [`VirtualEndpoint`] (an in-process bus for tests and simulation).
+/// Implementations: [`SocketCanBus`] (Linux SocketCAN, classic and FD),
+/// [`VirtualEndpoint`] (an in-process bus for tests and simulation) and
+/// [`ReplayEndpoint`] (a recorded session played back in lockstep).
 pub trait CanBus: Send {
     /// Queue one frame for transmission.
     fn send(&mut self, frame: &CanFrame) -> Result<(), BusError>;

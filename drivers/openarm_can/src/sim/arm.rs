@@ -112,6 +112,20 @@ impl ScriptedOperator {
         }
     }
 
+    /// A pick-and-place-like motion: the shoulder yaw carries the arm
+    /// between two places (0.1 Hz), the shoulder and elbow dip twice per
+    /// carry (reach down, lift), and the gripper closes and opens with each
+    /// dip; the wrist turns the tool as it carries.
+    pub fn pick_and_place() -> Self {
+        Self {
+            home_rad: [-0.3, 0.1, 0.0, 0.5, 0.0, -0.2, 0.0, -0.6],
+            amplitude_rad: [0.6, 0.25, 0.1, 0.7, 0.2, 0.4, 0.5, 0.55],
+            frequency_hz: [0.1, 0.2, 0.1, 0.2, 0.2, 0.2, 0.1, 0.2],
+            stiffness_nm_rad: 40.0,
+            damping_nm_s_rad: 1.5,
+        }
+    }
+
     /// Target position and velocity of joint `i` at time `t`.
     pub fn target(&self, i: usize, t: Duration) -> (f64, f64) {
         let w = 2.0 * std::f64::consts::PI * self.frequency_hz[i];

@@ -1,0 +1,304 @@
+//! `collector bench`: write throughput of the episode writer, the
+//! collector's CPU recording a live simulated robot at full load, and the
+//! time `collector ls` takes on a large dataset. Prints figures; the
+//! numbers and the machine go in this app's README.
+
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use openarm_episode::{Dataset, EpisodeEnd, EpisodeStart, EpisodeWriter, Label, RobotInfo, WriterOptions};
+use openarm_msgs::{ArmState, CanFrame, CanFrames, EpisodeCommand, Header, Time, encode};
+use rand::{Rng, SeedableRng, rngs::SmallRng};
+
+use crate::recorder::{ControlClient, RecorderConfig};
+
+const ARMS: [&str; 4] = ["left_leader", "right_leader", "left_follower", "right_follower"];
+
+/// One cycle of full-load traffic: 4 arm states and 4 CAN frame batches
+/// (8 commands + 8 replies each), sized like the node's.
+fn cycle_messages(cycle: u64, rng: &mut SmallRng) -> Vec<(String, Vec<u8>)> {
+    let stamp = Time::from_nanos(1_765_000_000_000_000_000 + cycle * 1_000_000);
+    let names: Vec<String> = (1..=7).map(|i| format!("j{i}")).chain(["gripper".into()]).collect();
+    let mut out = Vec::with_capacity(8);
+    for arm in ARMS {
+        let noise = |rng: &mut SmallRng| -> Vec<f64> { (0..8).map(|_| rng.random_range(-1.0..1.0)).collect() };
+        out.push((
+            format!("openarm/bench/arm/{arm}/state"),
+            encode(&ArmState {
+                header: Header {
+                    stamp,
+                    frame_id: arm.into(),
+                },
+                seq: cycle,
+                name: names.clone(),
+                position: noise(rng),
+                velocity: noise(rng),
+                effort: noise(rng),
+                temperature_mos_c: vec![35; 8],
+                temperature_rotor_c: vec![33; 8],
+                status: vec![1; 8],
+                received_at: vec![stamp; 8],
+            }),
+        ));
+        out.push((
+            format!("openarm/bench/arm/{arm}/can"),
+            encode(&CanFrames {
+                header: Header {
+                    stamp,
+                    frame_id: arm.into(),
+                },
+                bus: arm.into(),
+                seq: cycle,
+                frames: (0..16)
+                    .map(|i| CanFrame {
+                        stamp,
+                        direction: (i / 8) as u8,
+                        id: if i < 8 { 1 + i } else { 0x11 + i - 8 },
+                        flags: CanFrame::FLAG_FD | CanFrame::FLAG_BRS,
+                        data: (0..8).map(|_| rng.random()).collect(),
+                    })
+                    .collect(),
+            }),
+        ));
+    }
+    out
+}
+
+fn robot_info() -> RobotInfo {
+    RobotInfo {
+        robot: "bench".into(),
+        node_version: env!("CARGO_PKG_VERSION").into(),
+        schema_version: openarm_msgs::SCHEMA_VERSION,
+        rate_hz: 1000.0,
+        publish_divisor: 1,
+        model: "v10".into(),
+        config_toml: String::new(),
+        arms: Vec::new(),
+    }
+}
+
+fn start(index: u64) -> EpisodeStart {
+    EpisodeStart {
+        dataset: "bench".into(),
+        episode_index: index,
+        task: "bench".into(),
+        operator: String::new(),
+        robot: "bench".into(),
+        start_time_unix_ns: 1_765_000_000_000_000_000,
+        recorder_version: env!("CARGO_PKG_VERSION").into(),
+    }
+}
+
+/// CPU seconds (user + system) of this process so far.
+fn process_cpu_secs() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return f64::NAN;
+    };
+    // Fields after the parenthesised command name; utime and stime are 14 and 15.
+    let after = stat.rsplit_once(')').map_or("", |(_, r)| r);
+    let fields: Vec<&str> = after.split_whitespace().collect();
+    let ticks = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    // `after` starts at field 3 (state), so field n is at index n - 3.
+    (ticks(14 - 3) + ticks(15 - 3)) / 100.0
+}
+
+fn write_offline(dir: &Path, seconds: f64, fsync: bool) -> Result<()> {
+    let mut rng = SmallRng::seed_from_u64(1);
+    let cycles = (seconds * 1000.0) as u64;
+    let messages: Vec<Vec<(String, Vec<u8>)>> = (0..cycles).map(|c| cycle_messages(c, &mut rng)).collect();
+    let tag = if fsync { "fsync" } else { "nofsync" };
+    let part = dir.join(format!("offline_{tag}.mcap.part"));
+    let done = dir.join(format!("offline_{tag}.mcap"));
+    let options = WriterOptions {
+        fsync,
+        ..WriterOptions::default()
+    };
+    let cpu0 = process_cpu_secs();
+    let t0 = Instant::now();
+    let mut w = EpisodeWriter::create(&part, &done, &start(0), &robot_info(), options)?;
+    let mut count = 0u64;
+    for (c, batch) in messages.iter().enumerate() {
+        let log = 1_765_000_000_000_000_000 + c as u64 * 1_000_000;
+        for (topic, data) in batch {
+            w.write(topic, log, data)?;
+            count += 1;
+        }
+    }
+    let payload = w.payload_bytes();
+    let end = EpisodeEnd {
+        label: Label::Unlabelled,
+        end_time_unix_ns: 0,
+        duration_s: seconds,
+        messages: count,
+        stop_reason: "bench".into(),
+        streams: w.streams(),
+    };
+    let path = w.finish(&end)?;
+    let wall = t0.elapsed().as_secs_f64();
+    let cpu = process_cpu_secs() - cpu0;
+    let file = std::fs::metadata(&path).map_or(0, |m| m.len());
+    println!(
+        "write ({tag}, lz4, 1 s chunks): {count} msgs in {wall:.2} s = {:.0} msgs/s, payload {:.1} MB/s, file {:.1} MB/s \
+         (file/payload {:.2}); {:.3} CPU-s per recorded second of full load",
+        count as f64 / wall,
+        payload as f64 / wall / 1e6,
+        file as f64 / wall / 1e6,
+        file as f64 / payload as f64,
+        cpu / seconds
+    );
+    Ok(())
+}
+
+fn listing(dir: &Path, episodes: u64) -> Result<()> {
+    let ds = Dataset::open(dir, "listing")?;
+    let mut rng = SmallRng::seed_from_u64(2);
+    let batch = cycle_messages(0, &mut rng);
+    for i in 0..episodes {
+        let mut w = EpisodeWriter::create(
+            &ds.part_path(i),
+            &ds.episode_path(i),
+            &start(i),
+            &robot_info(),
+            WriterOptions {
+                fsync: false,
+                ..WriterOptions::default()
+            },
+        )?;
+        for c in 0..100u64 {
+            for (topic, data) in &batch {
+                w.write(topic, 1_765_000_000_000_000_000 + c * 1_000_000, data)?;
+            }
+        }
+        let end = w.end_now(Label::Success, "bench");
+        w.finish(&end)?;
+    }
+    let mut times = Vec::new();
+    for _ in 0..5 {
+        let t0 = Instant::now();
+        let n = ds.episodes().len();
+        times.push(t0.elapsed().as_secs_f64());
+        if n as u64 != episodes {
+            bail!("listed {n} episodes of {episodes}");
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    println!(
+        "ls of {episodes} episodes (warm cache): median {:.1} ms, max {:.1} ms",
+        times[2] * 1e3,
+        times[4] * 1e3
+    );
+    Ok(())
+}
+
+struct KillOnDrop(Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        self.0.kill().ok();
+        self.0.wait().ok();
+    }
+}
+
+fn live(dir: &Path, seconds: f64) -> Result<()> {
+    let exe = std::env::current_exe()?;
+    let node_bin = exe.with_file_name("openarm-node");
+    if !node_bin.exists() {
+        bail!(
+            "{} not found: build it first (cargo build --release -p robot_node), or run with --offline",
+            node_bin.display()
+        );
+    }
+    let node_ep = format!("unixsock-stream/{}", dir.join("node.sock").display());
+    let _node = KillOnDrop(
+        Command::new(&node_bin)
+            .args(["--sim", "--robot", "bench", "--listen", &node_ep])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .context("cannot start openarm-node")?,
+    );
+    let session = openarm_transport::Session::open(openarm_transport::client_config(&[&node_ep])?)?;
+    let (recorder, _) = crate::recorder::spawn(
+        session.clone(),
+        RecorderConfig {
+            robot: "bench".into(),
+            datasets_dir: dir.to_owned(),
+            dataset: "live".into(),
+            writer: WriterOptions::default(),
+            reset_secs: 0.0,
+            node_info_timeout: Duration::from_secs(3),
+            default_operator: String::new(),
+        },
+        false,
+    )?;
+    let client = ControlClient::new(&session, "bench")?;
+    let command = |c: u8| EpisodeCommand {
+        header: Header::default(),
+        request_id: 0,
+        command: c,
+        task: "bench".into(),
+        operator: String::new(),
+        requester: "bench".into(),
+    };
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let s = client
+            .send(command(EpisodeCommand::START), Duration::from_secs(10))
+            .map_err(anyhow::Error::msg)?;
+        if s.last_request_accepted {
+            break;
+        }
+        if Instant::now() > deadline {
+            bail!("the collector did not start: {}", s.last_request_reason);
+        }
+        std::thread::sleep(Duration::from_millis(300));
+    }
+    let cpu0 = process_cpu_secs();
+    let t0 = Instant::now();
+    std::thread::sleep(Duration::from_secs_f64(seconds));
+    let cpu = process_cpu_secs() - cpu0;
+    let wall = t0.elapsed().as_secs_f64();
+    let state = client
+        .send(command(EpisodeCommand::STOP), Duration::from_secs(10))
+        .map_err(anyhow::Error::msg)?;
+    let max_queue = recorder.stats().max_queued.load(std::sync::atomic::Ordering::Relaxed);
+    recorder.stop();
+    let ds = Dataset::open(dir, "live")?;
+    let path = ds.find(u64::try_from(state.episode_index).unwrap_or(0))?;
+    let ep = openarm_episode::Episode::open(&path)?;
+    let end = ep.end()?.context("no end metadata")?;
+    let gaps: u64 = end.streams.iter().map(|s| s.gaps).sum();
+    let missing: u64 = end.streams.iter().map(|s| s.missing).sum();
+    println!(
+        "live: simulated robot (4 arms, 1 kHz, states + CAN frames), {:.1} s: {} messages ({:.0} msgs/s), \
+         collector CPU {:.1} % of one core, max queue {max_queue}, sequence gaps {gaps} ({missing} missing)",
+        wall,
+        end.messages,
+        end.messages as f64 / end.duration_s.max(1e-9),
+        cpu / wall * 100.0
+    );
+    for s in &end.streams {
+        println!(
+            "  {:<44} {:>8.1} Hz  largest interval {:>6.1} ms  gaps {}",
+            s.topic,
+            s.rate_hz,
+            s.largest_interval_s * 1e3,
+            s.gaps
+        );
+    }
+    Ok(())
+}
+
+/// Run every part; `offline` skips the live one.
+pub fn run(seconds: f64, episodes: u64, offline: bool) -> Result<()> {
+    let dir = tempfile::tempdir()?;
+    write_offline(dir.path(), seconds, false)?;
+    write_offline(dir.path(), seconds, true)?;
+    listing(dir.path(), episodes)?;
+    if !offline {
+        live(dir.path(), seconds)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,713 @@
+//! `collector`: see `collector --help`.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use collector::human_bytes;
+use collector::recorder::{ControlClient, RecorderConfig};
+use openarm_episode::reader::{quick_summary, validate};
+use openarm_episode::{Dataset, Episode, WriterOptions};
+use openarm_msgs::{CollectorState, EpisodeCommand, Header};
+use openarm_transport::{DEFAULT_NODE_ENDPOINT, Session, client_config, endpoints_config};
+
+/// Records OpenArm demonstrations as MCAP episodes, and inspects, repairs
+/// and replays them.
+///
+/// `collector record` subscribes to everything the robot node publishes
+/// (openarm/<robot>/**) and writes one MCAP file per episode under
+/// datasets/<dataset>/. Episodes are started and stopped over Zenoh: by the
+/// console, a foot pedal, a script, or `collector start|stop|discard|mark`
+/// from another terminal. Files are written in whole chunks at least once a
+/// second, so a crash or kill -9 loses at most the last second; an episode
+/// in progress is named .mcap.part, and `collector recover` repairs one
+/// that a stopped collector left.
+#[derive(Debug, Parser)]
+#[command(name = "collector", version)]
+struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, clap::Args)]
+struct ControlArgs {
+    /// Robot name (Zenoh key prefix).
+    #[arg(long, default_value = "openarm")]
+    robot: String,
+    /// The robot node's Zenoh endpoint (it forwards to the collector).
+    #[arg(long, default_value = DEFAULT_NODE_ENDPOINT)]
+    node: String,
+    /// How long to wait for the collector's answer.
+    #[arg(long, default_value_t = 30.0)]
+    timeout_secs: f64,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the recorder: wait for episode commands and record episodes.
+    Record {
+        /// Dataset name (a folder under --datasets-dir).
+        #[arg(long, default_value = "default")]
+        dataset: String,
+        /// Where datasets live.
+        #[arg(long, default_value = "datasets")]
+        datasets_dir: PathBuf,
+        /// Robot name (Zenoh key prefix).
+        #[arg(long, default_value = "openarm")]
+        robot: String,
+        /// The robot node's Zenoh endpoint.
+        #[arg(long, default_value = DEFAULT_NODE_ENDPOINT)]
+        node: String,
+        /// Also listen here (default: nowhere; everything comes through the node).
+        #[arg(long)]
+        listen: Option<String>,
+        /// Seconds of reset phase after each episode.
+        #[arg(long, default_value_t = 10.0)]
+        reset_secs: f64,
+        /// Chunk duration: the most a crash can lose, seconds.
+        #[arg(long, default_value_t = 1.0)]
+        chunk_secs: f64,
+        /// Do not fsync each chunk (a crash still loses at most a chunk;
+        /// a power cut may lose what the OS had not written).
+        #[arg(long)]
+        no_fsync: bool,
+        /// Recover .part files left by a stopped collector before starting.
+        #[arg(long)]
+        recover: bool,
+        /// Operator name when a start command names none.
+        #[arg(long, default_value = "")]
+        operator: String,
+        /// Start an episode with this task right away.
+        #[arg(long)]
+        start: Option<String>,
+        /// Exit after this many seconds (finishing the episode in progress).
+        #[arg(long)]
+        duration_secs: Option<f64>,
+    },
+    /// Start an episode on a running collector.
+    Start {
+        /// The task instruction.
+        #[arg(long)]
+        task: String,
+        /// Who demonstrates.
+        #[arg(long, default_value = "")]
+        operator: String,
+        #[command(flatten)]
+        control: ControlArgs,
+    },
+    /// Finish the episode in progress.
+    Stop {
+        #[command(flatten)]
+        control: ControlArgs,
+    },
+    /// Discard the episode in progress (or the last one): it moves to discarded/.
+    Discard {
+        #[command(flatten)]
+        control: ControlArgs,
+    },
+    /// Label the episode in progress (or the last one).
+    Mark {
+        /// success or failure.
+        label: String,
+        #[command(flatten)]
+        control: ControlArgs,
+    },
+    /// End the reset phase now.
+    ResetDone {
+        #[command(flatten)]
+        control: ControlArgs,
+    },
+    /// Print the collector's state once.
+    Status {
+        #[command(flatten)]
+        control: ControlArgs,
+    },
+    /// List the episodes of a dataset.
+    Ls {
+        /// Dataset folder (e.g. datasets/default).
+        dataset: PathBuf,
+        /// JSON lines instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Show one episode: task, label, streams, rates, gaps.
+    Info {
+        /// Episode file.
+        episode: PathBuf,
+    },
+    /// Check files: every chunk readable, every message decodable, sequences contiguous.
+    Validate {
+        /// Episode files or dataset folders.
+        #[arg(required = true)]
+        paths: Vec<PathBuf>,
+    },
+    /// Repair a file a killed writer left (or a truncated copy) into a valid MCAP.
+    Recover {
+        /// The damaged file (…mcap.part or a cut .mcap).
+        input: PathBuf,
+        /// Output (default: episode_N.mcap next to a .part, else <name>.recovered.mcap).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
+    /// Replay an episode: republish it on Zenoh, replay its CAN frames into
+    /// a fresh node (--can), or drive the followers along it (--drive-followers).
+    Replay {
+        /// Episode file.
+        episode: PathBuf,
+        /// ×speed: 1 = recorded timing, 0 = as fast as possible.
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Publish under this robot name.
+        #[arg(long, default_value = "replay")]
+        as_robot: String,
+        /// Also republish commands, mode requests and collector control.
+        #[arg(long)]
+        include_inputs: bool,
+        /// Replay the recorded CAN frames into a fresh robot node in
+        /// lockstep and compare states and commands bit for bit.
+        #[arg(long, conflicts_with = "drive_followers")]
+        can: bool,
+        /// Drive the live robot's followers along the recorded follower
+        /// trajectory (autonomous mode, through the node's safety layer).
+        #[arg(long)]
+        drive_followers: bool,
+        /// With --drive-followers: the robot to drive.
+        #[arg(long, default_value = "openarm")]
+        robot: String,
+        /// Zenoh endpoint to connect to (the robot node's, or a router).
+        #[arg(long, default_value = DEFAULT_NODE_ENDPOINT)]
+        connect: String,
+    },
+    /// Measure write throughput, live CPU at full load, and listing speed.
+    Bench {
+        /// Seconds of full-load data to write / record.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Episodes for the listing benchmark.
+        #[arg(long, default_value_t = 1000)]
+        episodes: u64,
+        /// Skip the live part (needs the openarm-node binary next to this one).
+        #[arg(long)]
+        offline: bool,
+    },
+}
+
+fn stop_flag() -> Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = Arc::clone(&stop);
+    ctrlc::set_handler(move || s.store(true, Ordering::SeqCst)).context("cannot install the signal handler")?;
+    Ok(stop)
+}
+
+fn print_state(state: &CollectorState) {
+    let phase = match state.phase {
+        CollectorState::RECORDING => "recording",
+        CollectorState::RESETTING => "resetting",
+        _ => "idle",
+    };
+    println!(
+        "{phase}: dataset {}, episode {}, {:.1} s, task {:?}, label {:?}, {} finished episodes{}",
+        state.dataset,
+        state.episode_index,
+        state.episode_duration_s,
+        state.task,
+        if state.label.is_empty() {
+            "unlabelled"
+        } else {
+            &state.label
+        },
+        state.episodes_in_dataset,
+        if state.phase == CollectorState::RESETTING {
+            format!(", reset {:.1} s left", state.reset_remaining_s)
+        } else {
+            String::new()
+        }
+    );
+    for s in &state.streams {
+        println!(
+            "  {:<48} {:>8} msgs {:>9.1} Hz  gaps {:>3} (missing {})",
+            s.topic, s.messages, s.rate_hz, s.gaps, s.missing
+        );
+    }
+}
+
+fn control(args: &ControlArgs, command: u8, task: &str, operator: &str) -> Result<ExitCode> {
+    let session = Session::open(client_config(&[&args.node])?)?;
+    let client = ControlClient::new(&session, &args.robot)?;
+    let state = client
+        .send(
+            EpisodeCommand {
+                header: Header::default(),
+                request_id: 0,
+                command,
+                task: task.to_owned(),
+                operator: operator.to_owned(),
+                requester: "collector cli".into(),
+            },
+            Duration::from_secs_f64(args.timeout_secs),
+        )
+        .map_err(anyhow::Error::msg)?;
+    if state.last_request_accepted {
+        print_state(&state);
+        Ok(ExitCode::SUCCESS)
+    } else {
+        println!("refused: {}", state.last_request_reason);
+        Ok(ExitCode::from(3))
+    }
+}
+
+#[expect(clippy::too_many_arguments, reason = "one per command-line flag")]
+fn record(
+    dataset: &str,
+    datasets_dir: &Path,
+    robot: &str,
+    node: &str,
+    listen: Option<&str>,
+    reset_secs: f64,
+    chunk_secs: f64,
+    no_fsync: bool,
+    recover: bool,
+    operator: &str,
+    start: Option<&str>,
+    duration_secs: Option<f64>,
+) -> Result<ExitCode> {
+    if !(chunk_secs > 0.0 && chunk_secs <= 60.0) {
+        bail!("--chunk-secs {chunk_secs}: use a value in (0, 60]; 1 s bounds what a crash can lose");
+    }
+    // A client of the node (which routes); a peer when it also listens.
+    let zenoh_config = match listen {
+        Some(l) => endpoints_config(&[l], &[node])?,
+        None => client_config(&[node])?,
+    };
+    let session = Session::open(zenoh_config)
+        .with_context(|| format!("cannot open the Zenoh session (connect {node}, listen {listen:?})"))?;
+    let config = RecorderConfig {
+        robot: robot.to_owned(),
+        datasets_dir: datasets_dir.to_owned(),
+        dataset: dataset.to_owned(),
+        writer: WriterOptions {
+            chunk_duration: Duration::from_secs_f64(chunk_secs),
+            fsync: !no_fsync,
+            ..WriterOptions::default()
+        },
+        reset_secs,
+        node_info_timeout: Duration::from_secs(3),
+        default_operator: operator.to_owned(),
+    };
+    let (recorder, notes) = collector::recorder::spawn(session.clone(), config, recover)?;
+    for note in &notes {
+        eprintln!("collector: {note}");
+    }
+    eprintln!(
+        "collector: recording robot `{robot}` from {node} into {}; episode commands on openarm/{robot}/collector/control; Ctrl-C to stop",
+        datasets_dir.join(dataset).display()
+    );
+    let stop = stop_flag()?;
+    let client = ControlClient::new(&session, robot)?;
+    if let Some(task) = start {
+        // The node may still be starting: ask again until it answers.
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            let state = client
+                .send(
+                    EpisodeCommand {
+                        header: Header::default(),
+                        request_id: 0,
+                        command: EpisodeCommand::START,
+                        task: task.to_owned(),
+                        operator: operator.to_owned(),
+                        requester: "collector record --start".into(),
+                    },
+                    Duration::from_secs(10),
+                )
+                .map_err(anyhow::Error::msg)?;
+            if state.last_request_accepted {
+                eprintln!("collector: episode {} started", state.episode_index);
+                break;
+            }
+            if Instant::now() > deadline {
+                bail!("cannot start an episode: {}", state.last_request_reason);
+            }
+            eprintln!("collector: not started yet ({}); retrying", state.last_request_reason);
+            std::thread::sleep(Duration::from_millis(500));
+        }
+    }
+    let began = Instant::now();
+    let mut last_report = Instant::now();
+    while !stop.load(Ordering::SeqCst) {
+        std::thread::sleep(Duration::from_millis(100));
+        if duration_secs.is_some_and(|d| began.elapsed().as_secs_f64() >= d) {
+            break;
+        }
+        if last_report.elapsed() >= Duration::from_secs(5) {
+            last_report = Instant::now();
+            let s = recorder.stats();
+            eprintln!(
+                "collector: {} received, {} written, queue {} (max {}), {} write errors",
+                s.received.load(Ordering::Relaxed),
+                s.written.load(Ordering::Relaxed),
+                s.queued.load(Ordering::Relaxed),
+                s.max_queued.load(Ordering::Relaxed),
+                s.write_errors.load(Ordering::Relaxed)
+            );
+        }
+    }
+    recorder.stop();
+    eprintln!("collector: stopped; every episode is finished on disk");
+    Ok(ExitCode::SUCCESS)
+}
+
+fn ls(dataset: &Path, json: bool) -> Result<ExitCode> {
+    let ds = Dataset::at(dataset).with_context(|| format!("{} is not a dataset folder", dataset.display()))?;
+    let listing = ds.episodes();
+    if json {
+        for e in &listing {
+            let (start, end) = (e.start(), e.end());
+            println!(
+                "{}",
+                serde_json::json!({
+                    "index": e.index,
+                    "file": e.path,
+                    "bytes": e.bytes,
+                    "incomplete": e.incomplete,
+                    "error": e.summary.as_ref().err(),
+                    "task": start.map(|s| &s.task),
+                    "operator": start.map(|s| &s.operator),
+                    "start_time_unix_ns": start.map(|s| s.start_time_unix_ns),
+                    "label": end.map(|e| e.label.as_str()),
+                    "duration_s": end.map(|e| e.duration_s),
+                    "messages": e.summary.as_ref().ok().map(|s| s.messages),
+                    "sequence_gaps": end.map(|e| e.streams.iter().map(|s| s.gaps).sum::<u64>()),
+                    "recovered": e.summary.as_ref().ok().map(|s| s.recovered),
+                })
+            );
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!(
+        "{:>6}  {:<10} {:>8} {:>9} {:>5} {:>9}  task",
+        "#", "label", "secs", "messages", "gaps", "size"
+    );
+    for e in &listing {
+        match &e.summary {
+            Ok(s) => {
+                let end = s.end.as_ref();
+                println!(
+                    "{:>6}  {:<10} {:>8.1} {:>9} {:>5} {:>9}  {}{}",
+                    e.index,
+                    end.map_or("?", |e| e.label.as_str()),
+                    end.map_or(0.0, |e| e.duration_s),
+                    s.messages,
+                    end.map_or(0, |e| e.streams.iter().map(|s| s.gaps).sum::<u64>()),
+                    human_bytes(e.bytes),
+                    s.start.as_ref().map_or("", |s| s.task.as_str()),
+                    if s.recovered { "  (recovered)" } else { "" }
+                );
+            }
+            Err(reason) => println!("{:>6}  {:<10} {reason}", e.index, "!"),
+        }
+    }
+    println!("{} episodes in {}", listing.len(), ds.root().display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn info(path: &Path) -> Result<ExitCode> {
+    let ep = Episode::open(path)?;
+    let start = ep.start()?;
+    let end = ep.end()?;
+    let robot = ep.robot()?;
+    println!("file      {} ({})", path.display(), human_bytes(ep.file_bytes()));
+    if let Some(s) = &start {
+        println!("dataset   {} episode {}", s.dataset, s.episode_index);
+        println!("task      {}", s.task);
+        println!("operator  {}", if s.operator.is_empty() { "-" } else { &s.operator });
+        println!("robot     {} (recorder {})", s.robot, s.recorder_version);
+    }
+    if let Some(r) = &robot {
+        println!(
+            "node      {} at {} Hz, states every {} cycle(s), model {}, {} arms",
+            r.node_version,
+            r.rate_hz,
+            r.publish_divisor,
+            r.model,
+            r.arms.len()
+        );
+    }
+    if let Some(e) = &end {
+        println!(
+            "outcome   {} ({}), {:.2} s, {} messages, {} chunks",
+            e.label,
+            e.stop_reason,
+            e.duration_s,
+            e.messages,
+            ep.chunk_count()
+        );
+        println!(
+            "  {:<48} {:>8} {:>10} {:>10} {:>5} {:>7}",
+            "stream", "msgs", "Hz", "max gap s", "gaps", "missing"
+        );
+        for s in &e.streams {
+            println!(
+                "  {:<48} {:>8} {:>10.2} {:>10.4} {:>5} {:>7}",
+                s.topic, s.messages, s.rate_hz, s.largest_interval_s, s.gaps, s.missing
+            );
+        }
+    }
+    if let Some(r) = ep.metadata(openarm_episode::format::META_RECOVERY) {
+        println!(
+            "recovered from {} ({} messages; reading stopped: {})",
+            r.get("source").map_or("?", String::as_str),
+            r.get("messages").map_or("?", String::as_str),
+            r.get("stopped_because").map_or("?", String::as_str)
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn validate_paths(paths: &[PathBuf]) -> Result<ExitCode> {
+    let mut files = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            let ds = Dataset::at(p)?;
+            files.extend(ds.episodes().into_iter().map(|e| e.path));
+        } else {
+            files.push(p.clone());
+        }
+    }
+    let mut bad = 0;
+    for f in &files {
+        let r = validate(f)?;
+        if r.is_valid() {
+            println!("ok    {} ({} chunks, {} messages)", f.display(), r.chunks, r.messages);
+        } else {
+            bad += 1;
+            println!("FAIL  {}", f.display());
+            for p in &r.problems {
+                println!("        {p}");
+            }
+        }
+    }
+    println!("{} files, {} with problems", files.len(), bad);
+    Ok(if bad == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}
+
+fn recover(input: &Path, output: Option<&Path>) -> Result<ExitCode> {
+    let name = input
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let report = match output {
+        Some(out) => openarm_episode::recover(input, out)?,
+        None if name.ends_with(".mcap.part") => {
+            let dir = input.parent().unwrap_or(Path::new("."));
+            let ds = Dataset::at(if dir.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                dir
+            })?;
+            ds.recover_part(input)?
+        }
+        None => {
+            let out = input.with_extension("recovered.mcap");
+            openarm_episode::recover(input, &out)?
+        }
+    };
+    println!(
+        "recovered {} → {}: {} messages in {} complete chunks{}",
+        report.input.display(),
+        report.output.display(),
+        report.messages,
+        report.chunks,
+        if report.stopped_because.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "; reading stopped: {} ({} bytes after it lost)",
+                report.stopped_because, report.bytes_lost
+            )
+        }
+    );
+    if quick_summary(&report.output).is_err() {
+        bail!("the recovered file does not read back: please report this");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run(args: Args) -> Result<ExitCode> {
+    match args.command {
+        Command::Record {
+            dataset,
+            datasets_dir,
+            robot,
+            node,
+            listen,
+            reset_secs,
+            chunk_secs,
+            no_fsync,
+            recover,
+            operator,
+            start,
+            duration_secs,
+        } => record(
+            &dataset,
+            &datasets_dir,
+            &robot,
+            &node,
+            listen.as_deref(),
+            reset_secs,
+            chunk_secs,
+            no_fsync,
+            recover,
+            &operator,
+            start.as_deref(),
+            duration_secs,
+        ),
+        Command::Start {
+            task,
+            operator,
+            control: c,
+        } => control(&c, EpisodeCommand::START, &task, &operator),
+        Command::Stop { control: c } => control(&c, EpisodeCommand::STOP, "", ""),
+        Command::Discard { control: c } => control(&c, EpisodeCommand::DISCARD, "", ""),
+        Command::Mark { label, control: c } => {
+            let code = match label.as_str() {
+                "success" => EpisodeCommand::MARK_SUCCESS,
+                "failure" => EpisodeCommand::MARK_FAILURE,
+                other => bail!("unknown label `{other}`: use success or failure"),
+            };
+            control(&c, code, "", "")
+        }
+        Command::ResetDone { control: c } => control(&c, EpisodeCommand::RESET_DONE, "", ""),
+        Command::Status { control: c } => {
+            let session = Session::open(client_config(&[&c.node])?)?;
+            let client = ControlClient::new(&session, &c.robot)?;
+            match client.next_state(Duration::from_secs_f64(c.timeout_secs.min(5.0))) {
+                Some(s) => {
+                    print_state(&s);
+                    Ok(ExitCode::SUCCESS)
+                }
+                None => bail!("no collector state via {}: is `collector record` running?", c.node),
+            }
+        }
+        Command::Ls { dataset, json } => ls(&dataset, json),
+        Command::Info { episode } => info(&episode),
+        Command::Validate { paths } => validate_paths(&paths),
+        Command::Recover { input, output } => recover(&input, output.as_deref()),
+        Command::Replay {
+            episode,
+            speed,
+            as_robot,
+            include_inputs,
+            can,
+            drive_followers,
+            robot,
+            connect,
+        } => {
+            let ep = Episode::open(&episode)?;
+            if can {
+                let report = collector::can_replay::replay_can(&ep)?;
+                println!(
+                    "{} cycles replayed ({} missing in the recording), {} mode requests applied",
+                    report.cycles, report.cycles_missing, report.mode_requests
+                );
+                for a in &report.arms {
+                    println!(
+                        "  {:<16} states {}/{} bit-identical; sent frames {} equal, {} differ, {} not sent; {} replies unread{}",
+                        a.name,
+                        a.states_identical,
+                        a.states_compared,
+                        a.sends.sends_matched,
+                        a.sends.sends_mismatched,
+                        a.sends.sends_missing,
+                        a.sends.replies_unread,
+                        a.first_difference
+                            .as_ref()
+                            .map_or(String::new(), |d| format!("; first difference: {d}"))
+                    );
+                }
+                println!("{}", if report.is_exact() { "exact" } else { "NOT exact" });
+                return Ok(if report.is_exact() {
+                    ExitCode::SUCCESS
+                } else {
+                    ExitCode::from(1)
+                });
+            }
+            let session = Session::open(client_config(&[&connect])?)?;
+            let stop = stop_flag()?;
+            if drive_followers {
+                let report = collector::replay::drive_followers(
+                    &ep,
+                    &session,
+                    &collector::replay::DriveOptions {
+                        speed,
+                        robot,
+                        align_timeout: Duration::from_secs(30),
+                    },
+                    &stop,
+                )?;
+                println!(
+                    "aligned in {:.2} s, played {} points in {:.2} s{}",
+                    report.align_s,
+                    report.points,
+                    report.play_s,
+                    report
+                        .interrupted
+                        .map_or(String::new(), |r| format!("; interrupted: {r}"))
+                );
+                return Ok(ExitCode::SUCCESS);
+            }
+            let report = collector::replay::republish(
+                &ep,
+                &session,
+                &collector::replay::RepublishOptions {
+                    speed,
+                    robot: as_robot.clone(),
+                    include_inputs,
+                },
+                &stop,
+            )?;
+            println!(
+                "published {} messages under openarm/{as_robot}/ ({} left out), {:.2} s recorded in {:.2} s",
+                report.published, report.skipped, report.recorded_s, report.wall_s
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Bench {
+            seconds,
+            episodes,
+            offline,
+        } => {
+            collector::bench::run(seconds, episodes, offline)?;
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {}", report(&e));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The error and its causes, each cause once.
+fn report(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if !out.contains(&text) {
+            if !out.is_empty() {
+                out.push_str(": ");
+            }
+            out.push_str(&text);
+        }
+    }
+    out
+}

@@ -1,0 +1,605 @@
+//! The live recorder: every message under `openarm/<robot>/**` goes, as
+//! received, into the episode being recorded; `EpisodeCommand`s on
+//! `collector/control` drive the episodes; `CollectorState` on
+//! `collector/state` reports them (on change and at 10 Hz).
+//!
+//! Zenoh callbacks only stamp the sample and queue it (unbounded: a slow
+//! disk delays, it never drops); one writer thread owns the dataset and the
+//! file, so episodes, commands and samples are handled in arrival order.
+
+use std::fs::File;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use openarm_episode::{Dataset, EpisodeError, EpisodeStart, EpisodeWriter, Label, RobotInfo, WriterOptions};
+use openarm_msgs::keys::RobotKeys;
+use openarm_msgs::{CollectorState, EpisodeCommand, Header, NodeInfo, StreamStats, Time};
+use openarm_transport::{Publisher, Session, Subscription, TransportError};
+
+/// How the recorder runs.
+#[derive(Clone, Debug)]
+pub struct RecorderConfig {
+    /// Robot name (key prefix).
+    pub robot: String,
+    /// The folder holding datasets.
+    pub datasets_dir: PathBuf,
+    /// Dataset name.
+    pub dataset: String,
+    /// Chunking and syncing.
+    pub writer: WriterOptions,
+    /// Reset phase after each episode, s.
+    pub reset_secs: f64,
+    /// How long to wait for the robot node's `NodeInfo` at each start.
+    pub node_info_timeout: Duration,
+    /// Operator when a START names none.
+    pub default_operator: String,
+}
+
+/// Why the recorder could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum RecorderError {
+    /// Zenoh.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// The dataset folder.
+    #[error(transparent)]
+    Episode(#[from] EpisodeError),
+    /// The robot name is not a key chunk.
+    #[error("{0}")]
+    Robot(String),
+    /// Another collector holds the dataset.
+    #[error("another collector is recording into {0} (its lock file is held); stop it or choose another --dataset")]
+    Locked(PathBuf),
+}
+
+/// Counters of the running recorder.
+#[derive(Debug, Default)]
+pub struct RecorderStats {
+    /// Samples received from Zenoh.
+    pub received: AtomicU64,
+    /// Samples written to an episode.
+    pub written: AtomicU64,
+    /// Samples waiting in the queue.
+    pub queued: AtomicU64,
+    /// Most samples ever waiting.
+    pub max_queued: AtomicU64,
+    /// Write errors (the episode is closed and kept as `.part`).
+    pub write_errors: AtomicU64,
+}
+
+enum Event {
+    Sample { key: String, at_ns: u64, bytes: Vec<u8> },
+    Command(EpisodeCommand),
+}
+
+/// A running recorder.
+pub struct Recorder {
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+    stats: Arc<RecorderStats>,
+    _subscriptions: Vec<Subscription>,
+    _lock: File,
+    _session: Session,
+}
+
+impl std::fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recorder").field("stats", &self.stats).finish()
+    }
+}
+
+impl Recorder {
+    /// Counters.
+    pub fn stats(&self) -> &RecorderStats {
+        &self.stats
+    }
+
+    /// The stop flag (set from a signal handler, then [`Recorder::join`]).
+    pub fn stop_flag(&self) -> Arc<AtomicBool> {
+        Arc::clone(&self.stop)
+    }
+
+    /// Wait for the writer thread (an episode in progress is finished
+    /// with stop reason `shutdown`).
+    pub fn join(mut self) {
+        if let Some(t) = self.thread.take() {
+            t.join().ok();
+        }
+    }
+
+    /// Stop: finish the episode in progress and wait.
+    pub fn stop(self) {
+        self.stop.store(true, Ordering::SeqCst);
+        self.join();
+    }
+}
+
+/// Open the dataset, take its lock, subscribe and start the writer thread.
+/// `.part` files found here were left by a collector that stopped (the lock
+/// proves no other one is writing them): they are listed in the returned
+/// vector for the caller to offer `recover` (or recovered when
+/// `recover_incomplete`).
+pub fn spawn(
+    session: Session,
+    config: RecorderConfig,
+    recover_incomplete: bool,
+) -> Result<(Recorder, Vec<String>), RecorderError> {
+    let keys = RobotKeys::new(&config.robot).map_err(|e| RecorderError::Robot(e.to_string()))?;
+    let dataset = Dataset::open(&config.datasets_dir, &config.dataset)?;
+    let lock_path = dataset.root().join(".collector.lock");
+    let lock = File::create(&lock_path).map_err(|e| EpisodeError::Io {
+        path: lock_path.clone(),
+        source: e,
+    })?;
+    if lock.try_lock().is_err() {
+        return Err(RecorderError::Locked(dataset.root().to_owned()));
+    }
+    let mut notes = Vec::new();
+    for part in dataset.incomplete() {
+        if recover_incomplete {
+            let report = dataset.recover_part(&part)?;
+            notes.push(format!(
+                "recovered {} → {}: {} messages in {} complete chunks ({})",
+                part.display(),
+                report.output.display(),
+                report.messages,
+                report.chunks,
+                if report.stopped_because.is_empty() {
+                    "the file was complete"
+                } else {
+                    &report.stopped_because
+                }
+            ));
+        } else {
+            notes.push(format!(
+                "{} was left by a collector that stopped before finishing it; \
+                 recover it with `collector recover {}` (or start with --recover)",
+                part.display(),
+                part.display()
+            ));
+        }
+    }
+
+    let stats = Arc::new(RecorderStats::default());
+    let (tx, rx) = channel::<Event>();
+    let own_state = keys.collector_state();
+    let mut subscriptions = Vec::new();
+    subscriptions.push(session.subscribe_raw(&keys.all(), {
+        let tx = tx.clone();
+        let stats = Arc::clone(&stats);
+        move |key, bytes| {
+            if key == own_state {
+                return;
+            }
+            let at_ns = openarm_episode::unix_now_ns();
+            stats.received.fetch_add(1, Ordering::Relaxed);
+            let queued = stats.queued.fetch_add(1, Ordering::Relaxed) + 1;
+            stats.max_queued.fetch_max(queued, Ordering::Relaxed);
+            tx.send(Event::Sample {
+                key: key.to_owned(),
+                at_ns,
+                bytes: bytes.to_vec(),
+            })
+            .ok();
+        }
+    })?);
+    subscriptions.push(
+        session.subscribe::<EpisodeCommand, _>(&keys.collector_control(), move |_, cmd| {
+            if let Ok(cmd) = cmd {
+                tx.send(Event::Command(cmd)).ok();
+            }
+        })?,
+    );
+    let state_pub = session.publisher::<CollectorState>(&keys.collector_state(), true)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let worker = Worker {
+        session: session.clone(),
+        keys,
+        config,
+        dataset,
+        phase: Phase::Idle,
+        last: None,
+        last_request: (0, true, String::new()),
+        state_pub,
+        stats: Arc::clone(&stats),
+    };
+    let thread = {
+        let stop = Arc::clone(&stop);
+        std::thread::Builder::new()
+            .name("collector-writer".into())
+            .spawn(move || worker.run(&rx, &stop))
+            .ok()
+    };
+    Ok((
+        Recorder {
+            stop,
+            thread,
+            stats,
+            _subscriptions: subscriptions,
+            _lock: lock,
+            _session: session,
+        },
+        notes,
+    ))
+}
+
+enum Phase {
+    Idle,
+    Recording {
+        writer: Box<EpisodeWriter>,
+        label: Label,
+        index: u64,
+        started: Instant,
+    },
+    Resetting {
+        until: Instant,
+    },
+}
+
+/// The last finished episode (labels and discards during the reset phase apply to it).
+struct Finished {
+    index: u64,
+    task: String,
+    label: Label,
+    duration_s: f64,
+    streams: Vec<StreamStats>,
+    discarded: bool,
+}
+
+struct Worker {
+    session: Session,
+    keys: RobotKeys,
+    config: RecorderConfig,
+    dataset: Dataset,
+    phase: Phase,
+    last: Option<Finished>,
+    last_request: (u64, bool, String),
+    state_pub: Publisher<CollectorState>,
+    stats: Arc<RecorderStats>,
+}
+
+fn to_stream_stats(s: &openarm_episode::stats::StreamSummary) -> StreamStats {
+    StreamStats {
+        topic: s.topic.clone(),
+        messages: s.messages,
+        gaps: s.gaps,
+        missing: s.missing,
+        rate_hz: s.rate_hz,
+        largest_interval_s: s.largest_interval_s,
+    }
+}
+
+impl Worker {
+    fn run(mut self, rx: &Receiver<Event>, stop: &AtomicBool) {
+        let tick = Duration::from_millis(100);
+        let mut next_tick = Instant::now() + tick;
+        self.publish_state();
+        loop {
+            if stop.load(Ordering::SeqCst) {
+                break;
+            }
+            let wait = next_tick.saturating_duration_since(Instant::now());
+            match rx.recv_timeout(wait) {
+                Ok(Event::Sample { key, at_ns, bytes }) => {
+                    self.stats.queued.fetch_sub(1, Ordering::Relaxed);
+                    self.sample(&key, at_ns, &bytes);
+                }
+                Ok(Event::Command(cmd)) => {
+                    self.command(&cmd);
+                    self.publish_state();
+                }
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => break,
+            }
+            if Instant::now() >= next_tick {
+                next_tick += tick;
+                self.tick();
+                self.publish_state();
+            }
+        }
+        // Shutdown: what is queued still goes into the episode, then it ends.
+        while let Ok(event) = rx.try_recv() {
+            if let Event::Sample { key, at_ns, bytes } = event {
+                self.sample(&key, at_ns, &bytes);
+            }
+        }
+        if matches!(self.phase, Phase::Recording { .. }) {
+            self.finish("shutdown").ok();
+        }
+        self.publish_state();
+    }
+
+    fn sample(&mut self, key: &str, at_ns: u64, bytes: &[u8]) {
+        let Phase::Recording { writer, .. } = &mut self.phase else {
+            return;
+        };
+        match writer.write(key, at_ns, bytes) {
+            Ok(true) => {
+                self.stats.written.fetch_add(1, Ordering::Relaxed);
+            }
+            Ok(false) => {}
+            Err(e) => {
+                self.stats.write_errors.fetch_add(1, Ordering::Relaxed);
+                let path = writer.path().display().to_string();
+                eprintln!("collector: {e}; the episode stops here and stays in {path} for `collector recover`");
+                self.last_request.2 = format!("write failed: {e}");
+                // Leave the .part as it is: every complete chunk is on the disk.
+                self.phase = Phase::Idle;
+            }
+        }
+    }
+
+    fn tick(&mut self) {
+        match &mut self.phase {
+            Phase::Recording { writer, .. } => {
+                if let Err(e) = writer.tick(openarm_episode::unix_now_ns()) {
+                    self.stats.write_errors.fetch_add(1, Ordering::Relaxed);
+                    eprintln!("collector: {e}");
+                }
+            }
+            Phase::Resetting { until } if Instant::now() >= *until => self.phase = Phase::Idle,
+            _ => {}
+        }
+    }
+
+    fn refuse(&mut self, id: u64, reason: String) {
+        self.last_request = (id, false, reason);
+    }
+
+    fn command(&mut self, cmd: &EpisodeCommand) {
+        let id = cmd.request_id;
+        let result = match cmd.command {
+            EpisodeCommand::START => self.start(cmd),
+            EpisodeCommand::STOP => match self.phase {
+                Phase::Recording { .. } => self.finish("stopped"),
+                _ => Err("not recording: nothing to stop".into()),
+            },
+            EpisodeCommand::DISCARD => self.discard(),
+            EpisodeCommand::MARK_SUCCESS => self.mark(Label::Success),
+            EpisodeCommand::MARK_FAILURE => self.mark(Label::Failure),
+            EpisodeCommand::RESET_DONE => match self.phase {
+                Phase::Resetting { .. } => {
+                    self.phase = Phase::Idle;
+                    Ok(())
+                }
+                _ => Err("not in the reset phase".into()),
+            },
+            other => Err(format!("unknown episode command {other}")),
+        };
+        match result {
+            Ok(()) => self.last_request = (id, true, String::new()),
+            Err(reason) => self.refuse(id, reason),
+        }
+    }
+
+    fn start(&mut self, cmd: &EpisodeCommand) -> Result<(), String> {
+        if let Phase::Recording { index, .. } = self.phase {
+            return Err(format!("already recording episode {index}: stop or discard it first"));
+        }
+        let info: NodeInfo = self
+            .session
+            .get(&self.keys.node_info(), self.config.node_info_timeout)
+            .map_err(|e| format!("cannot read the robot's configuration: {e}"))?;
+        let robot = RobotInfo::from_node_info(&info);
+        self.dataset
+            .check_or_adopt(&info.robot, &robot.compat())
+            .map_err(|e| e.to_string())?;
+        let index = self.dataset.next_index();
+        let start = EpisodeStart {
+            dataset: self.dataset.name().to_owned(),
+            episode_index: index,
+            task: cmd.task.clone(),
+            operator: if cmd.operator.is_empty() {
+                self.config.default_operator.clone()
+            } else {
+                cmd.operator.clone()
+            },
+            robot: self.config.robot.clone(),
+            start_time_unix_ns: openarm_episode::unix_now_ns(),
+            recorder_version: env!("CARGO_PKG_VERSION").to_owned(),
+        };
+        let writer = EpisodeWriter::create(
+            &self.dataset.part_path(index),
+            &self.dataset.episode_path(index),
+            &start,
+            &robot,
+            self.config.writer,
+        )
+        .map_err(|e| e.to_string())?;
+        self.phase = Phase::Recording {
+            writer: Box::new(writer),
+            label: Label::Unlabelled,
+            index,
+            started: Instant::now(),
+        };
+        Ok(())
+    }
+
+    fn finish(&mut self, reason: &str) -> Result<(), String> {
+        let Phase::Recording {
+            writer, label, index, ..
+        } = std::mem::replace(&mut self.phase, Phase::Idle)
+        else {
+            return Err("not recording".into());
+        };
+        let end = writer.end_now(label, reason);
+        let task = writer.start().task.clone();
+        let path = writer.path().to_owned();
+        match writer.finish(&end) {
+            Ok(_) => {
+                self.last = Some(Finished {
+                    index,
+                    task,
+                    label,
+                    duration_s: end.duration_s,
+                    streams: end.streams.iter().map(to_stream_stats).collect(),
+                    discarded: false,
+                });
+                self.phase = Phase::Resetting {
+                    until: Instant::now() + Duration::from_secs_f64(self.config.reset_secs.max(0.0)),
+                };
+                Ok(())
+            }
+            Err(e) => Err(format!(
+                "cannot finish episode {index}: {e}; its data stays in {} for `collector recover`",
+                path.display()
+            )),
+        }
+    }
+
+    fn discard(&mut self) -> Result<(), String> {
+        if matches!(self.phase, Phase::Recording { .. }) {
+            self.finish("discarded")?;
+        }
+        let Some(last) = self.last.as_mut().filter(|l| !l.discarded) else {
+            return Err("no episode to discard".into());
+        };
+        self.dataset.discard(last.index).map_err(|e| e.to_string())?;
+        last.discarded = true;
+        Ok(())
+    }
+
+    fn mark(&mut self, label: Label) -> Result<(), String> {
+        if let Phase::Recording { label: current, .. } = &mut self.phase {
+            *current = label;
+            return Ok(());
+        }
+        let Some(last) = self.last.as_mut().filter(|l| !l.discarded) else {
+            return Err("no episode to label: start one first".into());
+        };
+        self.dataset.relabel(last.index, label).map_err(|e| e.to_string())?;
+        last.label = label;
+        Ok(())
+    }
+
+    fn state(&self) -> CollectorState {
+        let (phase, index, task, label, duration, streams) = match &self.phase {
+            Phase::Recording {
+                writer,
+                label,
+                index,
+                started,
+            } => (
+                CollectorState::RECORDING,
+                *index as i64,
+                writer.start().task.clone(),
+                *label,
+                started.elapsed().as_secs_f64(),
+                writer.streams().iter().map(to_stream_stats).collect(),
+            ),
+            other => {
+                let phase = if matches!(other, Phase::Resetting { .. }) {
+                    CollectorState::RESETTING
+                } else {
+                    CollectorState::IDLE
+                };
+                match &self.last {
+                    Some(l) => (
+                        phase,
+                        l.index as i64,
+                        l.task.clone(),
+                        l.label,
+                        l.duration_s,
+                        l.streams.clone(),
+                    ),
+                    None => (phase, -1, String::new(), Label::Unlabelled, 0.0, Vec::new()),
+                }
+            }
+        };
+        let reset_remaining_s = match &self.phase {
+            Phase::Resetting { until } => until.saturating_duration_since(Instant::now()).as_secs_f64(),
+            _ => 0.0,
+        };
+        CollectorState {
+            header: Header {
+                stamp: Time::from_nanos(openarm_episode::unix_now_ns()),
+                frame_id: String::new(),
+            },
+            dataset: self.dataset.name().to_owned(),
+            phase,
+            episode_index: index,
+            task,
+            label: match label {
+                Label::Unlabelled => String::new(),
+                other => other.to_string(),
+            },
+            episode_duration_s: duration,
+            reset_remaining_s,
+            episodes_in_dataset: self.dataset.finished_count(),
+            last_request_id: self.last_request.0,
+            last_request_accepted: self.last_request.1,
+            last_request_reason: self.last_request.2.clone(),
+            streams,
+        }
+    }
+
+    fn publish_state(&self) {
+        self.state_pub.put(&self.state()).ok();
+    }
+}
+
+/// A handle for sending episode commands and reading the answers (the CLI,
+/// tests; the console does the same with its own session).
+pub struct ControlClient {
+    publisher: Publisher<EpisodeCommand>,
+    states: Receiver<CollectorState>,
+    _subscription: Subscription,
+}
+
+impl std::fmt::Debug for ControlClient {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("ControlClient")
+    }
+}
+
+impl ControlClient {
+    /// Declare the publisher and the state subscription on `session`.
+    pub fn new(session: &Session, robot: &str) -> Result<Self, RecorderError> {
+        let keys = RobotKeys::new(robot).map_err(|e| RecorderError::Robot(e.to_string()))?;
+        let (tx, states) = std::sync::mpsc::sync_channel(256);
+        let sub = session.subscribe::<CollectorState, _>(&keys.collector_state(), move |_, s| {
+            if let Ok(s) = s {
+                tx.try_send(s).ok();
+            }
+        })?;
+        Ok(Self {
+            publisher: session.publisher::<EpisodeCommand>(&keys.collector_control(), true)?,
+            states,
+            _subscription: sub,
+        })
+    }
+
+    /// Send `command` and wait for the collector's answer to it. `Ok(state)`
+    /// carries the verdict in `last_request_accepted` / `_reason`; `Err`
+    /// when no collector answered in `timeout`.
+    pub fn send(&self, mut command: EpisodeCommand, timeout: Duration) -> Result<CollectorState, String> {
+        if command.request_id == 0 {
+            command.request_id = openarm_episode::unix_now_ns();
+        }
+        let deadline = Instant::now() + timeout;
+        if !self.publisher.wait_matched(timeout) {
+            return Err(format!(
+                "no collector listens on {} (is `collector record` running and connected to the same robot node?)",
+                self.publisher.key()
+            ));
+        }
+        self.publisher.put(&command).map_err(|e| e.to_string())?;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.states.recv_timeout(left) {
+                Ok(state) if state.last_request_id == command.request_id => return Ok(state),
+                Ok(_) => {}
+                Err(_) => return Err(format!("the collector did not answer within {timeout:?}")),
+            }
+        }
+    }
+
+    /// The next state the collector publishes.
+    pub fn next_state(&self, timeout: Duration) -> Option<CollectorState> {
+        self.states.recv_timeout(timeout).ok()
+    }
+}

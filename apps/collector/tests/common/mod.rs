@@ -1,0 +1,98 @@
+//! A lab on one machine: the robot node on simulated arms (in this
+//! process, real Zenoh over Unix sockets), and endpoints for a collector.
+#![allow(clippy::unwrap_used, dead_code, reason = "test helpers: a panic is a test failure")]
+
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, channel};
+use std::time::{Duration, Instant};
+
+use openarm_can::sim::ScriptedOperator;
+use openarm_can::{MonotonicClock, SharedClock};
+use openarm_msgs::{CollectorState, EpisodeCommand, Header};
+use openarm_transport::Session;
+use robot_node::config::RobotConfig;
+use robot_node::node::{Backend, RobotNode};
+use robot_node::runtime::{self, Running};
+
+pub fn socket(name: &str) -> String {
+    let path = std::env::temp_dir().join(format!("openarm-collector-{}-{name}.sock", std::process::id()));
+    std::fs::remove_file(&path).ok();
+    format!("unixsock-stream/{}", path.display())
+}
+
+pub struct Node {
+    pub running: Running,
+    pub endpoint: String,
+    pub robot: String,
+}
+
+/// The node on four simulated arms, the scripted operator moving the leaders.
+pub fn start_node(name: &str) -> Node {
+    let endpoint = socket(&format!("{name}-node"));
+    let mut config = RobotConfig::default_config();
+    config.robot = format!("lab_{name}");
+    let clock: SharedClock = Arc::new(MonotonicClock::new());
+    let node = RobotNode::open(
+        config.clone(),
+        Backend::Sim {
+            operator: Some(Box::new(ScriptedOperator::gentle_motion())),
+        },
+        clock.clone(),
+        Duration::from_millis(5),
+    )
+    .unwrap();
+    let session = Session::open(openarm_transport::router_config(&[&endpoint], &[]).unwrap()).unwrap();
+    let running = runtime::spawn(node, session, clock).unwrap();
+    Node {
+        running,
+        endpoint,
+        robot: config.robot,
+    }
+}
+
+pub fn command(c: u8, task: &str) -> EpisodeCommand {
+    EpisodeCommand {
+        header: Header::default(),
+        request_id: 0,
+        command: c,
+        task: task.into(),
+        operator: "tester".into(),
+        requester: "test".into(),
+    }
+}
+
+/// Collector states as they come.
+pub fn states(session: &Session, robot: &str) -> (Receiver<CollectorState>, openarm_transport::Subscription) {
+    let keys = openarm_msgs::keys::RobotKeys::new(robot).unwrap();
+    let (tx, rx) = channel();
+    let sub = session
+        .subscribe::<CollectorState, _>(&keys.collector_state(), move |_, s| {
+            if let Ok(s) = s {
+                tx.send(s).ok();
+            }
+        })
+        .unwrap();
+    (rx, sub)
+}
+
+/// Wait (on published states, with a deadline) for one that satisfies `pred`.
+pub fn wait_state(rx: &Receiver<CollectorState>, what: &str, pred: impl Fn(&CollectorState) -> bool) -> CollectorState {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match rx.recv_timeout(left) {
+            Ok(s) if pred(&s) => return s,
+            Ok(_) => {}
+            Err(_) => panic!("timed out waiting for: {what}"),
+        }
+    }
+}
+
+/// Every arm state stream of `s` has at least `n` messages.
+pub fn arm_states_at_least(s: &CollectorState, n: u64) -> bool {
+    let arms = s
+        .streams
+        .iter()
+        .filter(|t| t.topic.ends_with("/state") && t.topic.contains("/arm/"));
+    arms.clone().count() == 4 && arms.clone().all(|t| t.messages >= n)
+}

@@ -1,0 +1,447 @@
+//! Episode files on a real disk: round trip, crash prefixes, recovery of
+//! truncated files, validation, datasets that only ever grow.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Duration;
+
+use openarm_episode::format::{ArmDescription, index_of_file_name};
+use openarm_episode::reader::{quick_summary, validate};
+use openarm_episode::*;
+use openarm_msgs::{ArmState, CanFrame, CanFrames, Header, Time, encode};
+use rand::{Rng, SeedableRng, rngs::SmallRng};
+
+const T0_NS: u64 = 1_765_000_000_000_000_000;
+
+fn robot() -> RobotInfo {
+    RobotInfo {
+        robot: "lab1".into(),
+        node_version: "0.1.0".into(),
+        schema_version: openarm_msgs::SCHEMA_VERSION,
+        rate_hz: 1000.0,
+        publish_divisor: 1,
+        model: "v10".into(),
+        config_toml: "robot = \"lab1\"\n".into(),
+        arms: vec![ArmDescription {
+            name: "left_leader".into(),
+            role: "leader".into(),
+            side: "left".into(),
+            interface: "can0".into(),
+            fd: true,
+            motor_names: vec!["j1".into(), "gripper".into()],
+            motor_types: vec!["DM8009".into(), "DM4310".into()],
+            position_limit_rad: vec![12.5, 12.5],
+            velocity_limit_rad_s: vec![45.0, 30.0],
+            torque_limit_nm: vec![54.0, 10.0],
+        }],
+    }
+}
+
+fn start(index: u64) -> EpisodeStart {
+    EpisodeStart {
+        dataset: "d".into(),
+        episode_index: index,
+        task: "pick the red cube".into(),
+        operator: "ana".into(),
+        robot: "lab1".into(),
+        start_time_unix_ns: T0_NS,
+        recorder_version: "test".into(),
+    }
+}
+
+/// Message `i` of a 1 kHz session: (topic, log time, CDR bytes). Even
+/// messages are arm states, odd ones CAN frames; each stream has its own
+/// contiguous seq.
+fn message(i: u64) -> (String, u64, Vec<u8>) {
+    let log = T0_NS + i * 500_000;
+    let stamp = Time::from_nanos(log - 100_000);
+    let seq = i / 2;
+    if i.is_multiple_of(2) {
+        let msg = ArmState {
+            header: Header {
+                stamp,
+                frame_id: "left_leader".into(),
+            },
+            seq,
+            name: vec!["j1".into()],
+            position: vec![(seq as f64 * 1e-3).sin()],
+            velocity: vec![0.5],
+            effort: vec![-0.25],
+            temperature_mos_c: vec![30],
+            temperature_rotor_c: vec![31],
+            status: vec![1],
+            received_at: vec![stamp],
+        };
+        ("openarm/lab1/arm/left_leader/state".into(), log, encode(&msg))
+    } else {
+        let msg = CanFrames {
+            header: Header {
+                stamp,
+                frame_id: "left_leader".into(),
+            },
+            bus: "left_leader".into(),
+            seq,
+            frames: vec![CanFrame {
+                stamp,
+                direction: CanFrame::RX,
+                id: 0x11,
+                flags: CanFrame::FLAG_FD,
+                data: (0..8).map(|b| (seq as u8).wrapping_mul(b)).collect(),
+            }],
+        };
+        ("openarm/lab1/arm/left_leader/can".into(), log, encode(&msg))
+    }
+}
+
+fn write_episode(dir: &Path, index: u64, count: u64, options: WriterOptions) -> std::path::PathBuf {
+    let part = dir.join(format::part_file_name(index));
+    let done = dir.join(format::episode_file_name(index));
+    let mut w = EpisodeWriter::create(&part, &done, &start(index), &robot(), options).expect("create");
+    for i in 0..count {
+        let (topic, log, data) = message(i);
+        assert!(w.write(&topic, log, &data).expect("write"));
+    }
+    let end = EpisodeEnd {
+        label: Label::Success,
+        end_time_unix_ns: T0_NS + count * 500_000,
+        duration_s: count as f64 * 5e-4,
+        messages: w.messages(),
+        stop_reason: "stopped".into(),
+        streams: w.streams(),
+    };
+    w.finish(&end).expect("finish")
+}
+
+fn options() -> WriterOptions {
+    WriterOptions {
+        chunk_duration: Duration::from_millis(100),
+        fsync: false,
+        ..WriterOptions::default()
+    }
+}
+
+#[test]
+fn round_trip_keeps_bytes_times_and_metadata() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let path = write_episode(dir.path(), 0, 2000, options());
+    assert!(
+        !dir.path().join(format::part_file_name(0)).exists(),
+        "the .part was renamed"
+    );
+    let ep = Episode::open(&path).expect("open");
+    assert_eq!(ep.start().expect("start"), Some(start(0)));
+    assert_eq!(ep.robot().expect("robot"), Some(robot()));
+    let end = ep.end().expect("end").expect("an end record");
+    assert_eq!(end.label, Label::Success);
+    let states = end
+        .streams
+        .iter()
+        .find(|s| s.topic.ends_with("/state"))
+        .expect("state stream");
+    assert_eq!((states.messages, states.gaps, states.missing), (1000, 0, 0));
+    assert!((states.rate_hz - 1000.0).abs() < 1e-6, "{}", states.rate_hz);
+    // 1 s of log time at 100 ms chunks.
+    assert!((9..=11).contains(&ep.chunk_count()), "{} chunks", ep.chunk_count());
+    let mut n = 0;
+    for (i, m) in ep.messages().enumerate() {
+        let m = m.expect("message");
+        let (topic, log, data) = message(i as u64);
+        assert_eq!(m.topic(), topic);
+        assert_eq!(m.log_time_ns, log);
+        assert_eq!(
+            m.publish_time_ns,
+            log - 100_000,
+            "publish time = the source's header stamp"
+        );
+        assert_eq!(&*m.data, &data[..], "message {i}: bytes differ");
+        n += 1;
+    }
+    assert_eq!(n, 2000);
+    assert_eq!(
+        ep.topics(),
+        vec![
+            (
+                "openarm/lab1/arm/left_leader/can".into(),
+                "openarm_msgs/msg/CanFrames".into(),
+                1000
+            ),
+            (
+                "openarm/lab1/arm/left_leader/state".into(),
+                "openarm_msgs/msg/ArmState".into(),
+                1000
+            ),
+        ]
+    );
+    let report = validate(&path).expect("validate");
+    assert!(report.is_valid(), "{:?}", report.problems);
+    assert_eq!(report.messages, 2000);
+    let quick = quick_summary(&path).expect("quick");
+    assert_eq!(quick.messages, 2000);
+    assert_eq!(quick.start, Some(start(0)));
+    assert_eq!(quick.end.map(|e| e.label), Some(Label::Success));
+}
+
+#[test]
+fn unknown_topics_are_counted_not_written() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let part = dir.path().join("e.mcap.part");
+    let mut w =
+        EpisodeWriter::create(&part, &dir.path().join("e.mcap"), &start(0), &robot(), options()).expect("create");
+    assert!(!w.write("openarm/lab1/camera/left", T0_NS, b"jpeg").expect("write"));
+    assert_eq!(w.skipped_topics().get("openarm/lab1/camera/left"), Some(&1));
+    assert_eq!(w.messages(), 0);
+}
+
+#[test]
+fn an_existing_file_is_never_overwritten() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let path = write_episode(dir.path(), 0, 10, options());
+    let before = std::fs::read(&path).expect("read");
+    let err = EpisodeWriter::create(
+        &dir.path().join(format::part_file_name(0)),
+        &path,
+        &start(0),
+        &robot(),
+        options(),
+    )
+    .expect_err("must refuse");
+    assert!(matches!(err, EpisodeError::Exists(_)), "{err}");
+    assert_eq!(std::fs::read(&path).expect("read"), before);
+}
+
+/// The log time of the last message of every complete chunk before byte
+/// `cut`, from the finished file's chunk index.
+fn last_complete_chunk_end(path: &Path, cut: u64) -> Option<u64> {
+    let bytes = std::fs::read(path).expect("read");
+    let summary = mcap::Summary::read(&bytes).expect("summary").expect("some");
+    summary
+        .chunk_indexes
+        .iter()
+        .filter(|c| c.chunk_start_offset + c.chunk_length <= cut)
+        .map(|c| c.message_end_time)
+        .max()
+}
+
+#[test]
+fn any_truncation_recovers_to_the_complete_chunks() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let path = write_episode(dir.path(), 0, 4000, options());
+    let bytes = std::fs::read(&path).expect("read");
+    let all: Vec<(String, u64, Vec<u8>)> = (0..4000).map(message).collect();
+    let mut rng = SmallRng::seed_from_u64(7);
+    for round in 0..100 {
+        let cut = rng.random_range(0..bytes.len() as u64);
+        let cut_path = dir.path().join(format!("cut_{round}.mcap.part"));
+        std::fs::write(&cut_path, &bytes[..cut as usize]).expect("write cut");
+        // No reader may crash on it.
+        assert!(
+            Episode::open(&cut_path).is_err(),
+            "cut at {cut}: a cut file is not complete"
+        );
+        validate(&cut_path).expect("validate never fails on content");
+        let out = dir.path().join(format!("recovered_{round}.mcap"));
+        let report = recover(&cut_path, &out).expect("recover");
+        let ep = Episode::open(&out).unwrap_or_else(|e| panic!("cut at {cut}: recovered file unreadable: {e}"));
+        let got: Vec<_> = ep.messages().map(|m| m.expect("message")).collect();
+        // Exactly the messages of the complete chunks, bytes unchanged.
+        let want = match last_complete_chunk_end(&path, cut) {
+            Some(end) => all.iter().filter(|(_, log, _)| *log <= end).count(),
+            None => 0,
+        };
+        assert_eq!(got.len(), want, "cut at {cut} of {}: {report:?}", bytes.len());
+        assert_eq!(report.messages as usize, want);
+        for (m, (topic, log, data)) in got.iter().zip(&all) {
+            assert_eq!((m.topic(), m.log_time_ns, &*m.data), (topic.as_str(), *log, &data[..]));
+        }
+        // Metadata survives when its record was complete (it is written first).
+        if cut > 2000 {
+            assert_eq!(ep.start().expect("start"), Some(start(0)), "cut at {cut}");
+            let end = ep.end().expect("end").expect("synthesised end");
+            assert_eq!(end.messages as usize, want);
+        }
+        assert!(ep.metadata(format::META_RECOVERY).is_some());
+        let v = validate(&out).expect("validate");
+        assert!(v.is_valid(), "cut at {cut}: {:?}", v.problems);
+    }
+}
+
+#[test]
+fn a_killed_writer_leaves_a_readable_prefix() {
+    // The writer is dropped in the middle without `finish`: what is on the
+    // disk is what a kill -9 leaves (the mcap writer's drop would write a
+    // summary, so read the file before the drop).
+    let dir = tempfile::tempdir().expect("tmp");
+    let part = dir.path().join(format::part_file_name(0));
+    let done = dir.path().join(format::episode_file_name(0));
+    let mut w = EpisodeWriter::create(&part, &done, &start(0), &robot(), options()).expect("create");
+    for i in 0..1500 {
+        let (topic, log, data) = message(i);
+        w.write(&topic, log, &data).expect("write");
+    }
+    let on_disk = std::fs::read(&part).expect("read");
+    let copy = dir.path().join("copy.mcap.part");
+    std::fs::write(&copy, &on_disk).expect("write");
+    // The Rust stream reader reads every complete chunk, then stops with an error.
+    let mut options = enumset::EnumSet::new();
+    options.insert(mcap::read::Options::IgnoreEndMagic);
+    let mut read = 0;
+    for m in mcap::MessageStream::new_with_options(&on_disk, options).expect("stream") {
+        match m {
+            Ok(_) => read += 1,
+            Err(_) => break,
+        }
+    }
+    // 1500 messages = 750 ms; chunks of 100 ms: at most one chunk (200 messages) open.
+    assert!((1300..1500).contains(&read), "{read} messages on the disk");
+    let report = recover(&copy, &dir.path().join("rec.mcap")).expect("recover");
+    assert_eq!(report.messages, read);
+    assert!(!report.was_complete);
+    drop(w);
+}
+
+#[test]
+fn validation_finds_gaps_and_corruption() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let part = dir.path().join("g.mcap.part");
+    let done = dir.path().join("g.mcap");
+    let mut w = EpisodeWriter::create(&part, &done, &start(0), &robot(), options()).expect("create");
+    for i in (0..400).filter(|i| !(100..106).contains(i)) {
+        let (topic, log, data) = message(i);
+        w.write(&topic, log, &data).expect("write");
+    }
+    let streams = w.streams();
+    let end = w.end_now(Label::Unlabelled, "stopped");
+    let path = w.finish(&end).expect("finish");
+    // Seqs 50..52 of both streams are missing: one gap of 3 each.
+    for s in &streams {
+        assert_eq!((s.gaps, s.missing), (1, 3), "{}", s.topic);
+    }
+    let report = validate(&path).expect("validate");
+    assert!(!report.is_valid());
+    assert_eq!(report.problems.len(), 2, "{:?}", report.problems);
+    assert!(
+        report.problems[0].contains("1 sequence gaps (3 messages missing)"),
+        "{:?}",
+        report.problems
+    );
+    // Flip one byte inside the first chunk: the CRC check or the decoder catches it.
+    let mut bytes = std::fs::read(&path).expect("read");
+    let summary = mcap::Summary::read(&bytes).expect("summary").expect("some");
+    let chunk = &summary.chunk_indexes[0];
+    let at = (chunk.chunk_start_offset + chunk.chunk_length / 2) as usize;
+    bytes[at] ^= 0x5A;
+    let bad = dir.path().join("bad.mcap");
+    std::fs::write(&bad, &bytes).expect("write");
+    let report = validate(&bad).expect("validate");
+    assert!(!report.is_valid());
+    assert!(
+        report
+            .problems
+            .iter()
+            .any(|p| p.contains("stopped") || p.contains("decode")),
+        "{:?}",
+        report.problems
+    );
+}
+
+#[test]
+fn datasets_only_grow_and_refuse_other_robots() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let ds = Dataset::open(dir.path(), "cubes").expect("dataset");
+    let compat = robot().compat();
+    ds.check_or_adopt("lab1", &compat).expect("adopt");
+    assert_eq!(ds.next_index(), 0);
+    for _ in 0..3 {
+        let i = ds.next_index();
+        write_episode(ds.root(), i, 50, options());
+    }
+    let hashes = |ds: &Dataset| -> BTreeMap<u64, Vec<u8>> {
+        (0..3)
+            .filter_map(|i| std::fs::read(ds.episode_path(i)).ok().map(|b| (i, b)))
+            .collect()
+    };
+    let before = hashes(&ds);
+    assert_eq!(before.len(), 3);
+    // Discard episode 1: moved, not deleted; its number is not reused.
+    let moved = ds.discard(1).expect("discard");
+    assert!(moved.exists());
+    // Resume: a new handle on the same folder appends.
+    let again = Dataset::open(dir.path(), "cubes").expect("reopen");
+    again.check_or_adopt("lab1", &compat).expect("same robot");
+    assert_eq!(again.next_index(), 3);
+    write_episode(again.root(), 3, 50, options());
+    // A .part left by a killed writer also holds its number.
+    std::fs::write(again.part_path(4), b"\x89MCAP0\r\n").expect("part");
+    assert_eq!(again.next_index(), 5);
+    let after = hashes(&again);
+    assert_eq!(after.get(&0), before.get(&0), "episode 0 byte-identical");
+    assert_eq!(after.get(&2), before.get(&2), "episode 2 byte-identical");
+    let listing = again.episodes();
+    let indices: Vec<u64> = listing.iter().map(|l| l.index).collect();
+    assert_eq!(indices, vec![0, 2, 3, 4]);
+    assert!(listing[3].incomplete && listing[3].summary.is_err());
+    assert_eq!(listing[0].start().map(|s| s.task.as_str()), Some("pick the red cube"));
+    assert_eq!(again.incomplete(), vec![again.part_path(4)]);
+    // Another robot configuration is refused, naming what differs.
+    let mut other = robot();
+    other.rate_hz = 500.0;
+    other.arms[0].motor_names[1] = "j2".into();
+    let err = again.check_or_adopt("lab1", &other.compat()).expect_err("mismatch");
+    let text = err.to_string();
+    assert!(text.contains("rate_hz: dataset 1000, robot 500"), "{text}");
+    assert!(text.contains("arm left_leader"), "{text}");
+    assert!(text.contains("Record into a new dataset"), "{text}");
+    assert_eq!(index_of_file_name("episode_000004.mcap.part"), Some(4));
+}
+
+#[test]
+fn relabel_rewrites_atomically_and_keeps_every_message() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let ds = Dataset::open(dir.path(), "d").expect("dataset");
+    let path = write_episode(ds.root(), 0, 600, options());
+    let before: Vec<Vec<u8>> = Episode::open(&path)
+        .expect("open")
+        .messages()
+        .map(|m| m.expect("m").data.into_owned())
+        .collect();
+    ds.relabel(0, Label::Failure).expect("relabel");
+    let ep = Episode::open(&path).expect("open");
+    assert_eq!(ep.end().expect("end").map(|e| e.label), Some(Label::Failure));
+    let after: Vec<Vec<u8>> = ep.messages().map(|m| m.expect("m").data.into_owned()).collect();
+    assert_eq!(before, after);
+    assert!(ep.metadata("openarm.relabel").is_some());
+    // No temporary file left behind.
+    let leftovers: Vec<_> = std::fs::read_dir(ds.root())
+        .expect("dir")
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().contains("tmp"))
+        .collect();
+    assert!(leftovers.is_empty());
+    assert!(matches!(
+        ds.relabel(9, Label::Success),
+        Err(EpisodeError::NoEpisode { .. })
+    ));
+}
+
+#[test]
+fn garbage_is_an_error_not_a_panic() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let mut rng = SmallRng::seed_from_u64(3);
+    for round in 0u32..20 {
+        let len = rng.random_range(0..4096);
+        let mut junk: Vec<u8> = (0..len).map(|_| rng.random()).collect();
+        if round.is_multiple_of(2) && junk.len() >= 8 {
+            junk[..8].copy_from_slice(b"\x89MCAP0\r\n");
+        }
+        let p = dir.path().join(format!("junk_{round}.mcap"));
+        std::fs::write(&p, &junk).expect("write");
+        assert!(Episode::open(&p).is_err());
+        assert!(quick_summary(&p).is_err());
+        let v = validate(&p).expect("validate reads");
+        assert!(!v.is_valid());
+        let out = dir.path().join(format!("junk_{round}.recovered.mcap"));
+        let report = recover(&p, &out).expect("recover writes an empty valid file");
+        assert_eq!(report.messages, 0);
+        Episode::open(&out).expect("valid");
+    }
+}

@@ -1,0 +1,281 @@
+//! The design card's replay test: a whole teleop session recorded end to
+//! end (simulated arms on virtual buses, the robot node, the collector,
+//! real Zenoh over a Unix socket, the scripted operator moving the leaders
+//! through a pick-and-place-like motion), then its CAN frames replayed on
+//! virtual buses into a fresh node, which must decode bit-identical joint
+//! states and compute, from the replayed leader frames, the very follower
+//! commands the live node sent.
+#![allow(clippy::unwrap_used, reason = "test: a panic is a test failure")]
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::mpsc::channel;
+use std::time::{Duration, Instant};
+
+use collector::can_replay::replay_can;
+use collector::recorder::{self, ControlClient, RecorderConfig};
+use openarm_can::sim::ScriptedOperator;
+use openarm_can::{MonotonicClock, SharedClock};
+use openarm_episode::{Episode, EpisodeWriter, Label, WriterOptions};
+use openarm_msgs::keys::RobotKeys;
+use openarm_msgs::{CanFrame, CanFrames, CollectorState, EpisodeCommand, Header, ModeRequest, ModeState};
+use openarm_transport::{Session, client_config, router_config};
+use robot_node::config::RobotConfig;
+use robot_node::node::{Backend, RobotNode};
+
+fn socket(name: &str) -> String {
+    let path = std::env::temp_dir().join(format!("openarm-session-{}-{name}.sock", std::process::id()));
+    std::fs::remove_file(&path).ok();
+    format!("unixsock-stream/{}", path.display())
+}
+
+fn command(c: u8, task: &str) -> EpisodeCommand {
+    EpisodeCommand {
+        header: Header::default(),
+        request_id: 0,
+        command: c,
+        task: task.into(),
+        operator: "scripted hand".into(),
+        requester: "session test".into(),
+    }
+}
+
+/// Ask for `mode`; wait for the node's answer. `Err(reason)` when refused.
+fn request(
+    requests: &openarm_transport::Publisher<ModeRequest>,
+    modes: &std::sync::mpsc::Receiver<ModeState>,
+    id: u64,
+    mode: u8,
+) -> Result<(), String> {
+    requests
+        .put(&ModeRequest {
+            header: Header::default(),
+            request_id: id,
+            mode,
+            requester: "session test".into(),
+        })
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let m = modes
+            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+            .unwrap();
+        if m.last_request_id != id {
+            continue;
+        }
+        if !m.last_request_accepted {
+            return Err(m.last_request_reason);
+        }
+        if m.mode == mode || mode == ModeRequest::RESET {
+            return Ok(());
+        }
+    }
+}
+
+/// Record a teleop session from the node's start; returns the episode file.
+fn record_session(dir: &Path) -> PathBuf {
+    let endpoint = socket("node");
+    let mut config = RobotConfig::default_config();
+    config.robot = "session".into();
+    let keys = RobotKeys::new(&config.robot).unwrap();
+    // Zenoh first (the node's router session, the collector, the console),
+    // so that nothing waits on declarations between the node's start-up and
+    // its first cycle (the motors' comm watchdog is 100 ms).
+    let node_session = Session::open(router_config(&[&endpoint], &[]).unwrap()).unwrap();
+    let rec_session = Session::open(client_config(&[&endpoint]).unwrap()).unwrap();
+    let (rec, _) = recorder::spawn(
+        rec_session,
+        RecorderConfig {
+            robot: config.robot.clone(),
+            datasets_dir: dir.to_owned(),
+            dataset: "sessions".into(),
+            writer: WriterOptions {
+                fsync: false,
+                ..WriterOptions::default()
+            },
+            reset_secs: 0.0,
+            node_info_timeout: Duration::from_secs(5),
+            default_operator: String::new(),
+        },
+        false,
+    )
+    .unwrap();
+    let console = Session::open(client_config(&[&endpoint]).unwrap()).unwrap();
+    let client = ControlClient::new(&console, &config.robot).unwrap();
+    let (state_tx, states) = channel();
+    let _states = console
+        .subscribe::<CollectorState, _>(&keys.collector_state(), move |_, s| {
+            state_tx.send(s.unwrap()).ok();
+        })
+        .unwrap();
+    let (mode_tx, modes) = channel();
+    let _modes = console
+        .subscribe::<ModeState, _>(&keys.mode_state(), move |_, m| {
+            mode_tx.send(m.unwrap()).ok();
+        })
+        .unwrap();
+    let requests = console.publisher::<ModeRequest>(&keys.mode_request(), true).unwrap();
+    let t = Duration::from_secs(20);
+    // The control path works before the node exists (a refusal proves the round trip).
+    let warm = client.send(command(EpisodeCommand::RESET_DONE, ""), t).unwrap();
+    assert!(!warm.last_request_accepted);
+
+    let clock: SharedClock = Arc::new(MonotonicClock::new());
+    let node = RobotNode::open(
+        config.clone(),
+        Backend::Sim {
+            operator: Some(Box::new(ScriptedOperator::pick_and_place())),
+        },
+        clock.clone(),
+        Duration::from_millis(5),
+    )
+    .unwrap();
+    let prepared = robot_node::runtime::prepare(node, node_session, clock).unwrap();
+    let started = client
+        .send(command(EpisodeCommand::START, "pick and place"), t)
+        .unwrap();
+    assert!(started.last_request_accepted, "{}", started.last_request_reason);
+    // The recorder hears everything before cycle 0 is published.
+    assert!(prepared.wait_for_subscribers(Duration::from_secs(10)));
+    let running = prepared.start();
+
+    assert!(requests.wait_matched(Duration::from_secs(10)));
+    if let Err(reason) = request(&requests, &modes, 7, ModeRequest::TELEOP) {
+        // A loaded machine may have let the motors' comm watchdog fire
+        // before the first cycle: clear it as an operator would. The reset
+        // is recorded and replayed like any request.
+        assert!(reason.contains("communication lost"), "{reason}");
+        request(&requests, &modes, 8, ModeRequest::RESET).unwrap();
+        request(&requests, &modes, 9, ModeRequest::TELEOP).unwrap();
+    }
+    // Five seconds of teleop.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let s: CollectorState = states
+            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+            .unwrap();
+        let arms: Vec<_> = s
+            .streams
+            .iter()
+            .filter(|t| t.topic.contains("/arm/") && t.topic.ends_with("/state"))
+            .collect();
+        if arms.len() == 4 && arms.iter().all(|t| t.messages >= 5000) {
+            break;
+        }
+    }
+    let stopped = client.send(command(EpisodeCommand::STOP, ""), t).unwrap();
+    assert!(stopped.last_request_accepted);
+    running.stop();
+    rec.stop();
+    dir.join("sessions").join("episode_000000.mcap")
+}
+
+/// Copy an episode, changing the data of one received frame of `bus` in
+/// cycle `cycle`.
+fn tamper(input: &Path, output: &Path, bus: &str, cycle: u64) {
+    let ep = Episode::open(input).unwrap();
+    let mut w = EpisodeWriter::create(
+        &output.with_extension("mcap.part"),
+        output,
+        &ep.start().unwrap().unwrap(),
+        &ep.robot().unwrap().unwrap(),
+        WriterOptions {
+            fsync: false,
+            ..WriterOptions::default()
+        },
+    )
+    .unwrap();
+    let mut changed = false;
+    for m in ep.messages() {
+        let m = m.unwrap();
+        let mut data = m.data.to_vec();
+        if m.topic().ends_with(&format!("/arm/{bus}/can")) {
+            let mut frames: CanFrames = m.decode().unwrap();
+            if frames.seq == cycle
+                && let Some(f) = frames
+                    .frames
+                    .iter_mut()
+                    .find(|f| f.direction == CanFrame::RX && f.id == 0x14)
+            {
+                // The elbow (J4) position's last bit: 0.4 mrad, far below
+                // the jump latch, so only this side's commands change.
+                f.data[2] ^= 0x01;
+                changed = true;
+                data = openarm_msgs::encode(&frames);
+            }
+        }
+        w.write(m.topic(), m.log_time_ns, &data).unwrap();
+    }
+    assert!(changed, "cycle {cycle} of {bus} holds a J4 reply");
+    let end = w.end_now(Label::Unlabelled, "tampered copy");
+    w.finish(&end).unwrap();
+}
+
+#[test]
+fn a_recorded_teleop_session_replays_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = record_session(dir.path());
+    let episode = Episode::open(&path).unwrap();
+
+    let report = replay_can(&episode).unwrap();
+    assert!(report.cycles >= 5000, "{} cycles", report.cycles);
+    assert_eq!(report.cycles_missing, 0, "the recording has every cycle");
+    assert!(report.mode_requests >= 1, "the teleop request is replayed at its cycle");
+    for arm in &report.arms {
+        assert!(
+            arm.states_compared >= 5000,
+            "{}: {} states",
+            arm.name,
+            arm.states_compared
+        );
+        assert_eq!(
+            arm.states_identical, arm.states_compared,
+            "{}: decoded states differ: {:?}",
+            arm.name, arm.first_difference
+        );
+        // Start-up (limit reads, enable, refresh) and 8 MIT commands a cycle.
+        assert!(
+            arm.sends.sends_matched >= 8 * report.cycles,
+            "{}: {:?}",
+            arm.name,
+            arm.sends
+        );
+        assert_eq!(
+            arm.sends.sends_mismatched, 0,
+            "{}: {:?}",
+            arm.name, arm.sends.first_mismatches
+        );
+        assert_eq!(arm.sends.sends_missing, 0, "{}", arm.name);
+        assert_eq!(arm.sends.replies_unread, 0, "{}", arm.name);
+    }
+    assert!(report.is_exact());
+
+    // The comparison can fail: change one leader reply in the middle of the
+    // session and the leader's state, then the follower's commands, differ.
+    let tampered = dir.path().join("tampered.mcap");
+    tamper(&path, &tampered, "left_leader", 3000);
+    let report = replay_can(&Episode::open(&tampered).unwrap()).unwrap();
+    assert!(!report.is_exact());
+    let leader = report.arms.iter().find(|a| a.name == "left_leader").unwrap();
+    assert_eq!(
+        leader.states_compared - leader.states_identical,
+        1,
+        "{:?}",
+        leader.first_difference
+    );
+    assert!(
+        leader
+            .first_difference
+            .as_ref()
+            .unwrap()
+            .starts_with("cycle 3000: motor 3")
+    );
+    let follower = report.arms.iter().find(|a| a.name == "left_follower").unwrap();
+    assert!(
+        follower.sends.sends_mismatched >= 1,
+        "the follower's J4 command follows the changed leader"
+    );
+    assert_eq!(follower.sends.first_mismatches[0].step, 3000);
+    let right = report.arms.iter().find(|a| a.name == "right_follower").unwrap();
+    assert_eq!(right.sends.sends_mismatched, 0, "the other side is untouched");
+}
