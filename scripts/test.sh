@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # All tests: the workspace on this machine, the message encoding checked
-# by Python's mcap-ros2-support decoder, then the SocketCAN suite inside
+# by Python's mcap-ros2-support decoder, recorded episodes checked by
+# Python's mcap reader, then the SocketCAN suite inside
 # a QEMU guest with a real Linux CAN stack (tests/vcan_vm). Run
 # scripts/setup.sh once first.
 set -euo pipefail
@@ -10,4 +11,6 @@ cargo test --workspace
 cargo run -q -p openarm_msgs --example dump_samples | python3 crates/openarm_msgs/tests/check_with_mcap_ros2.py
 # The robot node seen by a Python Zenoh subscriber, and a clean SIGTERM shutdown.
 scripts/python-zenoh-check.sh
+# Episodes recorded (and one killed) with the real binaries, read by Python's mcap.
+scripts/collector-python-check.sh
 scripts/vcan-tests.sh

@@ -82,7 +82,7 @@ fn record_session(dir: &Path) -> PathBuf {
     // so that nothing waits on declarations between the node's start-up and
     // its first cycle (the motors' comm watchdog is 100 ms).
     let node_session = Session::open(router_config(&[&endpoint], &[]).unwrap()).unwrap();
-    let rec_session = Session::open(client_config(&[&endpoint]).unwrap()).unwrap();
+    let rec_session = Session::open(client_config(&[&endpoint], None).unwrap()).unwrap();
     let (rec, _) = recorder::spawn(
         rec_session,
         RecorderConfig {
@@ -100,7 +100,7 @@ fn record_session(dir: &Path) -> PathBuf {
         false,
     )
     .unwrap();
-    let console = Session::open(client_config(&[&endpoint]).unwrap()).unwrap();
+    let console = Session::open(client_config(&[&endpoint], None).unwrap()).unwrap();
     let client = ControlClient::new(&console, &config.robot).unwrap();
     let (state_tx, states) = channel();
     let _states = console

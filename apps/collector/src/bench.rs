@@ -119,13 +119,18 @@ fn write_offline(dir: &Path, seconds: f64, fsync: bool) -> Result<()> {
     let t0 = Instant::now();
     let mut w = EpisodeWriter::create(&part, &done, &start(0), &robot_info(), options)?;
     let mut count = 0u64;
+    let mut latencies_us = Vec::with_capacity(messages.len() * 8);
     for (c, batch) in messages.iter().enumerate() {
         let log = 1_765_000_000_000_000_000 + c as u64 * 1_000_000;
         for (topic, data) in batch {
+            let t = Instant::now();
             w.write(topic, log, data)?;
+            latencies_us.push(t.elapsed().as_secs_f64() * 1e6);
             count += 1;
         }
     }
+    latencies_us.sort_by(f64::total_cmp);
+    let pct = |p: f64| latencies_us[((latencies_us.len() - 1) as f64 * p) as usize];
     let payload = w.payload_bytes();
     let end = EpisodeEnd {
         label: Label::Unlabelled,
@@ -141,12 +146,17 @@ fn write_offline(dir: &Path, seconds: f64, fsync: bool) -> Result<()> {
     let file = std::fs::metadata(&path).map_or(0, |m| m.len());
     println!(
         "write ({tag}, lz4, 1 s chunks): {count} msgs in {wall:.2} s = {:.0} msgs/s, payload {:.1} MB/s, file {:.1} MB/s \
-         (file/payload {:.2}); {:.3} CPU-s per recorded second of full load",
+         (file/payload {:.2}); {:.3} CPU-s per recorded second of full load; write() p50 {:.2} µs, p99 {:.2} µs, \
+         max {:.0} µs (a chunk close: compress + write{})",
         count as f64 / wall,
         payload as f64 / wall / 1e6,
         file as f64 / wall / 1e6,
         file as f64 / payload as f64,
-        cpu / seconds
+        cpu / seconds,
+        pct(0.5),
+        pct(0.99),
+        pct(1.0),
+        if fsync { " + fsync" } else { "" }
     );
     Ok(())
 }
@@ -219,7 +229,7 @@ fn live(dir: &Path, seconds: f64) -> Result<()> {
             .spawn()
             .context("cannot start openarm-node")?,
     );
-    let session = openarm_transport::Session::open(openarm_transport::client_config(&[&node_ep])?)?;
+    let session = openarm_transport::Session::open(openarm_transport::client_config(&[&node_ep], None)?)?;
     let (recorder, _) = crate::recorder::spawn(
         session.clone(),
         RecorderConfig {
@@ -269,6 +279,27 @@ fn live(dir: &Path, seconds: f64) -> Result<()> {
     let path = ds.find(u64::try_from(state.episode_index).unwrap_or(0))?;
     let ep = openarm_episode::Episode::open(&path)?;
     let end = ep.end()?.context("no end metadata")?;
+    // Receive latency: the node's stamp (newest feedback of the cycle) to
+    // the collector's receive time, over every arm state.
+    let mut latency_ms: Vec<f64> = ep
+        .messages()
+        .filter_map(Result::ok)
+        .filter(|m| m.topic().ends_with("/state") && m.topic().contains("/arm/"))
+        .map(|m| m.log_time_ns.saturating_sub(m.publish_time_ns) as f64 * 1e-6)
+        .collect();
+    latency_ms.sort_by(f64::total_cmp);
+    let lat = |p: f64| {
+        latency_ms
+            .get(((latency_ms.len().max(1) - 1) as f64 * p) as usize)
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    println!(
+        "live: node stamp → collector receive, arm states: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        lat(0.5),
+        lat(0.99),
+        lat(1.0)
+    );
     let gaps: u64 = end.streams.iter().map(|s| s.gaps).sum();
     let missing: u64 = end.streams.iter().map(|s| s.missing).sum();
     println!(
@@ -294,8 +325,10 @@ fn live(dir: &Path, seconds: f64) -> Result<()> {
 /// Run every part; `offline` skips the live one.
 pub fn run(seconds: f64, episodes: u64, offline: bool) -> Result<()> {
     let dir = tempfile::tempdir()?;
-    write_offline(dir.path(), seconds, false)?;
-    write_offline(dir.path(), seconds, true)?;
+    // At least a minute of data for the writer (it is fast).
+    let writer_seconds = seconds.max(60.0);
+    write_offline(dir.path(), writer_seconds, false)?;
+    write_offline(dir.path(), writer_seconds, true)?;
     listing(dir.path(), episodes)?;
     if !offline {
         live(dir.path(), seconds)?;

@@ -236,7 +236,12 @@ fn print_state(state: &CollectorState) {
 }
 
 fn control(args: &ControlArgs, command: u8, task: &str, operator: &str) -> Result<ExitCode> {
-    let session = Session::open(client_config(&[&args.node])?)?;
+    let session = Session::open(client_config(&[&args.node], Some(Duration::from_secs(5)))?).with_context(|| {
+        format!(
+            "cannot reach the robot node at {} within 5 s: is openarm-node running?",
+            args.node
+        )
+    })?;
     let client = ControlClient::new(&session, &args.robot)?;
     let state = client
         .send(
@@ -278,10 +283,15 @@ fn record(
     if !(chunk_secs > 0.0 && chunk_secs <= 60.0) {
         bail!("--chunk-secs {chunk_secs}: use a value in (0, 60]; 1 s bounds what a crash can lose");
     }
+    // Refuse a bad dataset before waiting for the node.
+    Dataset::open(datasets_dir, dataset)?;
     // A client of the node (which routes); a peer when it also listens.
     let zenoh_config = match listen {
         Some(l) => endpoints_config(&[l], &[node])?,
-        None => client_config(&[node])?,
+        None => {
+            eprintln!("collector: connecting to the robot node at {node} (waiting for it to start)");
+            client_config(&[node], None)?
+        }
     };
     let session = Session::open(zenoh_config)
         .with_context(|| format!("cannot open the Zenoh session (connect {node}, listen {listen:?})"))?;
@@ -583,7 +593,13 @@ fn run(args: Args) -> Result<ExitCode> {
         }
         Command::ResetDone { control: c } => control(&c, EpisodeCommand::RESET_DONE, "", ""),
         Command::Status { control: c } => {
-            let session = Session::open(client_config(&[&c.node])?)?;
+            let session =
+                Session::open(client_config(&[&c.node], Some(Duration::from_secs(5)))?).with_context(|| {
+                    format!(
+                        "cannot reach the robot node at {} within 5 s: is openarm-node running?",
+                        c.node
+                    )
+                })?;
             let client = ControlClient::new(&session, &c.robot)?;
             match client.next_state(Duration::from_secs_f64(c.timeout_secs.min(5.0))) {
                 Some(s) => {
@@ -636,7 +652,8 @@ fn run(args: Args) -> Result<ExitCode> {
                     ExitCode::from(1)
                 });
             }
-            let session = Session::open(client_config(&[&connect])?)?;
+            let session = Session::open(client_config(&[&connect], Some(Duration::from_secs(5)))?)
+                .with_context(|| format!("cannot reach {connect} within 5 s: is openarm-node running?"))?;
             let stop = stop_flag()?;
             if drive_followers {
                 let report = collector::replay::drive_followers(

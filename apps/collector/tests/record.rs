@@ -37,15 +37,15 @@ fn recorder_config(dir: &std::path::Path, robot: &str) -> RecorderConfig {
 fn a_session_of_episodes_over_zenoh() {
     let node = start_node("session");
     let dir = tempfile::tempdir().unwrap();
-    let rec_session = Session::open(openarm_transport::client_config(&[&node.endpoint]).unwrap()).unwrap();
+    let rec_session = Session::open(openarm_transport::client_config(&[&node.endpoint], None).unwrap()).unwrap();
     let (rec, notes) = recorder::spawn(rec_session, recorder_config(dir.path(), &node.robot), false).unwrap();
     assert!(notes.is_empty());
     // The console's view: connected to the node alone (it routes).
-    let console = Session::open(openarm_transport::client_config(&[&node.endpoint]).unwrap()).unwrap();
+    let console = Session::open(openarm_transport::client_config(&[&node.endpoint], None).unwrap()).unwrap();
     let client = ControlClient::new(&console, &node.robot).unwrap();
     let (states, _sub) = states(&console, &node.robot);
     // An independent subscriber to the node: the bytes Zenoh carried.
-    let observer = Session::open(openarm_transport::client_config(&[&node.endpoint]).unwrap()).unwrap();
+    let observer = Session::open(openarm_transport::client_config(&[&node.endpoint], None).unwrap()).unwrap();
     let keys = RobotKeys::new(&node.robot).unwrap();
     let seen: Arc<Mutex<BTreeMap<u64, Vec<u8>>>> = Arc::default();
     let _raw = observer
@@ -204,7 +204,7 @@ fn refusals_name_the_problem() {
     // A dataset recorded at another rate.
     let ds = Dataset::open(dir.path(), "cubes").unwrap();
     let info = {
-        let s = Session::open(openarm_transport::client_config(&[&node.endpoint]).unwrap()).unwrap();
+        let s = Session::open(openarm_transport::client_config(&[&node.endpoint], None).unwrap()).unwrap();
         let keys = RobotKeys::new(&node.robot).unwrap();
         s.get::<openarm_msgs::NodeInfo>(&keys.node_info(), Duration::from_secs(5))
             .unwrap()
@@ -212,13 +212,13 @@ fn refusals_name_the_problem() {
     let mut other = openarm_episode::RobotInfo::from_node_info(&info);
     other.rate_hz = 500.0;
     ds.check_or_adopt(&node.robot, &other.compat()).unwrap();
-    let rec_session = Session::open(openarm_transport::client_config(&[&node.endpoint]).unwrap()).unwrap();
+    let rec_session = Session::open(openarm_transport::client_config(&[&node.endpoint], None).unwrap()).unwrap();
     let (rec, _) = recorder::spawn(rec_session, recorder_config(dir.path(), &node.robot), false).unwrap();
     // A second collector on the same dataset is refused.
-    let second = Session::open(openarm_transport::client_config(&[&node.endpoint]).unwrap()).unwrap();
+    let second = Session::open(openarm_transport::client_config(&[&node.endpoint], None).unwrap()).unwrap();
     let err = recorder::spawn(second, recorder_config(dir.path(), &node.robot), false).unwrap_err();
     assert!(matches!(err, RecorderError::Locked(_)), "{err}");
-    let console = Session::open(openarm_transport::client_config(&[&node.endpoint]).unwrap()).unwrap();
+    let console = Session::open(openarm_transport::client_config(&[&node.endpoint], None).unwrap()).unwrap();
     let client = ControlClient::new(&console, &node.robot).unwrap();
     let s = client
         .send(command(EpisodeCommand::START, "x"), Duration::from_secs(20))

@@ -84,7 +84,10 @@ fn request_mode(robot: &str, mode: &str, endpoint: &str, timeout: Duration) -> R
         other => anyhow::bail!("unknown mode `{other}`: idle, hold, teleop, autonomous, estop or reset"),
     };
     let keys = openarm_msgs::keys::RobotKeys::new(robot)?;
-    let session = openarm_transport::Session::open(openarm_transport::client_config(&[endpoint])?)?;
+    let session = openarm_transport::Session::open(openarm_transport::client_config(&[endpoint], Some(timeout))?)
+        .with_context(|| {
+            format!("cannot reach the robot node at {endpoint} within {timeout:?}: is openarm-node running?")
+        })?;
     let (tx, rx) = std::sync::mpsc::channel();
     let _sub = session.subscribe::<ModeState, _>(&keys.mode_state(), move |_, m| {
         if let Ok(m) = m {
@@ -185,9 +188,11 @@ fn run(args: Args) -> Result<ExitCode> {
     let clock: SharedClock = Arc::new(MonotonicClock::new());
     // Each half cycle (leaders, then followers) gets 40 % of the period.
     let reply_timeout = config.period().mul_f64(0.4);
+    // Zenoh first: once the motors are enabled their comm watchdog runs,
+    // and the loop must start right after.
+    let session = openarm_transport::Session::open(zenoh_config)?;
     let node =
         RobotNode::open(config.clone(), backend, clock.clone(), reply_timeout).context("cannot start the robot")?;
-    let session = openarm_transport::Session::open(zenoh_config)?;
     let running = robot_node::runtime::spawn(node, session, clock)?;
     let stop = running.stop_flag();
     {

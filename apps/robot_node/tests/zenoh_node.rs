@@ -31,6 +31,7 @@ fn start_with_sims(name: &str, rate_hz: f64) -> (Running, Session, RobotKeys, Ve
     config.robot = format!("test_{name}");
     config.rate_hz = rate_hz;
     config.health_rate_hz = 10.0;
+    let node_session = Session::open(openarm_transport::router_config(&[&endpoint], &[]).unwrap()).unwrap();
     let clock: SharedClock = Arc::new(MonotonicClock::new());
     let node = RobotNode::open(
         config.clone(),
@@ -40,7 +41,6 @@ fn start_with_sims(name: &str, rate_hz: f64) -> (Running, Session, RobotKeys, Ve
     )
     .unwrap();
     let sims = node.sims().iter().map(|s| s.handle()).collect();
-    let node_session = Session::open(openarm_transport::endpoints_config(&[&endpoint], &[]).unwrap()).unwrap();
     let running = runtime::spawn(node, node_session, clock).unwrap();
     let client = Session::open(openarm_transport::endpoints_config(&[], &[&endpoint]).unwrap()).unwrap();
     (running, client, RobotKeys::new(&config.robot).unwrap(), sims)

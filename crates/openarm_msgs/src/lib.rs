@@ -37,7 +37,9 @@ use serde::de::DeserializeOwned;
 
 /// Version of this wire contract. Bump it on any change to a message
 /// layout: recorded episodes and peers compare it before trusting bytes.
-pub const SCHEMA_VERSION: u32 = 1;
+/// 2: `ModeState.cycle`; `EpisodeCommand`, `CollectorState`, `StreamStats`,
+/// `NodeInfo`, `ArmInfo`.
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// MCAP message encoding of every message here.
 pub const MESSAGE_ENCODING: &str = "cdr";

@@ -62,7 +62,9 @@ pub enum TransportError {
         source: zenoh::Error,
     },
     /// The session could not be opened (endpoint in use, bad endpoint, …).
-    #[error("cannot open the Zenoh session: {source} (is another robot node already listening on the same endpoint?)")]
+    #[error(
+        "cannot open the Zenoh session: {source} (is a listen endpoint already in use by another process, or a connect endpoint wrong?)"
+    )]
     Open {
         /// What Zenoh said.
         #[source]
@@ -134,12 +136,21 @@ pub fn router_config(listen: &[&str], connect: &[&str]) -> Result<zenoh::Config,
 }
 
 /// Client mode connected to `connect` (the robot node): everything goes
-/// through the node, which routes; the session listens nowhere.
-pub fn client_config(connect: &[&str]) -> Result<zenoh::Config, TransportError> {
+/// through the node, which routes; the session listens nowhere. Opening
+/// waits for the node: for ever with `wait` = `None` (a recorder or a
+/// console may start before the node), else at most `wait`.
+pub fn client_config(connect: &[&str], wait: Option<std::time::Duration>) -> Result<zenoh::Config, TransportError> {
     let mut config = zenoh::Config::default();
     insert(&mut config, "mode", "\"client\"")?;
     insert(&mut config, "scouting/multicast/enabled", "false")?;
     insert(&mut config, "connect/endpoints", &json_list(connect))?;
+    let timeout_ms = wait.map_or(-1, |w| i64::try_from(w.as_millis()).unwrap_or(i64::MAX).max(1));
+    insert(&mut config, "connect/timeout_ms", &timeout_ms.to_string())?;
+    insert(
+        &mut config,
+        "connect/retry",
+        "{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2 }",
+    )?;
     Ok(config)
 }
 
@@ -150,7 +161,7 @@ pub fn local_node_config() -> Result<zenoh::Config, TransportError> {
 
 /// Everyone else's default: a client of the local node.
 pub fn local_client_config() -> Result<zenoh::Config, TransportError> {
-    client_config(&[DEFAULT_NODE_ENDPOINT])
+    client_config(&[DEFAULT_NODE_ENDPOINT], None)
 }
 
 /// A Zenoh JSON5 configuration file.

@@ -31,6 +31,8 @@ pub fn start_node(name: &str) -> Node {
     let endpoint = socket(&format!("{name}-node"));
     let mut config = RobotConfig::default_config();
     config.robot = format!("lab_{name}");
+    // Zenoh first: the motors' comm watchdog (100 ms) runs from the node's start-up.
+    let session = Session::open(openarm_transport::router_config(&[&endpoint], &[]).unwrap()).unwrap();
     let clock: SharedClock = Arc::new(MonotonicClock::new());
     let node = RobotNode::open(
         config.clone(),
@@ -41,7 +43,6 @@ pub fn start_node(name: &str) -> Node {
         Duration::from_millis(5),
     )
     .unwrap();
-    let session = Session::open(openarm_transport::router_config(&[&endpoint], &[]).unwrap()).unwrap();
     let running = runtime::spawn(node, session, clock).unwrap();
     Node {
         running,

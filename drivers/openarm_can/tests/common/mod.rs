@@ -214,6 +214,9 @@ pub fn comm_loss_is_reported(buses: Buses, fd: bool) {
     }
     // The controller stalls: 150 ms without a frame (TIMEOUT = 100 ms).
     rig.clock.advance(Duration::from_millis(150));
+    // Integrate the stall here, before the refresh: in the VM (TCG) the 150
+    // simulated steps can take longer than the refresh's real-time deadline.
+    rig.sim.arm().advance_to(openarm_can::Clock::now(&rig.clock));
     let report = rig.arm.refresh_all().unwrap();
     assert_eq!(report.faults.len(), 8, "{report:?}");
     assert!(report.faults.iter().all(|(_, s)| *s == MotorStatus::CommunicationLost));
