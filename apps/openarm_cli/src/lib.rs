@@ -4,18 +4,7 @@
 pub mod can_cli;
 pub mod kin_cli;
 
-/// An error and its causes for the terminal, each cause once (library
-/// errors already quote their source in their own message).
+/// An error and its causes for the terminal, each cause once.
 pub fn report(e: &anyhow::Error) -> String {
-    let mut out = String::new();
-    for cause in e.chain() {
-        let text = cause.to_string();
-        if !out.contains(&text) {
-            if !out.is_empty() {
-                out.push_str(": ");
-            }
-            out.push_str(&text);
-        }
-    }
-    out
+    openarm_report::report(e.as_ref())
 }

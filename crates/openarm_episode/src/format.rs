@@ -144,30 +144,9 @@ impl EpisodeStart {
     }
 }
 
-/// One arm of [`RobotInfo`].
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ArmDescription {
-    /// Arm name.
-    pub name: String,
-    /// leader | follower.
-    pub role: String,
-    /// left | right.
-    pub side: String,
-    /// CAN interface.
-    pub interface: String,
-    /// CAN-FD.
-    pub fd: bool,
-    /// Motor names.
-    pub motor_names: Vec<String>,
-    /// Motor types.
-    pub motor_types: Vec<String>,
-    /// PMAX per motor (read from the motor), rad.
-    pub position_limit_rad: Vec<f64>,
-    /// VMAX per motor, rad/s.
-    pub velocity_limit_rad_s: Vec<f64>,
-    /// TMAX per motor, N m.
-    pub torque_limit_nm: Vec<f64>,
-}
+/// One arm of [`RobotInfo`]: the node's own description (name, role,
+/// side, interface, motors, the limits read from them).
+pub type ArmDescription = openarm_msgs::ArmInfo;
 
 /// `openarm.robot`: what the robot node ran (its `NodeInfo`).
 #[derive(Clone, Debug, PartialEq)]
@@ -201,22 +180,7 @@ impl RobotInfo {
             publish_divisor: info.publish_divisor,
             model: info.model.clone(),
             config_toml: info.config_toml.clone(),
-            arms: info
-                .arms
-                .iter()
-                .map(|a| ArmDescription {
-                    name: a.name.clone(),
-                    role: a.role.clone(),
-                    side: a.side.clone(),
-                    interface: a.interface.clone(),
-                    fd: a.fd,
-                    motor_names: a.motor_names.clone(),
-                    motor_types: a.motor_types.clone(),
-                    position_limit_rad: a.position_limit_rad.clone(),
-                    velocity_limit_rad_s: a.velocity_limit_rad_s.clone(),
-                    torque_limit_nm: a.torque_limit_nm.clone(),
-                })
-                .collect(),
+            arms: info.arms.clone(),
         }
     }
 

@@ -200,36 +200,13 @@ impl Session {
         &self.inner
     }
 
-    /// A publisher of `M` on `key`. `reliable` streams block instead of
-    /// dropping under congestion (modes, commands); sensor streams drop.
-    pub fn publisher<M: Message>(&self, key: &str, reliable: bool) -> Result<Publisher<M>, TransportError> {
-        let inner = self
-            .inner
-            .declare_publisher(key.to_owned())
-            .encoding(Encoding::APPLICATION_CDR.with_schema(M::TYPE_NAME))
-            .congestion_control(if reliable {
-                CongestionControl::Block
-            } else {
-                CongestionControl::Drop
-            })
-            .wait()
-            .map_err(|source| TransportError::Declare {
-                what: "publisher",
-                key: key.to_owned(),
-                source,
-            })?;
-        Ok(Publisher {
-            inner,
-            key: key.to_owned(),
-            _message: PhantomData,
-        })
-    }
-
-    /// A publisher of payloads already encoded as `type_name` (a replay of
-    /// recorded bytes).
-    pub fn raw_publisher(&self, key: &str, type_name: &str, reliable: bool) -> Result<RawPublisher, TransportError> {
-        let inner = self
-            .inner
+    fn declare_publisher(
+        &self,
+        key: &str,
+        type_name: &str,
+        reliable: bool,
+    ) -> Result<zenoh::pubsub::Publisher<'static>, TransportError> {
+        self.inner
             .declare_publisher(key.to_owned())
             .encoding(Encoding::APPLICATION_CDR.with_schema(type_name.to_owned()))
             .congestion_control(if reliable {
@@ -242,9 +219,24 @@ impl Session {
                 what: "publisher",
                 key: key.to_owned(),
                 source,
-            })?;
+            })
+    }
+
+    /// A publisher of `M` on `key`. `reliable` streams block instead of
+    /// dropping under congestion (modes, commands); sensor streams drop.
+    pub fn publisher<M: Message>(&self, key: &str, reliable: bool) -> Result<Publisher<M>, TransportError> {
+        Ok(Publisher {
+            inner: self.declare_publisher(key, M::TYPE_NAME, reliable)?,
+            key: key.to_owned(),
+            _message: PhantomData,
+        })
+    }
+
+    /// A publisher of payloads already encoded as `type_name` (a replay of
+    /// recorded bytes).
+    pub fn raw_publisher(&self, key: &str, type_name: &str, reliable: bool) -> Result<RawPublisher, TransportError> {
         Ok(RawPublisher {
-            inner,
+            inner: self.declare_publisher(key, type_name, reliable)?,
             key: key.to_owned(),
         })
     }
@@ -256,20 +248,7 @@ impl Session {
         M: Message + Send + 'static,
         F: Fn(&str, Result<M, DecodeError>) + Send + Sync + 'static,
     {
-        let inner = self
-            .inner
-            .declare_subscriber(key.to_owned())
-            .callback(move |sample| {
-                let bytes = sample.payload().to_bytes();
-                callback(sample.key_expr().as_str(), openarm_msgs::decode::<M>(&bytes));
-            })
-            .wait()
-            .map_err(|source| TransportError::Declare {
-                what: "subscriber",
-                key: key.to_owned(),
-                source,
-            })?;
-        Ok(Subscription { _inner: inner })
+        self.subscribe_raw(key, move |key, bytes| callback(key, openarm_msgs::decode::<M>(bytes)))
     }
 
     /// Subscribe to raw payloads on `key` (wildcards allowed): `callback`
