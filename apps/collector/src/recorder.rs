@@ -430,7 +430,26 @@ impl Worker {
         let task = writer.start().task.clone();
         let path = writer.path().to_owned();
         match writer.finish(&end) {
-            Ok(_) => {
+            Ok(file) => {
+                // The cadence report, for the operator's terminal.
+                let gaps: u64 = end.streams.iter().map(|s| s.gaps).sum();
+                eprintln!(
+                    "collector: episode {index} ({reason}, {}) {:.1} s, {} messages, {gaps} sequence gaps → {}",
+                    label,
+                    end.duration_s,
+                    end.messages,
+                    file.display()
+                );
+                for s in &end.streams {
+                    eprintln!(
+                        "  {:<44} {:>8.1} Hz  largest interval {:>7.1} ms  gaps {} ({} missing)",
+                        s.topic,
+                        s.rate_hz,
+                        s.largest_interval_s * 1e3,
+                        s.gaps,
+                        s.missing
+                    );
+                }
                 self.last = Some(Finished {
                     index,
                     task,
