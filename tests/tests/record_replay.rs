@@ -96,6 +96,7 @@ fn record_session(dir: &Path) -> PathBuf {
             reset_secs: 0.0,
             node_info_timeout: Duration::from_secs(5),
             default_operator: String::new(),
+            max_queue_bytes: 1 << 30,
         },
         false,
     )

@@ -240,6 +240,7 @@ fn live(dir: &Path, seconds: f64) -> Result<()> {
             reset_secs: 0.0,
             node_info_timeout: Duration::from_secs(3),
             default_operator: String::new(),
+            max_queue_bytes: 1 << 30,
         },
         false,
     )?;

@@ -81,6 +81,10 @@ enum Command {
         /// Operator name when a start command names none.
         #[arg(long, default_value = "")]
         operator: String,
+        /// Most MiB waiting for the disk; beyond it samples are dropped and
+        /// counted (they show as sequence gaps) instead of exhausting memory.
+        #[arg(long, default_value_t = 1024)]
+        max_queue_mib: u64,
         /// Start an episode with this task right away.
         #[arg(long)]
         start: Option<String>,
@@ -277,6 +281,7 @@ fn record(
     no_fsync: bool,
     recover: bool,
     operator: &str,
+    max_queue_mib: u64,
     start: Option<&str>,
     duration_secs: Option<f64>,
 ) -> Result<ExitCode> {
@@ -307,6 +312,7 @@ fn record(
         reset_secs,
         node_info_timeout: Duration::from_secs(3),
         default_operator: operator.to_owned(),
+        max_queue_bytes: max_queue_mib.saturating_mul(1 << 20),
     };
     let (recorder, notes) = collector::recorder::spawn(session.clone(), config, recover)?;
     for note in &notes {
@@ -357,11 +363,12 @@ fn record(
             last_report = Instant::now();
             let s = recorder.stats();
             eprintln!(
-                "collector: {} received, {} written, queue {} (max {}), {} write errors",
+                "collector: {} received, {} written, queue {} (max {}), {} dropped (queue full), {} write errors",
                 s.received.load(Ordering::Relaxed),
                 s.written.load(Ordering::Relaxed),
                 s.queued.load(Ordering::Relaxed),
                 s.max_queued.load(Ordering::Relaxed),
+                s.dropped_queue_full.load(Ordering::Relaxed),
                 s.write_errors.load(Ordering::Relaxed)
             );
         }
@@ -560,6 +567,7 @@ fn run(args: Args) -> Result<ExitCode> {
             no_fsync,
             recover,
             operator,
+            max_queue_mib,
             start,
             duration_secs,
         } => record(
@@ -573,6 +581,7 @@ fn run(args: Args) -> Result<ExitCode> {
             no_fsync,
             recover,
             &operator,
+            max_queue_mib,
             start.as_deref(),
             duration_secs,
         ),

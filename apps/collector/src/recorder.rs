@@ -37,6 +37,10 @@ pub struct RecorderConfig {
     pub node_info_timeout: Duration,
     /// Operator when a START names none.
     pub default_operator: String,
+    /// Most payload bytes waiting for the writer; beyond it samples are
+    /// dropped and counted (they then show as sequence gaps) rather than
+    /// growing memory until the OS kills the collector and its episode.
+    pub max_queue_bytes: u64,
 }
 
 /// Why the recorder could not start.
@@ -67,6 +71,10 @@ pub struct RecorderStats {
     pub queued: AtomicU64,
     /// Most samples ever waiting.
     pub max_queued: AtomicU64,
+    /// Payload bytes waiting.
+    pub queued_bytes: AtomicU64,
+    /// Samples dropped because the queue held `max_queue_bytes`.
+    pub dropped_queue_full: AtomicU64,
     /// Write errors (the episode is closed and kept as `.part`).
     pub write_errors: AtomicU64,
 }
@@ -167,6 +175,7 @@ pub fn spawn(
     let stats = Arc::new(RecorderStats::default());
     let (tx, rx) = channel::<Event>();
     let own_state = keys.collector_state();
+    let max_queue_bytes = config.max_queue_bytes;
     let mut subscriptions = Vec::new();
     subscriptions.push(session.subscribe_raw(&keys.all(), {
         let tx = tx.clone();
@@ -177,6 +186,12 @@ pub fn spawn(
             }
             let at_ns = openarm_episode::unix_now_ns();
             stats.received.fetch_add(1, Ordering::Relaxed);
+            let size = bytes.len() as u64;
+            if stats.queued_bytes.load(Ordering::Relaxed) + size > max_queue_bytes {
+                stats.dropped_queue_full.fetch_add(1, Ordering::Relaxed);
+                return;
+            }
+            stats.queued_bytes.fetch_add(size, Ordering::Relaxed);
             let queued = stats.queued.fetch_add(1, Ordering::Relaxed) + 1;
             stats.max_queued.fetch_max(queued, Ordering::Relaxed);
             tx.send(Event::Sample {
@@ -286,6 +301,7 @@ impl Worker {
             match rx.recv_timeout(wait) {
                 Ok(Event::Sample { key, at_ns, bytes }) => {
                     self.stats.queued.fetch_sub(1, Ordering::Relaxed);
+                    self.stats.queued_bytes.fetch_sub(bytes.len() as u64, Ordering::Relaxed);
                     self.sample(&key, at_ns, &bytes);
                 }
                 Ok(Event::Command(cmd)) => {
@@ -427,6 +443,11 @@ impl Worker {
             return Err("not recording".into());
         };
         let end = writer.end_now(label, reason);
+        let skipped: Vec<String> = writer
+            .skipped_topics()
+            .iter()
+            .map(|(topic, n)| format!("{topic} ({n})"))
+            .collect();
         let task = writer.start().task.clone();
         let path = writer.path().to_owned();
         match writer.finish(&end) {
@@ -440,6 +461,12 @@ impl Worker {
                     end.messages,
                     file.display()
                 );
+                if !skipped.is_empty() {
+                    eprintln!(
+                        "  not recorded (keys outside the message contract, no schema): {}",
+                        skipped.join(", ")
+                    );
+                }
                 for s in &end.streams {
                     eprintln!(
                         "  {:<44} {:>8.1} Hz  largest interval {:>7.1} ms  gaps {} ({} missing)",

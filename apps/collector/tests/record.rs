@@ -30,6 +30,7 @@ fn recorder_config(dir: &std::path::Path, robot: &str) -> RecorderConfig {
         reset_secs: 30.0,
         node_info_timeout: Duration::from_secs(3),
         default_operator: "nobody".into(),
+        max_queue_bytes: 1 << 30,
     }
 }
 
@@ -260,4 +261,44 @@ fn no_robot_node_no_episode() {
         s.last_request_reason
     );
     rec.stop();
+}
+
+#[test]
+fn a_full_queue_drops_and_counts_instead_of_exhausting_memory() {
+    let node = start_node("fullq");
+    let dir = tempfile::tempdir().unwrap();
+    let rec_session = Session::open(openarm_transport::client_config(&[&node.endpoint], None).unwrap()).unwrap();
+    let mut config = recorder_config(dir.path(), &node.robot);
+    config.max_queue_bytes = 0; // nothing fits
+    let (rec, _) = recorder::spawn(rec_session, config, false).unwrap();
+    let console = Session::open(openarm_transport::client_config(&[&node.endpoint], None).unwrap()).unwrap();
+    let client = ControlClient::new(&console, &node.robot).unwrap();
+    let (states, _sub) = states(&console, &node.robot);
+    let t = Duration::from_secs(20);
+    assert!(
+        client
+            .send(command(EpisodeCommand::START, "x"), t)
+            .unwrap()
+            .last_request_accepted
+    );
+    wait_state(&states, "half a second of recording", |s| {
+        s.phase == CollectorState::RECORDING && s.episode_duration_s >= 0.5
+    });
+    // Commands still work (their own subscription), the samples were dropped and counted.
+    assert!(
+        client
+            .send(command(EpisodeCommand::STOP, ""), t)
+            .unwrap()
+            .last_request_accepted
+    );
+    let dropped = rec
+        .stats()
+        .dropped_queue_full
+        .load(std::sync::atomic::Ordering::Relaxed);
+    assert!(dropped > 1000, "{dropped} samples dropped in 0.5 s of 8 kHz traffic");
+    assert_eq!(rec.stats().written.load(std::sync::atomic::Ordering::Relaxed), 0);
+    rec.stop();
+    let ep = Episode::open(&dir.path().join("cubes").join("episode_000000.mcap")).unwrap();
+    assert_eq!(ep.end().unwrap().unwrap().messages, 0);
+    node.running.stop();
 }

@@ -237,6 +237,7 @@ fn decodes(type_name: &str, data: &[u8]) -> bool {
     }
     match type_name {
         ArmState::TYPE_NAME => ok::<ArmState>(data),
+        JointState::TYPE_NAME => ok::<JointState>(data),
         CanFrames::TYPE_NAME => ok::<CanFrames>(data),
         JointCommand::TYPE_NAME => ok::<JointCommand>(data),
         ModeRequest::TYPE_NAME => ok::<ModeRequest>(data),

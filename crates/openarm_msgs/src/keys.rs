@@ -114,8 +114,8 @@ impl RobotKeys {
 /// `None` for keys outside it. Recorders use it to name MCAP schemas.
 pub fn topic_type(key: &str) -> Option<(&'static str, &'static str)> {
     use crate::{
-        ArmState, CanFrames, CollectorState, EpisodeCommand, Health, JointCommand, Message, ModeRequest, ModeState,
-        NodeInfo, PolicyTelemetry,
+        ArmState, CanFrames, CollectorState, EpisodeCommand, Health, JointCommand, JointState, Message, ModeRequest,
+        ModeState, NodeInfo, PolicyTelemetry,
     };
     fn of<M: Message>() -> Option<(&'static str, &'static str)> {
         Some((M::TYPE_NAME, M::SCHEMA))
@@ -126,6 +126,7 @@ pub fn topic_type(key: &str) -> Option<(&'static str, &'static str)> {
     }
     match &parts[2..] {
         ["arm", _, "state"] => of::<ArmState>(),
+        ["arm", _, "joint_state"] => of::<JointState>(),
         ["arm", _, "command"] => of::<JointCommand>(),
         ["arm", _, "can"] => of::<CanFrames>(),
         ["mode", "request"] => of::<ModeRequest>(),
