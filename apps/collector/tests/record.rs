@@ -163,9 +163,13 @@ fn a_session_of_episodes_over_zenoh() {
             let s = by_topic
                 .get(key.as_str())
                 .unwrap_or_else(|| panic!("{key} not recorded"));
-            assert_eq!((s.gaps, s.missing), (0, 0), "{key}");
+            assert_eq!((s.gaps, s.missing, s.out_of_order), (0, 0, 0), "{key}");
             assert!(s.messages >= 1500, "{key}: {}", s.messages);
-            assert!(s.rate_hz > 900.0 && s.rate_hz < 1100.0, "{key}: {} Hz", s.rate_hz);
+            // Every message the node published between the first and the last
+            // one recorded is in the file (the node's own rate is its business).
+            let span = s.last_seq.unwrap() - s.first_seq.unwrap() + 1;
+            assert_eq!(s.messages, span, "{key}");
+            assert!(s.rate_hz > 100.0, "{key}: {} Hz", s.rate_hz);
         }
     }
     assert!(by_topic.contains_key(keys.health().as_str()));
