@@ -252,10 +252,7 @@ pub fn drive_followers(
         .collect::<Result<_, _>>()?;
     let mode_pub = session.publisher::<ModeRequest>(&keys.mode_request(), true)?;
     let (modes, _sub) = mode_states(session, &keys)?;
-    let names: Vec<String> = ["j1", "j2", "j3", "j4", "j5", "j6", "j7", "gripper"]
-        .iter()
-        .map(|s| (*s).to_owned())
-        .collect();
+    let names: Vec<String> = robot_node::runtime::MOTOR_NAMES.map(String::from).to_vec();
     let period = Duration::from_secs_f64(1.0 / live.rate_hz.max(1.0));
     let mut seq = 0u64;
     let send = |point: &[ArmPoint], seq: u64| -> Result<(), ReplayError> {

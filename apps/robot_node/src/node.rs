@@ -314,7 +314,7 @@ impl RobotNode {
                     interface: bus.interface.clone(),
                     fd: bus.fd,
                     motor_names: specs.iter().map(|m| m.name.clone()).collect(),
-                    motor_types: specs.iter().map(|m| format!("{:?}", m.motor_type)).collect(),
+                    motor_types: specs.iter().map(|m| m.motor_type.name().to_owned()).collect(),
                     position_limit_rad: limits.iter().map(|l| l.p_max_rad).collect(),
                     velocity_limit_rad_s: limits.iter().map(|l| l.v_max_rad_s).collect(),
                     torque_limit_nm: limits.iter().map(|l| l.t_max_nm).collect(),
