@@ -247,6 +247,7 @@ fn decodes(type_name: &str, data: &[u8]) -> bool {
         NodeInfo::TYPE_NAME => ok::<NodeInfo>(data),
         EpisodeCommand::TYPE_NAME => ok::<EpisodeCommand>(data),
         CollectorState::TYPE_NAME => ok::<CollectorState>(data),
+        SceneState::TYPE_NAME => ok::<SceneState>(data),
         _ => false,
     }
 }

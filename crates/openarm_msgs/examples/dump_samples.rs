@@ -122,6 +122,15 @@ fn main() {
             last_request_reason: "autonomous needs a live command stream".into(),
             cycle: 4242,
         }),
+        line(&SceneState {
+            header: header("world"),
+            seq: 3,
+            task: "hand the cube over".into(),
+            name: vec!["cube".into(), "place_goal".into()],
+            position_m: vec![0.4, -0.1, 0.02, 0.35, 0.2, 0.02],
+            orientation_xyzw: vec![0.0, 0.0, 0.38268343236508984, 0.9238795325112867, 0.0, 0.0, 0.0, 1.0],
+            held_by: vec!["right_follower".into(), String::new()],
+        }),
         line(&EpisodeCommand {
             header: header("pedal"),
             request_id: 17,

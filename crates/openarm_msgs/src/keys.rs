@@ -100,6 +100,10 @@ impl RobotKeys {
     pub fn collector_state(&self) -> String {
         format!("{ROOT}/{}/collector/state", self.robot)
     }
+    /// `openarm/<robot>/scene/state`
+    pub fn scene_state(&self) -> String {
+        format!("{ROOT}/{}/scene/state", self.robot)
+    }
     /// `openarm/<robot>/arm/*/state`: the states of every arm.
     pub fn all_arm_states(&self) -> String {
         format!("{ROOT}/{}/arm/*/state", self.robot)
@@ -115,7 +119,7 @@ impl RobotKeys {
 pub fn topic_type(key: &str) -> Option<(&'static str, &'static str)> {
     use crate::{
         ArmState, CanFrames, CollectorState, EpisodeCommand, Health, JointCommand, JointState, Message, ModeRequest,
-        ModeState, NodeInfo, PolicyTelemetry,
+        ModeState, NodeInfo, PolicyTelemetry, SceneState,
     };
     fn of<M: Message>() -> Option<(&'static str, &'static str)> {
         Some((M::TYPE_NAME, M::SCHEMA))
@@ -136,6 +140,7 @@ pub fn topic_type(key: &str) -> Option<(&'static str, &'static str)> {
         ["node", "info"] => of::<NodeInfo>(),
         ["collector", "control"] => of::<EpisodeCommand>(),
         ["collector", "state"] => of::<CollectorState>(),
+        ["scene", "state"] => of::<SceneState>(),
         _ => None,
     }
 }

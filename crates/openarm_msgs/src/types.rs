@@ -398,6 +398,30 @@ impl Message for PolicyTelemetry {
     );
 }
 
+/// `openarm_msgs/msg/SceneState`: poses of a scene's objects and goals.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SceneState {
+    /// Stamp: when the poses were valid; frame_id: the world frame.
+    pub header: Header,
+    /// +1 per message of this source.
+    pub seq: u64,
+    /// Task instruction.
+    pub task: String,
+    /// One name per entry.
+    pub name: Vec<String>,
+    /// x, y, z per entry, m.
+    pub position_m: Vec<f64>,
+    /// Unit quaternion x, y, z, w per entry.
+    pub orientation_xyzw: Vec<f64>,
+    /// The arm holding each entry, empty if none.
+    pub held_by: Vec<String>,
+}
+
+impl Message for SceneState {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/SceneState";
+    const SCHEMA: &'static str = concat!(include_str!("../msg/SceneState.msg"), dep_header!());
+}
+
 /// `openarm_msgs/msg/EpisodeCommand`: drives the collector.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeCommand {

@@ -430,6 +430,49 @@ fn policy_telemetry() {
 }
 
 #[test]
+fn scene_state() {
+    // stamp 0..8, "w" 8..14, pad 2, seq 16..24, "t" 24..30, pad 2,
+    // name count 32..36, "a" 36..42, pad 2, position count 44..48,
+    // 3 × f64 48..72, orientation count 72..76, pad 4, 4 × f64 80..112,
+    // held_by count 112..116, "" 116..121.
+    let msg = SceneState {
+        header: header(1, 2, "w"),
+        seq: 9,
+        task: "t".into(),
+        name: vec!["a".into()],
+        position_m: vec![0.5, -0.25, 1.0],
+        orientation_xyzw: vec![0.0, 0.0, 0.0, 1.0],
+        held_by: vec![String::new()],
+    };
+    check(
+        &msg,
+        Bytes::new()
+            .i32(1)
+            .u32(2)
+            .str("w")
+            .pad(2)
+            .u64(9)
+            .str("t")
+            .pad(2)
+            .u32(1)
+            .str("a")
+            .pad(2)
+            .u32(3)
+            .f64(0.5)
+            .f64(-0.25)
+            .f64(1.0)
+            .u32(4)
+            .pad(4)
+            .f64(0.0)
+            .f64(0.0)
+            .f64(0.0)
+            .f64(1.0)
+            .u32(1)
+            .str(""),
+    );
+}
+
+#[test]
 fn episode_command() {
     // stamp 0..8, "" 8..13, pad 3, id 16..24, command 24, pad 3,
     // "t" 28..34, pad 2, "o" 36..42, pad 2, "" 44..49.

@@ -139,6 +139,7 @@ fn every_key_of_the_contract_has_its_type() {
         (k.node_info(), NodeInfo::TYPE_NAME),
         (k.collector_control(), EpisodeCommand::TYPE_NAME),
         (k.collector_state(), CollectorState::TYPE_NAME),
+        (k.scene_state(), SceneState::TYPE_NAME),
     ];
     for (key, want) in cases {
         let (name, schema) = keys::topic_type(&key).unwrap_or_else(|| panic!("{key}: no type"));
