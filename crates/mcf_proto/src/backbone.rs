@@ -1,6 +1,6 @@
 //! The policy backbone: observation → h_t.
 
-use candle_core::{Tensor, D};
+use candle_core::{D, Tensor};
 use candle_nn::{Embedding, Linear, Module, VarBuilder};
 
 use crate::{ModelConfig, ModelError};

@@ -40,7 +40,10 @@ impl HeadKind {
     }
     /// Whether the head composes actions from prototypes.
     pub fn has_prototypes(self) -> bool {
-        matches!(self, Self::WorldProto | Self::McfProto | Self::McfProtoOrtho | Self::Full)
+        matches!(
+            self,
+            Self::WorldProto | Self::McfProto | Self::McfProtoOrtho | Self::Full
+        )
     }
     /// Whether L_ortho is in the objective.
     pub fn uses_ortho(self) -> bool {
@@ -202,7 +205,9 @@ impl ModelConfig {
             return Err(ModelError::Config("at least one task is needed".into()));
         }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return Err(ModelError::Config("hidden must list at least one non-zero width".into()));
+            return Err(ModelError::Config(
+                "hidden must list at least one non-zero width".into(),
+            ));
         }
         self.head.validate()
     }

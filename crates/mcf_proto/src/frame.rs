@@ -42,7 +42,10 @@ fn cross(a: &Tensor, b: &Tensor) -> Result<Tensor, ModelError> {
 /// (`R[..., i, j]` is component i of axis j).
 pub fn rotation_from_6d(x: &Tensor) -> Result<Tensor, ModelError> {
     if x.dims().last() != Some(&6) {
-        return Err(ModelError::Input(format!("6D rotations need a last dimension of 6, got {:?}", x.dims())));
+        return Err(ModelError::Input(format!(
+            "6D rotations need a last dimension of 6, got {:?}",
+            x.dims()
+        )));
     }
     let a1 = x.narrow(D::Minus1, 0, 3)?;
     let a2 = x.narrow(D::Minus1, 3, 3)?;

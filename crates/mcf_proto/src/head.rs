@@ -59,10 +59,11 @@ impl Prototypes {
         Ok(Self {
             gates: candle_nn::linear(feature_dim, steps * k, vb.pp("gates"))?,
             scales: candle_nn::linear(feature_dim, steps * cfg.latent_dim, vb.pp("scales"))?,
-            dictionary: vb.get_with_hints((k, 3, cfg.latent_dim), "dictionary", candle_nn::Init::Randn {
-                mean: 0.0,
-                stdev,
-            })?,
+            dictionary: vb.get_with_hints(
+                (k, 3, cfg.latent_dim),
+                "dictionary",
+                candle_nn::Init::Randn { mean: 0.0, stdev },
+            )?,
         })
     }
 
@@ -76,7 +77,9 @@ impl Prototypes {
         // softmax does.
         let gates = candle_nn::ops::softmax(&logits, D::Minus1)?;
         // Σ_k π_k B_k, one 3 × d matrix per (sample, step, arm).
-        let mixed = gates.matmul(&self.dictionary.reshape((k, 3 * d))?)?.reshape((batch, hz, arms, 3, d))?;
+        let mixed = gates
+            .matmul(&self.dictionary.reshape((k, 3 * d))?)?
+            .reshape((batch, hz, arms, 3, d))?;
         let z = self.scales.forward(h)?.reshape((batch, hz, arms, 1, d))?;
         let local = mixed.broadcast_mul(&z)?.sum(D::Minus1)?;
         Ok((gates.reshape((batch, hz, arms, k))?, local))
@@ -103,7 +106,11 @@ impl ActionHead {
         let (hz, arms) = (config.horizon, config.arms);
         let kind = config.kind;
         let direct = match kind {
-            HeadKind::Mlp => Some(candle_nn::linear(feature_dim, hz * arms * config.arm_action_dims(), vb.pp("direct"))?),
+            HeadKind::Mlp => Some(candle_nn::linear(
+                feature_dim,
+                hz * arms * config.arm_action_dims(),
+                vb.pp("direct"),
+            )?),
             HeadKind::McfOnly => Some(candle_nn::linear(feature_dim, hz * arms * 6, vb.pp("direct"))?),
             _ => None,
         };
@@ -120,8 +127,18 @@ impl ActionHead {
         };
         let (translation, rotation) = if kind.has_prototypes() {
             (
-                Some(Prototypes::new(config, config.translation_prototypes, feature_dim, vb.pp("translation"))?),
-                Some(Prototypes::new(config, config.rotation_prototypes, feature_dim, vb.pp("rotation"))?),
+                Some(Prototypes::new(
+                    config,
+                    config.translation_prototypes,
+                    feature_dim,
+                    vb.pp("translation"),
+                )?),
+                Some(Prototypes::new(
+                    config,
+                    config.rotation_prototypes,
+                    feature_dim,
+                    vb.pp("rotation"),
+                )?),
             )
         } else {
             (None, None)
@@ -146,15 +163,25 @@ impl ActionHead {
 
     /// The translation and rotation dictionaries `(K, 3, d)`, if any.
     pub fn dictionaries(&self) -> Option<(&Tensor, &Tensor)> {
-        Some((&self.translation.as_ref()?.dictionary, &self.rotation.as_ref()?.dictionary))
+        Some((
+            &self.translation.as_ref()?.dictionary,
+            &self.rotation.as_ref()?.dictionary,
+        ))
     }
 
     /// R_t per arm `(B, A, 3, 3)`, if the head has a frame.
     pub fn frames(&self, h: &Tensor) -> Result<Option<Tensor>, ModelError> {
         let Some(f) = &self.frame else { return Ok(None) };
         let batch = h.dim(0)?;
-        let six = f.out.forward(&f.hidden.forward(h)?.relu()?)?.broadcast_add(&f.identity_6d)?;
-        Ok(Some(frame::rotation_from_6d(&six.reshape((batch, self.config.arms, 6))?)?))
+        let six = f
+            .out
+            .forward(&f.hidden.forward(h)?.relu()?)?
+            .broadcast_add(&f.identity_6d)?;
+        Ok(Some(frame::rotation_from_6d(&six.reshape((
+            batch,
+            self.config.arms,
+            6,
+        ))?)?))
     }
 
     /// One forward pass from h_t `(B, feature_dim)`.
@@ -174,14 +201,23 @@ impl ActionHead {
         let (local_x, local_r, gates_x, gates_r) = match (&self.direct, &self.translation, &self.rotation) {
             (Some(direct), _, _) => {
                 let local = direct.forward(h)?.reshape((batch, hz, arms, 6))?;
-                (local.narrow(D::Minus1, 0, 3)?, local.narrow(D::Minus1, 3, 3)?, None, None)
+                (
+                    local.narrow(D::Minus1, 0, 3)?,
+                    local.narrow(D::Minus1, 3, 3)?,
+                    None,
+                    None,
+                )
             }
             (None, Some(t), Some(r)) => {
                 let (gx, lx) = t.forward(h, cfg)?;
                 let (gr, lr) = r.forward(h, cfg)?;
                 (lx, lr, Some(gx), Some(gr))
             }
-            _ => return Err(ModelError::Config("head has neither a direct layer nor prototypes".into())),
+            _ => {
+                return Err(ModelError::Config(
+                    "head has neither a direct layer nor prototypes".into(),
+                ));
+            }
         };
         let (dx, dr) = match &frames {
             // Δ_world[i] = Σ_j R[i, j] Δ_mcf[j], R shared by the chunk's steps.
@@ -211,14 +247,24 @@ impl HeadOutput {
     /// The console's view of sample `index`: per arm R_t, the first chunk
     /// step's gates and dominant axis.
     pub fn telemetry(&self, index: usize) -> Result<Vec<ArmFrameTelemetry>, ModelError> {
-        let actions = self.actions.get(index)?.get(0)?.to_dtype(candle_core::DType::F64)?.to_vec2::<f64>()?;
+        let actions = self
+            .actions
+            .get(index)?
+            .get(0)?
+            .to_dtype(candle_core::DType::F64)?
+            .to_vec2::<f64>()?;
         let frames = match &self.frames {
             Some(f) => Some(f.get(index)?.to_dtype(candle_core::DType::F64)?.to_vec3::<f64>()?),
             None => None,
         };
         let gates = |g: &Option<Tensor>| -> Result<Option<Vec<Vec<f64>>>, ModelError> {
             match g {
-                Some(g) => Ok(Some(g.get(index)?.get(0)?.to_dtype(candle_core::DType::F64)?.to_vec2::<f64>()?)),
+                Some(g) => Ok(Some(
+                    g.get(index)?
+                        .get(0)?
+                        .to_dtype(candle_core::DType::F64)?
+                        .to_vec2::<f64>()?,
+                )),
                 None => Ok(None),
             }
         };

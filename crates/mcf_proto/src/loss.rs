@@ -20,8 +20,16 @@ impl LossWeights {
     /// The weights a head of `config` trains with.
     pub fn for_head(config: &HeadConfig) -> Self {
         Self {
-            lambda_ortho: if config.kind.uses_ortho() { config.lambda_ortho } else { 0.0 },
-            lambda_smooth: if config.kind.uses_smooth() { config.lambda_smooth } else { 0.0 },
+            lambda_ortho: if config.kind.uses_ortho() {
+                config.lambda_ortho
+            } else {
+                0.0
+            },
+            lambda_smooth: if config.kind.uses_smooth() {
+                config.lambda_smooth
+            } else {
+                0.0
+            },
             smooth_l1_beta: 1.0,
         }
     }
@@ -60,7 +68,9 @@ pub fn action_loss(pred: &Tensor, target: &Tensor, beta: f64) -> Result<Tensor, 
     }
     let dims = pred.dims().last().copied().unwrap_or(0);
     if dims < 6 {
-        return Err(ModelError::Input(format!("an action needs at least 6 dimensions, got {dims}")));
+        return Err(ModelError::Input(format!(
+            "an action needs at least 6 dimensions, got {dims}"
+        )));
     }
     let abs = (pred - target)?.abs()?;
     let mut per_arm = abs.narrow(D::Minus1, 0, 3)?.sum(D::Minus1)?;
@@ -88,7 +98,9 @@ pub fn ortho_loss(dictionary: &Tensor, variant: OrthoVariant) -> Result<Tensor, 
 /// L_smooth = mean over samples and arms of `1 − cos θ`,
 /// `cos θ = (tr(R_t R_{t−1}ᵀ) − 1)/2`, for `(B, A, 3, 3)` frames.
 pub fn smooth_loss(frames_t: &Tensor, frames_prev: &Tensor) -> Result<Tensor, ModelError> {
-    Ok(frame::geodesic_cos(frames_t, frames_prev)?.affine(-1.0, 1.0)?.mean_all()?)
+    Ok(frame::geodesic_cos(frames_t, frames_prev)?
+        .affine(-1.0, 1.0)?
+        .mean_all()?)
 }
 
 pub(crate) fn zero(device: &Device) -> Result<Tensor, ModelError> {

@@ -25,7 +25,11 @@ impl Policy {
     }
 
     /// A head on another backbone (an image encoder, later).
-    pub fn with_backbone(config: &ModelConfig, backbone: Box<dyn Backbone>, vb: VarBuilder) -> Result<Self, ModelError> {
+    pub fn with_backbone(
+        config: &ModelConfig,
+        backbone: Box<dyn Backbone>,
+        vb: VarBuilder,
+    ) -> Result<Self, ModelError> {
         config.validate()?;
         let head = ActionHead::new(&config.head, backbone.feature_dim(), vb.pp("head"))?;
         Ok(Self {

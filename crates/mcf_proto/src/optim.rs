@@ -18,7 +18,7 @@ use crate::ModelError;
 
 /// AdamW hyper-parameters.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct AdamWConfig {
     /// β1.
     pub beta1: f64,
@@ -127,7 +127,9 @@ impl AdamW {
         let decay = (1.0 - lr * c.weight_decay) as f32;
         let eps = c.eps as f32;
         for slot in &mut self.slots {
-            let Some(grad) = grads.get(slot.var.as_tensor()) else { continue };
+            let Some(grad) = grads.get(slot.var.as_tensor()) else {
+                continue;
+            };
             let g = grad.flatten_all()?.to_vec1::<f32>()?;
             let mut p = slot.var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
             for i in 0..p.len() {
@@ -150,8 +152,14 @@ impl AdamW {
         for slot in &self.slots {
             let shape = slot.var.shape().clone();
             let dev = slot.var.device();
-            out.insert(format!("adamw.m.{}", slot.name), Tensor::from_vec(slot.m.clone(), shape.clone(), dev)?);
-            out.insert(format!("adamw.v.{}", slot.name), Tensor::from_vec(slot.v.clone(), shape, dev)?);
+            out.insert(
+                format!("adamw.m.{}", slot.name),
+                Tensor::from_vec(slot.m.clone(), shape.clone(), dev)?,
+            );
+            out.insert(
+                format!("adamw.v.{}", slot.name),
+                Tensor::from_vec(slot.v.clone(), shape, dev)?,
+            );
         }
         Ok(out)
     }

@@ -1,5 +1,6 @@
 //! The network against independent formulas (nalgebra, hand arithmetic).
 #![allow(clippy::unwrap_used, reason = "tests")]
+#![allow(clippy::needless_range_loop, reason = "matrix indices read as in the formulas")]
 
 use std::collections::HashMap;
 
@@ -26,7 +27,10 @@ fn to_matrix(rows: &[Vec<f32>]) -> Matrix3<f64> {
 fn gram_schmidt_follows_the_columns_convention() {
     let mut rng = SmallRng::seed_from_u64(7);
     let raw: Vec<f32> = (0..6 * 64).map(|_| rng.random_range(-2.0..2.0)).collect();
-    let r = frame::rotation_from_6d(&t(&raw, &[64, 6])).unwrap().to_vec3::<f32>().unwrap();
+    let r = frame::rotation_from_6d(&t(&raw, &[64, 6]))
+        .unwrap()
+        .to_vec3::<f32>()
+        .unwrap();
     for (n, rows) in r.iter().enumerate() {
         let m = to_matrix(rows);
         let x: Vec<f64> = raw[6 * n..6 * n + 6].iter().map(|&v| f64::from(v)).collect();
@@ -51,12 +55,23 @@ fn gram_schmidt_follows_the_columns_convention() {
 fn geodesic_cos_is_the_cosine_of_the_relative_angle() {
     let mut rng = SmallRng::seed_from_u64(3);
     for _ in 0..20 {
-        let axis_a = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
-        let axis_b = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+        let axis_a = Vector3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        );
+        let axis_b = Vector3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        );
         let ra = Rotation3::new(axis_a);
         let rb = Rotation3::new(axis_b);
         let flat = |r: &Rotation3<f64>| -> Vec<f32> {
-            (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| r[(i, j)] as f32).collect()
+            (0..3)
+                .flat_map(|i| (0..3).map(move |j| (i, j)))
+                .map(|(i, j)| r[(i, j)] as f32)
+                .collect()
         };
         let got = frame::geodesic_cos(&t(&flat(&ra), &[3, 3]), &t(&flat(&rb), &[3, 3]))
             .unwrap()
@@ -150,7 +165,11 @@ fn prototype_composition_in_the_frame_matches_the_paper_formula() {
                     let pi = softmax(&logits[row..row + k].iter().map(|&v| f64::from(v)).collect::<Vec<_>>());
                     let zb = bias(&format!("{name}.scales.bias"));
                     let z: Vec<f64> = (0..d).map(|j| f64::from(zb[(step * cfg.arms + arm) * d + j])).collect();
-                    let b = tensors[&format!("{name}.dictionary")].flatten_all().unwrap().to_vec1::<f32>().unwrap();
+                    let b = tensors[&format!("{name}.dictionary")]
+                        .flatten_all()
+                        .unwrap()
+                        .to_vec1::<f32>()
+                        .unwrap();
                     let mut local = Vector3::zeros();
                     for (kk, p) in pi.iter().enumerate() {
                         for i in 0..3 {
@@ -162,14 +181,26 @@ fn prototype_composition_in_the_frame_matches_the_paper_formula() {
                     let want = r * local;
                     for i in 0..3 {
                         let got = f64::from(a[step][arm][offset + i]);
-                        assert!((got - want[i]).abs() < 1e-5, "{kind:?} {name} step {step} arm {arm}: {got} vs {}", want[i]);
+                        assert!(
+                            (got - want[i]).abs() < 1e-5,
+                            "{kind:?} {name} step {step} arm {arm}: {got} vs {}",
+                            want[i]
+                        );
                     }
                 }
                 let rest = bias("rest.bias");
                 assert!((a[step][arm][6] - rest[step * cfg.arms + arm]).abs() < 1e-6);
             }
         }
-        let gates = out.translation_gates.unwrap().sum(3).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let gates = out
+            .translation_gates
+            .unwrap()
+            .sum(3)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
         assert!(gates.iter().all(|g| (g - 1.0).abs() < 1e-5), "gates are distributions");
         let telemetry = out.frames.is_some();
         assert_eq!(telemetry, kind.has_frame());
@@ -226,7 +257,12 @@ fn var_values(varmap: &VarMap) -> Vec<(String, Vec<f32>)> {
     let data = varmap.data().lock().unwrap();
     let mut out: Vec<(String, Vec<f32>)> = data
         .iter()
-        .map(|(k, v)| (k.clone(), v.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap()))
+        .map(|(k, v)| {
+            (
+                k.clone(),
+                v.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+            )
+        })
         .collect();
     out.sort_by(|a, b| a.0.cmp(&b.0));
     out
@@ -338,7 +374,10 @@ fn schedule_warms_up_then_decays_by_cosine() {
     assert!((s.lr(0) - 1e-4).abs() < 1e-12);
     assert!((s.lr(9) - 1e-3).abs() < 1e-12);
     assert!((s.lr(10) - 1e-3).abs() < 1e-12);
-    assert!((s.lr(60) - (1e-4 + 0.9e-3 * 0.5)).abs() < 1e-12, "half way down the cosine");
+    assert!(
+        (s.lr(60) - (1e-4 + 0.9e-3 * 0.5)).abs() < 1e-12,
+        "half way down the cosine"
+    );
     assert!((s.lr(110) - 1e-4).abs() < 1e-12);
     assert!((s.lr(500) - 1e-4).abs() < 1e-12, "stays at the floor");
 }
@@ -348,33 +387,64 @@ fn losses_match_hand_arithmetic() {
     // One arm, one step: errors e = pred − target.
     let pred = t(&[0.5, -1.0, 0.0, 0.2, -3.0, 0.0, 0.7], &[1, 1, 1, 7]);
     let target = t(&[0.0, 0.0, 0.25, 0.0, 0.0, 0.0, 0.2], &[1, 1, 1, 7]);
-    let got = loss::action_loss(&pred, &target, 1.0).unwrap().to_scalar::<f32>().unwrap();
+    let got = loss::action_loss(&pred, &target, 1.0)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
     // L1 translation 0.5 + 1 + 0.25; SmoothL1 rotation 0.5·0.04 + (3 − 0.5) + 0; L1 gripper 0.5.
     let want = 1.75 + (0.02 + 2.5) + 0.5;
     assert!((f64::from(got) - want).abs() < 1e-6, "{got} vs {want}");
 
     // Orthogonal prototypes: per-prototype L_ortho is 0, stacked is not.
     let r = Rotation3::new(Vector3::new(0.3, -0.2, 0.9));
-    let rm: Vec<f32> = (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| r[(i, j)] as f32).collect();
+    let rm: Vec<f32> = (0..3)
+        .flat_map(|i| (0..3).map(move |j| (i, j)))
+        .map(|(i, j)| r[(i, j)] as f32)
+        .collect();
     let dict = t(&[rm.clone(), rm.clone()].concat(), &[2, 3, 3]);
-    let per = loss::ortho_loss(&dict, OrthoVariant::PerPrototype).unwrap().to_scalar::<f32>().unwrap();
-    let stacked = loss::ortho_loss(&dict, OrthoVariant::Stacked).unwrap().to_scalar::<f32>().unwrap();
+    let per = loss::ortho_loss(&dict, OrthoVariant::PerPrototype)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    let stacked = loss::ortho_loss(&dict, OrthoVariant::Stacked)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
     assert!(per.abs() < 1e-10);
     // Σ_k B_kᵀB_k = 2 I → ‖2I − I‖² = 3.
     assert!((stacked - 3.0).abs() < 1e-5);
     // Scaled by 1/√2 each, the stack is a tight frame.
     let scaled = (&dict * std::f64::consts::FRAC_1_SQRT_2).unwrap();
-    let stacked = loss::ortho_loss(&scaled, OrthoVariant::Stacked).unwrap().to_scalar::<f32>().unwrap();
+    let stacked = loss::ortho_loss(&scaled, OrthoVariant::Stacked)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
     assert!(stacked.abs() < 1e-5);
-    let per = loss::ortho_loss(&scaled, OrthoVariant::PerPrototype).unwrap().to_scalar::<f32>().unwrap();
-    assert!((per - 2.0 * 3.0 * 0.25).abs() < 1e-5, "each B_kᵀB_k = I/2: ‖−I/2‖² = 3/4 per prototype");
+    let per = loss::ortho_loss(&scaled, OrthoVariant::PerPrototype)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    assert!(
+        (per - 2.0 * 3.0 * 0.25).abs() < 1e-5,
+        "each B_kᵀB_k = I/2: ‖−I/2‖² = 3/4 per prototype"
+    );
 
     // L_smooth: zero for equal frames, 1 − cos θ for a rotation by θ.
     let ident = t(&[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], &[1, 1, 3, 3]);
     let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), 0.4);
-    let rv: Vec<f32> = (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| rot[(i, j)] as f32).collect();
+    let rv: Vec<f32> = (0..3)
+        .flat_map(|i| (0..3).map(move |j| (i, j)))
+        .map(|(i, j)| rot[(i, j)] as f32)
+        .collect();
     let rt = t(&rv, &[1, 1, 3, 3]);
-    assert!(loss::smooth_loss(&ident, &ident).unwrap().to_scalar::<f32>().unwrap().abs() < 1e-7);
+    assert!(
+        loss::smooth_loss(&ident, &ident)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+            .abs()
+            < 1e-7
+    );
     let s = loss::smooth_loss(&rt, &ident).unwrap().to_scalar::<f32>().unwrap();
     assert!((f64::from(s) - (1.0 - 0.4_f64.cos())).abs() < 1e-6);
 }
@@ -397,7 +467,11 @@ fn misfitting_weights_and_inputs_are_errors_not_panics() {
     // A missing tensor.
     let mut missing = tensors;
     missing.remove("head.rest.bias");
-    let err = Policy::new(&small_config(HeadKind::Full), VarBuilder::from_tensors(missing, DType::F32, &DEV)).unwrap_err();
+    let err = Policy::new(
+        &small_config(HeadKind::Full),
+        VarBuilder::from_tensors(missing, DType::F32, &DEV),
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("head.rest.bias"), "{err}");
     // A state vector of the wrong length.
     let obs = Observation {

@@ -10,7 +10,7 @@ use crate::{GRIPPER_CLOSED_RAD, GRIPPER_OPEN_RAD, TABLE_OBJECT_Z_M};
 /// Tool speed of the expert.
 const SPEED_M_S: f64 = 0.10;
 /// Tool turn rate of the expert.
-const TURN_RAD_S: f64 = 0.8;
+const TURN_RAD_S: f64 = 0.5;
 
 #[derive(Clone, Copy, Debug)]
 enum Where {
@@ -63,10 +63,30 @@ impl Expert {
         };
         let pick = |h: (Where, f64)| {
             vec![
-                stage(h, (Where::Object { dz: 0.08, yaw_rad: None }, open), 0),
+                stage(
+                    h,
+                    (
+                        Where::Object {
+                            dz: 0.08,
+                            yaw_rad: None,
+                        },
+                        open,
+                    ),
+                    0,
+                ),
                 stage(h, (Where::Object { dz: 0.0, yaw_rad: None }, open), 0),
                 stage(h, (Where::Object { dz: 0.0, yaw_rad: None }, closed), 1),
-                stage(h, (Where::Object { dz: 0.10, yaw_rad: None }, closed), 0),
+                stage(
+                    h,
+                    (
+                        Where::Object {
+                            dz: 0.10,
+                            yaw_rad: None,
+                        },
+                        closed,
+                    ),
+                    0,
+                ),
             ]
         };
         let stages = match inst.kind {
@@ -99,8 +119,28 @@ impl Expert {
                 let mut s = pick(hold);
                 s.extend([
                     stage((meet_at(0.12), open), (meet_at(0.0), closed), 0),
-                    stage((Where::Object { dz: 0.0, yaw_rad: Some(0.0) }, open), (Where::Hold, closed), 0),
-                    stage((Where::Object { dz: 0.0, yaw_rad: Some(0.0) }, closed), (Where::Hold, closed), 1),
+                    stage(
+                        (
+                            Where::Object {
+                                dz: 0.0,
+                                yaw_rad: Some(0.0),
+                            },
+                            open,
+                        ),
+                        (Where::Hold, closed),
+                        0,
+                    ),
+                    stage(
+                        (
+                            Where::Object {
+                                dz: 0.0,
+                                yaw_rad: Some(0.0),
+                            },
+                            closed,
+                        ),
+                        (Where::Hold, closed),
+                        1,
+                    ),
                     stage((Where::Hold, closed), (Where::Hold, open), 1),
                     stage((up(goal, 0.10), closed), (meet_at(-0.12), open), 0),
                     stage((up(goal, 0.0), closed), (Where::Hold, open), 0),
@@ -134,7 +174,10 @@ impl Expert {
             Isometry3::from_parts(Translation3::from(position), scene.tool_rotation_world(arm, yaw_rad))
         };
         match place {
-            Where::Hold => (self.last[arm].map_or_else(|| scene.world_from_tool(arm), |(p, _)| p), gripper),
+            Where::Hold => (
+                self.last[arm].map_or_else(|| scene.world_from_tool(arm), |(p, _)| p),
+                gripper,
+            ),
             Where::At { position, yaw_rad } => (pose(position, yaw_rad), gripper),
             Where::Object { dz, yaw_rad } => {
                 let o = scene.object_world();
@@ -166,10 +209,14 @@ impl Expert {
             let dp = goal.translation.vector - tool.translation.vector;
             let angle = tool.rotation.angle_to(&goal.rotation);
             reached &= dp.norm() < 0.004 && angle < 0.03 && (scene.gripper_rad(arm) - gripper).abs() < 0.02;
-            let step = dp.norm().min(SPEED_M_S * crate::DT_S);
-            let p = tool.translation.vector + if dp.norm() > 1e-9 { dp * (step / dp.norm()) } else { dp };
-            let frac = if angle > 1e-9 { (TURN_RAD_S * crate::DT_S / angle).min(1.0) } else { 1.0 };
-            let r = tool.rotation.slerp(&goal.rotation, frac);
+            // Translation and rotation finish together: the step is the
+            // same fraction of both remaining motions.
+            let steps_left = (dp.norm() / (SPEED_M_S * crate::DT_S))
+                .max(angle / (TURN_RAD_S * crate::DT_S))
+                .ceil()
+                .max(1.0);
+            let p = tool.translation.vector + dp / steps_left;
+            let r = tool.rotation.slerp(&goal.rotation, 1.0 / steps_left);
             ArmCommand {
                 base_from_tool_target: base_from_world * Isometry3::from_parts(Translation3::from(p), r),
                 gripper_rad: gripper,

@@ -29,10 +29,16 @@ pub fn sim_robot_info() -> RobotInfo {
             interface: "sim".into(),
             fd: true,
             motor_names: (1..=7).map(|i| format!("j{i}")).chain(["gripper".to_owned()]).collect(),
-            motor_types: ["DM8009", "DM8009", "DM4340", "DM4340", "DM4310", "DM4310", "DM4310", "DM4310"]
-                .map(str::to_owned)
-                .to_vec(),
-            position_limit_rad: m.joints.iter().map(|j| j.limits.upper_rad.abs().max(j.limits.lower_rad.abs())).collect(),
+            motor_types: [
+                "DM8009", "DM8009", "DM4340", "DM4340", "DM4310", "DM4310", "DM4310", "DM4310",
+            ]
+            .map(str::to_owned)
+            .to_vec(),
+            position_limit_rad: m
+                .joints
+                .iter()
+                .map(|j| j.limits.upper_rad.abs().max(j.limits.lower_rad.abs()))
+                .collect(),
             velocity_limit_rad_s: vec![crate::MAX_JOINT_SPEED_RAD_S; 8],
             torque_limit_nm: vec![0.0; 8],
         }
@@ -100,9 +106,11 @@ impl SceneRecorder {
     pub fn write(&mut self, scene: &Scene) -> Result<(), TaskError> {
         let stamp = self.stamp_ns(scene.steps());
         for (arm, state) in scene.arm_states(stamp).iter().enumerate() {
-            self.writer.write(&self.keys.arm_state(ARM_NAMES[arm]), stamp, &encode(state))?;
+            self.writer
+                .write(&self.keys.arm_state(ARM_NAMES[arm]), stamp, &encode(state))?;
         }
-        self.writer.write(&self.keys.scene_state(), stamp, &encode(&scene.scene_state(stamp)))?;
+        self.writer
+            .write(&self.keys.scene_state(), stamp, &encode(&scene.scene_state(stamp)))?;
         Ok(())
     }
 

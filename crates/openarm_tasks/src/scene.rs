@@ -49,8 +49,14 @@ impl Scene {
         let model = RobotModel::v10();
         let arms = [model.arm(Side::Left).clone(), model.arm(Side::Right).clone()];
         let home = JointVector::from_row_slice(&HOME_Q_RAD);
-        let home_rotation_world = [arms[0].base_from_tcp(&home).rotation, arms[1].base_from_tcp(&home).rotation];
-        let q = [arms[0].clamp_to_limits(&instance.q0_rad[0]), arms[1].clamp_to_limits(&instance.q0_rad[1])];
+        let home_rotation_world = [
+            arms[0].base_from_tcp(&home).rotation,
+            arms[1].base_from_tcp(&home).rotation,
+        ];
+        let q = [
+            arms[0].clamp_to_limits(&instance.q0_rad[0]),
+            arms[1].clamp_to_limits(&instance.q0_rad[1]),
+        ];
         Self {
             instance: instance.clone(),
             arms,
@@ -130,7 +136,10 @@ impl Scene {
             let solution = self.arms[arm].solve_ik(&target, &self.q[arm], &self.ik);
             let dq = (solution.q_rad - self.q[arm]).map(|d| d.clamp(-max_dq, max_dq));
             self.q[arm] = self.arms[arm].clamp_to_limits(&(self.q[arm] + dq));
-            let g = cmd.gripper_rad.clamp(GRIPPER_OPEN_RAD.min(GRIPPER_CLOSED_RAD), GRIPPER_CLOSED_RAD.max(GRIPPER_OPEN_RAD));
+            let g = cmd.gripper_rad.clamp(
+                GRIPPER_OPEN_RAD.min(GRIPPER_CLOSED_RAD),
+                GRIPPER_CLOSED_RAD.max(GRIPPER_OPEN_RAD),
+            );
             self.gripper[arm] += (g - self.gripper[arm]).clamp(-max_dg, max_dg);
         }
         self.update_grasp();

@@ -58,7 +58,12 @@ fn doing_nothing_fails_and_a_wrong_place_fails() {
 #[test]
 fn perturbations_move_the_base_and_the_camera_not_the_world() {
     let mut rng = SmallRng::seed_from_u64(3);
-    let nominal = TaskInstance::sample(TaskKind::PickPlace, &mut SmallRng::seed_from_u64(9), &Perturbation::default(), true);
+    let nominal = TaskInstance::sample(
+        TaskKind::PickPlace,
+        &mut SmallRng::seed_from_u64(9),
+        &Perturbation::default(),
+        true,
+    );
     let yawed = TaskInstance::sample(
         TaskKind::PickPlace,
         &mut SmallRng::seed_from_u64(9),
@@ -87,7 +92,11 @@ fn perturbations_move_the_base_and_the_camera_not_the_world() {
     assert!((q.z - p.z).abs() < 1e-12);
 
     let noisy = TaskInstance::sample(TaskKind::Reach, &mut rng, &PerturbationKind::JointNoise.at(0.1), true);
-    let spread: f64 = noisy.q0_rad[0].iter().zip(openarm_tasks::HOME_Q_RAD).map(|(a, b)| (a - b).powi(2)).sum();
+    let spread: f64 = noisy.q0_rad[0]
+        .iter()
+        .zip(openarm_tasks::HOME_Q_RAD)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum();
     assert!(spread > 0.0);
 }
 
@@ -105,10 +114,7 @@ fn demonstrations_read_back_as_episodes_and_are_reproducible() {
     assert!(ok);
     let episode = Episode::open(&path_a).unwrap();
     assert_eq!(episode.end().unwrap().unwrap().label, Label::Success);
-    assert_eq!(
-        episode.start().unwrap().unwrap().task,
-        TaskKind::Handover.instruction()
-    );
+    assert_eq!(episode.start().unwrap().unwrap().task, TaskKind::Handover.instruction());
     let (mut states, mut scenes) = (0u64, 0u64);
     for m in episode.messages() {
         let m = m.unwrap();

@@ -1,0 +1,611 @@
+//! The benchmark: the kinematic bimanual suite (`openarm_tasks`), every
+//! ablation head trained on the same demonstrations with several seeds,
+//! evaluated on the same perturbed instances; and the speed figures.
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use mcf_proto::{AdamW, AdamWConfig, HeadConfig, HeadKind, ModelConfig, Observation, OrthoVariant, Policy};
+use openarm_episode::Dataset;
+use openarm_kinematics::{DeltaFrame, EeDelta, apply_delta};
+use openarm_tasks::record::record_demo;
+use openarm_tasks::{ARM_NAMES, ArmCommand, Perturbation, PerturbationKind, Scene, TaskInstance, TaskKind};
+use rand::{Rng, SeedableRng, rngs::SmallRng};
+use serde::{Deserialize, Serialize};
+
+use crate::PolicyError;
+use crate::data;
+use crate::runner::PolicyRunner;
+use crate::stats::{self, PairedComparison, Rate};
+use crate::train::{self, OfflineError, TrainConfig};
+
+/// Write `per_task` successful expert demonstrations of every task into
+/// the dataset `name` under `dir` (failed attempts are discarded, not
+/// deleted). Returns the number of attempts.
+pub fn generate_demos(
+    dir: &Path,
+    name: &str,
+    per_task: usize,
+    seed: u64,
+    perturbation: &Perturbation,
+) -> Result<usize, PolicyError> {
+    let dataset = Dataset::open(dir, name)?;
+    let mut attempts = 0;
+    for (t, kind) in TaskKind::ALL.into_iter().enumerate() {
+        let mut rng = SmallRng::seed_from_u64(seed ^ ((t as u64 + 1) << 32));
+        let mut ok = 0;
+        while ok < per_task {
+            attempts += 1;
+            if attempts > 10 * per_task * TaskKind::ALL.len() + 10 {
+                return Err(PolicyError::Data(
+                    "the scripted expert keeps failing; check the task suite".into(),
+                ));
+            }
+            let instance = TaskInstance::sample(kind, &mut rng, perturbation, false);
+            let (path, success, _) = record_demo(&dataset, &instance)?;
+            if success {
+                ok += 1;
+            } else if let Some(index) = openarm_episode::format::index_of_file_name(
+                &path
+                    .file_name()
+                    .map(|f| f.to_string_lossy().into_owned())
+                    .unwrap_or_default(),
+            ) {
+                dataset.discard(index)?;
+            }
+        }
+    }
+    Ok(attempts)
+}
+
+/// One closed-loop attempt of `runner` on `instance`: observe, predict a
+/// chunk, execute its first `execute_steps` actions (each a tool delta
+/// from the current tool pose, through the suite's IK), repeat.
+pub fn rollout(runner: &PolicyRunner, instance: &TaskInstance, execute_steps: usize) -> Result<bool, PolicyError> {
+    if runner.spec().arms != ARM_NAMES {
+        return Err(PolicyError::Checkpoint(format!(
+            "the suite drives {ARM_NAMES:?}; the checkpoint's arms are {:?}",
+            runner.spec().arms
+        )));
+    }
+    let mut scene = Scene::new(instance);
+    let task = instance.kind.instruction();
+    while scene.steps() < instance.kind.max_steps() {
+        let stamp = scene.steps() * 100_000_000;
+        let states = scene.arm_states(stamp);
+        let observed = scene.scene_state(stamp);
+        let (chunk, _) = runner.act(&[&states[0], &states[1]], Some(&observed), task)?;
+        for action in chunk.iter().take(execute_steps.max(1)) {
+            let commands: [ArmCommand; 2] = std::array::from_fn(|arm| {
+                let a = action[arm];
+                let delta = EeDelta {
+                    translation_m: nalgebra::Vector3::new(a[0], a[1], a[2]),
+                    rotation_rad: nalgebra::Vector3::new(a[3], a[4], a[5]),
+                };
+                ArmCommand {
+                    base_from_tool_target: apply_delta(&scene.base_from_tool(arm), &delta, DeltaFrame::Base),
+                    gripper_rad: a[6],
+                }
+            });
+            scene.apply(&commands);
+            if scene.success() {
+                return Ok(true);
+            }
+            if scene.steps() >= instance.kind.max_steps() {
+                break;
+            }
+        }
+    }
+    Ok(false)
+}
+
+/// One row of the ablation.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Variant {
+    /// The head.
+    pub head: HeadKind,
+    /// Its L_ortho.
+    pub ortho: OrthoVariant,
+}
+
+impl Variant {
+    /// Table label.
+    pub fn label(&self) -> String {
+        match (self.head.uses_ortho(), self.ortho) {
+            (true, OrthoVariant::Stacked) => format!("{} [stacked L_ortho]", self.head.label()),
+            _ => self.head.label().to_owned(),
+        }
+    }
+    /// Folder-safe name.
+    pub fn slug(&self) -> String {
+        match (self.head.uses_ortho(), self.ortho) {
+            (true, OrthoVariant::Stacked) => format!("{}_stacked", self.head.as_str()),
+            _ => self.head.as_str().to_owned(),
+        }
+    }
+}
+
+/// The benchmark's settings.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SuiteConfig {
+    /// Training seeds.
+    pub seeds: Vec<u64>,
+    /// Demonstrations per task (training).
+    pub demos_per_task: usize,
+    /// Held-out demonstrations per task (offline error, diagnostics).
+    pub heldout_per_task: usize,
+    /// Rollouts per task and perturbation level.
+    pub rollouts: usize,
+    /// Actions executed per predicted chunk.
+    pub execute_steps: usize,
+    /// The rows.
+    pub variants: Vec<Variant>,
+    /// Training of every row (the head and seed are set per run).
+    pub train: TrainConfig,
+    /// Parallel jobs.
+    pub jobs: usize,
+}
+
+/// One rollout of the benchmark.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Trial {
+    /// Perturbation family.
+    pub perturbation: PerturbationKind,
+    /// Index into its levels.
+    pub level: usize,
+    /// Task.
+    pub task: TaskKind,
+    /// Rollout number (the instance).
+    pub rollout: usize,
+    /// Whether it succeeded.
+    pub success: bool,
+}
+
+/// One trained model's results.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct RunResult {
+    /// Row.
+    pub variant: Variant,
+    /// Seed.
+    pub seed: u64,
+    /// Per (perturbation, level index, task, rollout): success.
+    pub trials: Vec<Trial>,
+    /// On the held-out demonstrations.
+    pub offline: OfflineError,
+    /// Training steps per second.
+    pub train_steps_per_s: f64,
+    /// Last training loss.
+    pub final_loss: f32,
+}
+
+/// The instance of a benchmark cell: the same for every head and seed.
+pub fn cell_instance(kind: PerturbationKind, level: usize, task: TaskKind, rollout: usize) -> TaskInstance {
+    let k = PerturbationKind::ALL.iter().position(|p| *p == kind).unwrap_or(0) as u64;
+    let t = TaskKind::ALL.iter().position(|p| *p == task).unwrap_or(0) as u64;
+    let seed = 0xBE4C_0000_0000 ^ (k << 24) ^ ((level as u64) << 16) ^ (t << 12) ^ rollout as u64;
+    let mut rng = SmallRng::seed_from_u64(seed);
+    TaskInstance::sample(task, &mut rng, &kind.at(kind.levels()[level]), true)
+}
+
+/// Evaluate a checkpoint on every cell.
+pub fn evaluate(runner: &PolicyRunner, rollouts: usize, execute_steps: usize) -> Result<Vec<Trial>, PolicyError> {
+    let mut out = Vec::new();
+    for kind in PerturbationKind::ALL {
+        for level in 0..kind.levels().len() {
+            for task in TaskKind::ALL {
+                for r in 0..rollouts {
+                    let ok = rollout(runner, &cell_instance(kind, level, task, r), execute_steps)?;
+                    out.push(Trial {
+                        perturbation: kind,
+                        level,
+                        task,
+                        rollout: r,
+                        success: ok,
+                    });
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Train and evaluate every (variant, seed), `jobs` at a time.
+pub fn run_suite(cfg: &SuiteConfig, out: &Path, progress: bool) -> Result<Vec<RunResult>, PolicyError> {
+    let datasets = out.join("datasets");
+    for (name, n, seed) in [
+        ("train", cfg.demos_per_task, 1u64),
+        ("heldout", cfg.heldout_per_task, 2),
+    ] {
+        let existing = Dataset::open(&datasets, name)?.finished_count();
+        if existing == 0 {
+            generate_demos(&datasets, name, n, seed, &Perturbation::training())?;
+        } else if existing != (n * TaskKind::ALL.len()) as u64 {
+            return Err(PolicyError::Data(format!(
+                "{}: holds {existing} episodes, this configuration makes {}; remove the folder or use another --out",
+                datasets.join(name).display(),
+                n * TaskKind::ALL.len()
+            )));
+        }
+    }
+    let heldout_files = data::episode_files(&[datasets.join("heldout")])?;
+    let jobs: Mutex<Vec<(Variant, u64)>> = Mutex::new(
+        cfg.variants
+            .iter()
+            .flat_map(|v| cfg.seeds.iter().map(move |s| (*v, *s)))
+            .rev()
+            .collect(),
+    );
+    let total = cfg.variants.len() * cfg.seeds.len();
+    let results: Mutex<Vec<Result<RunResult, PolicyError>>> = Mutex::new(Vec::new());
+    let run_one = |variant: Variant, seed: u64| -> Result<RunResult, PolicyError> {
+        let mut tc = cfg.train.clone();
+        tc.head = variant.head;
+        tc.ortho_variant = variant.ortho;
+        tc.seed = seed;
+        tc.validation_every_nth_episode = 0;
+        let dir = out.join("checkpoints").join(format!("{}_seed{seed}", variant.slug()));
+        let report = train::train(&tc, &[datasets.join("train")], &dir, None, train::RunOptions::default())?;
+        let runner = PolicyRunner::load(&dir)?;
+        let (heldout, spec, _) = data::load_episodes(&heldout_files, tc.policy_hz, false)?;
+        runner.check_data(&spec)?;
+        let kin = crate::features::Kinematics::new(runner.spec())?;
+        let set = data::SampleSet::build(&heldout, runner.spec(), &runner.meta().stats, &kin, tc.horizon)?;
+        let offline = train::offline_error(runner.policy(), &set, &runner.meta().stats, spec.arms.len())?;
+        let trials = evaluate(&runner, cfg.rollouts, cfg.execute_steps)?;
+        Ok(RunResult {
+            variant,
+            seed,
+            trials,
+            offline,
+            train_steps_per_s: report.steps_per_s,
+            final_loss: report.last.map_or(f32::NAN, |l| l.total),
+        })
+    };
+    std::thread::scope(|s| {
+        for _ in 0..cfg.jobs.max(1) {
+            s.spawn(|| {
+                loop {
+                    let job = jobs.lock().map(|mut j| j.pop()).unwrap_or(None);
+                    let Some((variant, seed)) = job else { break };
+                    let began = Instant::now();
+                    let result = run_one(variant, seed);
+                    if progress {
+                        let done = results.lock().map(|r| r.len() + 1).unwrap_or(0);
+                        eprintln!(
+                            "[{done}/{total}] {} seed {seed}: {} in {:.0} s",
+                            variant.label(),
+                            match &result {
+                                Ok(r) => format!(
+                                    "{}/{} successes",
+                                    r.trials.iter().filter(|t| t.success).count(),
+                                    r.trials.len()
+                                ),
+                                Err(e) => format!("failed: {e}"),
+                            },
+                            began.elapsed().as_secs_f64()
+                        );
+                    }
+                    if let Ok(mut r) = results.lock() {
+                        r.push(result);
+                    }
+                }
+            });
+        }
+    });
+    let mut out_results = Vec::new();
+    for r in results
+        .into_inner()
+        .map_err(|_| PolicyError::Data("a benchmark job panicked".into()))?
+    {
+        out_results.push(r?);
+    }
+    out_results.sort_by_key(|r| (cfg.variants.iter().position(|v| *v == r.variant), r.seed));
+    Ok(out_results)
+}
+
+/// Success of `variant` under `kind`, pooled over levels, tasks, seeds.
+pub fn pooled(
+    results: &[RunResult],
+    variant: &Variant,
+    kind: Option<PerturbationKind>,
+    level: Option<usize>,
+) -> Vec<bool> {
+    type Key = (u64, usize, usize, usize, usize);
+    let mut keyed: Vec<(Key, bool)> = results
+        .iter()
+        .filter(|r| r.variant == *variant)
+        .flat_map(|r| {
+            r.trials
+                .iter()
+                .filter(|t| kind.is_none_or(|k| t.perturbation == k) && level.is_none_or(|l| t.level == l))
+                .map(move |t| {
+                    let k = PerturbationKind::ALL
+                        .iter()
+                        .position(|p| *p == t.perturbation)
+                        .unwrap_or(0);
+                    let task = TaskKind::ALL.iter().position(|p| *p == t.task).unwrap_or(0);
+                    ((r.seed, k, t.level, task, t.rollout), t.success)
+                })
+        })
+        .collect();
+    keyed.sort_by_key(|k| k.0);
+    keyed.into_iter().map(|k| k.1).collect()
+}
+
+/// The benchmark's tables as Markdown.
+pub fn report(cfg: &SuiteConfig, results: &[RunResult], machine: &str, command: &str, seconds: f64) -> String {
+    let mut s = String::new();
+    s += &format!(
+        "Machine: {machine}. Command: `{command}` ({:.0} min wall).\n\n",
+        seconds / 60.0
+    );
+    s += &format!(
+        "Training: {} demonstrations per task ({} tasks, scripted experts with the small training randomisation), {} steps at batch {}, seeds {:?}; evaluation: {} rollouts per task and level, chunk of {} executed of {} predicted.\n\n",
+        cfg.demos_per_task,
+        TaskKind::ALL.len(),
+        cfg.train.steps,
+        cfg.train.batch_size,
+        cfg.seeds,
+        cfg.rollouts,
+        cfg.execute_steps,
+        cfg.train.horizon
+    );
+    s += "### Success rate (%) with Wilson 95 % interval, pooled over tasks, levels and seeds\n\n| Head |";
+    for k in PerturbationKind::ALL {
+        s += &format!(" {} |", k.as_str());
+    }
+    s += " all |\n|---|";
+    for _ in 0..=PerturbationKind::ALL.len() {
+        s += "---|";
+    }
+    s += "\n";
+    let fmt_rate = |r: Rate| format!("{:.1} [{:.1}, {:.1}]", 100.0 * r.rate, 100.0 * r.low, 100.0 * r.high);
+    let rate_of = |v: &[bool]| stats::wilson(v.iter().filter(|x| **x).count(), v.len());
+    for v in &cfg.variants {
+        s += &format!("| {} |", v.label());
+        for k in PerturbationKind::ALL {
+            s += &format!(" {} |", fmt_rate(rate_of(&pooled(results, v, Some(k), None))));
+        }
+        s += &format!(" {} |\n", fmt_rate(rate_of(&pooled(results, v, None, None))));
+    }
+    s += "\n### Per level (success %, pooled over tasks and seeds)\n\n| Head |";
+    let mut cols = Vec::new();
+    for k in PerturbationKind::ALL {
+        for (l, level) in k.levels().iter().enumerate() {
+            if k != PerturbationKind::Nominal {
+                s += &format!(" {} {} |", k.as_str(), level);
+                cols.push((k, l));
+            }
+        }
+    }
+    s += "\n|---|";
+    for _ in &cols {
+        s += "---|";
+    }
+    s += "\n";
+    for v in &cfg.variants {
+        s += &format!("| {} |", v.label());
+        for (k, l) in &cols {
+            let r = rate_of(&pooled(results, v, Some(*k), Some(*l)));
+            s += &format!(" {:.1} |", 100.0 * r.rate);
+        }
+        s += "\n";
+    }
+    s += "\n### Per task (success %, all conditions)\n\n| Head |";
+    for t in TaskKind::ALL {
+        s += &format!(" {} |", t.as_str());
+    }
+    s += "\n|---|---|---|---|\n";
+    for v in &cfg.variants {
+        s += &format!("| {} |", v.label());
+        for t in TaskKind::ALL {
+            let trials: Vec<bool> = results
+                .iter()
+                .filter(|r| r.variant == *v)
+                .flat_map(|r| r.trials.iter().filter(move |x| x.task == t).map(|x| x.success))
+                .collect();
+            s += &format!(" {:.1} |", 100.0 * rate_of(&trials).rate);
+        }
+        s += "\n";
+    }
+    if let Some(full) = cfg
+        .variants
+        .iter()
+        .find(|v| v.head == HeadKind::Full && v.ortho == OrthoVariant::PerPrototype)
+    {
+        s += &format!(
+            "\n### Paired bootstrap: {} against each row (same instances; 10 000 resamples)\n\nDifference in success rate (percentage points) with its 95 % interval, and the share of resamples where the full head is not better (one-sided p).\n\n| Against |",
+            full.label()
+        );
+        for k in PerturbationKind::ALL {
+            s += &format!(" {} |", k.as_str());
+        }
+        s += " all |\n|---|";
+        for _ in 0..=PerturbationKind::ALL.len() {
+            s += "---|";
+        }
+        s += "\n";
+        let cmp = |a: &[bool], b: &[bool]| -> String {
+            let c: PairedComparison = stats::paired_bootstrap(a, b, 10_000, 7);
+            format!(
+                "{:+.1} [{:+.1}, {:+.1}] p={:.3}",
+                100.0 * c.difference,
+                100.0 * c.low,
+                100.0 * c.high,
+                c.p_not_better
+            )
+        };
+        for v in cfg.variants.iter().filter(|v| *v != full) {
+            s += &format!("| {} |", v.label());
+            for k in PerturbationKind::ALL {
+                s += &format!(
+                    " {} |",
+                    cmp(
+                        &pooled(results, full, Some(k), None),
+                        &pooled(results, v, Some(k), None)
+                    )
+                );
+            }
+            s += &format!(
+                " {} |\n",
+                cmp(&pooled(results, full, None, None), &pooled(results, v, None, None))
+            );
+        }
+    }
+    s += "\n### Offline action error on held-out demonstrations (mean over seeds)\n\n| Head | translation (mm) | rotation (°) | gripper (rad) | final loss | train steps/s |\n|---|---|---|---|---|---|\n";
+    for v in &cfg.variants {
+        let rs: Vec<&RunResult> = results.iter().filter(|r| r.variant == *v).collect();
+        let n = rs.len().max(1) as f64;
+        let avg = |f: fn(&RunResult) -> f64| rs.iter().map(|r| f(r)).sum::<f64>() / n;
+        s += &format!(
+            "| {} | {:.2} | {:.2} | {:.3} | {:.4} | {:.1} |\n",
+            v.label(),
+            avg(|r| r.offline.translation_mm),
+            avg(|r| r.offline.rotation_deg),
+            avg(|r| r.offline.gripper_rad),
+            avg(|r| f64::from(r.final_loss)),
+            avg(|r| r.train_steps_per_s)
+        );
+    }
+    s
+}
+
+/// Latency figures.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize)]
+pub struct Latency {
+    /// Median, µs.
+    pub p50_us: f64,
+    /// 99th percentile, µs.
+    pub p99_us: f64,
+    /// Worst, µs.
+    pub max_us: f64,
+    /// Iterations.
+    pub iterations: usize,
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+/// One observation (the messages a node publishes) → one action chunk,
+/// timed `iterations` times after a warm-up.
+pub fn inference_latency(runner: &PolicyRunner, iterations: usize) -> Result<Latency, PolicyError> {
+    let instance = cell_instance(PerturbationKind::Nominal, 0, TaskKind::Handover, 0);
+    let scene = Scene::new(&instance);
+    let states = scene.arm_states(0);
+    let observed = scene.scene_state(0);
+    let task = runner.spec().tasks.first().cloned().unwrap_or_default();
+    for _ in 0..50 {
+        runner.act(&[&states[0], &states[1]], Some(&observed), &task)?;
+    }
+    let mut times = Vec::with_capacity(iterations);
+    for _ in 0..iterations.max(1) {
+        let t = Instant::now();
+        let (chunk, tele) = runner.act(&[&states[0], &states[1]], Some(&observed), &task)?;
+        times.push(t.elapsed().as_secs_f64() * 1e6);
+        std::hint::black_box((chunk, tele));
+    }
+    times.sort_by(f64::total_cmp);
+    Ok(Latency {
+        p50_us: percentile(&times, 0.5),
+        p99_us: percentile(&times, 0.99),
+        max_us: times.last().copied().unwrap_or(0.0),
+        iterations: times.len(),
+    })
+}
+
+/// Training steps per second of `head` on synthetic data: a
+/// `state_dim`-`hidden` state MLP, batch `batch`, two arms, H = 8, the
+/// whole step (forward, loss, backward, AdamW).
+pub fn training_throughput(
+    head: HeadKind,
+    state_dim: usize,
+    hidden: &[usize],
+    batch: usize,
+    steps: usize,
+) -> Result<f64, PolicyError> {
+    let config = ModelConfig {
+        state_dim,
+        tasks: 3,
+        task_embedding_dim: 16,
+        hidden: hidden.to_vec(),
+        head: HeadConfig::paper(head, 2),
+    };
+    let varmap = VarMap::new();
+    let policy = Policy::new(&config, VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu))?;
+    mcf_proto::init::reseed(&varmap, 0)?;
+    let mut opt = AdamW::new(&varmap, AdamWConfig::default())?;
+    let mut rng = SmallRng::seed_from_u64(0);
+    let dims = config.head.arm_action_dims();
+    let mut make = || -> Result<(Observation, Tensor), PolicyError> {
+        let s: Vec<f32> = (0..batch * state_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let y: Vec<f32> = (0..batch * 8 * 2 * dims).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let t: Vec<u32> = (0..batch).map(|_| rng.random_range(0..3)).collect();
+        Ok((
+            Observation {
+                state: Tensor::from_vec(s, (batch, state_dim), &Device::Cpu)?,
+                task: Tensor::from_vec(t, batch, &Device::Cpu)?,
+            },
+            Tensor::from_vec(y, (batch, 8, 2, dims), &Device::Cpu)?,
+        ))
+    };
+    let batches: Vec<_> = (0..8).map(|_| make()).collect::<Result<_, _>>()?;
+    let mut step = |i: usize| -> Result<(), PolicyError> {
+        let (obs, y) = &batches[i % batches.len()];
+        let terms = policy.loss(obs, y)?;
+        opt.step(&terms.total.backward()?, 1e-3)?;
+        Ok(())
+    };
+    for i in 0..10 {
+        step(i)?;
+    }
+    let began = Instant::now();
+    for i in 0..steps.max(1) {
+        step(i)?;
+    }
+    Ok(steps.max(1) as f64 / began.elapsed().as_secs_f64())
+}
+
+/// A short description of this machine (CPU model, cores).
+pub fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_owned())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    format!("{cpu}, {cores} cores")
+}
+
+/// The diagnostics (`policy analyze`) of every row's first seed on the
+/// held-out demonstrations, written under `out/analysis/<row>/`; returns a
+/// Markdown section.
+pub fn diagnostics(cfg: &SuiteConfig, out: &Path) -> Result<String, PolicyError> {
+    let Some(seed) = cfg.seeds.first() else {
+        return Ok(String::new());
+    };
+    let files = data::episode_files(&[out.join("datasets").join("heldout")])?;
+    let mut s = format!("\n### Diagnostics of the learned frame (seed {seed}, held-out demonstrations)\n\n");
+    s += "Table 3 of the paper per row: the demonstrated actions in the world frame against the same actions in the row's predicted frame (rows without a frame predict R_t = I, so both columns agree). Table 4: the minimum angle between the demonstrated motion and the frame's axes. Figures: `analysis/<row>/`.\n\n";
+    for v in &cfg.variants {
+        let dir = out.join("checkpoints").join(format!("{}_seed{seed}", v.slug()));
+        let runner = PolicyRunner::load(&dir)?;
+        let (episodes, spec, _) = data::load_episodes(&files, runner.spec().policy_hz, false)?;
+        runner.check_data(&spec)?;
+        let a = crate::analyze::analyze(&runner, &episodes)?;
+        crate::analyze::write(&a, &out.join("analysis").join(v.slug()))?;
+        s += &format!("#### {}\n\n{}\n", v.label(), crate::analyze::markdown(&a));
+    }
+    Ok(s)
+}
+
+/// Where the suite writes.
+pub fn suite_paths(out: &Path) -> (PathBuf, PathBuf) {
+    (out.join("results.json"), out.join("BENCHMARKS.md"))
+}

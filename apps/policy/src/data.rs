@@ -1,0 +1,435 @@
+//! Episodes (recorded by the collector, or written by the task suite)
+//! → resampled observation steps → training samples and statistics.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Isometry3;
+use openarm_episode::{Dataset, Episode, Label};
+use openarm_msgs::keys::RobotKeys;
+use openarm_msgs::{ArmState, SceneState};
+use serde::{Deserialize, Serialize};
+
+use crate::PolicyError;
+use crate::features::{ACTION_LAYOUT, ARM_ACTION_DIMS, DataSpec, Kinematics, StepObservation, arm_action, hold_action};
+
+/// One episode, resampled to the policy rate.
+#[derive(Clone, Debug)]
+pub struct LoadedEpisode {
+    /// The file.
+    pub path: PathBuf,
+    /// Its task instruction.
+    pub task: String,
+    /// Its label.
+    pub label: Label,
+    /// The observation at each policy tick.
+    pub steps: Vec<StepObservation>,
+    /// Tool poses (robot base frame) per step and arm.
+    pub tools: Vec<Vec<Isometry3<f64>>>,
+}
+
+impl LoadedEpisode {
+    /// Per-step actions (`steps − 1` of them) per arm.
+    pub fn actions(&self) -> Vec<Vec<[f64; ARM_ACTION_DIMS]>> {
+        (0..self.steps.len().saturating_sub(1))
+            .map(|s| {
+                (0..self.tools[s].len())
+                    .map(|arm| {
+                        arm_action(
+                            &self.tools[s][arm],
+                            &self.tools[s + 1][arm],
+                            self.steps[s + 1].positions[arm][7],
+                        )
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+}
+
+/// Episode files from the arguments: a `.mcap` file, or a dataset folder
+/// (its finished episodes, in index order).
+pub fn episode_files(inputs: &[PathBuf]) -> Result<Vec<PathBuf>, PolicyError> {
+    let mut out = Vec::new();
+    for input in inputs {
+        if input.is_dir() {
+            let dataset = Dataset::at(input)?;
+            let before = out.len();
+            for listing in dataset.episodes() {
+                if !listing.incomplete {
+                    out.push(listing.path);
+                }
+            }
+            if out.len() == before {
+                return Err(PolicyError::Data(format!(
+                    "{}: no finished episodes in this folder",
+                    input.display()
+                )));
+            }
+        } else if input.is_file() {
+            out.push(input.clone());
+        } else {
+            return Err(PolicyError::Data(format!(
+                "{}: no such file or dataset folder",
+                input.display()
+            )));
+        }
+    }
+    Ok(out)
+}
+
+struct Stream<M> {
+    stamps: Vec<u64>,
+    messages: Vec<M>,
+}
+
+impl<M> Stream<M> {
+    fn new() -> Self {
+        Self {
+            stamps: Vec::new(),
+            messages: Vec::new(),
+        }
+    }
+}
+
+/// Read one episode: its follower states (and scene) resampled at
+/// `policy_hz` (the newest message at or before each tick), and the spec
+/// its layout implies.
+pub fn load_episode(path: &Path, policy_hz: f64) -> Result<(LoadedEpisode, DataSpec), PolicyError> {
+    let bad = |what: String| PolicyError::Data(format!("{}: {what}", path.display()));
+    let episode = Episode::open(path)?;
+    let robot = episode
+        .robot()?
+        .ok_or_else(|| bad("no openarm.robot metadata (not a collector episode?)".into()))?;
+    let start = episode
+        .start()?
+        .ok_or_else(|| bad("no openarm.episode metadata".into()))?;
+    let label = episode.end()?.map_or(Label::Unlabelled, |e| e.label);
+    let mut followers: Vec<_> = robot.arms.iter().filter(|a| a.role == "follower").collect();
+    followers.sort_by_key(|a| (a.side != "left", a.name.clone()));
+    if followers.is_empty() {
+        return Err(bad("the robot has no follower arms".into()));
+    }
+    let keys = RobotKeys::new(&robot.robot).map_err(|e| bad(e.to_string()))?;
+    let topics: Vec<String> = followers.iter().map(|a| keys.arm_state(&a.name)).collect();
+    let scene_topic = keys.scene_state();
+    let mut arms: Vec<Stream<ArmState>> = followers.iter().map(|_| Stream::new()).collect();
+    let mut scene: Stream<SceneState> = Stream::new();
+    for message in episode.messages() {
+        let message = message?;
+        let topic = message.topic();
+        if let Some(i) = topics.iter().position(|t| t == topic) {
+            let state: ArmState = message.decode().map_err(|e| bad(format!("{topic}: {e}")))?;
+            arms[i].stamps.push(state.header.stamp.as_nanos());
+            arms[i].messages.push(state);
+        } else if topic == scene_topic {
+            let s: SceneState = message.decode().map_err(|e| bad(format!("{topic}: {e}")))?;
+            scene.stamps.push(s.header.stamp.as_nanos());
+            scene.messages.push(s);
+        }
+    }
+    for (arm, stream) in followers.iter().zip(&arms) {
+        if stream.messages.is_empty() {
+            return Err(bad(format!("no {} states recorded", arm.name)));
+        }
+    }
+    let joint_names = arms[0].messages[0].name.clone();
+    let spec = DataSpec {
+        model: robot.model.clone(),
+        arms: followers.iter().map(|a| a.name.clone()).collect(),
+        sides: followers.iter().map(|a| a.side.clone()).collect(),
+        joint_names,
+        scene_entries: scene.messages.first().map(|s| s.name.clone()).unwrap_or_default(),
+        tasks: vec![start.task.clone()],
+        policy_hz,
+        action_layout: ACTION_LAYOUT.map(str::to_owned).to_vec(),
+    };
+    let kin = Kinematics::new(&spec)?;
+    let first = arms
+        .iter()
+        .map(|s| s.stamps[0])
+        .chain(scene.stamps.first().copied())
+        .max()
+        .unwrap_or(0);
+    let last = arms
+        .iter()
+        .filter_map(|s| s.stamps.last().copied())
+        .chain(scene.stamps.last().copied())
+        .min()
+        .unwrap_or(0);
+    let period_ns = (1e9 / policy_hz).round() as u64;
+    let mut cursor = vec![0usize; arms.len()];
+    let mut scene_cursor = 0usize;
+    let (mut steps, mut tools) = (Vec::new(), Vec::new());
+    let mut tick = first;
+    while tick <= last {
+        for (stream, c) in arms.iter().zip(cursor.iter_mut()) {
+            while *c + 1 < stream.stamps.len() && stream.stamps[*c + 1] <= tick {
+                *c += 1;
+            }
+        }
+        while scene_cursor + 1 < scene.stamps.len() && scene.stamps[scene_cursor + 1] <= tick {
+            scene_cursor += 1;
+        }
+        let states: Vec<&ArmState> = arms.iter().zip(&cursor).map(|(s, &c)| &s.messages[c]).collect();
+        let obs = StepObservation::from_messages(&spec, &states, scene.messages.get(scene_cursor))
+            .map_err(|e| bad(e.to_string()))?;
+        tools.push(
+            (0..spec.arms.len())
+                .map(|a| kin.base_from_tool(a, &obs.positions[a]))
+                .collect(),
+        );
+        steps.push(obs);
+        tick += period_ns;
+    }
+    if steps.len() < 2 {
+        return Err(bad(format!("shorter than two steps at {policy_hz} Hz")));
+    }
+    Ok((
+        LoadedEpisode {
+            path: path.to_owned(),
+            task: start.task,
+            label,
+            steps,
+            tools,
+        },
+        spec,
+    ))
+}
+
+/// Load many episodes; they must share one layout. Failures are left out
+/// unless `include_failures`. Returns the episodes and the common spec
+/// (tasks: every instruction, sorted).
+pub fn load_episodes(
+    files: &[PathBuf],
+    policy_hz: f64,
+    include_failures: bool,
+) -> Result<(Vec<LoadedEpisode>, DataSpec, usize), PolicyError> {
+    let mut episodes = Vec::new();
+    let mut spec: Option<DataSpec> = None;
+    let mut skipped = 0;
+    for file in files {
+        let (episode, this) = load_episode(file, policy_hz)?;
+        if episode.label == Label::Failure && !include_failures {
+            skipped += 1;
+            continue;
+        }
+        match &mut spec {
+            None => spec = Some(this),
+            Some(s) => {
+                let mut probe = this.clone();
+                probe.tasks.clear();
+                let differences = s.incompatibilities(&probe);
+                if !differences.is_empty() {
+                    return Err(PolicyError::Data(format!(
+                        "{} does not share the layout of the episodes before it: {}",
+                        file.display(),
+                        differences.join("; ")
+                    )));
+                }
+                if !s.tasks.contains(&episode.task) {
+                    s.tasks.push(episode.task.clone());
+                }
+            }
+        }
+        episodes.push(episode);
+    }
+    let mut spec = spec.ok_or_else(|| PolicyError::Data("no usable episodes (all failures, or none given)".into()))?;
+    spec.tasks.sort();
+    Ok((episodes, spec, skipped))
+}
+
+/// Normalisation, stored with the checkpoint. States: per dimension
+/// `(x − mean)/std`. Actions: translation and rotation divided by one
+/// scale each per arm (their RMS), so that a rotation of the vector — the
+/// motion-centric frame — commutes with the normalisation; the gripper by
+/// its mean and std.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NormStats {
+    /// Per state dimension.
+    pub state_mean: Vec<f32>,
+    /// Per state dimension (at least [`STD_FLOOR`]).
+    pub state_std: Vec<f32>,
+    /// Per arm, m.
+    pub translation_scale: Vec<f32>,
+    /// Per arm, rad.
+    pub rotation_scale: Vec<f32>,
+    /// Per arm, rad.
+    pub gripper_mean: Vec<f32>,
+    /// Per arm, rad.
+    pub gripper_std: Vec<f32>,
+}
+
+/// Smallest standard deviation / scale used (a constant input stays finite).
+pub const STD_FLOOR: f32 = 1e-2;
+const SCALE_FLOOR: f32 = 1e-4;
+
+impl NormStats {
+    /// From training episodes.
+    pub fn compute(episodes: &[LoadedEpisode], kin: &Kinematics, arms: usize) -> Self {
+        let mut sum: Vec<f64> = Vec::new();
+        let mut sq: Vec<f64> = Vec::new();
+        let mut n = 0f64;
+        let (mut t2, mut r2, mut g, mut g2, mut m) =
+            (vec![0.0; arms], vec![0.0; arms], vec![0.0; arms], vec![0.0; arms], 0.0);
+        for e in episodes {
+            for s in &e.steps {
+                let v = s.state_vector(kin);
+                if sum.is_empty() {
+                    sum = vec![0.0; v.len()];
+                    sq = vec![0.0; v.len()];
+                }
+                for (i, x) in v.iter().enumerate() {
+                    sum[i] += f64::from(*x);
+                    sq[i] += f64::from(*x) * f64::from(*x);
+                }
+                n += 1.0;
+            }
+            for step in e.actions() {
+                for (arm, a) in step.iter().enumerate() {
+                    t2[arm] += a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
+                    r2[arm] += a[3] * a[3] + a[4] * a[4] + a[5] * a[5];
+                    g[arm] += a[6];
+                    g2[arm] += a[6] * a[6];
+                }
+                m += 1.0;
+            }
+        }
+        let n = n.max(1.0);
+        let m = f64::max(m, 1.0);
+        let state_mean: Vec<f32> = sum.iter().map(|s| (s / n) as f32).collect();
+        let state_std = sum
+            .iter()
+            .zip(&sq)
+            .map(|(s, q)| (((q / n) - (s / n).powi(2)).max(0.0).sqrt() as f32).max(STD_FLOOR))
+            .collect();
+        let rms = |v: &Vec<f64>| {
+            v.iter()
+                .map(|x| ((x / (3.0 * m)).sqrt() as f32).max(SCALE_FLOOR))
+                .collect()
+        };
+        Self {
+            state_mean,
+            state_std,
+            translation_scale: rms(&t2),
+            rotation_scale: rms(&r2),
+            gripper_mean: g.iter().map(|x| (x / m) as f32).collect(),
+            gripper_std: g
+                .iter()
+                .zip(&g2)
+                .map(|(s, q)| ((((q / m) - (s / m).powi(2)).max(0.0).sqrt()) as f32).max(STD_FLOOR))
+                .collect(),
+        }
+    }
+
+    /// Normalise a raw state vector in place.
+    pub fn normalise_state(&self, v: &mut [f32]) {
+        for ((x, m), s) in v.iter_mut().zip(&self.state_mean).zip(&self.state_std) {
+            *x = (*x - m) / s;
+        }
+    }
+
+    /// Normalise one arm's action.
+    pub fn normalise_action(&self, arm: usize, a: &[f64; ARM_ACTION_DIMS]) -> [f32; ARM_ACTION_DIMS] {
+        let mut out = [0.0; ARM_ACTION_DIMS];
+        for i in 0..3 {
+            out[i] = a[i] as f32 / self.translation_scale[arm];
+            out[i + 3] = a[i + 3] as f32 / self.rotation_scale[arm];
+        }
+        out[6] = (a[6] as f32 - self.gripper_mean[arm]) / self.gripper_std[arm];
+        out
+    }
+
+    /// Back to physical units.
+    pub fn denormalise_action(&self, arm: usize, a: &[f32]) -> [f64; ARM_ACTION_DIMS] {
+        let mut out = [0.0; ARM_ACTION_DIMS];
+        for i in 0..3 {
+            out[i] = f64::from(a[i] * self.translation_scale[arm]);
+            out[i + 3] = f64::from(a[i + 3] * self.rotation_scale[arm]);
+        }
+        out[6] = f64::from(a[6] * self.gripper_std[arm] + self.gripper_mean[arm]);
+        out
+    }
+}
+
+/// Normalised samples, flat, ready to batch.
+#[derive(Clone, Debug)]
+pub struct SampleSet {
+    /// State values per sample.
+    pub state_dim: usize,
+    /// Chunk values per sample (H · arms · 7).
+    pub chunk_dim: usize,
+    /// `N × state_dim`.
+    pub states: Vec<f32>,
+    /// `N × chunk_dim`.
+    pub chunks: Vec<f32>,
+    /// Task index per sample.
+    pub tasks: Vec<u32>,
+    /// (sample at t−1, sample at t) in the same episode.
+    pub pairs: Vec<(u32, u32)>,
+}
+
+impl SampleSet {
+    /// Every step of every episode becomes a sample; its chunk holds the
+    /// next `horizon` actions, padded past the episode's end by holding.
+    pub fn build(
+        episodes: &[LoadedEpisode],
+        spec: &DataSpec,
+        stats: &NormStats,
+        kin: &Kinematics,
+        horizon: usize,
+    ) -> Result<Self, PolicyError> {
+        let arms = spec.arms.len();
+        let state_dim = spec.state_dim();
+        let chunk_dim = horizon * arms * ARM_ACTION_DIMS;
+        let mut set = Self {
+            state_dim,
+            chunk_dim,
+            states: Vec::new(),
+            chunks: Vec::new(),
+            tasks: Vec::new(),
+            pairs: Vec::new(),
+        };
+        for e in episodes {
+            let task = spec.task_index(&e.task)?;
+            let actions = e.actions();
+            let last = e.steps.len() - 1;
+            for t in 0..e.steps.len() {
+                let mut v = e.steps[t].state_vector(kin);
+                if v.len() != state_dim {
+                    return Err(PolicyError::Data(format!(
+                        "{}: state vector of {} values, the layout has {state_dim}",
+                        e.path.display(),
+                        v.len()
+                    )));
+                }
+                stats.normalise_state(&mut v);
+                let index = set.tasks.len() as u32;
+                set.states.extend(v);
+                for k in 0..horizon {
+                    for arm in 0..arms {
+                        let a = actions
+                            .get(t + k)
+                            .map_or_else(|| hold_action(e.steps[last].positions[arm][7]), |step| step[arm]);
+                        set.chunks.extend(stats.normalise_action(arm, &a));
+                    }
+                }
+                set.tasks.push(task);
+                if t > 0 {
+                    set.pairs.push((index - 1, index));
+                }
+            }
+        }
+        Ok(set)
+    }
+
+    /// Samples held.
+    pub fn len(&self) -> usize {
+        self.tasks.len()
+    }
+
+    /// Whether empty.
+    pub fn is_empty(&self) -> bool {
+        self.tasks.is_empty()
+    }
+}

@@ -1,0 +1,165 @@
+//! PNG figures (plotters, bitmap backend; text drawn with the Hack font
+//! that egui ships, registered once, so no system fonts are needed).
+
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+use crate::PolicyError;
+
+const FONT: &str = "sans-serif";
+
+fn fonts() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        // The bytes are a valid TrueType font from a published crate; a
+        // failure here would only lose the text, never the figure.
+        plotters::style::register_font(FONT, FontStyle::Normal, epaint_default_fonts::HACK_REGULAR).ok();
+    });
+}
+
+fn err(path: &Path) -> impl Fn(String) -> PolicyError + '_ {
+    move |e| PolicyError::Plot(format!("{}: {e}", path.display()))
+}
+
+/// Named series of (x, y) on one chart, y on a log scale when all are positive.
+pub fn lines(path: &Path, title: &str, x_label: &str, series: &[(&str, Vec<(f64, f64)>)]) -> Result<(), PolicyError> {
+    fonts();
+    let e = err(path);
+    let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let points: Vec<(f64, f64)> = series.iter().flat_map(|(_, s)| s.iter().copied()).collect();
+    let (x0, x1) = points
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.0), b.max(p.0)));
+    let positive: Vec<f64> = points
+        .iter()
+        .map(|p| p.1)
+        .filter(|y| *y > 0.0 && y.is_finite())
+        .collect();
+    let (y0, y1) = positive
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), &y| (a.min(y), b.max(y)));
+    if points.is_empty() || positive.is_empty() {
+        return Err(e("nothing to plot".into()));
+    }
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, (FONT, 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x0..x1.max(x0 + 1.0), (y0 * 0.8..y1 * 1.25).log_scale())
+        .map_err(|x| e(x.to_string()))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .label_style((FONT, 14))
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    let palette = [RED, BLUE, GREEN, MAGENTA, CYAN, BLACK];
+    for (i, (name, s)) in series.iter().enumerate() {
+        let color = palette[i % palette.len()];
+        chart
+            .draw_series(LineSeries::new(
+                s.iter().copied().filter(|p| p.1 > 0.0),
+                color.stroke_width(2),
+            ))
+            .map_err(|x| e(x.to_string()))?
+            .label(*name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .label_font((FONT, 14))
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    root.present().map_err(|x| e(x.to_string()))?;
+    Ok(())
+}
+
+/// A rows × columns heatmap with row labels (a colour bar from 0 to the
+/// largest value).
+pub fn heatmap(path: &Path, title: &str, rows: &[String], values: &[Vec<f64>]) -> Result<(), PolicyError> {
+    fonts();
+    let e = err(path);
+    let cols = values.first().map_or(0, Vec::len);
+    if rows.is_empty() || cols == 0 {
+        return Err(e("nothing to plot".into()));
+    }
+    let root = BitMapBackend::new(path, (160 + 40 * cols as u32, 90 + 40 * rows.len() as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let max = values.iter().flatten().copied().fold(0.0, f64::max).max(1e-12);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, (FONT, 18))
+        .margin(10)
+        .x_label_area_size(30)
+        .y_label_area_size(120)
+        .build_cartesian_2d(0..cols, 0..rows.len())
+        .map_err(|x| e(x.to_string()))?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_labels(cols)
+        .y_labels(rows.len())
+        .x_label_formatter(&|k| format!("{k}"))
+        .y_label_formatter(&|r| rows.get(*r).cloned().unwrap_or_default())
+        .label_style((FONT, 12))
+        .x_desc("prototype k")
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    chart
+        .draw_series(values.iter().enumerate().flat_map(|(r, row)| {
+            row.iter().enumerate().map(move |(c, v)| {
+                let t = v / max;
+                let color = RGBColor((255.0 * (1.0 - t)) as u8, (255.0 * (1.0 - 0.7 * t)) as u8, 255);
+                Rectangle::new([(c, r), (c + 1, r + 1)], color.filled())
+            })
+        }))
+        .map_err(|x| e(x.to_string()))?;
+    root.present().map_err(|x| e(x.to_string()))?;
+    Ok(())
+}
+
+/// The dominant axis (0 = x red, 1 = y green, 2 = z blue) per time step,
+/// one strip per arm.
+pub fn axis_strips(path: &Path, title: &str, strips: &[(String, Vec<u8>)]) -> Result<(), PolicyError> {
+    fonts();
+    let e = err(path);
+    let len = strips.iter().map(|s| s.1.len()).max().unwrap_or(0);
+    if len == 0 {
+        return Err(e("nothing to plot".into()));
+    }
+    let root = BitMapBackend::new(path, (1000, 120 + 60 * strips.len() as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, (FONT, 18))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(120)
+        .build_cartesian_2d(0..len, 0..strips.len())
+        .map_err(|x| e(x.to_string()))?;
+    let names: Vec<String> = strips.iter().map(|s| s.0.clone()).collect();
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .y_labels(strips.len())
+        .y_label_formatter(&|r| names.get(*r).cloned().unwrap_or_default())
+        .x_desc("policy step (red: MCF-X, green: MCF-Y, blue: MCF-Z)")
+        .label_style((FONT, 12))
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    let colors = [RED, GREEN, BLUE];
+    chart
+        .draw_series(strips.iter().enumerate().flat_map(|(r, (_, axes))| {
+            axes.iter()
+                .enumerate()
+                .map(move |(t, &a)| Rectangle::new([(t, r), (t + 1, r + 1)], colors[usize::from(a.min(2))].filled()))
+        }))
+        .map_err(|x| e(x.to_string()))?;
+    root.present().map_err(|x| e(x.to_string()))?;
+    Ok(())
+}

@@ -1,0 +1,394 @@
+//! Training, checkpoints, analysis and the benchmark pipeline on episodes
+//! written by the task suite through the collector's writer.
+#![allow(clippy::unwrap_used, reason = "tests")]
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use candle_core::Tensor;
+use mcf_proto::{HeadKind, OrthoVariant};
+use openarm_episode::{Dataset, EpisodeEnd, EpisodeStart, EpisodeWriter, Label, WriterOptions};
+use openarm_msgs::keys::RobotKeys;
+use openarm_tasks::{Perturbation, Scene, TaskInstance, TaskKind};
+use policy::bench::{self, SuiteConfig, Variant};
+use policy::checkpoint;
+use policy::runner::PolicyRunner;
+use policy::train::{self, TrainConfig};
+use policy::{analyze, data, stats};
+use rand::{SeedableRng, rngs::SmallRng};
+
+fn small_config(head: HeadKind, seed: u64, steps: u64) -> TrainConfig {
+    TrainConfig {
+        head,
+        seed,
+        steps,
+        batch_size: 32,
+        warmup_steps: 5,
+        hidden: vec![32, 32],
+        task_embedding_dim: 4,
+        checkpoint_every: 1000,
+        validation_every_nth_episode: 4,
+        ..TrainConfig::default()
+    }
+}
+
+fn demos(dir: &Path, name: &str, per_task: usize, seed: u64) -> PathBuf {
+    bench::generate_demos(dir, name, per_task, seed, &Perturbation::training()).unwrap();
+    dir.join(name)
+}
+
+/// Bit-equality of two weight sets, without printing them on failure.
+fn same(a: &[(String, Vec<f32>)], b: &[(String, Vec<f32>)]) -> bool {
+    a.len() == b.len()
+        && a.iter().zip(b).all(|(x, y)| {
+            x.0 == y.0 && x.1.len() == y.1.len() && x.1.iter().zip(&y.1).all(|(p, q)| p.to_bits() == q.to_bits())
+        })
+}
+
+fn weights(dir: &Path) -> Vec<(String, Vec<f32>)> {
+    let ckpt = checkpoint::load(dir).unwrap();
+    let mut out: Vec<(String, Vec<f32>)> = ckpt
+        .weights
+        .iter()
+        .map(|(k, v): (&String, &Tensor)| (k.clone(), v.flatten_all().unwrap().to_vec1::<f32>().unwrap()))
+        .collect();
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    out
+}
+
+#[test]
+fn same_seed_same_weights_and_a_resumed_run_ends_where_a_straight_one_does() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = demos(tmp.path(), "demos", 3, 1);
+    let run = |name: &str, seed: u64, stop_after: Option<u64>| {
+        let out = tmp.path().join(name);
+        let cfg = small_config(HeadKind::Full, seed, 24);
+        let options = train::RunOptions {
+            progress: false,
+            stop_after,
+        };
+        let report = train::train(&cfg, std::slice::from_ref(&ds), &out, None, options).unwrap();
+        (out, report)
+    };
+    let (a, report) = run("a", 7, None);
+    assert_eq!(report.steps_run, 24);
+    assert!(report.validation.is_some(), "every 4th episode is held out");
+    let (b, _) = run("b", 7, None);
+    let (c, _) = run("c", 8, None);
+    assert!(same(&weights(&a), &weights(&b)), "same seed, same data: same weights");
+    assert!(!same(&weights(&a), &weights(&c)), "another seed: other weights");
+    // Stop half way, then resume the rest from the checkpoint.
+    let (half, report) = run("half", 7, Some(12));
+    assert_eq!(report.steps_run, 12);
+    assert_eq!(checkpoint::load(&half).unwrap().meta.step, 12);
+    assert!(!same(&weights(&a), &weights(&half)));
+    let resumed = train::train(
+        &TrainConfig::default(),
+        std::slice::from_ref(&ds),
+        &half,
+        Some(&half),
+        train::RunOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(resumed.steps_run, 12);
+    assert!(
+        same(&weights(&a), &weights(&half)),
+        "a resumed run continues bit-identically"
+    );
+    assert_eq!(
+        checkpoint::load(&half).unwrap().meta.history,
+        checkpoint::load(&a).unwrap().meta.history
+    );
+    // Curves are written.
+    for f in [
+        "loss.csv",
+        "loss.png",
+        "checkpoint.json",
+        "model.safetensors",
+        "optimizer.safetensors",
+    ] {
+        assert!(a.join(f).is_file(), "{f}");
+    }
+    let png = std::fs::read(a.join("loss.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+}
+
+#[test]
+fn mismatched_data_and_checkpoints_are_refused_with_the_reason() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = demos(tmp.path(), "demos", 2, 1);
+    let full = tmp.path().join("full");
+    train::train(
+        &small_config(HeadKind::Full, 0, 4),
+        std::slice::from_ref(&ds),
+        &full,
+        None,
+        train::RunOptions::default(),
+    )
+    .unwrap();
+    let runner = PolicyRunner::load(&full).unwrap();
+
+    // Other joints, another action layout, an unknown task.
+    let mut other = runner.spec().clone();
+    other.joint_names[0] = "shoulder".into();
+    other.action_layout.pop();
+    other.tasks.push("juggle".into());
+    let err = runner.check_data(&other).unwrap_err().to_string();
+    assert!(
+        err.contains("joints") && err.contains("action layout") && err.contains("juggle"),
+        "{err}"
+    );
+
+    // Resuming on other data.
+    let other_ds = demos(tmp.path(), "other", 2, 99);
+    let err = train::train(
+        &TrainConfig::default(),
+        &[other_ds],
+        &tmp.path().join("x"),
+        Some(&full),
+        train::RunOptions::default(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("cannot resume"), "{err}");
+
+    // Weights of another network under this configuration.
+    let mlp = tmp.path().join("mlp");
+    train::train(
+        &small_config(HeadKind::Mlp, 0, 2),
+        std::slice::from_ref(&ds),
+        &mlp,
+        None,
+        train::RunOptions::default(),
+    )
+    .unwrap();
+    std::fs::copy(mlp.join("model.safetensors"), full.join("model.safetensors")).unwrap();
+    let err = PolicyRunner::load(&full).unwrap_err().to_string();
+    assert!(err.contains("head."), "names the missing tensor: {err}");
+
+    // A damaged checkpoint.json, a folder that is not a checkpoint.
+    std::fs::write(full.join("checkpoint.json"), "{ not json").unwrap();
+    assert!(
+        PolicyRunner::load(&full)
+            .unwrap_err()
+            .to_string()
+            .contains("checkpoint.json")
+    );
+    let err = PolicyRunner::load(tmp.path()).unwrap_err().to_string();
+    assert!(err.contains("no checkpoint.json"), "{err}");
+}
+
+#[test]
+fn configuration_keys_are_checked() {
+    let err = TrainConfig::from_toml("stepz = 10\n").unwrap_err().to_string();
+    assert!(err.contains("stepz"), "{err}");
+    let cfg = TrainConfig::from_toml("head = \"mlp\"\nsteps = 10\n[adamw]\nweight_decay = 0.5\n").unwrap();
+    assert_eq!((cfg.head, cfg.steps, cfg.adamw.weight_decay), (HeadKind::Mlp, 10, 0.5));
+    assert_eq!(
+        cfg.batch_size,
+        TrainConfig::default().batch_size,
+        "missing keys take the defaults"
+    );
+    let round = TrainConfig::from_toml(&toml::to_string(&TrainConfig::default()).unwrap()).unwrap();
+    assert_eq!(round, TrainConfig::default());
+    let odd = TrainConfig {
+        batch_size: 31,
+        ..TrainConfig::default()
+    };
+    assert!(odd.validate().unwrap_err().to_string().contains("even"));
+}
+
+#[test]
+fn recordings_at_the_node_rate_are_resampled_to_the_policy_rate() {
+    // 1 kHz follower states for 0.5 s, like a robot node's, through the
+    // collector's writer.
+    let tmp = tempfile::tempdir().unwrap();
+    let dataset = Dataset::open(tmp.path(), "khz").unwrap();
+    let robot = openarm_tasks::record::sim_robot_info();
+    dataset.check_or_adopt("sim", &robot.compat()).unwrap();
+    let start = EpisodeStart {
+        dataset: "khz".into(),
+        episode_index: 0,
+        task: TaskKind::Reach.instruction().into(),
+        operator: "test".into(),
+        robot: "sim".into(),
+        start_time_unix_ns: 1_000_000_000,
+        recorder_version: "test".into(),
+    };
+    let mut writer = EpisodeWriter::create(
+        &dataset.part_path(0),
+        &dataset.episode_path(0),
+        &start,
+        &robot,
+        WriterOptions::default(),
+    )
+    .unwrap();
+    let keys = RobotKeys::new("sim").unwrap();
+    let inst = TaskInstance::sample(
+        TaskKind::Reach,
+        &mut SmallRng::seed_from_u64(1),
+        &Perturbation::default(),
+        true,
+    );
+    let scene = Scene::new(&inst);
+    for ms in 0..=500u64 {
+        let stamp = 1_000_000_000 + ms * 1_000_000;
+        for (arm, mut state) in scene.arm_states(stamp).into_iter().enumerate() {
+            state.seq = ms;
+            state.position[0] = ms as f64 * 1e-3; // j1 sweeps 0 → 0.5 rad
+            let key = keys.arm_state(openarm_tasks::ARM_NAMES[arm]);
+            writer.write(&key, stamp, &openarm_msgs::encode(&state)).unwrap();
+        }
+        if ms % 10 == 0 {
+            let mut s = scene.scene_state(stamp);
+            s.seq = ms / 10;
+            writer
+                .write(&keys.scene_state(), stamp, &openarm_msgs::encode(&s))
+                .unwrap();
+        }
+    }
+    let end: EpisodeEnd = writer.end_now(Label::Success, "stopped");
+    let path = writer.finish(&end).unwrap();
+    let (episode, spec) = data::load_episode(&path, 10.0).unwrap();
+    assert_eq!(episode.steps.len(), 6, "0, 100, ..., 500 ms");
+    for (i, step) in episode.steps.iter().enumerate() {
+        assert!(
+            (step.positions[0][0] - 0.1 * i as f64).abs() < 1e-9,
+            "the state at each tick"
+        );
+    }
+    assert_eq!(spec.arms, openarm_tasks::ARM_NAMES);
+    assert_eq!(spec.scene_entries, openarm_tasks::SCENE_ENTRIES);
+    // The same data at 20 Hz: twice the steps.
+    assert_eq!(data::load_episode(&path, 20.0).unwrap().0.steps.len(), 11);
+}
+
+#[test]
+fn analysis_writes_the_papers_diagnostics() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = demos(tmp.path(), "demos", 2, 3);
+    let files = data::episode_files(std::slice::from_ref(&ds)).unwrap();
+    let mut results = HashMap::new();
+    for head in [HeadKind::Mlp, HeadKind::Full] {
+        let dir = tmp.path().join(head.as_str());
+        train::train(
+            &small_config(head, 0, 10),
+            std::slice::from_ref(&ds),
+            &dir,
+            None,
+            train::RunOptions::default(),
+        )
+        .unwrap();
+        let runner = PolicyRunner::load(&dir).unwrap();
+        let (episodes, _, _) = data::load_episodes(&files, 10.0, true).unwrap();
+        let a = analyze::analyze(&runner, &episodes).unwrap();
+        assert_eq!(a.tasks.len(), 3);
+        let out = tmp.path().join(format!("analysis_{}", head.as_str()));
+        let written = analyze::write(&a, &out).unwrap();
+        assert!(out.join("analysis.md").is_file() && out.join("dominant_axis.png").is_file());
+        results.insert(head, (a, written));
+    }
+    let (mlp, mlp_files) = &results[&HeadKind::Mlp];
+    for t in &mlp.tasks {
+        // No frame: R_t = I, so the "local" actions are the world actions.
+        assert!((t.world.covariance_trace - t.mcf.covariance_trace).abs() < 1e-9);
+        assert!((t.world_angle_deg.0 - t.mcf_angle_deg.0).abs() < 1e-9);
+        assert!(t.translation_gates.is_empty());
+        // The angle to the nearest of three orthogonal axes is at most 54.7°.
+        assert!(t.world_angle_deg.0 <= 54.8 && t.world_angle_deg.0 >= 0.0);
+    }
+    assert!(!mlp_files.iter().any(|p| p.ends_with("gates_translation.png")));
+    let (full, full_files) = &results[&HeadKind::Full];
+    for t in &full.tasks {
+        assert_eq!(t.translation_gates.len(), 16);
+        assert!(
+            (t.translation_gates.iter().sum::<f64>() - 1.0).abs() < 1e-4,
+            "mean gates are a distribution"
+        );
+        assert!(t.world.pca_top3_explained <= 1.0 + 1e-9 && t.mcf.effective_rank >= 1.0 - 1e-9);
+        assert!(t.mcf_angle_deg.0 <= 54.8);
+    }
+    assert!(full_files.iter().any(|p| p.ends_with("gates_translation.png")));
+}
+
+#[test]
+fn concentration_metrics_match_hand_computed_values() {
+    // Points on a line along x: one direction carries all the variance.
+    let line: Vec<Vec<f64>> = (0..5).map(|i| vec![f64::from(i), 0.0, 0.0]).collect();
+    let c = analyze::concentration(&line);
+    assert!((c.covariance_trace - 2.5).abs() < 1e-12, "var of 0..4 (n − 1) is 2.5");
+    assert!((c.effective_rank - 1.0).abs() < 1e-9);
+    assert!((c.pca_top3_explained - 1.0).abs() < 1e-12);
+    // Mean |i − j| over the 10 pairs of 0..4 is 2.
+    assert!((c.average_pairwise_distance - 2.0).abs() < 1e-12);
+    // Isotropic: the four corners of a square have rank 2.
+    let square = vec![vec![1.0, 1.0], vec![1.0, -1.0], vec![-1.0, 1.0], vec![-1.0, -1.0]];
+    assert!((analyze::concentration(&square).effective_rank - 2.0).abs() < 1e-9);
+    let axes = nalgebra::Matrix3::identity();
+    let d = nalgebra::Vector3::new(1.0, 1.0, 0.0);
+    assert!((analyze::min_axis_angle_deg(&axes, &d) - 45.0).abs() < 1e-9);
+}
+
+#[test]
+fn wilson_and_bootstrap_match_reference_values() {
+    // Wilson 95 % for 5/10: [0.2366, 0.7634]; 0/10: [0, 0.2775].
+    let r = stats::wilson(5, 10);
+    assert!((r.low - 0.2366).abs() < 5e-4 && (r.high - 0.7634).abs() < 5e-4, "{r:?}");
+    let r = stats::wilson(0, 10);
+    assert!(r.low == 0.0 && (r.high - 0.2775).abs() < 5e-4, "{r:?}");
+    let a = vec![true; 50];
+    let b = vec![false; 50];
+    let c = stats::paired_bootstrap(&a, &b, 1000, 1);
+    assert!((c.difference - 1.0).abs() < 1e-12 && c.low == 1.0 && c.p_not_better == 0.0);
+    let same = stats::paired_bootstrap(&a, &a, 1000, 1);
+    assert!(same.difference == 0.0 && same.p_not_better == 1.0);
+    // Mixed: 30 of 50 pairs favour A, 10 favour B.
+    let a: Vec<bool> = (0..50).map(|i| i < 35).collect();
+    let b: Vec<bool> = (0..50).map(|i| (5..15).contains(&i) || (35..40).contains(&i)).collect();
+    let c = stats::paired_bootstrap(&a, &b, 2000, 2);
+    assert!(c.difference > 0.0 && c.low < c.difference && c.difference < c.high);
+}
+
+#[test]
+fn the_benchmark_pipeline_runs_end_to_end_and_is_deterministic() {
+    // The CI configuration: two rows, one seed, a few demos and steps.
+    // Nothing here asserts which head wins.
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = SuiteConfig {
+        seeds: vec![0],
+        demos_per_task: 3,
+        heldout_per_task: 1,
+        rollouts: 1,
+        execute_steps: 8,
+        variants: vec![
+            Variant {
+                head: HeadKind::Mlp,
+                ortho: OrthoVariant::PerPrototype,
+            },
+            Variant {
+                head: HeadKind::Full,
+                ortho: OrthoVariant::PerPrototype,
+            },
+        ],
+        train: small_config(HeadKind::Full, 0, 8),
+        jobs: 2,
+    };
+    let run = |dir: &Path| bench::run_suite(&cfg, dir, false).unwrap();
+    let (a, b) = (run(&tmp.path().join("a")), run(&tmp.path().join("b")));
+    assert_eq!(a.len(), 2);
+    let trials_per_run = 13 * 3;
+    for r in &a {
+        assert_eq!(r.trials.len(), trials_per_run, "every perturbation level, every task");
+        assert!(r.offline.samples > 0 && r.offline.translation_mm.is_finite());
+    }
+    let key = |rs: &[bench::RunResult]| -> Vec<_> {
+        rs.iter()
+            .map(|r| (r.variant, r.seed, r.trials.clone(), r.final_loss))
+            .collect()
+    };
+    assert_eq!(key(&a), key(&b), "same configuration, same results");
+    let text = bench::report(&cfg, &a, "test machine", "test", 1.0);
+    assert!(text.contains("Wilson") && text.contains("Paired bootstrap") && text.contains("BC w/ MLP head"));
+    let diag = bench::diagnostics(&cfg, &tmp.path().join("a")).unwrap();
+    assert!(diag.contains("Covariance trace"));
+}
