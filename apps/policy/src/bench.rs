@@ -335,6 +335,19 @@ pub fn pooled(
     keyed.into_iter().map(|k| k.1).collect()
 }
 
+/// `| first | nominal | … | all |` and its rule.
+fn perturbation_header(first: &str) -> String {
+    let mut s = format!("| {first} |");
+    for k in PerturbationKind::ALL {
+        s += &format!(" {} |", k.as_str());
+    }
+    s += " all |\n|---|";
+    for _ in 0..=PerturbationKind::ALL.len() {
+        s += "---|";
+    }
+    s + "\n"
+}
+
 /// The benchmark's tables as Markdown.
 pub fn report(cfg: &SuiteConfig, results: &[RunResult], machine: &str, command: &str, seconds: f64) -> String {
     let mut s = String::new();
@@ -353,15 +366,8 @@ pub fn report(cfg: &SuiteConfig, results: &[RunResult], machine: &str, command: 
         cfg.execute_steps,
         cfg.train.horizon
     );
-    s += "### Success rate (%) with Wilson 95 % interval, pooled over tasks, levels and seeds\n\n| Head |";
-    for k in PerturbationKind::ALL {
-        s += &format!(" {} |", k.as_str());
-    }
-    s += " all |\n|---|";
-    for _ in 0..=PerturbationKind::ALL.len() {
-        s += "---|";
-    }
-    s += "\n";
+    s += "### Success rate (%) with Wilson 95 % interval, pooled over tasks, levels and seeds\n\n";
+    s += &perturbation_header("Head");
     let fmt_rate = |r: Rate| format!("{:.1} [{:.1}, {:.1}]", 100.0 * r.rate, 100.0 * r.low, 100.0 * r.high);
     let rate_of = |v: &[bool]| stats::wilson(v.iter().filter(|x| **x).count(), v.len());
     for v in &cfg.variants {
@@ -417,17 +423,10 @@ pub fn report(cfg: &SuiteConfig, results: &[RunResult], machine: &str, command: 
         .find(|v| v.head == HeadKind::Full && v.ortho == OrthoVariant::PerPrototype)
     {
         s += &format!(
-            "\n### Paired bootstrap: {} against each row (same instances; 10 000 resamples)\n\nDifference in success rate (percentage points) with its 95 % interval, and the share of resamples where the full head is not better (one-sided p).\n\n| Against |",
+            "\n### Paired bootstrap: {} against each row (same instances; 10 000 resamples)\n\nDifference in success rate (percentage points) with its 95 % interval, and the share of resamples where the full head is not better (one-sided p).\n\n",
             full.label()
         );
-        for k in PerturbationKind::ALL {
-            s += &format!(" {} |", k.as_str());
-        }
-        s += " all |\n|---|";
-        for _ in 0..=PerturbationKind::ALL.len() {
-            s += "---|";
-        }
-        s += "\n";
+        s += &perturbation_header("Against");
         let cmp = |a: &[bool], b: &[bool]| -> String {
             let c: PairedComparison = stats::paired_bootstrap(a, b, 10_000, 7);
             format!(

@@ -4,6 +4,7 @@
 use std::path::Path;
 use std::sync::Once;
 
+use plotters::coord::ranged1d::SegmentValue::{self, Exact};
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
@@ -18,6 +19,14 @@ fn fonts() {
         // failure here would only lose the text, never the figure.
         plotters::style::register_font(FONT, FontStyle::Normal, epaint_default_fonts::HACK_REGULAR).ok();
     });
+}
+
+/// The index of a segment's centre (where its label goes).
+fn centre(v: &SegmentValue<usize>) -> Option<usize> {
+    match v {
+        SegmentValue::CenterOf(i) => Some(*i),
+        _ => None,
+    }
 }
 
 fn err(path: &Path) -> impl Fn(String) -> PolicyError + '_ {
@@ -81,8 +90,8 @@ pub fn lines(path: &Path, title: &str, x_label: &str, series: &[(&str, Vec<(f64,
     Ok(())
 }
 
-/// A rows × columns heatmap with row labels (a colour bar from 0 to the
-/// largest value).
+/// A rows × columns heatmap with row labels (white 0 to blue at the
+/// largest value). Segmented axes: `0..n − 1` has n segments.
 pub fn heatmap(path: &Path, title: &str, rows: &[String], values: &[Vec<f64>]) -> Result<(), PolicyError> {
     fonts();
     let e = err(path);
@@ -98,15 +107,15 @@ pub fn heatmap(path: &Path, title: &str, rows: &[String], values: &[Vec<f64>]) -
         .margin(10)
         .x_label_area_size(30)
         .y_label_area_size(120)
-        .build_cartesian_2d(0..cols, 0..rows.len())
+        .build_cartesian_2d((0..cols - 1).into_segmented(), (0..rows.len() - 1).into_segmented())
         .map_err(|x| e(x.to_string()))?;
     chart
         .configure_mesh()
         .disable_mesh()
         .x_labels(cols)
         .y_labels(rows.len())
-        .x_label_formatter(&|k| format!("{k}"))
-        .y_label_formatter(&|r| rows.get(*r).cloned().unwrap_or_default())
+        .x_label_formatter(&|k| centre(k).map(|k| k.to_string()).unwrap_or_default())
+        .y_label_formatter(&|r| centre(r).and_then(|r| rows.get(r).cloned()).unwrap_or_default())
         .label_style((FONT, 12))
         .x_desc("prototype k")
         .draw()
@@ -116,7 +125,7 @@ pub fn heatmap(path: &Path, title: &str, rows: &[String], values: &[Vec<f64>]) -
             row.iter().enumerate().map(move |(c, v)| {
                 let t = v / max;
                 let color = RGBColor((255.0 * (1.0 - t)) as u8, (255.0 * (1.0 - 0.7 * t)) as u8, 255);
-                Rectangle::new([(c, r), (c + 1, r + 1)], color.filled())
+                Rectangle::new([(Exact(c), Exact(r)), (Exact(c + 1), Exact(r + 1))], color.filled())
             })
         }))
         .map_err(|x| e(x.to_string()))?;
@@ -140,14 +149,14 @@ pub fn axis_strips(path: &Path, title: &str, strips: &[(String, Vec<u8>)]) -> Re
         .margin(10)
         .x_label_area_size(35)
         .y_label_area_size(120)
-        .build_cartesian_2d(0..len, 0..strips.len())
+        .build_cartesian_2d(0..len, (0..strips.len() - 1).into_segmented())
         .map_err(|x| e(x.to_string()))?;
     let names: Vec<String> = strips.iter().map(|s| s.0.clone()).collect();
     chart
         .configure_mesh()
         .disable_mesh()
         .y_labels(strips.len())
-        .y_label_formatter(&|r| names.get(*r).cloned().unwrap_or_default())
+        .y_label_formatter(&|r| centre(r).and_then(|r| names.get(r).cloned()).unwrap_or_default())
         .x_desc("policy step (red: MCF-X, green: MCF-Y, blue: MCF-Z)")
         .label_style((FONT, 12))
         .draw()
@@ -157,7 +166,9 @@ pub fn axis_strips(path: &Path, title: &str, strips: &[(String, Vec<u8>)]) -> Re
         .draw_series(strips.iter().enumerate().flat_map(|(r, (_, axes))| {
             axes.iter()
                 .enumerate()
-                .map(move |(t, &a)| Rectangle::new([(t, r), (t + 1, r + 1)], colors[usize::from(a.min(2))].filled()))
+                .map(move |(t, &a)| {
+                    Rectangle::new([(t, Exact(r)), (t + 1, Exact(r + 1))], colors[usize::from(a.min(2))].filled())
+                })
         }))
         .map_err(|x| e(x.to_string()))?;
     root.present().map_err(|x| e(x.to_string()))?;
