@@ -335,7 +335,11 @@ pub fn write(a: &Analysis, dir: &Path) -> Result<Vec<std::path::PathBuf>, Policy
         let values: Vec<Vec<f64>> = a.tasks.iter().map(get).collect();
         if values.iter().all(|v| !v.is_empty()) {
             let path = dir.join(name);
-            let which = if name.contains("translation") { "translation gates π^x" } else { "rotation gates π^r" };
+            let which = if name.contains("translation") {
+                "translation gates π^x"
+            } else {
+                "rotation gates π^r"
+            };
             crate::plot::heatmap(&path, &format!("mean {which} per task"), &rows, &values)?;
             written.push(path);
         }

@@ -164,11 +164,12 @@ pub fn axis_strips(path: &Path, title: &str, strips: &[(String, Vec<u8>)]) -> Re
     let colors = [RED, GREEN, BLUE];
     chart
         .draw_series(strips.iter().enumerate().flat_map(|(r, (_, axes))| {
-            axes.iter()
-                .enumerate()
-                .map(move |(t, &a)| {
-                    Rectangle::new([(t, Exact(r)), (t + 1, Exact(r + 1))], colors[usize::from(a.min(2))].filled())
-                })
+            axes.iter().enumerate().map(move |(t, &a)| {
+                Rectangle::new(
+                    [(t, Exact(r)), (t + 1, Exact(r + 1))],
+                    colors[usize::from(a.min(2))].filled(),
+                )
+            })
         }))
         .map_err(|x| e(x.to_string()))?;
     root.present().map_err(|x| e(x.to_string()))?;
