@@ -193,6 +193,9 @@ pub fn analyze(runner: &PolicyRunner, episodes: &[LoadedEpisode]) -> Result<Anal
             };
             let (tg, rg) = (gates(&head.translation_gates)?, gates(&head.rotation_gates)?);
             let horizon = runner.meta().model.head.horizon;
+            // (t, step, arm, dim), flat.
+            let predicted = head.actions.flatten_all()?.to_vec1::<f32>()?;
+            let dims = head.actions.dim(3)?;
             let mut strips: Vec<Vec<u8>> = vec![Vec::new(); arms];
             for (t, step) in actions.iter().enumerate() {
                 for (arm, a) in step.iter().enumerate() {
@@ -228,7 +231,8 @@ pub fn analyze(runner: &PolicyRunner, episodes: &[LoadedEpisode]) -> Result<Anal
                     }
                     gates_n += 1;
                     // Appendix D: the axis carrying the predicted motion.
-                    let p = head.actions.get(t)?.get(0)?.get(arm)?.to_vec1::<f32>()?;
+                    let o = (t * horizon * arms + arm) * dims;
+                    let p = &predicted[o..o + 3];
                     let px = r.transpose() * Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
                     let dominant = (0..3).max_by(|&i, &j| px[i].abs().total_cmp(&px[j].abs())).unwrap_or(0);
                     strips[arm].push(dominant as u8);

@@ -210,7 +210,6 @@ pub fn offline_error(
     stats: &NormStats,
     arms: usize,
 ) -> Result<OfflineError, PolicyError> {
-    let horizon = policy.config().head.horizon;
     let (mut t, mut r, mut g, mut count) = (0.0, 0.0, 0.0, 0usize);
     let dev = Device::Cpu;
     for start in (0..set.len()).step_by(512) {
@@ -240,7 +239,6 @@ pub fn offline_error(
             g += (p[6] - y[6]).abs();
             count += 1;
         }
-        let _ = horizon;
     }
     let c = count.max(1) as f64;
     Ok(OfflineError {

@@ -71,6 +71,9 @@ pub enum TaskError {
     /// Writing an episode failed.
     #[error(transparent)]
     Episode(#[from] openarm_episode::EpisodeError),
+    /// The robot name is not a valid key chunk.
+    #[error(transparent)]
+    RobotName(#[from] openarm_msgs::keys::InvalidRobotName),
     /// A name that is not a task.
     #[error("unknown task `{0}`: use reach, pick_place or handover")]
     UnknownTask(String),

@@ -93,7 +93,7 @@ impl SceneRecorder {
             &robot,
             options,
         )?;
-        let keys = RobotKeys::new(SIM_ROBOT).map_err(|e| TaskError::UnknownTask(e.to_string()))?;
+        let keys = RobotKeys::new(SIM_ROBOT)?;
         Ok(Self { writer, keys, start_ns })
     }
 
