@@ -153,8 +153,6 @@ fn push_rotation_6d(out: &mut Vec<f32>, r: &UnitQuaternion<f64>) {
 pub struct StepObservation {
     /// Per arm: 8 positions (rad).
     pub positions: Vec<Vec<f64>>,
-    /// Per arm: 8 velocities (rad/s).
-    pub velocities: Vec<Vec<f64>>,
     /// Scene poses in `spec.scene_entries` order.
     pub scene: Vec<Isometry3<f64>>,
 }
@@ -167,7 +165,6 @@ impl StepObservation {
         scene: Option<&SceneState>,
     ) -> Result<Self, PolicyError> {
         let mut positions = Vec::new();
-        let mut velocities = Vec::new();
         for (arm, state) in spec.arms.iter().zip(states) {
             if state.name != spec.joint_names {
                 return Err(PolicyError::Data(format!(
@@ -175,15 +172,13 @@ impl StepObservation {
                     state.name, spec.joint_names
                 )));
             }
-            if state.position.len() != ARM_JOINTS || state.velocity.len() != ARM_JOINTS {
+            if state.position.len() != ARM_JOINTS {
                 return Err(PolicyError::Data(format!(
-                    "{arm}: {} positions and {} velocities, expected {ARM_JOINTS} each",
-                    state.position.len(),
-                    state.velocity.len()
+                    "{arm}: {} positions, expected {ARM_JOINTS}",
+                    state.position.len()
                 )));
             }
             positions.push(state.position.clone());
-            velocities.push(state.velocity.clone());
         }
         let mut poses = Vec::new();
         if !spec.scene_entries.is_empty() {
@@ -210,7 +205,6 @@ impl StepObservation {
         }
         Ok(Self {
             positions,
-            velocities,
             scene: poses,
         })
     }

@@ -3,7 +3,7 @@
 
 use nalgebra::{Isometry3, Translation3, Vector3};
 
-use crate::scene::{ArmCommand, Scene};
+use crate::scene::{ArmCommand, Scene, yaw_of};
 use crate::task::TaskKind;
 use crate::{GRIPPER_CLOSED_RAD, GRIPPER_OPEN_RAD, TABLE_OBJECT_Z_M};
 
@@ -41,17 +41,13 @@ pub struct Expert {
     latched: Option<[(Isometry3<f64>, f64); 2]>,
 }
 
-fn yaw_of(pose: &Isometry3<f64>) -> f64 {
-    pose.rotation.euler_angles().2
-}
-
 impl Expert {
     /// The plan for the scene's instance.
     pub fn new(scene: &Scene) -> Self {
         let inst = scene.instance();
         let (open, closed) = (GRIPPER_OPEN_RAD, GRIPPER_CLOSED_RAD);
         let goal = inst.place_goal_world.translation.vector;
-        let goal_yaw = yaw_of(&inst.place_goal_world);
+        let goal_yaw = yaw_of(&inst.place_goal_world.rotation);
         let up = |v: Vector3<f64>, dz: f64| Where::At {
             position: Vector3::new(v.x, v.y, TABLE_OBJECT_Z_M + dz),
             yaw_rad: goal_yaw,
@@ -95,7 +91,7 @@ impl Expert {
                     let t = scene.reach_target_world(arm);
                     Where::At {
                         position: t.translation.vector,
-                        yaw_rad: yaw_of(&inst.targets_world[arm]),
+                        yaw_rad: yaw_of(&inst.targets_world[arm].rotation),
                     }
                 };
                 vec![stage((at(0), open), (at(1), open), 1)]
@@ -181,7 +177,7 @@ impl Expert {
             Where::At { position, yaw_rad } => (pose(position, yaw_rad), gripper),
             Where::Object { dz, yaw_rad } => {
                 let o = scene.object_world();
-                let yaw = yaw_rad.unwrap_or_else(|| yaw_of(&o));
+                let yaw = yaw_rad.unwrap_or_else(|| yaw_of(&o.rotation));
                 (pose(o.translation.vector + Vector3::new(0.0, 0.0, dz), yaw), gripper)
             }
         }

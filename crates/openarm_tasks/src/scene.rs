@@ -38,7 +38,8 @@ pub struct Scene {
     ik: IkOptions,
 }
 
-fn yaw_of(r: &UnitQuaternion<f64>) -> f64 {
+/// The rotation's angle about the vertical (its z-y-x Euler yaw).
+pub(crate) fn yaw_of(r: &UnitQuaternion<f64>) -> f64 {
     r.euler_angles().2
 }
 
