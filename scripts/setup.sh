@@ -2,13 +2,16 @@
 # Install what the build and the tests need on a Debian machine (idempotent).
 # - a C compiler and pkg-config-free build: gcc (present on the CI image)
 # - the SocketCAN test VM: qemu-system-x86, xz-utils, cpio
+# - the console's window under Xvfb (tests, screenshots): xvfb, Mesa's
+#   OpenGL (libgl1-mesa-dri, libegl-mesa0), libxkbcommon-x11-0 for winit
 # - python3 with mcap-ros2-support, to decode the wire format independently
 #   (the kernel .deb is downloaded, never installed, by tests/vcan_vm/vcan-vm.sh)
 set -euo pipefail
 sudo=""
 [[ $(id -u) -ne 0 ]] && sudo="sudo"
 need=()
-for pkg in gcc qemu-system-x86 xz-utils cpio; do
+for pkg in gcc qemu-system-x86 xz-utils cpio xvfb libgl1-mesa-dri libegl-mesa0 libegl1 libgl1 libxkbcommon-x11-0 \
+  libx11-6 libx11-xcb1 libxcursor1 libxrandr2 libxi6; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
 done
 # The VM harness downloads the kernel package: the apt lists must know it.

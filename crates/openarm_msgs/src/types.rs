@@ -203,6 +203,15 @@ pub struct ModeState {
     pub cycle: u64,
 }
 
+#[expect(missing_docs, reason = "mode constants as in the .msg")]
+impl ModeState {
+    pub const IDLE: u8 = 0;
+    pub const HOLD: u8 = 1;
+    pub const TELEOP: u8 = 2;
+    pub const AUTONOMOUS: u8 = 3;
+    pub const ESTOP: u8 = 4;
+}
+
 impl Message for ModeState {
     const TYPE_NAME: &'static str = "openarm_msgs/msg/ModeState";
     const SCHEMA: &'static str = concat!(include_str!("../msg/ModeState.msg"), dep_header!());
@@ -263,6 +272,14 @@ pub struct BusHealth {
     pub motors: Vec<MotorLink>,
     /// Active faults, human-readable.
     pub faults: Vec<String>,
+}
+
+#[expect(missing_docs, reason = "bus state constants as in the .msg")]
+impl BusHealth {
+    pub const ACTIVE: u8 = 0;
+    pub const WARNING: u8 = 1;
+    pub const PASSIVE: u8 = 2;
+    pub const BUS_OFF: u8 = 3;
 }
 
 impl Message for BusHealth {

@@ -1,0 +1,261 @@
+//! The console's Zenoh side, off the UI thread.
+//!
+//! One thread opens the client session (it waits for the node as long as it
+//! takes), declares the subscriptions and then publishes what the UI hands
+//! it; a second one asks the node for its `NodeInfo` until it answers (and
+//! again now and then, to notice a restarted node). Zenoh callbacks decode,
+//! decimate the 1 kHz arm states to [`ARM_STATE_FORWARD_HZ`] and `try_send`
+//! into a bounded queue: they never block, and a full queue is counted, not
+//! waited for. The UI drains the queue once per frame ([`Link::poll`]).
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, Sender, SyncSender, TryRecvError, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use openarm_msgs::keys::{ARMS, RobotKeys};
+use openarm_msgs::{ArmState, CollectorState, EpisodeCommand, Health, ModeRequest, ModeState, PolicyTelemetry};
+use openarm_transport::{Session, Subscription, TransportError};
+
+use crate::model::{Console, Incoming, Outgoing};
+
+/// Arm states handed to the UI per arm and second (the node publishes at up
+/// to 1 kHz; the plots keep 50 Hz).
+pub const ARM_STATE_FORWARD_HZ: f64 = 100.0;
+/// Incoming messages queued for the UI at most.
+const QUEUE: usize = 8192;
+/// At most this many messages are applied per frame, so a backlog never freezes a frame.
+const PER_POLL: usize = 4096;
+
+/// Something to call when a message arrives (the UI's repaint request).
+pub type Wake = Arc<dyn Fn() + Send + Sync>;
+
+/// The running link.
+pub struct Link {
+    incoming: Receiver<(Incoming, Instant)>,
+    outgoing: Sender<Outgoing>,
+    dropped: Arc<AtomicU64>,
+    stop: Arc<AtomicBool>,
+}
+
+impl std::fmt::Debug for Link {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Link")
+            .field("dropped", &self.dropped.load(Ordering::Relaxed))
+            .finish()
+    }
+}
+
+impl Drop for Link {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+    }
+}
+
+#[derive(Clone)]
+struct Inbox {
+    tx: SyncSender<(Incoming, Instant)>,
+    dropped: Arc<AtomicU64>,
+    wake: Wake,
+}
+
+impl Inbox {
+    fn put(&self, incoming: Incoming) {
+        match self.tx.try_send((incoming, Instant::now())) {
+            Ok(()) => (self.wake)(),
+            Err(TrySendError::Full(_)) => {
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+            Err(TrySendError::Disconnected(_)) => {}
+        }
+    }
+}
+
+impl Link {
+    /// Start the link for robot `robot` with the Zenoh configuration
+    /// `config` (a client of the node). Returns at once.
+    pub fn start(config: openarm_transport::zenoh::Config, robot: &str, wake: Wake) -> Result<Self, TransportError> {
+        let keys = RobotKeys::new(robot).map_err(|e| TransportError::Query {
+            key: robot.to_owned(),
+            reason: e.to_string(),
+        })?;
+        let (tx, incoming) = std::sync::mpsc::sync_channel(QUEUE);
+        let (outgoing, commands) = std::sync::mpsc::channel();
+        let dropped = Arc::new(AtomicU64::new(0));
+        let stop = Arc::new(AtomicBool::new(false));
+        let inbox = Inbox {
+            tx,
+            dropped: Arc::clone(&dropped),
+            wake,
+        };
+        let stop_flag = Arc::clone(&stop);
+        std::thread::Builder::new()
+            .name("console-zenoh".into())
+            .spawn(move || run(config, keys, inbox, commands, stop_flag))
+            .map_err(|e| TransportError::Query {
+                key: "console thread".into(),
+                reason: e.to_string(),
+            })?;
+        Ok(Self {
+            incoming,
+            outgoing,
+            dropped,
+            stop,
+        })
+    }
+
+    /// Apply everything that arrived to `console` (bounded per call) and
+    /// send its outbox.
+    pub fn poll(&self, console: &mut Console) {
+        for _ in 0..PER_POLL {
+            match self.incoming.try_recv() {
+                Ok((incoming, at)) => console.apply(incoming, at),
+                Err(TryRecvError::Empty | TryRecvError::Disconnected) => break,
+            }
+        }
+        console.inputs_dropped = self.dropped.load(Ordering::Relaxed);
+        for message in console.take_outbox() {
+            // The thread only ends with the link.
+            self.outgoing.send(message).ok();
+        }
+    }
+}
+
+fn run(
+    config: openarm_transport::zenoh::Config,
+    keys: RobotKeys,
+    inbox: Inbox,
+    commands: Receiver<Outgoing>,
+    stop: Arc<AtomicBool>,
+) {
+    let session = match Session::open(config) {
+        Ok(s) => s,
+        Err(e) => {
+            inbox.put(Incoming::LinkFailed(openarm_report::report(&e)));
+            return;
+        }
+    };
+    let declared = declare(&session, &keys, &inbox);
+    let (_subscriptions, mode_pub, episode_pub) = match declared {
+        Ok(d) => d,
+        Err(e) => {
+            inbox.put(Incoming::LinkFailed(openarm_report::report(&e)));
+            return;
+        }
+    };
+    inbox.put(Incoming::Connected);
+    {
+        let session = session.clone();
+        let key = keys.node_info();
+        let inbox = inbox.clone();
+        let stop = Arc::clone(&stop);
+        std::thread::Builder::new()
+            .name("console-node-info".into())
+            .spawn(move || ask_node_info(&session, &key, &inbox, &stop))
+            .ok();
+    }
+    while !stop.load(Ordering::SeqCst) {
+        match commands.recv_timeout(Duration::from_millis(200)) {
+            Ok(Outgoing::Mode(m)) => {
+                if let Err(e) = mode_pub.put(&m) {
+                    inbox.put(Incoming::SendFailed(openarm_report::report(&e)));
+                }
+            }
+            Ok(Outgoing::Episode(c)) => {
+                if let Err(e) = episode_pub.put(&c) {
+                    inbox.put(Incoming::SendFailed(openarm_report::report(&e)));
+                }
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+        }
+    }
+}
+
+type Declared = (
+    Vec<Subscription>,
+    openarm_transport::Publisher<ModeRequest>,
+    openarm_transport::Publisher<EpisodeCommand>,
+);
+
+fn declare(session: &Session, keys: &RobotKeys, inbox: &Inbox) -> Result<Declared, TransportError> {
+    fn forward<M>(
+        inbox: &Inbox,
+        wrap: fn(M) -> Incoming,
+    ) -> impl Fn(&str, Result<M, openarm_msgs::DecodeError>) + use<M>
+    where
+        M: Send + 'static,
+    {
+        let inbox = inbox.clone();
+        move |key, m| match m {
+            Ok(m) => inbox.put(wrap(m)),
+            Err(e) => inbox.put(Incoming::Undecodable {
+                key: key.to_owned(),
+                error: e.to_string(),
+            }),
+        }
+    }
+    let mut subs = Vec::new();
+    // Arm states: decimated per arm before they reach the queue.
+    let last: Arc<Mutex<Vec<Option<Instant>>>> = Arc::new(Mutex::new(vec![None; ARMS.len()]));
+    let period = Duration::from_secs_f64(1.0 / ARM_STATE_FORWARD_HZ);
+    let arm_inbox = inbox.clone();
+    subs.push(
+        session.subscribe::<ArmState, _>(&keys.all_arm_states(), move |key, m| match m {
+            Ok(state) => {
+                let Some(k) = ARMS.iter().position(|a| *a == state.header.frame_id) else {
+                    return;
+                };
+                let now = Instant::now();
+                let due = {
+                    let Ok(mut last) = last.lock() else { return };
+                    let due = last[k].is_none_or(|t| now.saturating_duration_since(t) >= period);
+                    if due {
+                        last[k] = Some(now);
+                    }
+                    due
+                };
+                if due {
+                    arm_inbox.put(Incoming::ArmState(Box::new(state)));
+                }
+            }
+            Err(e) => arm_inbox.put(Incoming::Undecodable {
+                key: key.to_owned(),
+                error: e.to_string(),
+            }),
+        })?,
+    );
+    subs.push(
+        session.subscribe::<ModeState, _>(&keys.mode_state(), forward(inbox, |m| Incoming::ModeState(Box::new(m))))?,
+    );
+    subs.push(session.subscribe::<Health, _>(&keys.health(), forward(inbox, |m| Incoming::Health(Box::new(m))))?);
+    subs.push(session.subscribe::<CollectorState, _>(
+        &keys.collector_state(),
+        forward(inbox, |m| Incoming::Collector(Box::new(m))),
+    )?);
+    subs.push(session.subscribe::<PolicyTelemetry, _>(
+        &keys.policy_telemetry(),
+        forward(inbox, |m| Incoming::Telemetry(Box::new(m))),
+    )?);
+    let mode_pub = session.publisher::<ModeRequest>(&keys.mode_request(), true)?;
+    let episode_pub = session.publisher::<EpisodeCommand>(&keys.collector_control(), true)?;
+    Ok((subs, mode_pub, episode_pub))
+}
+
+/// Ask for `NodeInfo` every second until the node answers, then every 10 s.
+fn ask_node_info(session: &Session, key: &str, inbox: &Inbox, stop: &AtomicBool) {
+    let mut next = Instant::now();
+    while !stop.load(Ordering::SeqCst) {
+        if Instant::now() >= next {
+            let known = match session.get::<openarm_msgs::NodeInfo>(key, Duration::from_secs(1)) {
+                Ok(info) => {
+                    inbox.put(Incoming::NodeInfo(Box::new(info)));
+                    true
+                }
+                Err(_) => false,
+            };
+            next = Instant::now() + Duration::from_secs(if known { 10 } else { 1 });
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}

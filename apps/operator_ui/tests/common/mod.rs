@@ -1,0 +1,117 @@
+//! A lab in one process: the robot node on simulated arms (a Zenoh router on
+//! a Unix socket), optionally the collector, and the console (its real
+//! link, its real UI in an egui_kittest harness) as clients of the node.
+#![allow(clippy::unwrap_used, dead_code, reason = "test helpers: a panic is a test failure")]
+
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, channel};
+use std::time::{Duration, Instant};
+
+use egui_kittest::Harness;
+use openarm_can::sim::ScriptedOperator;
+use openarm_can::{MonotonicClock, SharedClock};
+use openarm_msgs::Message;
+use openarm_transport::{Session, Subscription};
+use operator_ui::{Console, ConsoleUi, Keymap, Link, Settings};
+use robot_node::config::RobotConfig;
+use robot_node::node::{Backend, RobotNode};
+use robot_node::runtime::{self, Running};
+
+/// How long any awaited event may take (CI machines are slow and shared).
+pub const PATIENCE: Duration = Duration::from_secs(60);
+
+pub fn socket(name: &str) -> String {
+    let path = std::env::temp_dir().join(format!("openarm-console-{}-{name}.sock", std::process::id()));
+    std::fs::remove_file(&path).ok();
+    format!("unixsock-stream/{}", path.display())
+}
+
+pub struct Node {
+    pub running: Running,
+    pub endpoint: String,
+    pub robot: String,
+}
+
+/// The node on four simulated arms, the scripted operator moving the leaders.
+pub fn start_node(name: &str) -> Node {
+    let endpoint = socket(&format!("{name}-node"));
+    let mut config = RobotConfig::default_config();
+    config.robot = format!("console_{name}");
+    let session = Session::open(openarm_transport::router_config(&[&endpoint], &[]).unwrap()).unwrap();
+    let clock: SharedClock = Arc::new(MonotonicClock::new());
+    let operator = Some(Box::new(ScriptedOperator::gentle_motion()) as Box<_>);
+    let node = RobotNode::open(
+        config.clone(),
+        Backend::Sim { operator },
+        clock.clone(),
+        Duration::from_millis(5),
+    )
+    .unwrap();
+    Node {
+        running: runtime::spawn(node, session, clock).unwrap(),
+        endpoint,
+        robot: config.robot,
+    }
+}
+
+pub fn client(endpoint: &str) -> Session {
+    Session::open(openarm_transport::client_config(&[endpoint], None).unwrap()).unwrap()
+}
+
+/// Every `M` published on `key`, as it comes.
+pub fn watch<M: Message + Send + 'static>(session: &Session, key: &str) -> (Receiver<M>, Subscription) {
+    let (tx, rx) = channel();
+    let sub = session
+        .subscribe::<M, _>(key, move |_, m| {
+            if let Ok(m) = m {
+                tx.send(m).ok();
+            }
+        })
+        .unwrap();
+    (rx, sub)
+}
+
+/// The next `M` that satisfies `pred`.
+pub fn expect<M>(rx: &Receiver<M>, what: &str, pred: impl Fn(&M) -> bool) -> M {
+    let deadline = Instant::now() + PATIENCE;
+    loop {
+        match rx.recv_timeout(deadline.saturating_duration_since(Instant::now())) {
+            Ok(m) if pred(&m) => return m,
+            Ok(_) => {}
+            Err(_) => panic!("timed out waiting for {what}"),
+        }
+    }
+}
+
+/// The console UI, linked to the node at `endpoint`, at 1280×800.
+pub fn console(endpoint: &str, robot: &str) -> Harness<'static, ConsoleUi> {
+    console_with_keys(endpoint, robot, Keymap::default())
+}
+
+/// [`console`] with a keymap of its own.
+pub fn console_with_keys(endpoint: &str, robot: &str, keymap: Keymap) -> Harness<'static, ConsoleUi> {
+    let config = openarm_transport::client_config(&[endpoint], None).unwrap();
+    let link = Link::start(config, robot, Arc::new(|| {})).unwrap();
+    let ui = ConsoleUi::new(
+        Console::new(robot, endpoint, Instant::now()),
+        Some(link),
+        Settings::default(),
+        keymap,
+    );
+    Harness::builder()
+        .with_size(egui::vec2(1280.0, 800.0))
+        .build_ui_state(|ui, state: &mut ConsoleUi| state.frame(ui), ui)
+}
+
+/// Run frames until the console's state satisfies `pred` (each frame
+/// drains the link), then one more so the UI shows it.
+pub fn frames_until(h: &mut Harness<'static, ConsoleUi>, what: &str, pred: impl Fn(&ConsoleUi) -> bool) {
+    let deadline = Instant::now() + PATIENCE;
+    while !pred(h.state()) {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        h.step();
+        // Frames at a display-like pace; the condition is what ends the wait.
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    h.run_ok();
+}

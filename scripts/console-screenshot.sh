@@ -1,0 +1,74 @@
+#!/usr/bin/env bash
+# The console in a real window (Xvfb, OpenGL through Mesa llvmpipe) against
+# the simulated stack: the robot node on simulated arms in teleop, the
+# collector recording an episode, synthetic policy telemetry. Saves a PNG of
+# the Arms tab and one of the Policy tab, and checks that the console saw
+# every process and all four arms.
+#
+#   scripts/console-screenshot.sh [OUT_DIR]     (default docs/console)
+#
+# Needs: xvfb, libgl1-mesa-dri, libegl-mesa0, libxkbcommon-x11-0 (scripts/setup.sh).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out=${1:-docs/console}
+mkdir -p "$out"
+command -v Xvfb >/dev/null || { echo "console-screenshot: Xvfb is missing: run scripts/setup.sh" >&2; exit 1; }
+cargo build -q -p robot_node -p collector -p operator_ui --bins
+bin=target/debug
+tmp=$(mktemp -d)
+pids=()
+cleanup() {
+  for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
+  wait 2>/dev/null || true
+  rm -rf "$tmp"
+}
+trap cleanup EXIT
+# Xvfb picks a free display and writes its number once it accepts clients.
+Xvfb -displayfd 3 -screen 0 1280x800x24 -nolisten tcp 3>"$tmp/display" 2>"$tmp/xvfb.log" &
+pids+=($!)
+for _ in $(seq 100); do [[ -s $tmp/display ]] && break; sleep 0.1; done
+[[ -s $tmp/display ]] || { echo "console-screenshot: Xvfb did not start:" >&2; cat "$tmp/xvfb.log" >&2; exit 1; }
+export DISPLAY=":$(cat "$tmp/display")"
+unset WAYLAND_DISPLAY
+robot=console_demo
+node="unixsock-stream/$tmp/node.sock"
+"$bin/openarm-node" --sim --robot "$robot" --listen "$node" >"$tmp/node.log" 2>&1 &
+pids+=($!)
+"$bin/collector" record --dataset demo --datasets-dir "$tmp/datasets" --robot "$robot" --node "$node" \
+  --no-fsync >"$tmp/collector.log" 2>&1 &
+pids+=($!)
+"$bin/openarm-console" --robot "$robot" --node "$node" synthetic-telemetry >"$tmp/telemetry.log" 2>&1 &
+pids+=($!)
+# The node answers once its loop runs: teleop, so the followers move.
+"$bin/openarm-node" --robot "$robot" request teleop --node "$node" --timeout-secs 60
+"$bin/collector" start --task "hand the cube to the left arm" --operator demo --robot "$robot" --node "$node" >/dev/null
+status=0
+for tab in arms policy; do
+  line=$("$bin/openarm-console" --robot "$robot" --node "$node" --fresh --tab "$tab" \
+    --screenshot "$out/$tab.png" --screenshot-after-secs 6)
+  echo "$line"
+  for want in "node alive" "collector alive" "policy alive" "arms live 4/4" "mode teleop"; do
+    [[ $line == *"$want"* ]] || { echo "console-screenshot: the $tab screenshot did not see: $want" >&2; status=1; }
+  done
+done
+# Independent check of the files: PNG signature and size from the header.
+python3 - "$out/arms.png" "$out/policy.png" <<'PY'
+import struct, sys, zlib
+for path in sys.argv[1:]:
+    data = open(path, "rb").read()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", f"{path}: not a PNG"
+    w, h = struct.unpack(">II", data[16:24])
+    assert (w, h) == (1280, 800), f"{path}: {w}x{h}, want 1280x800"
+    # Decode the pixels: a blank window would be one colour.
+    pos, idat = 8, b""
+    while pos < len(data):
+        n, kind = struct.unpack(">I4s", data[pos:pos + 8])
+        if kind == b"IDAT":
+            idat += data[pos + 8:pos + 8 + n]
+        pos += 12 + n
+    raw = zlib.decompress(idat)
+    colours = len(set(raw[i:i + 4] for i in range(1, len(raw), 4 * 97)))
+    assert colours > 20, f"{path}: only {colours} colours: is the window blank?"
+    print(f"{path}: {w}x{h}, {colours} sampled colours")
+PY
+exit $status

@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# The whole stack on one machine, simulated: the robot node on four
+# simulated arms (a scripted operator moves the leaders), the collector
+# recording into datasets/sim/, synthetic policy telemetry (until a policy
+# node runs), and the operator console. Close the console (or Ctrl-C) and
+# everything stops; the node disables the arms on the way out.
+#
+#   scripts/run-sim.sh            # everything, on tcp/127.0.0.1:7447
+#
+# Without a display (no DISPLAY / WAYLAND_DISPLAY) the console cannot open:
+# the node and the collector run headless until Ctrl-C, and
+# scripts/console-screenshot.sh shows what the console would.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+echo "run-sim: building the node, the collector and the console (the first build takes minutes)"
+cargo build -q -p robot_node -p collector -p operator_ui --bins
+bin=target/debug
+pids=()
+cleanup() {
+  # SIGTERM: the node and the collector shut down safely on it, like on Ctrl-C.
+  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
+  wait 2>/dev/null || true
+}
+trap cleanup EXIT
+trap 'exit 130' INT TERM
+"$bin/openarm-node" --sim &
+pids+=($!)
+"$bin/collector" record --dataset sim &
+pids+=($!)
+"$bin/openarm-console" synthetic-telemetry 2>/dev/null &
+pids+=($!)
+if [[ -z ${DISPLAY:-} && -z ${WAYLAND_DISPLAY:-} ]]; then
+  echo "run-sim: no display (DISPLAY is not set): running the node and the collector without the console; Ctrl-C stops" >&2
+  echo "run-sim: from another terminal: cargo run -p robot_node --bin openarm-node -- request teleop" >&2
+  wait "${pids[0]}"
+else
+  "$bin/openarm-console"
+fi
