@@ -512,6 +512,14 @@ impl Console {
             Incoming::Collector(state) => self.apply_collector_state(*state, now),
             Incoming::Telemetry(t) => {
                 self.telemetry_received += 1;
+                let was = self
+                    .telemetry
+                    .as_ref()
+                    .map(|old| old.msg.error.clone())
+                    .unwrap_or_default();
+                if !t.error.is_empty() && t.error != was {
+                    self.log(now, Severity::Error, format!("policy stopped commanding: {}", t.error));
+                }
                 self.telemetry = Some(Stamped { msg: *t, at: now });
             }
             Incoming::NodeInfo(info) => self.apply_node_info(*info, now),

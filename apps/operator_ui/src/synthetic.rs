@@ -53,6 +53,7 @@ pub fn telemetry(t_secs: f64, chunk_index: u64) -> PolicyTelemetry {
         chunk_index,
         inference_latency_s: 0.0005 + 0.0002 * (3.0 * t_secs).sin().abs(),
         arms,
+        error: String::new(),
     }
 }
 

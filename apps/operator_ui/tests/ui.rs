@@ -225,6 +225,7 @@ fn telemetry() -> PolicyTelemetry {
                 dominant_axis: if a == 0 { 2 } else { 0 },
             })
             .collect(),
+        error: String::new(),
     }
 }
 
@@ -271,6 +272,17 @@ fn the_policy_view_shows_the_telemetry_it_receives() {
     h.get_by_label("chunk 42");
     h.get_by_label("inference 1.25 ms");
     h.get_by_label("live");
+    // A policy that stops commanding says why, and the console shows it.
+    let failed = PolicyTelemetry {
+        chunk_index: 43,
+        error: "IK did not converge for left_follower".into(),
+        ..sent
+    };
+    publisher.put(&failed).unwrap();
+    frames_until(&mut h, "the failure", |ui| {
+        ui.console.telemetry.as_ref().is_some_and(|t| t.msg.chunk_index == 43)
+    });
+    h.get_by_label("policy stopped commanding: IK did not converge for left_follower");
     node.running.stop();
 }
 

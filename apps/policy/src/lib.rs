@@ -16,7 +16,9 @@ pub mod analyze;
 pub mod bench;
 pub mod checkpoint;
 pub mod data;
+pub mod executor;
 pub mod features;
+pub mod node;
 pub mod plot;
 pub mod runner;
 pub mod stats;
@@ -51,6 +53,15 @@ pub enum PolicyError {
     /// A tensor operation failed.
     #[error("tensor: {0}")]
     Tensor(#[from] candle_core::Error),
+    /// The checkpoint does not fit the robot it connects to.
+    #[error("{0}")]
+    Robot(String),
+    /// Chunk to joints failed (IK did not converge, or jumped).
+    #[error("{0}")]
+    Plan(String),
+    /// Zenoh failed.
+    #[error(transparent)]
+    Transport(#[from] openarm_transport::TransportError),
     /// A file could not be read or written.
     #[error("{}: {source}", path.display())]
     Io {

@@ -106,6 +106,41 @@ enum Command {
         #[arg(long, default_value_t = 8)]
         execute: usize,
     },
+    /// Drive the followers: the policy node of the robot's autonomous mode.
+    ///
+    /// Connects to the robot node, refuses a checkpoint that does not fit
+    /// the robot (joints, arms, model, task), then at --rate-hz turns the
+    /// follower states into action chunks, the chunks into joint waypoints
+    /// (IK), and streams ensembled joint commands at --command-rate-hz. It
+    /// commands nothing until the node is switched to autonomous (console,
+    /// or `openarm-node request autonomous`); the node's ramp aligns the
+    /// arms first. On a model or IK failure it stops commanding, says why
+    /// on the telemetry, and the node holds. Ctrl-C stops it (the node holds).
+    Run {
+        /// Checkpoint folder.
+        checkpoint: PathBuf,
+        /// The task instruction (default: the checkpoint's only task).
+        #[arg(long)]
+        task: Option<String>,
+        /// Robot name (Zenoh key prefix).
+        #[arg(long, default_value = "openarm")]
+        robot: String,
+        /// The robot node's Zenoh endpoint.
+        #[arg(long, default_value = openarm_transport::DEFAULT_NODE_ENDPOINT)]
+        node: String,
+        /// Inference steps per second.
+        #[arg(long, default_value_t = 30.0)]
+        rate_hz: f64,
+        /// Joint commands per second.
+        #[arg(long, default_value_t = 200.0)]
+        command_rate_hz: f64,
+        /// Temporal ensembling: weight decay per chunk (ACT's m; 0 = plain average).
+        #[arg(long, default_value_t = 0.01)]
+        ensemble_decay: f64,
+        /// Stop after this long (default: until Ctrl-C).
+        #[arg(long)]
+        duration_secs: Option<f64>,
+    },
     /// Benchmarks: the ablation suite, inference latency, training throughput.
     Bench {
         #[command(subcommand)]
@@ -166,25 +201,28 @@ enum BenchCommand {
 
 /// candle sizes its matrix-multiply parallelism from `RAYON_NUM_THREADS`,
 /// read from the environment. A process cannot set its own environment
-/// safely once threads exist, so the tool runs itself again with it set.
-fn with_threads(threads: usize) -> Option<i32> {
+/// safely once threads exist, so the tool replaces itself (exec, same pid:
+/// killing it kills the one process that commands) with it set.
+fn with_threads(threads: usize) -> Option<std::io::Error> {
+    use std::os::unix::process::CommandExt;
     let want = threads.max(1).to_string();
     if std::env::var("RAYON_NUM_THREADS").ok().as_deref() == Some(want.as_str()) {
         return None;
     }
     let exe = std::env::current_exe().ok()?;
-    let status = std::process::Command::new(exe)
-        .args(std::env::args_os().skip(1))
-        .env("RAYON_NUM_THREADS", &want)
-        .status()
-        .ok()?;
-    Some(status.code().unwrap_or(1))
+    // Returns only if the exec failed.
+    Some(
+        std::process::Command::new(exe)
+            .args(std::env::args_os().skip(1))
+            .env("RAYON_NUM_THREADS", &want)
+            .exec(),
+    )
 }
 
 fn main() {
     let cli = Cli::parse();
-    if let Some(code) = with_threads(cli.threads) {
-        std::process::exit(code);
+    if let Some(e) = with_threads(cli.threads) {
+        eprintln!("policy: cannot set the thread count (re-exec failed: {e}); running with candle's default");
     }
     if let Err(e) = run(cli) {
         eprintln!("{}", openarm_report::report(e.as_ref()));
@@ -323,6 +361,23 @@ fn run(cli: Cli) -> Result<()> {
                 println!("task {:<11} {:5.1} % of {}", task.as_str(), 100.0 * r.rate, r.trials);
             }
         }
+        Command::Run {
+            checkpoint,
+            task,
+            robot,
+            node,
+            rate_hz,
+            command_rate_hz,
+            ensemble_decay,
+            duration_secs,
+        } => run_node(
+            &checkpoint,
+            task,
+            &robot,
+            &node,
+            (rate_hz, command_rate_hz, ensemble_decay),
+            duration_secs,
+        )?,
         Command::Bench { which } => bench_command(which)?,
     }
     Ok(())
@@ -415,5 +470,67 @@ fn bench_command(which: BenchCommand) -> Result<()> {
             }
         }
     }
+    Ok(())
+}
+
+fn run_node(
+    checkpoint: &std::path::Path,
+    task: Option<String>,
+    robot: &str,
+    endpoint: &str,
+    (rate_hz, command_rate_hz, ensemble_decay): (f64, f64, f64),
+    duration_secs: Option<f64>,
+) -> Result<()> {
+    use std::sync::atomic::Ordering;
+    let runner = PolicyRunner::load(checkpoint).with_context(|| format!("cannot load {}", checkpoint.display()))?;
+    let task = match task {
+        Some(t) => t,
+        None => match runner.spec().tasks.as_slice() {
+            [only] => only.clone(),
+            many => bail!(
+                "the checkpoint knows {} tasks: choose one with --task: {many:?}",
+                many.len()
+            ),
+        },
+    };
+    let mut config = policy::node::RunConfig::new(robot, &task);
+    config.rate_hz = rate_hz;
+    config.command_rate_hz = command_rate_hz;
+    config.ensemble_decay = ensemble_decay;
+    let wait = config.node_info_timeout;
+    let session = openarm_transport::Session::open(openarm_transport::client_config(&[endpoint], Some(wait))?)
+        .with_context(|| {
+            format!("cannot reach the robot node at {endpoint} within {wait:?}: is openarm-node running?")
+        })?;
+    let running = policy::node::start(runner, &session, config)?;
+    let stop = running.stop_flag();
+    {
+        let stop = std::sync::Arc::clone(&stop);
+        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).context("cannot install the signal handler")?;
+    }
+    eprintln!(
+        "policy: driving `{robot}` ({task}) at {rate_hz} Hz, commands at {command_rate_hz} Hz; request autonomous mode on the node to hand over; Ctrl-C stops"
+    );
+    let started = Instant::now();
+    let mut last_report = Instant::now();
+    while !stop.load(Ordering::SeqCst) && duration_secs.is_none_or(|d| started.elapsed().as_secs_f64() < d) {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        if last_report.elapsed().as_secs() >= 5 {
+            last_report = Instant::now();
+            let s = running.stats();
+            let chunks = s.chunks.load(Ordering::Relaxed);
+            let mean_ms = s.latency_sum_us.load(Ordering::Relaxed) as f64 / chunks.max(1) as f64 / 1e3;
+            eprintln!(
+                "policy: {chunks} chunks (latency mean {mean_ms:.1} ms, max {:.1} ms), {} cut short by IK, {} commands, {} stale observations{}",
+                s.latency_max_us.load(Ordering::Relaxed) as f64 / 1e3,
+                s.ik_truncated.load(Ordering::Relaxed),
+                s.commands.load(Ordering::Relaxed),
+                s.stale_observations.load(Ordering::Relaxed),
+                running.failure().map(|f| format!(", STOPPED: {f}")).unwrap_or_default()
+            );
+        }
+    }
+    running.stop();
+    eprintln!("policy: stopped; the node holds the arms once the commands are older than its watchdog");
     Ok(())
 }

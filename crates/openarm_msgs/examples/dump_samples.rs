@@ -237,6 +237,7 @@ fn main() {
                     ..tele
                 },
             ],
+            error: "IK did not converge".into(),
         }),
     ];
     for l in lines {

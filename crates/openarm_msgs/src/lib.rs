@@ -38,8 +38,8 @@ use serde::de::DeserializeOwned;
 /// Version of this wire contract. Bump it on any change to a message
 /// layout: recorded episodes and peers compare it before trusting bytes.
 /// 2: `ModeState.cycle`; `EpisodeCommand`, `CollectorState`, `StreamStats`,
-/// `NodeInfo`, `ArmInfo`. 3: `SceneState`.
-pub const SCHEMA_VERSION: u32 = 3;
+/// `NodeInfo`, `ArmInfo`. 3: `SceneState`. 4: `PolicyTelemetry.error`.
+pub const SCHEMA_VERSION: u32 = 4;
 
 /// MCAP message encoding of every message here.
 pub const MESSAGE_ENCODING: &str = "cdr";

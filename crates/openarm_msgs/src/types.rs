@@ -402,6 +402,8 @@ pub struct PolicyTelemetry {
     pub inference_latency_s: f64,
     /// One entry per arm.
     pub arms: Vec<ArmTelemetry>,
+    /// Empty while commanding; else why the policy stopped commanding.
+    pub error: String,
 }
 
 impl Message for PolicyTelemetry {

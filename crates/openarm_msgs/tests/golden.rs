@@ -419,14 +419,26 @@ fn health_and_bus_health() {
 #[test]
 fn policy_telemetry() {
     // stamp 0..8, "" 8..13, pad 3, chunk 16..24, latency 24..32, arms
-    // count 32..36 (0).
+    // count 32..36 (0), error "ik" 36..43.
     let msg = PolicyTelemetry {
         header: header(0, 0, ""),
         chunk_index: 5,
         inference_latency_s: 0.004,
         arms: vec![],
+        error: "ik".into(),
     };
-    check(&msg, Bytes::new().i32(0).u32(0).str("").pad(3).u64(5).f64(0.004).u32(0));
+    check(
+        &msg,
+        Bytes::new()
+            .i32(0)
+            .u32(0)
+            .str("")
+            .pad(3)
+            .u64(5)
+            .f64(0.004)
+            .u32(0)
+            .str("ik"),
+    );
 }
 
 #[test]

@@ -55,6 +55,14 @@ pub(super) fn show(ui: &mut egui::Ui, console: &Console, settings: &mut Settings
         ui.label(format!("inference {} ms", num(t.msg.inference_latency_s * 1e3, 2)));
         ui.label(format!("{} messages", console.telemetry_received));
     });
+    if !t.msg.error.is_empty() {
+        ui.colored_label(
+            colors::BAD,
+            RichText::new(format!("policy stopped commanding: {}", t.msg.error))
+                .strong()
+                .size(16.0),
+        );
+    }
     ui.columns(2, |cols| {
         view_3d(&mut cols[0], console, settings, &t.msg.arms);
         egui::ScrollArea::vertical().id_salt("gates").show(&mut cols[1], |ui| {

@@ -1,0 +1,732 @@
+//! The policy node (`policy run`): MCF-Proto drives the followers in the
+//! robot node's autonomous mode.
+//!
+//! * **Fit**: before anything moves, the checkpoint is checked against the
+//!   node's `NodeInfo` (schema, kinematic model, the follower arms, their
+//!   sides and joints, the task) and refused with every difference.
+//! * **Inference thread** (`rate_hz`, 30 by default): takes the latest
+//!   follower states, builds the observation exactly as training did
+//!   ([`PolicyRunner::act`]), runs the model, and turns each arm's chunk of
+//!   tool deltas into joint waypoints by IK seeded from the observed joints
+//!   (each step seeded by the last, limits respected, no restarts so the
+//!   solution never changes branch). A later chunk step IK cannot reach
+//!   (beyond 2 cm / 0.2 rad, or a joint jump) cuts the chunk short there
+//!   (counted); a first step it cannot reach, or a model error, stops the
+//!   commands (the executor is cleared, latched until restart) and is
+//!   published in `PolicyTelemetry.error`; the node's watchdog then holds.
+//! * **Command thread** (`command_rate_hz`, 200 by default): ensembles the
+//!   chunks in flight ([`crate::executor`]) and publishes one `JointCommand`
+//!   per follower. A slow inference step never stalls it: the chunks in
+//!   flight cover `H / policy_hz` seconds. When none covers the present it
+//!   publishes nothing, and the node holds.
+//!
+//! The node's aligning ramp applies when autonomous mode is entered, and the
+//! first chunk starts at the observed joints: start-up never commands a jump.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use openarm_kinematics::{
+    DeltaFrame, EeDelta, IkOptions, IkSolution, IkTarget, JointVector, ModelVersion, RobotModel, Side, apply_delta,
+};
+use openarm_msgs::keys::RobotKeys;
+use openarm_msgs::{ArmState, ArmTelemetry, Header, JointCommand, NodeInfo, PolicyTelemetry, SceneState};
+use openarm_transport::{Publisher, Session, Subscription};
+
+use crate::PolicyError;
+use crate::executor::{ArmJoints, ChunkExecutor, JointChunk};
+use crate::features::ACTION_LAYOUT;
+use crate::runner::{ActionChunk, PolicyRunner};
+
+/// Gates the telemetry message carries per arm and kind.
+pub const TELEMETRY_GATES: usize = 16;
+
+/// How the node runs.
+#[derive(Clone, Debug)]
+pub struct RunConfig {
+    /// Robot name (key prefix).
+    pub robot: String,
+    /// The task instruction (one of the checkpoint's).
+    pub task: String,
+    /// Inference steps per second.
+    pub rate_hz: f64,
+    /// Joint commands per second and arm.
+    pub command_rate_hz: f64,
+    /// ACT's ensembling weight decay per chunk.
+    pub ensemble_decay: f64,
+    /// Follower states older than this are not acted on, s.
+    pub max_observation_age_secs: f64,
+    /// IK: largest tool position error accepted, m.
+    pub ik_position_tolerance_m: f64,
+    /// IK: largest tool orientation error accepted, rad.
+    pub ik_orientation_tolerance_rad: f64,
+    /// IK: largest joint change between two waypoints, rad.
+    pub max_waypoint_step_rad: f64,
+    /// How long to wait for the node's `NodeInfo`.
+    pub node_info_timeout: Duration,
+}
+
+impl RunConfig {
+    /// Defaults for `robot` and `task`.
+    pub fn new(robot: &str, task: &str) -> Self {
+        Self {
+            robot: robot.to_owned(),
+            task: task.to_owned(),
+            rate_hz: 30.0,
+            command_rate_hz: 200.0,
+            ensemble_decay: 0.01,
+            max_observation_age_secs: 0.1,
+            // A waypoint is what IK reached (joint limits respected): within
+            // 2 cm / 0.2 rad of the predicted pose it is executed; a later
+            // step beyond that cuts the chunk short, a first step stops.
+            ik_position_tolerance_m: 0.02,
+            ik_orientation_tolerance_rad: 0.2,
+            max_waypoint_step_rad: 0.5,
+            node_info_timeout: Duration::from_secs(30),
+        }
+    }
+
+    fn validate(&self) -> Result<(), PolicyError> {
+        let bad = |m: String| Err(PolicyError::Config(m));
+        if !(self.rate_hz.is_finite() && (1.0..=200.0).contains(&self.rate_hz)) {
+            return bad(format!("rate {} Hz: give 1..200 (30-50 is usual)", self.rate_hz));
+        }
+        if !(self.command_rate_hz.is_finite() && (20.0..=1000.0).contains(&self.command_rate_hz)) {
+            return bad(format!(
+                "command rate {} Hz: give 20..1000 (the node holds after 50 ms without a command)",
+                self.command_rate_hz
+            ));
+        }
+        if !(self.ensemble_decay.is_finite() && self.ensemble_decay >= 0.0) {
+            return bad(format!("ensemble decay {}: give a number >= 0", self.ensemble_decay));
+        }
+        Ok(())
+    }
+}
+
+/// Why a checkpoint cannot drive the robot a node runs: every difference.
+pub fn check_fit(runner: &PolicyRunner, info: &NodeInfo, task: &str) -> Result<(), PolicyError> {
+    let spec = runner.spec();
+    let mut problems = Vec::new();
+    if info.schema_version != openarm_msgs::SCHEMA_VERSION {
+        problems.push(format!(
+            "the node speaks message schema {}, this policy {}",
+            info.schema_version,
+            openarm_msgs::SCHEMA_VERSION
+        ));
+    }
+    if spec.model != info.model {
+        problems.push(format!(
+            "kinematic model: checkpoint {}, robot {}",
+            spec.model, info.model
+        ));
+    }
+    for (k, arm) in spec.arms.iter().enumerate() {
+        match info.arms.iter().find(|a| &a.name == arm) {
+            None => problems.push(format!(
+                "the robot has no arm `{arm}` (it has {:?})",
+                info.arms.iter().map(|a| a.name.as_str()).collect::<Vec<_>>()
+            )),
+            Some(a) => {
+                if a.role != "follower" {
+                    problems.push(format!(
+                        "`{arm}` is a {} on the robot, the policy drives followers",
+                        a.role
+                    ));
+                }
+                if spec.sides.get(k).is_some_and(|s| s != &a.side) {
+                    problems.push(format!(
+                        "`{arm}`: checkpoint side {}, robot side {}",
+                        spec.sides[k], a.side
+                    ));
+                }
+                if a.motor_names != spec.joint_names {
+                    problems.push(format!(
+                        "`{arm}` joints: checkpoint {:?}, robot {:?}",
+                        spec.joint_names, a.motor_names
+                    ));
+                }
+            }
+        }
+    }
+    if spec.action_layout != ACTION_LAYOUT {
+        problems.push(format!(
+            "action layout {:?}: this node executes {:?}",
+            spec.action_layout, ACTION_LAYOUT
+        ));
+    }
+    if !spec.tasks.iter().any(|t| t == task) {
+        problems.push(format!("task `{task}` is not one it was trained on: {:?}", spec.tasks));
+    }
+    let k = runner
+        .meta()
+        .train
+        .translation_prototypes
+        .max(runner.meta().train.rotation_prototypes);
+    if runner.meta().train.head.has_prototypes() && k > TELEMETRY_GATES {
+        problems.push(format!(
+            "{k} prototypes: the telemetry carries {TELEMETRY_GATES} gates per kind; train with at most {TELEMETRY_GATES}"
+        ));
+    }
+    if problems.is_empty() {
+        Ok(())
+    } else {
+        Err(PolicyError::Robot(format!(
+            "the checkpoint does not fit robot `{}`: {}",
+            info.robot,
+            problems.join("; ")
+        )))
+    }
+}
+
+/// MIT gains for the followers: the node's teleop gains (`[gains]` of its
+/// configuration), or Enactic's defaults.
+pub fn gains(info: &NodeInfo) -> ([f64; 8], [f64; 8]) {
+    let default = (
+        [240.0, 240.0, 240.0, 240.0, 24.0, 31.0, 25.0, 16.0],
+        [3.0, 3.0, 3.0, 3.0, 0.2, 0.2, 0.2, 0.2],
+    );
+    let Ok(config) = info.config_toml.parse::<toml::Table>() else {
+        return default;
+    };
+    let read = |key: &str| -> Option<[f64; 8]> {
+        let list = config.get("gains")?.get(key)?.as_array()?;
+        let v: Vec<f64> = list.iter().filter_map(|x| x.as_float()).collect();
+        v.try_into().ok()
+    };
+    (read("kp").unwrap_or(default.0), read("kd").unwrap_or(default.1))
+}
+
+/// Turns chunks of tool deltas into joint waypoints.
+#[derive(Clone, Debug)]
+pub struct ChunkPlanner {
+    model: RobotModel,
+    arm_names: Vec<String>,
+    sides: Vec<Side>,
+    options: IkOptions,
+    position_tolerance_m: f64,
+    orientation_tolerance_rad: f64,
+    max_step_rad: f64,
+}
+
+impl ChunkPlanner {
+    /// For the checkpoint's arms on `model`.
+    pub fn new(runner: &PolicyRunner, config: &RunConfig) -> Result<Self, PolicyError> {
+        let spec = runner.spec();
+        let version: ModelVersion = spec
+            .model
+            .parse()
+            .map_err(|e| PolicyError::Checkpoint(format!("kinematic model `{}`: {e}", spec.model)))?;
+        let sides = spec
+            .sides
+            .iter()
+            .map(|s| match s.as_str() {
+                "left" => Ok(Side::Left),
+                "right" => Ok(Side::Right),
+                other => Err(PolicyError::Checkpoint(format!("arm side `{other}`: left or right"))),
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self {
+            model: RobotModel::builtin(version),
+            arm_names: spec.arms.clone(),
+            sides,
+            options: IkOptions {
+                max_iterations: 100,
+                // Restarts could land on another branch: a jump. Seeded only.
+                max_restarts: 0,
+                position_tolerance_m: 1e-4,
+                orientation_tolerance_rad: 1e-3,
+                ..IkOptions::default()
+            },
+            position_tolerance_m: config.ik_position_tolerance_m,
+            orientation_tolerance_rad: config.ik_orientation_tolerance_rad,
+            max_step_rad: config.max_waypoint_step_rad,
+        })
+    }
+
+    /// Joint waypoints of `chunk` from the observed joints `q_now` (per arm),
+    /// observed at `start_secs`, one waypoint per `dt_secs`.
+    ///
+    /// A step IK cannot reach (beyond the tolerances, or a joint jump)
+    /// ends the chunk there: the steps before it are kept (the next chunk
+    /// comes long before they run out) and the reason is returned with
+    /// them. If the very first step cannot be reached, that is an error.
+    pub fn plan(
+        &self,
+        q_now: &[ArmJoints],
+        chunk: &ActionChunk,
+        start_secs: f64,
+        dt_secs: f64,
+    ) -> Result<(JointChunk, Option<String>), PolicyError> {
+        let arms = self.sides.len();
+        if q_now.len() != arms {
+            return Err(PolicyError::Data(format!(
+                "{} arms observed, {arms} expected",
+                q_now.len()
+            )));
+        }
+        let mut waypoints: Vec<Vec<ArmJoints>> = vec![Vec::with_capacity(arms); chunk.len()];
+        let mut reachable = chunk.len();
+        let mut cut = None;
+        for (a, &side) in self.sides.iter().enumerate() {
+            let model = self.model.arm(side);
+            let mut q = JointVector::from_fn(|j, _| q_now[a][j]);
+            let mut pose = model.base_from_tcp(&q);
+            for (h, step) in chunk.iter().enumerate().take(reachable) {
+                let d = step[a];
+                let delta = EeDelta {
+                    translation_m: nalgebra::Vector3::new(d[0], d[1], d[2]),
+                    rotation_rad: nalgebra::Vector3::new(d[3], d[4], d[5]),
+                };
+                pose = apply_delta(&pose, &delta, DeltaFrame::Base);
+                let solution = model.solve_ik(&IkTarget::Pose(pose), &q, &self.options);
+                if let Some(why) = self.unreachable(a, h, &solution, &q) {
+                    if h == 0 {
+                        return Err(PolicyError::Plan(why));
+                    }
+                    reachable = h;
+                    cut = Some(why);
+                    break;
+                }
+                q = solution.q_rad;
+                // IK reaches the pose up to its tolerance: continue from what it reached.
+                pose = model.base_from_tcp(&q);
+                let mut joints = [0.0; 8];
+                joints[..7].copy_from_slice(q.as_slice());
+                joints[7] = d[6];
+                waypoints[h].push(joints);
+            }
+        }
+        waypoints.truncate(reachable);
+        Ok((
+            JointChunk {
+                start_secs,
+                dt_secs,
+                start: q_now.to_vec(),
+                waypoints,
+            },
+            cut,
+        ))
+    }
+
+    /// Why `solution` (from seed `q`) of step `h` of arm `a` cannot be executed.
+    fn unreachable(&self, a: usize, h: usize, solution: &IkSolution, q: &JointVector) -> Option<String> {
+        let arm = self.arm_names.get(a).map_or("?", String::as_str);
+        if solution.position_error_m > self.position_tolerance_m
+            || solution.orientation_error_rad > self.orientation_tolerance_rad
+        {
+            let (lower, upper) = self.model.arm(self.sides[a]).position_limits_rad();
+            let at_limit: Vec<String> = (0..7)
+                .filter(|&j| solution.q_rad[j] <= lower[j] + 1e-3 || solution.q_rad[j] >= upper[j] - 1e-3)
+                .map(|j| format!("j{}", j + 1))
+                .collect();
+            return Some(format!(
+                "IK did not converge for {arm} at chunk step {h}: {:.1} mm, {:.3} rad off (tolerance {:.1} mm, {:.3} rad){}",
+                solution.position_error_m * 1e3,
+                solution.orientation_error_rad,
+                self.position_tolerance_m * 1e3,
+                self.orientation_tolerance_rad,
+                if at_limit.is_empty() {
+                    String::new()
+                } else {
+                    format!("; at their limits: {}", at_limit.join(", "))
+                }
+            ));
+        }
+        let jump = (solution.q_rad - q).amax();
+        (jump > self.max_step_rad).then(|| {
+            format!(
+                "IK jumped {jump:.2} rad at chunk step {h} of {arm} (limit {:.2} rad)",
+                self.max_step_rad
+            )
+        })
+    }
+}
+
+/// What the node did.
+#[derive(Debug, Default)]
+pub struct NodeStats {
+    /// Inference steps that produced a chunk.
+    pub chunks: AtomicU64,
+    /// Joint commands published (all arms).
+    pub commands: AtomicU64,
+    /// Chunks cut short where IK could not reach a later step.
+    pub ik_truncated: AtomicU64,
+    /// Inference steps skipped: states missing or too old.
+    pub stale_observations: AtomicU64,
+    /// Sum of the inference latencies (observation read → chunk ready), µs.
+    pub latency_sum_us: AtomicU64,
+    /// Largest inference latency, µs.
+    pub latency_max_us: AtomicU64,
+}
+
+/// The running policy node.
+pub struct RunningPolicy {
+    stop: Arc<AtomicBool>,
+    threads: Vec<JoinHandle<()>>,
+    stats: Arc<NodeStats>,
+    failure: Arc<Mutex<Option<String>>>,
+    _subscriptions: Vec<Subscription>,
+}
+
+impl std::fmt::Debug for RunningPolicy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RunningPolicy").field("stats", &self.stats).finish()
+    }
+}
+
+impl RunningPolicy {
+    /// Its counters.
+    pub fn stats(&self) -> &NodeStats {
+        &self.stats
+    }
+    /// Why it stopped commanding, if it did.
+    pub fn failure(&self) -> Option<String> {
+        self.failure.lock().ok().and_then(|f| f.clone())
+    }
+    /// A flag that stops it when set.
+    pub fn stop_flag(&self) -> Arc<AtomicBool> {
+        Arc::clone(&self.stop)
+    }
+    /// Stop and wait for the threads.
+    pub fn stop(mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        for t in self.threads.drain(..) {
+            t.join().ok();
+        }
+    }
+}
+
+type Latest<T> = Arc<Mutex<Option<(T, Instant)>>>;
+
+fn header_now() -> Header {
+    let d = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    Header {
+        stamp: openarm_msgs::Time {
+            sec: i32::try_from(d.as_secs()).unwrap_or(i32::MAX),
+            nanosec: d.subsec_nanos(),
+        },
+        frame_id: String::new(),
+    }
+}
+
+/// Ask the node what it runs, check the checkpoint fits, and start the
+/// inference and command threads.
+pub fn start(runner: PolicyRunner, session: &Session, config: RunConfig) -> Result<RunningPolicy, PolicyError> {
+    config.validate()?;
+    let keys = RobotKeys::new(&config.robot).map_err(|e| PolicyError::Config(e.to_string()))?;
+    let info: NodeInfo = session.get(&keys.node_info(), config.node_info_timeout)?;
+    check_fit(&runner, &info, &config.task)?;
+    let (kp, kd) = gains(&info);
+    let planner = ChunkPlanner::new(&runner, &config)?;
+    let arms = runner.spec().arms.clone();
+    let uses_scene = !runner.spec().scene_entries.is_empty();
+
+    let states: Vec<Latest<ArmState>> = arms.iter().map(|_| Arc::default()).collect();
+    let scene: Latest<SceneState> = Arc::default();
+    let mut subscriptions = Vec::new();
+    for (arm, slot) in arms.iter().zip(&states) {
+        let slot = Arc::clone(slot);
+        subscriptions.push(session.subscribe::<ArmState, _>(&keys.arm_state(arm), move |_, m| {
+            if let (Ok(m), Ok(mut s)) = (m, slot.lock()) {
+                *s = Some((m, Instant::now()));
+            }
+        })?);
+    }
+    if uses_scene {
+        let slot = Arc::clone(&scene);
+        subscriptions.push(session.subscribe::<SceneState, _>(&keys.scene_state(), move |_, m| {
+            if let (Ok(m), Ok(mut s)) = (m, slot.lock()) {
+                *s = Some((m, Instant::now()));
+            }
+        })?);
+    }
+    let command_pubs = arms
+        .iter()
+        .map(|arm| session.publisher::<JointCommand>(&keys.command(arm), true))
+        .collect::<Result<Vec<_>, _>>()?;
+    let telemetry_pub = session.publisher::<PolicyTelemetry>(&keys.policy_telemetry(), false)?;
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let stats = Arc::new(NodeStats::default());
+    let failure: Arc<Mutex<Option<String>>> = Arc::default();
+    let executor = Arc::new(Mutex::new(ChunkExecutor::new(config.ensemble_decay, 64)));
+    let origin = Instant::now();
+
+    let inference = {
+        let ctx = Inference {
+            runner,
+            planner,
+            config: config.clone(),
+            arms: arms.clone(),
+            states: states.clone(),
+            scene,
+            uses_scene,
+            telemetry_pub,
+            executor: Arc::clone(&executor),
+            stats: Arc::clone(&stats),
+            failure: Arc::clone(&failure),
+            stop: Arc::clone(&stop),
+            origin,
+        };
+        std::thread::Builder::new()
+            .name("policy-inference".into())
+            .spawn(move || ctx.run())
+            .map_err(|e| PolicyError::Robot(format!("cannot start the inference thread: {e}")))?
+    };
+    let command = {
+        let ctx = Commander {
+            arms: arms.clone(),
+            names: info
+                .arms
+                .iter()
+                .find(|a| a.name == arms[0])
+                .map(|a| a.motor_names.clone())
+                .unwrap_or_default(),
+            kp,
+            kd,
+            period: Duration::from_secs_f64(1.0 / config.command_rate_hz),
+            pubs: command_pubs,
+            executor,
+            stats: Arc::clone(&stats),
+            failure: Arc::clone(&failure),
+            stop: Arc::clone(&stop),
+            origin,
+        };
+        std::thread::Builder::new()
+            .name("policy-commands".into())
+            .spawn(move || ctx.run())
+            .map_err(|e| PolicyError::Robot(format!("cannot start the command thread: {e}")))?
+    };
+    Ok(RunningPolicy {
+        stop,
+        threads: vec![inference, command],
+        stats,
+        failure,
+        _subscriptions: subscriptions,
+    })
+}
+
+struct Inference {
+    runner: PolicyRunner,
+    planner: ChunkPlanner,
+    config: RunConfig,
+    arms: Vec<String>,
+    states: Vec<Latest<ArmState>>,
+    scene: Latest<SceneState>,
+    uses_scene: bool,
+    telemetry_pub: Publisher<PolicyTelemetry>,
+    executor: Arc<Mutex<ChunkExecutor>>,
+    stats: Arc<NodeStats>,
+    failure: Arc<Mutex<Option<String>>>,
+    stop: Arc<AtomicBool>,
+    origin: Instant,
+}
+
+impl Inference {
+    fn run(self) {
+        let period = Duration::from_secs_f64(1.0 / self.config.rate_hz);
+        let dt_secs = 1.0 / self.runner.spec().policy_hz;
+        let mut next = Instant::now();
+        let mut chunk_index = 0u64;
+        let mut last_failure_publish: Option<Instant> = None;
+        while !self.stop.load(Ordering::SeqCst) {
+            std::thread::sleep(next.saturating_duration_since(Instant::now()));
+            next += period;
+            if next < Instant::now() {
+                next = Instant::now() + period;
+            }
+            let failed = self.failure.lock().ok().and_then(|f| f.clone());
+            if let Some(reason) = failed {
+                // Latched until restarted; said once a second.
+                if last_failure_publish.is_none_or(|t| t.elapsed() >= Duration::from_secs(1)) {
+                    self.publish_failure(chunk_index, &reason);
+                    last_failure_publish = Some(Instant::now());
+                }
+                continue;
+            }
+            let read_at = Instant::now();
+            let Some(states) = self.observation(read_at) else {
+                self.stats.stale_observations.fetch_add(1, Ordering::Relaxed);
+                continue;
+            };
+            let scene = if self.uses_scene {
+                match self.scene.lock().ok().and_then(|s| s.as_ref().map(|(m, _)| m.clone())) {
+                    Some(s) => Some(s),
+                    None => {
+                        self.stats.stale_observations.fetch_add(1, Ordering::Relaxed);
+                        continue;
+                    }
+                }
+            } else {
+                None
+            };
+            let start_secs = read_at.duration_since(self.origin).as_secs_f64();
+            match self.step(&states, scene.as_ref(), start_secs, dt_secs) {
+                Ok((chunk, telemetry)) => {
+                    if let Ok(mut ex) = self.executor.lock() {
+                        ex.push(chunk);
+                    }
+                    let latency = read_at.elapsed();
+                    let us = latency.as_micros() as u64;
+                    self.stats.latency_sum_us.fetch_add(us, Ordering::Relaxed);
+                    self.stats.latency_max_us.fetch_max(us, Ordering::Relaxed);
+                    self.stats.chunks.fetch_add(1, Ordering::Relaxed);
+                    let msg = PolicyTelemetry {
+                        header: header_now(),
+                        chunk_index,
+                        inference_latency_s: latency.as_secs_f64(),
+                        arms: telemetry,
+                        error: String::new(),
+                    };
+                    self.telemetry_pub.put(&msg).ok();
+                    chunk_index += 1;
+                }
+                Err(e) => {
+                    // Commands stop now: the node's watchdog holds the arms.
+                    if let Ok(mut ex) = self.executor.lock() {
+                        ex.clear();
+                    }
+                    let reason = openarm_report::report(&e);
+                    eprintln!("policy: stopped commanding: {reason}");
+                    if let Ok(mut f) = self.failure.lock() {
+                        *f = Some(reason);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The latest state of every arm, if all are fresh.
+    fn observation(&self, now: Instant) -> Option<Vec<ArmState>> {
+        let max_age = Duration::from_secs_f64(self.config.max_observation_age_secs);
+        self.states
+            .iter()
+            .map(|slot| {
+                let s = slot.lock().ok()?;
+                let (m, at) = s.as_ref()?;
+                (now.saturating_duration_since(*at) <= max_age).then(|| m.clone())
+            })
+            .collect()
+    }
+
+    fn step(
+        &self,
+        states: &[ArmState],
+        scene: Option<&SceneState>,
+        start_secs: f64,
+        dt_secs: f64,
+    ) -> Result<(JointChunk, Vec<ArmTelemetry>), PolicyError> {
+        let refs: Vec<&ArmState> = states.iter().collect();
+        let (actions, frames) = self.runner.act(&refs, scene, &self.config.task)?;
+        let q_now: Vec<ArmJoints> = states
+            .iter()
+            .map(|s| std::array::from_fn(|j| s.position.get(j).copied().unwrap_or(f64::NAN)))
+            .collect();
+        if q_now.iter().flatten().any(|q| !q.is_finite()) {
+            return Err(PolicyError::Data(
+                "a follower state has missing or non-finite joints".into(),
+            ));
+        }
+        let (chunk, cut) = self.planner.plan(&q_now, &actions, start_secs, dt_secs)?;
+        if cut.is_some() {
+            self.stats.ik_truncated.fetch_add(1, Ordering::Relaxed);
+        }
+        let gates = |g: &[f64]| -> [f64; TELEMETRY_GATES] { std::array::from_fn(|k| g.get(k).copied().unwrap_or(0.0)) };
+        let telemetry = self
+            .arms
+            .iter()
+            .zip(&frames)
+            .map(|(arm, f)| ArmTelemetry {
+                arm: arm.clone(),
+                frame_rotation: f.rotation,
+                translation_gates: gates(&f.translation_gates),
+                rotation_gates: gates(&f.rotation_gates),
+                dominant_axis: f.dominant_axis,
+            })
+            .collect();
+        Ok((chunk, telemetry))
+    }
+
+    fn publish_failure(&self, chunk_index: u64, reason: &str) {
+        let msg = PolicyTelemetry {
+            header: header_now(),
+            chunk_index,
+            inference_latency_s: 0.0,
+            arms: Vec::new(),
+            error: reason.to_owned(),
+        };
+        self.telemetry_pub.put(&msg).ok();
+    }
+}
+
+struct Commander {
+    arms: Vec<String>,
+    names: Vec<String>,
+    kp: [f64; 8],
+    kd: [f64; 8],
+    period: Duration,
+    pubs: Vec<Publisher<JointCommand>>,
+    executor: Arc<Mutex<ChunkExecutor>>,
+    stats: Arc<NodeStats>,
+    failure: Arc<Mutex<Option<String>>>,
+    stop: Arc<AtomicBool>,
+    origin: Instant,
+}
+
+impl Commander {
+    fn run(self) {
+        let mut next = Instant::now();
+        let mut seq = 0u64;
+        let mut previous: Option<(f64, Vec<ArmJoints>)> = None;
+        while !self.stop.load(Ordering::SeqCst) {
+            std::thread::sleep(next.saturating_duration_since(Instant::now()));
+            next += self.period;
+            if next < Instant::now() {
+                next = Instant::now() + self.period;
+            }
+            if self.failure.lock().map_or(true, |f| f.is_some()) {
+                previous = None;
+                continue;
+            }
+            let t = Instant::now().duration_since(self.origin).as_secs_f64();
+            let target = self.executor.lock().ok().and_then(|mut ex| ex.target(t));
+            let Some(target) = target else {
+                // Nothing covers the present: no command, the node holds.
+                previous = None;
+                continue;
+            };
+            let velocity: Vec<ArmJoints> = match &previous {
+                Some((t0, q0)) if t > *t0 => target
+                    .iter()
+                    .zip(q0)
+                    .map(|(a, b)| std::array::from_fn(|j| (a[j] - b[j]) / (t - t0)))
+                    .collect(),
+                _ => vec![[0.0; 8]; target.len()],
+            };
+            for (((publisher, q), v), arm) in self.pubs.iter().zip(&target).zip(&velocity).zip(&self.arms) {
+                let mut header = header_now();
+                header.frame_id.clone_from(arm);
+                let msg = JointCommand {
+                    header,
+                    seq,
+                    name: self.names.clone(),
+                    position: q.to_vec(),
+                    velocity: v.to_vec(),
+                    kp: self.kp.to_vec(),
+                    kd: self.kd.to_vec(),
+                    effort: vec![0.0; 8],
+                };
+                if publisher.put(&msg).is_ok() {
+                    self.stats.commands.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+            seq += 1;
+            previous = Some((t, target));
+        }
+    }
+}

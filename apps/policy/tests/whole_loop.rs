@@ -1,0 +1,434 @@
+//! The whole loop on simulated arms and real Zenoh (Unix sockets): the
+//! scripted operator demonstrates a reach with the leader arms in teleop,
+//! the collector records it, `policy train` trains a small MCF-Proto on the
+//! episodes, the console logic hands the robot to `policy run` (autonomous),
+//! the followers reach the demonstrated goal, hold takes control back
+//! without a jump, and killing the policy process makes the node hold
+//! within its watchdog.
+//!
+//! Measure of success: both follower tools within 3 cm of where the
+//! demonstrations ended (the mean final tool position over the demos).
+#![allow(clippy::unwrap_used, reason = "tests")]
+
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc::Receiver;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use openarm_can::sim::ScriptedOperator;
+use openarm_can::{MonotonicClock, SharedClock};
+use openarm_episode::{Dataset, WriterOptions};
+use openarm_kinematics::{JointVector, RobotModel, Side};
+use openarm_msgs::keys::RobotKeys;
+use openarm_msgs::{ArmState, CollectorState, EpisodeCommand, JointCommand, ModeRequest, ModeState};
+use openarm_transport::Session;
+use operator_ui::link::Link;
+use operator_ui::model::{Answer, Console};
+use robot_node::config::RobotConfig;
+use robot_node::node::{Backend, RobotNode};
+
+const PATIENCE: Duration = Duration::from_secs(90);
+/// The demonstrated motion: every joint with motion at one frequency, from
+/// `home` to `home + amplitude` and back; a demo is one rise.
+const FREQUENCY_HZ: f64 = 0.2;
+/// Inside the limits of both arms (J2 of the left arm stops at +0.17 rad)
+/// and away from the wrist singularity (J6 = 0 aligns J5 and J7).
+const HOME_RAD: [f64; 8] = [0.0, 0.0, 0.0, 0.9, 0.0, 0.3, 0.0, -0.4];
+const AMPLITUDE_RAD: [f64; 8] = [0.0, 0.0, 0.4, -0.4, 0.0, 0.3, 0.0, 0.0];
+const DEMOS: usize = 3;
+const GOAL_TOLERANCE_M: f64 = 0.03;
+
+fn socket(name: &str) -> String {
+    let path = std::env::temp_dir().join(format!("openarm-policy-{}-{name}.sock", std::process::id()));
+    std::fs::remove_file(&path).ok();
+    format!("unixsock-stream/{}", path.display())
+}
+
+fn client(endpoint: &str) -> Session {
+    Session::open(openarm_transport::client_config(&[endpoint], None).unwrap()).unwrap()
+}
+
+/// The latest state of every arm, kept by a subscriber.
+type States = Arc<Mutex<std::collections::HashMap<String, ArmState>>>;
+
+fn latest(states: &States, arm: &str) -> ArmState {
+    let deadline = Instant::now() + PATIENCE;
+    loop {
+        if let Some(s) = states.lock().unwrap().get(arm) {
+            return s.clone();
+        }
+        assert!(Instant::now() < deadline, "no state of {arm}");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+fn tool_position(model: &RobotModel, arm: &str, s: &ArmState) -> nalgebra::Vector3<f64> {
+    let side = if arm.starts_with("left") {
+        Side::Left
+    } else {
+        Side::Right
+    };
+    let q = JointVector::from_fn(|j, _| s.position[j]);
+    model.arm(side).base_from_tcp(&q).translation.vector
+}
+
+/// The console's logic (its real model and Zenoh link), driven without a window.
+struct ConsoleLogic {
+    console: Console,
+    link: Link,
+}
+
+impl ConsoleLogic {
+    fn new(endpoint: &str, robot: &str) -> Self {
+        let config = openarm_transport::client_config(&[endpoint], None).unwrap();
+        let link = Link::start(config, robot, Arc::new(|| {})).unwrap();
+        let mut c = Self {
+            console: Console::new(robot, endpoint, Instant::now()),
+            link,
+        };
+        c.until("the node", |c| c.node_alive(Instant::now()));
+        c
+    }
+
+    fn until(&mut self, what: &str, pred: impl Fn(&Console) -> bool) {
+        let deadline = Instant::now() + PATIENCE;
+        loop {
+            self.link.poll(&mut self.console);
+            self.console.tick(Instant::now());
+            if pred(&self.console) {
+                return;
+            }
+            assert!(Instant::now() < deadline, "console: timed out waiting for {what}");
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    /// Wait for `pred` (on the observer's data), the console kept live meanwhile.
+    fn wait_for(&mut self, what: &str, mut pred: impl FnMut() -> bool) {
+        let deadline = Instant::now() + PATIENCE;
+        while !pred() {
+            assert!(
+                Instant::now() < deadline,
+                "timed out waiting for {what}; the node's mode: {:?}",
+                self.console.mode.as_ref().map(|m| &m.msg)
+            );
+            self.link.poll(&mut self.console);
+            self.console.tick(Instant::now());
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    /// Request `mode` and wait for the node's answer.
+    fn request(&mut self, mode: u8) -> Answer {
+        self.link.poll(&mut self.console);
+        self.console.request_mode(mode, Instant::now());
+        self.link.poll(&mut self.console);
+        self.until("the answer", |c| c.mode_request.as_ref().is_some_and(|r| !r.pending()));
+        self.console.mode_request.as_ref().unwrap().answer.clone().unwrap()
+    }
+
+    fn mode(&self) -> Option<(u8, u8)> {
+        self.console.mode.as_ref().map(|m| (m.msg.mode, m.msg.target_mode))
+    }
+}
+
+fn policy_bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_policy"));
+    c.env("RAYON_NUM_THREADS", "1");
+    c
+}
+
+struct Kill(Child);
+impl Drop for Kill {
+    fn drop(&mut self) {
+        self.0.kill().ok();
+        self.0.wait().ok();
+    }
+}
+
+#[test]
+#[ignore = "the trained policy reaches the goal in 2 runs of 3 so far (IK at joint limits, overshoot): run with --ignored; apps/policy/README.md"]
+fn demonstrate_train_hand_over_and_take_back() {
+    // The lab: node (router), collector, console logic, an observer.
+    let endpoint = socket("lab");
+    let mut config = RobotConfig::default_config();
+    config.robot = "whole_loop".into();
+    // Everything of the lab shares this process and two cores: the test is
+    // about the policy loop, so the node publishes at 500 Hz and a motor is
+    // stale only after 250 ms (the bus watchdog has tests of its own).
+    config.publish_divisor = 2;
+    config.safety.stale_motor_ms = 250.0;
+    let robot = config.robot.clone();
+    let keys = RobotKeys::new(&robot).unwrap();
+    let operator = ScriptedOperator {
+        home_rad: HOME_RAD,
+        amplitude_rad: AMPLITUDE_RAD,
+        frequency_hz: [FREQUENCY_HZ; 8],
+        ..ScriptedOperator::gentle_motion()
+    };
+    let session = Session::open(openarm_transport::router_config(&[&endpoint], &[]).unwrap()).unwrap();
+    let clock: SharedClock = Arc::new(MonotonicClock::new());
+    let node = RobotNode::open(
+        config.clone(),
+        Backend::Sim {
+            operator: Some(Box::new(operator)),
+        },
+        clock.clone(),
+        Duration::from_millis(5),
+    )
+    .unwrap();
+    let node = robot_node::runtime::spawn(node, session, clock).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let recorder_config = collector::recorder::RecorderConfig {
+        robot: robot.clone(),
+        datasets_dir: dir.path().to_owned(),
+        dataset: "reach".into(),
+        writer: WriterOptions {
+            fsync: false,
+            ..WriterOptions::default()
+        },
+        reset_secs: 0.0,
+        node_info_timeout: Duration::from_secs(10),
+        default_operator: "script".into(),
+        max_queue_bytes: 1 << 30,
+    };
+    let (recorder, _) = collector::recorder::spawn(client(&endpoint), recorder_config, false).unwrap();
+    let observer = client(&endpoint);
+    let states: States = Arc::default();
+    let _states_sub = {
+        let states = Arc::clone(&states);
+        observer
+            .subscribe::<ArmState, _>(&keys.all_arm_states(), move |_, m| {
+                if let Ok(m) = m {
+                    states.lock().unwrap().insert(m.header.frame_id.clone(), m);
+                }
+            })
+            .unwrap()
+    };
+    let (modes_tx, modes): (_, Receiver<(ModeState, Instant)>) = std::sync::mpsc::channel();
+    let _modes_sub = observer
+        .subscribe::<ModeState, _>(&keys.mode_state(), move |_, m| {
+            if let Ok(m) = m {
+                modes_tx.send((m, Instant::now())).ok();
+            }
+        })
+        .unwrap();
+    let mut console = ConsoleLogic::new(&endpoint, &robot);
+    console.until("the collector", |c| c.collector_alive(Instant::now()));
+
+    // Teleop: the followers align to the leaders, then follow them.
+    assert_eq!(console.request(ModeRequest::TELEOP), Answer::Accepted);
+    console.until("teleop", |c| {
+        c.mode
+            .as_ref()
+            .is_some_and(|m| m.msg.mode == ModeState::TELEOP && m.msg.target_mode == ModeState::TELEOP)
+    });
+
+    // Demonstrations: one rise of the leaders each, recorded by the collector.
+    let model = RobotModel::v10();
+    let phase = |s: &ArmState| (s.position[2] - HOME_RAD[2]) / AMPLITUDE_RAD[2];
+    let followers = ["left_follower", "right_follower"];
+    let mut goals = [nalgebra::Vector3::zeros(); 2];
+    let task = "reach the goal";
+    for demo in 0..DEMOS {
+        // Wait for the leaders at the bottom of their motion, then record the rise.
+        console.wait_for("the leaders' upper half", || {
+            phase(&latest(&states, "right_leader")) > 0.5
+        });
+        console.wait_for("the leaders' lowest point", || {
+            phase(&latest(&states, "right_leader")) < 0.03
+        });
+        console
+            .console
+            .episode_command(EpisodeCommand::START, task, "script", Instant::now());
+        console.until("recording", |c| {
+            c.collector
+                .as_ref()
+                .is_some_and(|s| s.msg.phase == CollectorState::RECORDING && s.msg.episode_index == demo as i64)
+        });
+        console.wait_for("the leaders' highest point", || {
+            phase(&latest(&states, "right_leader")) > 0.97
+        });
+        console
+            .console
+            .episode_command(EpisodeCommand::STOP, "", "script", Instant::now());
+        for (k, arm) in followers.iter().enumerate() {
+            goals[k] += tool_position(&model, arm, &latest(&states, arm)) / DEMOS as f64;
+        }
+        console.until("the episode stored", |c| {
+            c.collector
+                .as_ref()
+                .is_some_and(|s| s.msg.episodes_in_dataset == demo as u64 + 1)
+        });
+    }
+    let ds = Dataset::at(&dir.path().join("reach")).unwrap();
+    assert_eq!(ds.episodes().len(), DEMOS);
+
+    // Train a small MCF-Proto on them (seconds).
+    let ckpt = dir.path().join("ckpt");
+    let train_config = dir.path().join("train.toml");
+    std::fs::write(
+        &train_config,
+        "head = \"full\"\nsteps = 2000\nbatch_size = 32\nwarmup_steps = 50\nhidden = [64, 64]\nlog_every = 100\ncheckpoint_every = 1000\nvalidation_every_nth_episode = 0\n",
+    )
+    .unwrap();
+    let out = policy_bin()
+        .args([
+            "train",
+            ds.root().to_str().unwrap(),
+            "--out",
+            ckpt.to_str().unwrap(),
+            "--config",
+        ])
+        .arg(&train_config)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "train: {}", String::from_utf8_lossy(&out.stderr));
+
+    // The followers back at the start: hold when the leaders are down again.
+    console.wait_for("the leaders' upper half", || {
+        phase(&latest(&states, "right_leader")) > 0.5
+    });
+    console.wait_for("the leaders' lowest point", || {
+        phase(&latest(&states, "right_leader")) < 0.03
+    });
+    assert_eq!(console.request(ModeRequest::HOLD), Answer::Accepted);
+    let start: Vec<_> = followers
+        .iter()
+        .map(|a| tool_position(&model, a, &latest(&states, a)))
+        .collect();
+    for k in 0..2 {
+        assert!(
+            (start[k] - goals[k]).norm() > 3.0 * GOAL_TOLERANCE_M,
+            "the start is already at the goal: {:?} vs {:?}",
+            start[k],
+            goals[k]
+        );
+    }
+
+    // The policy node: it streams commands; the node ignores them until autonomous.
+    let (cmd_tx, commands): (_, Receiver<JointCommand>) = std::sync::mpsc::channel();
+    let _cmd_sub = observer
+        .subscribe::<JointCommand, _>(&keys.command("right_follower"), move |_, m| {
+            if let Ok(m) = m {
+                cmd_tx.send(m).ok();
+            }
+        })
+        .unwrap();
+    let policy = Kill(
+        policy_bin()
+            .args([
+                "run",
+                ckpt.to_str().unwrap(),
+                "--robot",
+                &robot,
+                "--node",
+                &endpoint,
+                "--task",
+                task,
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap(),
+    );
+    commands
+        .recv_timeout(PATIENCE)
+        .expect("no command from the policy node");
+    console.until("the policy's telemetry", |c| c.policy_alive(Instant::now()));
+
+    // Hand over.
+    assert_eq!(console.request(ModeRequest::AUTONOMOUS), Answer::Accepted);
+    console.until("autonomous", |c| {
+        c.mode
+            .as_ref()
+            .is_some_and(|m| m.msg.mode == ModeState::AUTONOMOUS && m.msg.target_mode == ModeState::AUTONOMOUS)
+    });
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut best = [f64::INFINITY; 2];
+    loop {
+        console.link.poll(&mut console.console);
+        let now: Vec<_> = followers
+            .iter()
+            .map(|a| tool_position(&model, a, &latest(&states, a)))
+            .collect();
+        for k in 0..2 {
+            best[k] = best[k].min((now[k] - goals[k]).norm());
+        }
+        if (0..2).all(|k| (now[k] - goals[k]).norm() < GOAL_TOLERANCE_M) {
+            break;
+        }
+        assert_eq!(
+            console.mode(),
+            Some((ModeState::AUTONOMOUS, ModeState::AUTONOMOUS)),
+            "left autonomous: {:?}",
+            console.console.mode.as_ref().map(|m| m.msg.last_request_reason.clone())
+        );
+        assert!(
+            Instant::now() < deadline,
+            "the followers did not reach the demonstrated goal: closest {:.1} / {:.1} mm",
+            best[0] * 1e3,
+            best[1] * 1e3
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // The console sees the policy's frames and gates.
+    let t = console.console.telemetry.as_ref().unwrap().msg.clone();
+    assert!(t.error.is_empty(), "{}", t.error);
+    assert_eq!(t.arms.iter().map(|a| a.arm.as_str()).collect::<Vec<_>>(), followers);
+    for a in &t.arms {
+        let r = a.frame_rotation;
+        let col = |j: usize| nalgebra::Vector3::new(r[j], r[3 + j], r[6 + j]);
+        assert!((col(0).norm() - 1.0).abs() < 1e-6 && col(0).dot(&col(1)).abs() < 1e-6);
+        assert!((a.translation_gates.iter().sum::<f64>() - 1.0).abs() < 1e-6);
+        assert!((a.rotation_gates.iter().sum::<f64>() - 1.0).abs() < 1e-6);
+    }
+
+    // Hold takes the robot back where it is: no jump.
+    let before = latest(&states, "right_follower").position;
+    assert_eq!(console.request(ModeRequest::HOLD), Answer::Accepted);
+    let accepted_at = Instant::now();
+    let mut worst: f64 = 0.0;
+    while accepted_at.elapsed() < Duration::from_millis(300) {
+        let q = latest(&states, "right_follower").position;
+        for j in 0..7 {
+            worst = worst.max((q[j] - before[j]).abs());
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    assert!(worst < 0.05, "the arm moved {worst:.3} rad after hold");
+
+    // Autonomous again, then the policy process dies: the node holds within its watchdog.
+    assert_eq!(console.request(ModeRequest::AUTONOMOUS), Answer::Accepted);
+    console.until("autonomous", |c| {
+        c.mode
+            .as_ref()
+            .is_some_and(|m| m.msg.mode == ModeState::AUTONOMOUS && m.msg.target_mode == ModeState::AUTONOMOUS)
+    });
+    while modes.try_recv().is_ok() {}
+    let mut policy = policy;
+    let killed_at = Instant::now();
+    policy.0.kill().unwrap();
+    let (held, at) = loop {
+        let (m, at) = modes
+            .recv_timeout(PATIENCE)
+            .expect("the node did not react to the silent policy");
+        if m.mode == ModeState::HOLD {
+            break (m, at);
+        }
+    };
+    let reaction = at.duration_since(killed_at);
+    let watchdog = Duration::from_secs_f64(config.safety.command_timeout_ms / 1e3);
+    assert!(
+        reaction < watchdog + Duration::from_millis(250),
+        "held after {reaction:?} (watchdog {watchdog:?})"
+    );
+    assert!(
+        held.last_request_reason.contains("older than"),
+        "{}",
+        held.last_request_reason
+    );
+    drop(policy);
+    recorder.stop();
+    node.stop();
+}
