@@ -71,14 +71,23 @@ impl Inbox {
     }
 }
 
+/// Why the link could not start (Zenoh's own failures arrive later, as
+/// [`Incoming::LinkFailed`]: opening waits for the node).
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    /// The robot name is not a key chunk.
+    #[error(transparent)]
+    Robot(#[from] openarm_msgs::keys::InvalidRobotName),
+    /// The link's thread could not be started.
+    #[error("cannot start the console's Zenoh thread: {0}")]
+    Thread(#[source] std::io::Error),
+}
+
 impl Link {
     /// Start the link for robot `robot` with the Zenoh configuration
     /// `config` (a client of the node). Returns at once.
-    pub fn start(config: openarm_transport::zenoh::Config, robot: &str, wake: Wake) -> Result<Self, TransportError> {
-        let keys = RobotKeys::new(robot).map_err(|e| TransportError::Query {
-            key: robot.to_owned(),
-            reason: e.to_string(),
-        })?;
+    pub fn start(config: openarm_transport::zenoh::Config, robot: &str, wake: Wake) -> Result<Self, LinkError> {
+        let keys = RobotKeys::new(robot)?;
         let (tx, incoming) = std::sync::mpsc::sync_channel(QUEUE);
         let (outgoing, commands) = std::sync::mpsc::channel();
         let dropped = Arc::new(AtomicU64::new(0));
@@ -92,10 +101,7 @@ impl Link {
         std::thread::Builder::new()
             .name("console-zenoh".into())
             .spawn(move || run(config, keys, inbox, commands, stop_flag))
-            .map_err(|e| TransportError::Query {
-                key: "console thread".into(),
-                reason: e.to_string(),
-            })?;
+            .map_err(LinkError::Thread)?;
         Ok(Self {
             incoming,
             outgoing,

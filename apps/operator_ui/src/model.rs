@@ -339,11 +339,6 @@ impl Console {
         }
     }
 
-    /// The kinematic model in use (the node's, once known).
-    pub fn model(&self) -> &RobotModel {
-        &self.model
-    }
-
     /// Seconds since the console started (the plots' time axis).
     pub fn t_secs(&self, now: Instant) -> f64 {
         now.saturating_duration_since(self.started).as_secs_f64()
