@@ -14,7 +14,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use openarm_msgs::keys::{ARMS, RobotKeys};
-use openarm_msgs::{ArmState, CollectorState, EpisodeCommand, Health, ModeRequest, ModeState, PolicyTelemetry};
+use openarm_msgs::{
+    ArmState, CollectorState, EpisodeCommand, Health, ModeRequest, ModeState, PolicyTask, PolicyTelemetry,
+};
 use openarm_transport::{Session, Subscription, TransportError};
 
 use crate::model::{Console, Incoming, Outgoing};
@@ -142,7 +144,7 @@ fn run(
         }
     };
     let declared = declare(&session, &keys, &inbox);
-    let (_subscriptions, mode_pub, episode_pub) = match declared {
+    let (_subscriptions, mode_pub, episode_pub, task_pub) = match declared {
         Ok(d) => d,
         Err(e) => {
             inbox.put(Incoming::LinkFailed(openarm_report::report(&e)));
@@ -172,6 +174,11 @@ fn run(
                     inbox.put(Incoming::SendFailed(openarm_report::report(&e)));
                 }
             }
+            Ok(Outgoing::Task(t)) => {
+                if let Err(e) = task_pub.put(&t) {
+                    inbox.put(Incoming::SendFailed(openarm_report::report(&e)));
+                }
+            }
             Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
             Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
         }
@@ -182,6 +189,7 @@ type Declared = (
     Vec<Subscription>,
     openarm_transport::Publisher<ModeRequest>,
     openarm_transport::Publisher<EpisodeCommand>,
+    openarm_transport::Publisher<PolicyTask>,
 );
 
 fn declare(session: &Session, keys: &RobotKeys, inbox: &Inbox) -> Result<Declared, TransportError> {
@@ -245,7 +253,8 @@ fn declare(session: &Session, keys: &RobotKeys, inbox: &Inbox) -> Result<Declare
     )?);
     let mode_pub = session.publisher::<ModeRequest>(&keys.mode_request(), true)?;
     let episode_pub = session.publisher::<EpisodeCommand>(&keys.collector_control(), true)?;
-    Ok((subs, mode_pub, episode_pub))
+    let task_pub = session.publisher::<PolicyTask>(&keys.policy_task(), true)?;
+    Ok((subs, mode_pub, episode_pub, task_pub))
 }
 
 /// Ask for `NodeInfo` every second until the node answers, then every 10 s.

@@ -13,7 +13,8 @@ use openarm_can::codec::MotorStatus;
 use openarm_kinematics::{JointVector, ModelVersion, RobotModel, Side};
 use openarm_msgs::keys::ARMS;
 use openarm_msgs::{
-    ArmState, CollectorState, EpisodeCommand, Header, Health, ModeRequest, ModeState, NodeInfo, PolicyTelemetry,
+    ArmState, CollectorState, EpisodeCommand, Header, Health, ModeRequest, ModeState, NodeInfo, PolicyTask,
+    PolicyTelemetry,
 };
 
 /// A process counts as alive while its last message is younger than this
@@ -92,6 +93,8 @@ pub enum Outgoing {
     Mode(ModeRequest),
     /// To the collector.
     Episode(EpisodeCommand),
+    /// To the policy node.
+    Task(PolicyTask),
 }
 
 /// The Zenoh link as the console sees it.
@@ -276,6 +279,8 @@ pub struct Console {
     pub mode_request: Option<Request>,
     /// The last episode command.
     pub episode_request: Option<Request>,
+    /// The last task instruction asked of the policy (its label is the task).
+    pub task_request: Option<Request>,
     /// The log, oldest first.
     pub events: VecDeque<Event>,
     /// Messages the link dropped because the console fell behind.
@@ -329,6 +334,7 @@ impl Console {
             node_info: None,
             mode_request: None,
             episode_request: None,
+            task_request: None,
             events: VecDeque::new(),
             inputs_dropped: 0,
             undecodable: 0,
@@ -453,6 +459,38 @@ impl Console {
         self.episode_request = Some(request);
     }
 
+    /// Ask the policy node to act on `task` (one of the instructions its
+    /// telemetry lists).
+    pub fn request_task(&mut self, task: &str, now: Instant) {
+        let task = task.trim();
+        let blocked = if self.link != LinkState::Connected {
+            Some("not connected to Zenoh".to_owned())
+        } else if !self.policy_alive(now) {
+            Some(format!(
+                "no policy node is running for robot `{}` (start `policy run`)",
+                self.robot
+            ))
+        } else if self
+            .telemetry
+            .as_ref()
+            .is_some_and(|t| !t.msg.tasks.iter().any(|k| k == task))
+        {
+            Some(format!("the policy knows no task `{task}`"))
+        } else {
+            None
+        };
+        let request = self.open_request(0, &format!("task `{task}`"), blocked, now);
+        if request.pending() {
+            self.outbox.push(Outgoing::Task(PolicyTask {
+                header: now_header(),
+                request_id: request.id,
+                task: task.to_owned(),
+                requester: "console".into(),
+            }));
+        }
+        self.task_request = Some(request);
+    }
+
     /// Time-driven work: answers that never came, e-stop resends.
     pub fn tick(&mut self, now: Instant) {
         let mut resend = None;
@@ -460,6 +498,7 @@ impl Console {
         for (what, slot) in [
             ("robot node", &mut self.mode_request),
             ("collector", &mut self.episode_request),
+            ("policy node", &mut self.task_request),
         ] {
             let Some(r) = slot.as_mut() else { continue };
             if !r.pending() {
@@ -515,6 +554,8 @@ impl Console {
                 if !t.error.is_empty() && t.error != was {
                     self.log(now, Severity::Error, format!("policy stopped commanding: {}", t.error));
                 }
+                let (id, reason) = (t.last_request_id, t.last_request_reason.clone());
+                self.take_answer(Which::Task, id, reason.is_empty(), &reason, String::new(), now);
                 self.telemetry = Some(Stamped { msg: *t, at: now });
             }
             Incoming::NodeInfo(info) => self.apply_node_info(*info, now),
@@ -539,6 +580,7 @@ impl Console {
         let slot = match which {
             Which::Mode => &mut self.mode_request,
             Which::Episode => &mut self.episode_request,
+            Which::Task => &mut self.task_request,
         };
         let Some(r) = slot.as_mut().filter(|r| r.pending() && r.id == id) else {
             return;
@@ -705,6 +747,7 @@ impl Console {
 enum Which {
     Mode,
     Episode,
+    Task,
 }
 
 /// An arm's geometry for the 3D view, in the robot base frame.

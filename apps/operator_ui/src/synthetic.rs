@@ -8,6 +8,8 @@ use openarm_msgs::{ArmTelemetry, Header, PolicyTelemetry};
 
 /// The arms the policy drives.
 pub const ARMS: [&str; 2] = ["left_follower", "right_follower"];
+/// The task the synthetic telemetry reports (it acts on none).
+pub const SYNTHETIC_TASK: &str = "synthetic telemetry";
 
 fn softmax_peak(center: f64, sharpness: f64) -> [f64; 16] {
     let logits: [f64; 16] = std::array::from_fn(|k| {
@@ -54,6 +56,9 @@ pub fn telemetry(t_secs: f64, chunk_index: u64) -> PolicyTelemetry {
         inference_latency_s: 0.0005 + 0.0002 * (3.0 * t_secs).sin().abs(),
         arms,
         error: String::new(),
+        task: SYNTHETIC_TASK.into(),
+        tasks: vec![SYNTHETIC_TASK.into()],
+        ..PolicyTelemetry::default()
     }
 }
 

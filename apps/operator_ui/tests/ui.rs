@@ -9,10 +9,11 @@ use std::time::{Duration, Instant};
 
 use common::{PATIENCE, client, console, console_with_keys, expect, frames_until, start_node, watch};
 use eframe::Storage as _;
+use egui::accesskit::Role;
 use egui_kittest::kittest::Queryable;
 use openarm_episode::{Dataset, Episode, Label, WriterOptions};
 use openarm_msgs::keys::RobotKeys;
-use openarm_msgs::{ArmTelemetry, CollectorState, EpisodeCommand, ModeRequest, ModeState, PolicyTelemetry};
+use openarm_msgs::{ArmTelemetry, CollectorState, EpisodeCommand, ModeRequest, ModeState, PolicyTask, PolicyTelemetry};
 use operator_ui::model::Answer;
 use operator_ui::{Settings, Tab};
 
@@ -226,6 +227,10 @@ fn telemetry() -> PolicyTelemetry {
             })
             .collect(),
         error: String::new(),
+        task: "reach".into(),
+        tasks: vec!["reach".into(), "wave".into()],
+        last_request_id: 0,
+        last_request_reason: String::new(),
     }
 }
 
@@ -272,15 +277,46 @@ fn the_policy_view_shows_the_telemetry_it_receives() {
     h.get_by_label("chunk 42");
     h.get_by_label("inference 1.25 ms");
     h.get_by_label("live");
+    // The task choice: the checkpoint's tasks are offered; picking one asks
+    // the policy (an independent subscriber sees the request), and the
+    // policy's answer in its telemetry is shown.
+    let (task_requests, _task_sub) = watch::<PolicyTask>(&policy, &keys.policy_task());
+    // Fresh telemetry first: the console asks only a policy that is alive.
+    let alive = PolicyTelemetry {
+        chunk_index: 50,
+        ..sent.clone()
+    };
+    publisher.put(&alive).unwrap();
+    frames_until(&mut h, "fresh telemetry", |ui| {
+        ui.console.telemetry.as_ref().is_some_and(|t| t.msg.chunk_index == 50)
+    });
+    h.get_by_role_and_label(Role::Button, "wave").click();
+    h.run_ok();
+    let asked = expect(&task_requests, "the console's task request", |r| {
+        r.requester == "console"
+    });
+    assert_eq!(asked.task, "wave");
+    h.get_by_label_contains("task `wave`: sent, waiting for the policy node");
+    let refused = PolicyTelemetry {
+        chunk_index: 51,
+        last_request_id: asked.request_id,
+        last_request_reason: "task `wave` is not allowed now".into(),
+        ..sent.clone()
+    };
+    publisher.put(&refused).unwrap();
+    frames_until(&mut h, "the policy's answer", |ui| {
+        ui.console.task_request.as_ref().is_some_and(|r| !r.pending())
+    });
+    h.get_by_label("task `wave`: refused: task `wave` is not allowed now");
     // A policy that stops commanding says why, and the console shows it.
     let failed = PolicyTelemetry {
-        chunk_index: 43,
+        chunk_index: 52,
         error: "IK did not converge for left_follower".into(),
         ..sent
     };
     publisher.put(&failed).unwrap();
     frames_until(&mut h, "the failure", |ui| {
-        ui.console.telemetry.as_ref().is_some_and(|t| t.msg.chunk_index == 43)
+        ui.console.telemetry.as_ref().is_some_and(|t| t.msg.chunk_index == 52)
     });
     h.get_by_label("policy stopped commanding: IK did not converge for left_follower");
     node.running.stop();

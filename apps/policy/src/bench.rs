@@ -472,6 +472,73 @@ pub fn report(cfg: &SuiteConfig, results: &[RunResult], machine: &str, command: 
     s
 }
 
+/// A checkpoint trained on the task suite under `dir` (`per_task`
+/// demonstrations of every task, `config` for the rest, seeded): the
+/// stand-in policy of the node's tests and benchmark. Returns its folder.
+pub fn suite_checkpoint(dir: &Path, per_task: usize, config: &TrainConfig) -> Result<PathBuf, PolicyError> {
+    generate_demos(dir, "demos", per_task, 7, &Perturbation::training())?;
+    let out = dir.join("ckpt");
+    let options = train::RunOptions {
+        progress: false,
+        stop_after: None,
+    };
+    train::train(config, &[dir.join("demos")], &out, None, options)?;
+    Ok(out)
+}
+
+/// Publishes the task suite's nominal `SceneState` every 10 ms on the
+/// scene key of `keys` (what a tracker does) until dropped: the suite's
+/// layout has a scene, and the policy node waits for one.
+pub struct SceneTracker {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl SceneTracker {
+    /// Start publishing on `session`.
+    pub fn start(
+        session: &openarm_transport::Session,
+        keys: &openarm_msgs::keys::RobotKeys,
+    ) -> Result<Self, PolicyError> {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let publisher = session.publisher::<openarm_msgs::SceneState>(&keys.scene_state(), false)?;
+        let instance = cell_instance(PerturbationKind::Nominal, 0, TaskKind::Handover, 0);
+        let scene = Scene::new(&instance).scene_state(0);
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let thread = {
+            let stop = std::sync::Arc::clone(&stop);
+            std::thread::Builder::new()
+                .name("scene-tracker".into())
+                .spawn(move || {
+                    while !stop.load(Ordering::SeqCst) {
+                        publisher.put(&scene).ok();
+                        std::thread::sleep(std::time::Duration::from_millis(10));
+                    }
+                })
+                .map_err(|e| PolicyError::Robot(format!("cannot start the scene thread: {e}")))?
+        };
+        Ok(Self {
+            stop,
+            thread: Some(thread),
+        })
+    }
+}
+
+impl Drop for SceneTracker {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            t.join().ok();
+        }
+    }
+}
+
+impl std::fmt::Debug for SceneTracker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SceneTracker").finish_non_exhaustive()
+    }
+}
+
 /// Latency figures.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize)]
 pub struct Latency {

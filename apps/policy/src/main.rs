@@ -521,12 +521,17 @@ fn run_node(
             let chunks = s.chunks.load(Ordering::Relaxed);
             let mean_ms = s.latency_sum_us.load(Ordering::Relaxed) as f64 / chunks.max(1) as f64 / 1e3;
             eprintln!(
-                "policy: {chunks} chunks (latency mean {mean_ms:.1} ms, max {:.1} ms), {} cut short by IK, {} commands, {} stale observations{}",
+                "policy: {chunks} chunks (latency mean {mean_ms:.1} ms, max {:.1} ms), {} cut short by IK, {} commands, {} stale observations, {} failed steps{}",
                 s.latency_max_us.load(Ordering::Relaxed) as f64 / 1e3,
                 s.ik_truncated.load(Ordering::Relaxed),
                 s.commands.load(Ordering::Relaxed),
                 s.stale_observations.load(Ordering::Relaxed),
-                running.failure().map(|f| format!(", STOPPED: {f}")).unwrap_or_default()
+                s.failed_steps.load(Ordering::Relaxed),
+                match (running.failing(), running.last_failure()) {
+                    (true, Some(f)) => format!(", NOT COMMANDING: {f}"),
+                    (false, Some(f)) => format!(", last failure: {f}"),
+                    _ => String::new(),
+                }
             );
         }
     }

@@ -6,14 +6,18 @@
 //!   sides and joints, the task) and refused with every difference.
 //! * **Inference thread** (`rate_hz`, 30 by default): takes the latest
 //!   follower states, builds the observation exactly as training did
-//!   ([`PolicyRunner::act`]), runs the model, and turns each arm's chunk of
+//!   ([`PolicyRunner::act`]) for the task chosen (`--task`, then the
+//!   console's `PolicyTask`), runs the model, and turns each arm's chunk of
 //!   tool deltas into joint waypoints by IK seeded from the observed joints
-//!   (each step seeded by the last, limits respected, no restarts so the
-//!   solution never changes branch). A later chunk step IK cannot reach
-//!   (beyond 2 cm / 0.2 rad, or a joint jump) cuts the chunk short there
-//!   (counted); a first step it cannot reach, or a model error, stops the
-//!   commands (the executor is cleared, latched until restart) and is
-//!   published in `PolicyTelemetry.error`; the node's watchdog then holds.
+//!   (each step seeded by the last, no restarts so the solution never
+//!   changes branch, joint limits as an active set, damped for tracking,
+//!   the demonstrations' mean posture as the null-space rest so the
+//!   redundant joint does not drift to a limit). A later chunk step IK
+//!   cannot reach (beyond 2 cm / 0.2 rad, or a joint jump) cuts the chunk
+//!   short there (counted); a first step it cannot reach, or a model error,
+//!   stops the commands (the chunks in flight are dropped) and is published
+//!   in `PolicyTelemetry.error`; the node's watchdog then holds. The next
+//!   step that plans commands again, from the joints observed for it.
 //! * **Command thread** (`command_rate_hz`, 200 by default): ensembles the
 //!   chunks in flight ([`crate::executor`]) and publishes one `JointCommand`
 //!   per follower. A slow inference step never stalls it: the chunks in
@@ -32,12 +36,12 @@ use openarm_kinematics::{
     DeltaFrame, EeDelta, IkOptions, IkSolution, IkTarget, JointVector, ModelVersion, RobotModel, Side, apply_delta,
 };
 use openarm_msgs::keys::RobotKeys;
-use openarm_msgs::{ArmState, ArmTelemetry, Header, JointCommand, NodeInfo, PolicyTelemetry, SceneState};
+use openarm_msgs::{ArmState, ArmTelemetry, Header, JointCommand, NodeInfo, PolicyTask, PolicyTelemetry, SceneState};
 use openarm_transport::{Publisher, Session, Subscription};
 
 use crate::PolicyError;
 use crate::executor::{ArmJoints, ChunkExecutor, JointChunk};
-use crate::features::ACTION_LAYOUT;
+use crate::features::{ACTION_LAYOUT, ARM_STATE_DIMS};
 use crate::runner::{ActionChunk, PolicyRunner};
 
 /// Gates the telemetry message carries per arm and kind.
@@ -199,6 +203,10 @@ pub fn gains(info: &NodeInfo) -> ([f64; 8], [f64; 8]) {
     (read("kp").unwrap_or(default.0), read("kd").unwrap_or(default.1))
 }
 
+/// The constant damping of the tracking IK (λ of (JᵀJ + λI)): directions
+/// whose singular value is below √λ ≈ 3 cm/rad are damped.
+const TRACKING_DAMPING: f64 = 1e-3;
+
 /// Turns chunks of tool deltas into joint waypoints.
 #[derive(Clone, Debug)]
 pub struct ChunkPlanner {
@@ -209,6 +217,8 @@ pub struct ChunkPlanner {
     position_tolerance_m: f64,
     orientation_tolerance_rad: f64,
     max_step_rad: f64,
+    /// Per arm, the mean joint posture of the training data.
+    rest_rad: Vec<JointVector>,
 }
 
 impl ChunkPlanner {
@@ -228,16 +238,36 @@ impl ChunkPlanner {
                 other => Err(PolicyError::Checkpoint(format!("arm side `{other}`: left or right"))),
             })
             .collect::<Result<Vec<_>, _>>()?;
+        // The state vector starts, per arm, with its joint positions
+        // (`StepObservation::state_vector`): their training means.
+        let mean = &runner.meta().stats.state_mean;
+        let rest_rad = (0..sides.len())
+            .filter_map(|a| {
+                let block = mean.get(a * ARM_STATE_DIMS..a * ARM_STATE_DIMS + 7)?;
+                Some(JointVector::from_fn(|j, _| f64::from(block[j])))
+            })
+            .collect();
         Ok(Self {
+            rest_rad,
             model: RobotModel::builtin(version),
             arm_names: spec.arms.clone(),
             sides,
             options: IkOptions {
-                max_iterations: 100,
+                max_iterations: 200,
                 // Restarts could land on another branch: a jump. Seeded only.
                 max_restarts: 0,
                 position_tolerance_m: 1e-4,
                 orientation_tolerance_rad: 1e-3,
+                // Tracking, not solving from afar: damping that bounds the
+                // step along near-singular directions (the wrist at J6 ≈ 0),
+                // which undamped Gauss-Newton amplifies into joint jumps, and
+                // small iterations so the solution stays near the seed.
+                min_damping: TRACKING_DAMPING,
+                max_step_rad: 0.1,
+                // Where a pose cannot be met exactly, give up orientation
+                // (tolerance 0.2 rad) before position (tolerance 2 cm):
+                // 0.1 rad counts as 1 cm.
+                orientation_weight_m: 0.1,
                 ..IkOptions::default()
             },
             position_tolerance_m: config.ik_position_tolerance_m,
@@ -274,6 +304,14 @@ impl ChunkPlanner {
             let model = self.model.arm(side);
             let mut q = JointVector::from_fn(|j, _| q_now[a][j]);
             let mut pose = model.base_from_tcp(&q);
+            // The demonstrated posture is the rest: the redundant joint stays
+            // near where the demonstrations had it instead of drifting, chunk
+            // after chunk, toward a limit (and the joint state the policy
+            // sees stays one it was trained on).
+            let options = IkOptions {
+                rest_rad: Some(self.rest_rad.get(a).map_or(q, |r| model.clamp_to_limits(r))),
+                ..self.options
+            };
             for (h, step) in chunk.iter().enumerate().take(reachable) {
                 let d = step[a];
                 let delta = EeDelta {
@@ -281,7 +319,7 @@ impl ChunkPlanner {
                     rotation_rad: nalgebra::Vector3::new(d[3], d[4], d[5]),
                 };
                 pose = apply_delta(&pose, &delta, DeltaFrame::Base);
-                let solution = model.solve_ik(&IkTarget::Pose(pose), &q, &self.options);
+                let solution = model.solve_ik(&IkTarget::Pose(pose), &q, &options);
                 if let Some(why) = self.unreachable(a, h, &solution, &q) {
                     if h == 0 {
                         return Err(PolicyError::Plan(why));
@@ -345,6 +383,30 @@ impl ChunkPlanner {
     }
 }
 
+/// Samples kept per timing series (the first ones; a benchmark run is shorter).
+const TIMING_SAMPLES: usize = 100_000;
+
+/// Timing samples of a running node, seconds.
+#[derive(Clone, Debug, Default)]
+pub struct Timings {
+    /// Model forward pass (observation tensor → denormalised chunk).
+    pub model_step_secs: Vec<f64>,
+    /// IK per chunk step and arm (the chunk's planning time / (H × arms)),
+    /// of the chunks planned (a failed plan is not timed).
+    pub ik_step_secs: Vec<f64>,
+    /// Observation in (the oldest follower state used arrived) → the first
+    /// joint command that carries the chunk planned from it is published.
+    pub observation_to_command_secs: Vec<f64>,
+}
+
+impl Timings {
+    fn push(series: &mut Vec<f64>, secs: f64) {
+        if series.len() < TIMING_SAMPLES {
+            series.push(secs);
+        }
+    }
+}
+
 /// What the node did.
 #[derive(Debug, Default)]
 pub struct NodeStats {
@@ -354,12 +416,24 @@ pub struct NodeStats {
     pub commands: AtomicU64,
     /// Chunks cut short where IK could not reach a later step.
     pub ik_truncated: AtomicU64,
+    /// Inference steps that failed (model, IK): no commands until one succeeds.
+    pub failed_steps: AtomicU64,
     /// Inference steps skipped: states missing or too old.
     pub stale_observations: AtomicU64,
     /// Sum of the inference latencies (observation read → chunk ready), µs.
     pub latency_sum_us: AtomicU64,
     /// Largest inference latency, µs.
     pub latency_max_us: AtomicU64,
+    /// Timing samples (for `cargo bench -p policy --bench node`).
+    pub timings: Mutex<Timings>,
+}
+
+impl NodeStats {
+    fn time(&self, f: impl FnOnce(&mut Timings)) {
+        if let Ok(mut t) = self.timings.lock() {
+            f(&mut t);
+        }
+    }
 }
 
 /// The running policy node.
@@ -368,6 +442,7 @@ pub struct RunningPolicy {
     threads: Vec<JoinHandle<()>>,
     stats: Arc<NodeStats>,
     failure: Arc<Mutex<Option<String>>>,
+    failing: Arc<AtomicBool>,
     _subscriptions: Vec<Subscription>,
 }
 
@@ -382,9 +457,13 @@ impl RunningPolicy {
     pub fn stats(&self) -> &NodeStats {
         &self.stats
     }
-    /// Why it stopped commanding, if it did.
-    pub fn failure(&self) -> Option<String> {
+    /// Why it last stopped commanding, if it ever did.
+    pub fn last_failure(&self) -> Option<String> {
         self.failure.lock().ok().and_then(|f| f.clone())
+    }
+    /// Whether it is not commanding now because its last step failed.
+    pub fn failing(&self) -> bool {
+        self.failing.load(Ordering::SeqCst)
     }
     /// A flag that stops it when set.
     pub fn stop_flag(&self) -> Arc<AtomicBool> {
@@ -400,6 +479,42 @@ impl RunningPolicy {
 }
 
 type Latest<T> = Arc<Mutex<Option<(T, Instant)>>>;
+
+/// The instruction the policy acts on, and the last request to change it.
+#[derive(Clone, Debug)]
+struct TaskChoice {
+    task: String,
+    last_request_id: u64,
+    last_request_reason: String,
+}
+
+impl TaskChoice {
+    /// Take `request` if its task is one of `tasks`; either way it is the
+    /// last request, answered in the telemetry.
+    fn request(&mut self, request: &PolicyTask, tasks: &[String]) {
+        self.last_request_id = request.request_id;
+        if tasks.iter().any(|t| t == &request.task) {
+            if self.task != request.task {
+                eprintln!(
+                    "policy: task `{}` (asked by {})",
+                    request.task,
+                    if request.requester.is_empty() {
+                        "?"
+                    } else {
+                        &request.requester
+                    }
+                );
+            }
+            self.task.clone_from(&request.task);
+            self.last_request_reason.clear();
+        } else {
+            self.last_request_reason = format!(
+                "task `{}` is not one the checkpoint was trained on: {tasks:?}",
+                request.task
+            );
+        }
+    }
+}
 
 fn header_now() -> Header {
     let d = std::time::SystemTime::now()
@@ -426,6 +541,11 @@ pub fn start(runner: PolicyRunner, session: &Session, config: RunConfig) -> Resu
     let arms = runner.spec().arms.clone();
     let uses_scene = !runner.spec().scene_entries.is_empty();
 
+    let choice = Arc::new(Mutex::new(TaskChoice {
+        task: config.task.clone(),
+        last_request_id: 0,
+        last_request_reason: String::new(),
+    }));
     let states: Vec<Latest<ArmState>> = arms.iter().map(|_| Arc::default()).collect();
     let scene: Latest<SceneState> = Arc::default();
     let mut subscriptions = Vec::new();
@@ -436,6 +556,20 @@ pub fn start(runner: PolicyRunner, session: &Session, config: RunConfig) -> Resu
                 *s = Some((m, Instant::now()));
             }
         })?);
+    }
+    {
+        let choice = Arc::clone(&choice);
+        let tasks = runner.spec().tasks.clone();
+        subscriptions.push(
+            session.subscribe::<PolicyTask, _>(&keys.policy_task(), move |_, m| match m {
+                Ok(m) => {
+                    if let Ok(mut c) = choice.lock() {
+                        c.request(&m, &tasks);
+                    }
+                }
+                Err(e) => eprintln!("policy: a task request that does not decode, ignored: {e}"),
+            })?,
+        );
     }
     if uses_scene {
         let slot = Arc::clone(&scene);
@@ -454,7 +588,10 @@ pub fn start(runner: PolicyRunner, session: &Session, config: RunConfig) -> Resu
     let stop = Arc::new(AtomicBool::new(false));
     let stats = Arc::new(NodeStats::default());
     let failure: Arc<Mutex<Option<String>>> = Arc::default();
+    let failing = Arc::new(AtomicBool::new(false));
     let executor = Arc::new(Mutex::new(ChunkExecutor::new(config.ensemble_decay, 64)));
+    // When the observation of the newest chunk arrived, until a command carries it.
+    let newest_observation: Arc<Mutex<Option<Instant>>> = Arc::default();
     let origin = Instant::now();
 
     let inference = {
@@ -467,9 +604,12 @@ pub fn start(runner: PolicyRunner, session: &Session, config: RunConfig) -> Resu
             scene,
             uses_scene,
             telemetry_pub,
+            choice,
             executor: Arc::clone(&executor),
+            newest_observation: Arc::clone(&newest_observation),
             stats: Arc::clone(&stats),
             failure: Arc::clone(&failure),
+            failing: Arc::clone(&failing),
             stop: Arc::clone(&stop),
             origin,
         };
@@ -492,8 +632,9 @@ pub fn start(runner: PolicyRunner, session: &Session, config: RunConfig) -> Resu
             period: Duration::from_secs_f64(1.0 / config.command_rate_hz),
             pubs: command_pubs,
             executor,
+            newest_observation,
             stats: Arc::clone(&stats),
-            failure: Arc::clone(&failure),
+            failing: Arc::clone(&failing),
             stop: Arc::clone(&stop),
             origin,
         };
@@ -507,6 +648,7 @@ pub fn start(runner: PolicyRunner, session: &Session, config: RunConfig) -> Resu
         threads: vec![inference, command],
         stats,
         failure,
+        failing,
         _subscriptions: subscriptions,
     })
 }
@@ -520,9 +662,12 @@ struct Inference {
     scene: Latest<SceneState>,
     uses_scene: bool,
     telemetry_pub: Publisher<PolicyTelemetry>,
+    choice: Arc<Mutex<TaskChoice>>,
     executor: Arc<Mutex<ChunkExecutor>>,
+    newest_observation: Arc<Mutex<Option<Instant>>>,
     stats: Arc<NodeStats>,
     failure: Arc<Mutex<Option<String>>>,
+    failing: Arc<AtomicBool>,
     stop: Arc<AtomicBool>,
     origin: Instant,
 }
@@ -533,24 +678,14 @@ impl Inference {
         let dt_secs = 1.0 / self.runner.spec().policy_hz;
         let mut next = Instant::now();
         let mut chunk_index = 0u64;
-        let mut last_failure_publish: Option<Instant> = None;
         while !self.stop.load(Ordering::SeqCst) {
             std::thread::sleep(next.saturating_duration_since(Instant::now()));
             next += period;
             if next < Instant::now() {
                 next = Instant::now() + period;
             }
-            let failed = self.failure.lock().ok().and_then(|f| f.clone());
-            if let Some(reason) = failed {
-                // Latched until restarted; said once a second.
-                if last_failure_publish.is_none_or(|t| t.elapsed() >= Duration::from_secs(1)) {
-                    self.publish_failure(chunk_index, &reason);
-                    last_failure_publish = Some(Instant::now());
-                }
-                continue;
-            }
             let read_at = Instant::now();
-            let Some(states) = self.observation(read_at) else {
+            let Some((states, observed_at)) = self.observation(read_at) else {
                 self.stats.stale_observations.fetch_add(1, Ordering::Relaxed);
                 continue;
             };
@@ -566,10 +701,21 @@ impl Inference {
                 None
             };
             let start_secs = read_at.duration_since(self.origin).as_secs_f64();
-            match self.step(&states, scene.as_ref(), start_secs, dt_secs) {
+            let choice = self.choice();
+            match self.step(&states, scene.as_ref(), &choice.task, start_secs, dt_secs) {
                 Ok((chunk, telemetry)) => {
                     if let Ok(mut ex) = self.executor.lock() {
                         ex.push(chunk);
+                        // Under the executor's lock: the command thread sees both or neither.
+                        if let Ok(mut o) = self.newest_observation.lock() {
+                            *o = Some(observed_at);
+                        }
+                    }
+                    if self.failing.swap(false, Ordering::SeqCst) {
+                        // The node went to hold if the failure outlasted its
+                        // watchdog; it stays there until autonomous is
+                        // requested again.
+                        eprintln!("policy: commanding again, from the observed joints");
                     }
                     let latency = read_at.elapsed();
                     let us = latency.as_micros() as u64;
@@ -581,7 +727,7 @@ impl Inference {
                         chunk_index,
                         inference_latency_s: latency.as_secs_f64(),
                         arms: telemetry,
-                        error: String::new(),
+                        ..self.telemetry_base(choice)
                     };
                     self.telemetry_pub.put(&msg).ok();
                     chunk_index += 1;
@@ -591,8 +737,13 @@ impl Inference {
                     if let Ok(mut ex) = self.executor.lock() {
                         ex.clear();
                     }
+                    self.stats.failed_steps.fetch_add(1, Ordering::Relaxed);
                     let reason = openarm_report::report(&e);
-                    eprintln!("policy: stopped commanding: {reason}");
+                    let first = self.failing.swap(true, Ordering::SeqCst);
+                    if !first {
+                        eprintln!("policy: stopped commanding: {reason}");
+                    }
+                    self.publish_failure(chunk_index, &reason, choice);
                     if let Ok(mut f) = self.failure.lock() {
                         *f = Some(reason);
                     }
@@ -601,28 +752,37 @@ impl Inference {
         }
     }
 
-    /// The latest state of every arm, if all are fresh.
-    fn observation(&self, now: Instant) -> Option<Vec<ArmState>> {
+    /// The latest state of every arm, if all are fresh, and when the
+    /// oldest of them arrived.
+    fn observation(&self, now: Instant) -> Option<(Vec<ArmState>, Instant)> {
         let max_age = Duration::from_secs_f64(self.config.max_observation_age_secs);
-        self.states
+        let mut oldest = now;
+        let states = self
+            .states
             .iter()
             .map(|slot| {
                 let s = slot.lock().ok()?;
                 let (m, at) = s.as_ref()?;
+                oldest = oldest.min(*at);
                 (now.saturating_duration_since(*at) <= max_age).then(|| m.clone())
             })
-            .collect()
+            .collect::<Option<Vec<_>>>()?;
+        Some((states, oldest))
     }
 
     fn step(
         &self,
         states: &[ArmState],
         scene: Option<&SceneState>,
+        task: &str,
         start_secs: f64,
         dt_secs: f64,
     ) -> Result<(JointChunk, Vec<ArmTelemetry>), PolicyError> {
         let refs: Vec<&ArmState> = states.iter().collect();
-        let (actions, frames) = self.runner.act(&refs, scene, &self.config.task)?;
+        let model_started = Instant::now();
+        let (actions, frames) = self.runner.act(&refs, scene, task)?;
+        let model_secs = model_started.elapsed().as_secs_f64();
+        self.stats.time(|t| Timings::push(&mut t.model_step_secs, model_secs));
         let q_now: Vec<ArmJoints> = states
             .iter()
             .map(|s| std::array::from_fn(|j| s.position.get(j).copied().unwrap_or(f64::NAN)))
@@ -632,7 +792,11 @@ impl Inference {
                 "a follower state has missing or non-finite joints".into(),
             ));
         }
+        let plan_started = Instant::now();
         let (chunk, cut) = self.planner.plan(&q_now, &actions, start_secs, dt_secs)?;
+        let ik_steps = (actions.len() * states.len()).max(1);
+        let ik_secs = plan_started.elapsed().as_secs_f64() / ik_steps as f64;
+        self.stats.time(|t| Timings::push(&mut t.ik_step_secs, ik_secs));
         if cut.is_some() {
             self.stats.ik_truncated.fetch_add(1, Ordering::Relaxed);
         }
@@ -652,13 +816,35 @@ impl Inference {
         Ok((chunk, telemetry))
     }
 
-    fn publish_failure(&self, chunk_index: u64, reason: &str) {
+    /// The task instruction and request answer, copied now.
+    fn choice(&self) -> TaskChoice {
+        self.choice.lock().map_or_else(
+            |_| TaskChoice {
+                task: self.config.task.clone(),
+                last_request_id: 0,
+                last_request_reason: "the task choice is unavailable (a thread panicked)".into(),
+            },
+            |c| c.clone(),
+        )
+    }
+
+    /// A telemetry message carrying no step: the task fields filled.
+    fn telemetry_base(&self, choice: TaskChoice) -> PolicyTelemetry {
+        PolicyTelemetry {
+            task: choice.task,
+            tasks: self.runner.spec().tasks.clone(),
+            last_request_id: choice.last_request_id,
+            last_request_reason: choice.last_request_reason,
+            ..PolicyTelemetry::default()
+        }
+    }
+
+    fn publish_failure(&self, chunk_index: u64, reason: &str, choice: TaskChoice) {
         let msg = PolicyTelemetry {
             header: header_now(),
             chunk_index,
-            inference_latency_s: 0.0,
-            arms: Vec::new(),
             error: reason.to_owned(),
+            ..self.telemetry_base(choice)
         };
         self.telemetry_pub.put(&msg).ok();
     }
@@ -672,8 +858,9 @@ struct Commander {
     period: Duration,
     pubs: Vec<Publisher<JointCommand>>,
     executor: Arc<Mutex<ChunkExecutor>>,
+    newest_observation: Arc<Mutex<Option<Instant>>>,
     stats: Arc<NodeStats>,
-    failure: Arc<Mutex<Option<String>>>,
+    failing: Arc<AtomicBool>,
     stop: Arc<AtomicBool>,
     origin: Instant,
 }
@@ -689,12 +876,25 @@ impl Commander {
             if next < Instant::now() {
                 next = Instant::now() + self.period;
             }
-            if self.failure.lock().map_or(true, |f| f.is_some()) {
+            if self.failing.load(Ordering::SeqCst) {
                 previous = None;
                 continue;
             }
             let t = Instant::now().duration_since(self.origin).as_secs_f64();
-            let target = self.executor.lock().ok().and_then(|mut ex| ex.target(t));
+            // The target, and the arrival of the newest chunk's observation
+            // if this is the first command that carries it.
+            let (target, carried) = match self.executor.lock() {
+                Ok(mut ex) => {
+                    let target = ex.target(t);
+                    let carried = if target.is_some() {
+                        self.newest_observation.lock().ok().and_then(|mut o| o.take())
+                    } else {
+                        None
+                    };
+                    (target, carried)
+                }
+                Err(_) => (None, None),
+            };
             let Some(target) = target else {
                 // Nothing covers the present: no command, the node holds.
                 previous = None;
@@ -725,8 +925,55 @@ impl Commander {
                     self.stats.commands.fetch_add(1, Ordering::Relaxed);
                 }
             }
+            if let Some(observed_at) = carried {
+                let secs = observed_at.elapsed().as_secs_f64();
+                self.stats
+                    .time(|t| Timings::push(&mut t.observation_to_command_secs, secs));
+            }
             seq += 1;
             previous = Some((t, target));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_task_request_is_taken_only_for_a_task_of_the_checkpoint() {
+        let tasks = vec!["reach".to_owned(), "wave".to_owned()];
+        let mut choice = TaskChoice {
+            task: "reach".into(),
+            last_request_id: 0,
+            last_request_reason: String::new(),
+        };
+        let ask = |id: u64, task: &str| PolicyTask {
+            request_id: id,
+            task: task.into(),
+            requester: "test".into(),
+            ..PolicyTask::default()
+        };
+        choice.request(&ask(7, "wave"), &tasks);
+        assert_eq!(
+            (
+                choice.task.as_str(),
+                choice.last_request_id,
+                choice.last_request_reason.as_str()
+            ),
+            ("wave", 7, "")
+        );
+        choice.request(&ask(8, "fold the laundry"), &tasks);
+        assert_eq!((choice.task.as_str(), choice.last_request_id), ("wave", 8));
+        assert!(
+            choice.last_request_reason.contains("fold the laundry") && choice.last_request_reason.contains("reach"),
+            "{}",
+            choice.last_request_reason
+        );
+        choice.request(&ask(9, "reach"), &tasks);
+        assert_eq!(
+            (choice.task.as_str(), choice.last_request_reason.as_str()),
+            ("reach", "")
+        );
     }
 }

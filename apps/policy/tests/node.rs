@@ -1,5 +1,6 @@
-//! The policy node's parts without a network: the fit check against a real
-//! node's `NodeInfo`, the gains, and chunk → joints by IK.
+//! The policy node's parts: the fit check against a real node's
+//! `NodeInfo`, the gains, chunk → joints by IK; and, on a real node and
+//! Zenoh, a policy whose chunks IK cannot reach stops commanding and says why.
 #![allow(clippy::unwrap_used, reason = "tests")]
 
 use std::sync::Arc;
@@ -9,16 +10,14 @@ use mcf_proto::HeadKind;
 use openarm_can::{MonotonicClock, SharedClock};
 use openarm_kinematics::{DeltaFrame, JointVector, RobotModel, Side, pose_delta};
 use openarm_msgs::NodeInfo;
-use openarm_tasks::Perturbation;
 use policy::node::{ChunkPlanner, RunConfig, check_fit, gains};
 use policy::runner::PolicyRunner;
-use policy::train::{self, TrainConfig};
+use policy::train::TrainConfig;
 use robot_node::config::RobotConfig;
 use robot_node::node::{Backend, RobotNode};
 
 /// A tiny checkpoint trained on the task suite (v10, left/right followers).
 fn runner(dir: &std::path::Path) -> PolicyRunner {
-    policy::bench::generate_demos(dir, "demos", 1, 3, &Perturbation::training()).unwrap();
     let cfg = TrainConfig {
         head: HeadKind::Full,
         steps: 4,
@@ -29,13 +28,7 @@ fn runner(dir: &std::path::Path) -> PolicyRunner {
         validation_every_nth_episode: 0,
         ..TrainConfig::default()
     };
-    let out = dir.join("ckpt");
-    let options = train::RunOptions {
-        progress: false,
-        stop_after: None,
-    };
-    train::train(&cfg, &[dir.join("demos")], &out, None, options).unwrap();
-    PolicyRunner::load(&out).unwrap()
+    PolicyRunner::load(&policy::bench::suite_checkpoint(dir, 1, &cfg).unwrap()).unwrap()
 }
 
 /// What the robot node on simulated arms says of itself.
@@ -185,4 +178,85 @@ fn a_chunk_becomes_joint_waypoints_that_reach_its_poses() {
         e.contains("IK did not converge for left_follower at chunk step 0"),
         "{e}"
     );
+}
+
+#[test]
+fn a_policy_whose_chunks_ik_cannot_reach_commands_nothing_and_says_why() {
+    use openarm_msgs::keys::RobotKeys;
+    use openarm_msgs::{JointCommand, PolicyTelemetry};
+    use openarm_transport::Session;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    use std::sync::mpsc::channel;
+
+    let dir = tempfile::tempdir().unwrap();
+    runner(dir.path());
+    // The same network with its tool deltas scaled to kilometres: every
+    // first chunk step is out of reach.
+    let mut ckpt = policy::checkpoint::load(&dir.path().join("ckpt")).unwrap();
+    for s in &mut ckpt.meta.stats.translation_scale {
+        *s *= 1e4;
+    }
+    let runner = PolicyRunner::from_checkpoint(ckpt).unwrap();
+    let (task, tasks) = (runner.spec().tasks[0].clone(), runner.spec().tasks.clone());
+
+    let socket = std::env::temp_dir().join(format!("openarm-policy-ik-{}.sock", std::process::id()));
+    std::fs::remove_file(&socket).ok();
+    let endpoint = format!("unixsock-stream/{}", socket.display());
+    let mut config = RobotConfig::default_config();
+    config.robot = "unreachable".into();
+    let keys = RobotKeys::new(&config.robot).unwrap();
+    let session = Session::open(openarm_transport::router_config(&[&endpoint], &[]).unwrap()).unwrap();
+    let clock: SharedClock = Arc::new(MonotonicClock::new());
+    let node = RobotNode::open(
+        config.clone(),
+        Backend::Sim { operator: None },
+        clock.clone(),
+        Duration::from_millis(5),
+    )
+    .unwrap();
+    let node = robot_node::runtime::spawn(node, session, clock).unwrap();
+    let client = || Session::open(openarm_transport::client_config(&[&endpoint], None).unwrap()).unwrap();
+    let observer = client();
+    let commands = Arc::new(AtomicU64::new(0));
+    let _commands = ["left_follower", "right_follower"].map(|arm| {
+        let commands = Arc::clone(&commands);
+        observer
+            .subscribe::<JointCommand, _>(&keys.command(arm), move |_, _| {
+                commands.fetch_add(1, Ordering::SeqCst);
+            })
+            .unwrap()
+    });
+    let (tx, telemetry) = channel::<PolicyTelemetry>();
+    let _telemetry = observer
+        .subscribe::<PolicyTelemetry, _>(&keys.policy_telemetry(), move |_, m| {
+            if let Ok(m) = m {
+                tx.send(m).ok();
+            }
+        })
+        .unwrap();
+    // The layout has a scene: a tracker publishes it.
+    let tracker = policy::bench::SceneTracker::start(&observer, &keys).unwrap();
+
+    let policy_session = client();
+    let running = policy::node::start(runner, &policy_session, RunConfig::new(&config.robot, &task)).unwrap();
+    // Five failed steps in a row, each published with its reason.
+    for _ in 0..5 {
+        let t = telemetry
+            .recv_timeout(Duration::from_secs(60))
+            .expect("no telemetry from the policy node");
+        assert!(
+            t.error.contains("IK did not converge") && t.error.contains("at chunk step 0"),
+            "{:?}",
+            t.error
+        );
+        assert_eq!((&t.task, &t.tasks), (&task, &tasks));
+        assert!(t.arms.is_empty(), "a failed step has no frames to show");
+    }
+    assert!(running.failing());
+    assert_eq!(running.stats().chunks.load(Ordering::SeqCst), 0);
+    assert_eq!(running.stats().commands.load(Ordering::SeqCst), 0);
+    assert_eq!(commands.load(Ordering::SeqCst), 0, "a joint command went out");
+    running.stop();
+    drop(tracker);
+    node.stop();
 }

@@ -1,10 +1,10 @@
 //! The whole loop on simulated arms and real Zenoh (Unix sockets): the
 //! scripted operator demonstrates a reach with the leader arms in teleop,
-//! the collector records it, `policy train` trains a small MCF-Proto on the
-//! episodes, the console logic hands the robot to `policy run` (autonomous),
-//! the followers reach the demonstrated goal, hold takes control back
-//! without a jump, and killing the policy process makes the node hold
-//! within its watchdog.
+//! the collector records it (5 episodes), `policy train` trains a small
+//! MCF-Proto on the episodes, the console logic chooses the policy's task
+//! and hands the robot to `policy run` (autonomous), the followers reach
+//! the demonstrated goal, hold takes control back without a jump, and
+//! killing the policy process makes the node hold within its watchdog.
 //!
 //! Measure of success: both follower tools within 3 cm of where the
 //! demonstrations ended (the mean final tool position over the demos).
@@ -35,7 +35,7 @@ const FREQUENCY_HZ: f64 = 0.2;
 /// and away from the wrist singularity (J6 = 0 aligns J5 and J7).
 const HOME_RAD: [f64; 8] = [0.0, 0.0, 0.0, 0.9, 0.0, 0.3, 0.0, -0.4];
 const AMPLITUDE_RAD: [f64; 8] = [0.0, 0.0, 0.4, -0.4, 0.0, 0.3, 0.0, 0.0];
-const DEMOS: usize = 3;
+const DEMOS: usize = 5;
 const GOAL_TOLERANCE_M: f64 = 0.03;
 
 fn socket(name: &str) -> String {
@@ -147,7 +147,6 @@ impl Drop for Kill {
 }
 
 #[test]
-#[ignore = "the trained policy reaches the goal in 2 runs of 3 so far (IK at joint limits, overshoot): run with --ignored; apps/policy/README.md"]
 fn demonstrate_train_hand_over_and_take_back() {
     // The lab: node (router), collector, console logic, an observer.
     let endpoint = socket("lab");
@@ -336,6 +335,16 @@ fn demonstrate_train_hand_over_and_take_back() {
         .recv_timeout(PATIENCE)
         .expect("no command from the policy node");
     console.until("the policy's telemetry", |c| c.policy_alive(Instant::now()));
+    // The task is chosen from the console: the policy takes one it knows.
+    console.console.request_task(task, Instant::now());
+    console.until("the policy's answer", |c| {
+        c.task_request.as_ref().is_some_and(|r| !r.pending())
+    });
+    assert_eq!(
+        console.console.task_request.as_ref().unwrap().answer,
+        Some(Answer::Accepted)
+    );
+    assert_eq!(console.console.telemetry.as_ref().unwrap().msg.tasks, [task]);
 
     // Hand over.
     assert_eq!(console.request(ModeRequest::AUTONOMOUS), Answer::Accepted);

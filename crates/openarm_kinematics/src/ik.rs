@@ -1,6 +1,7 @@
 //! Inverse kinematics: damped least squares (Levenberg–Marquardt with
-//! error-dependent damping) with joint-limit clamping, bounded iterations
-//! and seeded restarts.
+//! error-dependent damping) with joint limits as an active set, an
+//! optional rest posture in the null space, bounded iterations and seeded
+//! restarts.
 
 use nalgebra::{Isometry3, SMatrix, SVector, Vector3};
 use rand::{Rng, SeedableRng, rngs::SmallRng};
@@ -35,6 +36,19 @@ pub struct IkOptions {
     pub max_step_rad: f64,
     /// Seed of the restart generator: same inputs, same answer.
     pub restart_seed: u64,
+    /// Weight of the orientation error against the position error, m/rad
+    /// (1: a radian counts as a metre). Below 1, where both cannot be met
+    /// the solver gives up orientation before position (reaching tasks).
+    pub orientation_weight_m: f64,
+    /// A posture to stay near: while the error is over 10× the tolerances,
+    /// each iteration also moves [`Self::rest_gain`] of the way to it
+    /// within the null space of the joints left free (the arm has one joint
+    /// more than a pose needs), so that a sequence of solves does not drift
+    /// the redundant joint toward its limits. `None`: minimum joint motion.
+    pub rest_rad: Option<JointVector>,
+    /// Fraction of the null-space distance to [`Self::rest_rad`] removed per
+    /// iteration (0..1).
+    pub rest_gain: f64,
 }
 
 impl Default for IkOptions {
@@ -47,6 +61,9 @@ impl Default for IkOptions {
             min_damping: 1e-6,
             max_step_rad: 0.5,
             restart_seed: 0x0A12_5EED,
+            orientation_weight_m: 1.0,
+            rest_rad: None,
+            rest_gain: 0.5,
         }
     }
 }
@@ -131,6 +148,7 @@ impl ArmModel {
     }
 
     fn ik_attempt(&self, target: &IkTarget, mut q: JointVector, options: &IkOptions) -> (JointVector, usize) {
+        let (lower, upper) = self.position_limits_rad();
         for iteration in 0..options.max_iterations {
             let poses = self.link_poses(&q);
             let tool = self.base_from_frame_index(&poses, self.tool_frame);
@@ -142,10 +160,28 @@ impl ArmModel {
                     if dp.norm() <= options.position_tolerance_m && dr.norm() <= options.orientation_tolerance_rad {
                         return (q, iteration);
                     }
+                    // Orientation rows weighted: metres per radian.
+                    let w = options.orientation_weight_m;
                     let mut error = SVector::<f64, 6>::zeros();
                     error.fixed_rows_mut::<3>(0).copy_from(&dp);
-                    error.fixed_rows_mut::<3>(3).copy_from(&dr);
-                    dls_step(&jacobian, &error, options.min_damping)
+                    error.fixed_rows_mut::<3>(3).copy_from(&(dr * w));
+                    let mut jacobian = jacobian;
+                    for r in 3..6 {
+                        for c in 0..JOINT_COUNT {
+                            jacobian[(r, c)] *= w;
+                        }
+                    }
+                    // While still far (10× the tolerance) each iteration also
+                    // pulls toward the rest, along the null space of the
+                    // joints left free; near the solution it converges without.
+                    let far = dp.norm() > 10.0 * options.position_tolerance_m
+                        || dr.norm() > 10.0 * options.orientation_tolerance_rad;
+                    limited_step(&jacobian, &error, options.min_damping, &q, &lower, &upper).map(|(step, j)| {
+                        match options.rest_rad.filter(|_| far) {
+                            Some(rest) => step + null_space_pull(&j, &((rest - q) * options.rest_gain)),
+                            None => step,
+                        }
+                    })
                 }
                 IkTarget::Position(p) => {
                     let dp = p - tool.translation.vector;
@@ -153,7 +189,13 @@ impl ArmModel {
                         return (q, iteration);
                     }
                     let j3: SMatrix<f64, 3, JOINT_COUNT> = jacobian.fixed_rows::<3>(0).into_owned();
-                    dls_step(&j3, &dp, options.min_damping)
+                    let far = dp.norm() > 10.0 * options.position_tolerance_m;
+                    limited_step(&j3, &dp, options.min_damping, &q, &lower, &upper).map(|(step, j)| {
+                        match options.rest_rad.filter(|_| far) {
+                            Some(rest) => step + null_space_pull(&j, &((rest - q) * options.rest_gain)),
+                            None => step,
+                        }
+                    })
                 }
             };
             let Some(mut step) = step else {
@@ -169,6 +211,77 @@ impl ArmModel {
     }
 }
 
+/// How close to a limit a joint counts as on it, rad.
+const AT_LIMIT_RAD: f64 = 1e-9;
+
+/// A [`dls_step`] that respects the joint limits by an active set: a joint
+/// on a limit whose step would push it further is frozen (its Jacobian
+/// column removed) and the step solved again, so the other joints make up
+/// for it instead of the clamp silently eating part of the motion (for a
+/// redundant arm the target often stays reachable with one joint pinned).
+/// Returns the step and the Jacobian with the frozen columns removed.
+fn limited_step<const R: usize>(
+    jacobian: &SMatrix<f64, R, JOINT_COUNT>,
+    error: &SVector<f64, R>,
+    min_damping: f64,
+    q: &JointVector,
+    lower: &JointVector,
+    upper: &JointVector,
+) -> Option<(JointVector, SMatrix<f64, R, JOINT_COUNT>)> {
+    let mut j = *jacobian;
+    let mut step = dls_step(&j, error, min_damping)?;
+    // Each pass freezes at least one more joint, so at most JOINT_COUNT.
+    for _ in 0..JOINT_COUNT {
+        let pinned: Vec<usize> = (0..JOINT_COUNT)
+            .filter(|&i| {
+                j.column(i).iter().any(|&x| x != 0.0)
+                    && ((q[i] <= lower[i] + AT_LIMIT_RAD && step[i] < 0.0)
+                        || (q[i] >= upper[i] - AT_LIMIT_RAD && step[i] > 0.0))
+            })
+            .collect();
+        if pinned.is_empty() {
+            break;
+        }
+        for i in pinned {
+            j.column_mut(i).fill(0.0);
+        }
+        step = dls_step(&j, error, min_damping)?;
+    }
+    Some((step, j))
+}
+
+/// `toward` projected into the null space of `jacobian` (the joint motion
+/// that leaves the tool where it is, to first order), from its SVD: the
+/// components along the right singular vectors of the non-zero singular
+/// values are removed. At most [`MAX_PULL_RAD`] long, so the pull never
+/// dominates an iteration.
+fn null_space_pull<const R: usize>(jacobian: &SMatrix<f64, R, JOINT_COUNT>, toward: &JointVector) -> JointVector {
+    // The row space of J is spanned by the eigenvectors of JᵀJ (7 × 7,
+    // symmetric) whose eigenvalues (σ²) are not zero.
+    let eigen = nalgebra::SymmetricEigen::new(jacobian.transpose() * jacobian);
+    let largest = eigen.eigenvalues.max().max(1e-24);
+    let mut pull = *toward;
+    for (k, &sigma2) in eigen.eigenvalues.iter().enumerate() {
+        if sigma2 > 1e-12 * largest {
+            let v = eigen.eigenvectors.column(k);
+            pull -= v * v.dot(toward);
+        }
+    }
+    let norm = pull.norm();
+    if norm > MAX_PULL_RAD {
+        pull *= MAX_PULL_RAD / norm;
+    }
+    pull
+}
+
+/// Longest null-space pull per iteration, rad.
+const MAX_PULL_RAD: f64 = 0.05;
+
+/// λ of the Levenberg–Marquardt step for `error`.
+fn damping<const R: usize>(error: &SVector<f64, R>, min_damping: f64) -> f64 {
+    0.5 * error.norm_squared() + min_damping
+}
+
 /// Levenberg–Marquardt step (JᵀJ + λI) Δq = Jᵀe with λ = ½‖e‖² + λ_min
 /// (Sugihara 2011): large damping far away, Gauss–Newton close in.
 fn dls_step<const R: usize>(
@@ -176,7 +289,7 @@ fn dls_step<const R: usize>(
     error: &SVector<f64, R>,
     min_damping: f64,
 ) -> Option<JointVector> {
-    let lambda = 0.5 * error.norm_squared() + min_damping;
+    let lambda = damping(error, min_damping);
     let mut a = jacobian.transpose() * jacobian;
     for i in 0..JOINT_COUNT {
         a[(i, i)] += lambda;

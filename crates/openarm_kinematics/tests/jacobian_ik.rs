@@ -132,6 +132,166 @@ fn ik_position_only_from_a_fixed_home() {
 }
 
 #[test]
+fn ik_reaches_poses_with_a_joint_on_its_limit_from_the_seed_alone() {
+    // A policy step near a limit: the solution has one joint on its limit
+    // and the seed is the solution perturbed, that joint already on the
+    // limit. No restarts (they could change branch): the seed alone must
+    // get there, the free joints making up for the pinned one.
+    let mut rng = SmallRng::seed_from_u64(31);
+    let options = IkOptions {
+        max_restarts: 0,
+        ..IkOptions::default()
+    };
+    for arm in arms() {
+        let (lo, hi) = arm.position_limits_rad();
+        let trials = 200;
+        let mut ok = 0;
+        for t in 0..trials {
+            let pinned = t % JOINT_COUNT;
+            let mut q_true = random_q(&arm, &mut rng);
+            q_true[pinned] = if t % 2 == 0 { lo[pinned] } else { hi[pinned] };
+            let target = arm.base_from_tcp(&q_true);
+            let mut seed = arm.clamp_to_limits(&(q_true + JointVector::from_fn(|_, _| rng.random_range(-0.1..=0.1))));
+            seed[pinned] = q_true[pinned];
+            let sol = arm.solve_ik(&IkTarget::Pose(target), &seed, &options);
+            assert!(arm.within_limits(&sol.q_rad));
+            if sol.converged {
+                ok += 1;
+            }
+        }
+        assert!(
+            ok as f64 / trials as f64 >= 0.97,
+            "{} {}: {ok}/{trials} converged from the seed",
+            arm.version,
+            arm.side
+        );
+    }
+}
+
+#[test]
+fn a_rest_posture_keeps_a_tracked_path_near_it_without_losing_the_pose() {
+    // A closed path of small tool steps (out 15 steps, back the same way to
+    // the start pose), solved one after the other, each seeded by the last
+    // solution (how a policy's chunks are planned). Back at the start pose,
+    // any difference from the start joints is drift along the null space:
+    // without a rest posture the redundant joint wanders; with the start as
+    // rest it comes back. As many poses are reached either way (a random
+    // walk leaves the workspace now and then).
+    let mut rng = SmallRng::seed_from_u64(77);
+    // Tracking settings (as the policy node plans a chunk).
+    let free = IkOptions {
+        max_iterations: 200,
+        max_restarts: 0,
+        position_tolerance_m: 1e-4,
+        orientation_tolerance_rad: 1e-3,
+        min_damping: 1e-3,
+        max_step_rad: 0.1,
+        ..IkOptions::default()
+    };
+    for arm in arms() {
+        let (lo, hi) = arm.position_limits_rad();
+        let trials = 30;
+        let (mut drift_free, mut drift_rest) = (0.0, 0.0);
+        let (mut reached_free, mut reached_rest, mut poses) = (0usize, 0usize, 0usize);
+        for _ in 0..trials {
+            // Away from the limits: the middle 60 % of each range.
+            let q0 = JointVector::from_fn(|i, _| {
+                let m = 0.5 * (lo[i] + hi[i]);
+                let h = 0.3 * (hi[i] - lo[i]);
+                rng.random_range(m - h..=m + h)
+            });
+            let with_rest = IkOptions {
+                rest_rad: Some(q0),
+                ..free
+            };
+            let start = arm.base_from_tcp(&q0);
+            let mut path = vec![start];
+            for _ in 0..15 {
+                let delta = EeDelta {
+                    translation_m: Vector3::from_fn(|_, _| rng.random_range(-0.01..=0.01)),
+                    rotation_rad: Vector3::from_fn(|_, _| rng.random_range(-0.02..=0.02)),
+                };
+                let last = *path.last().unwrap();
+                path.push(apply_delta(&last, &delta, DeltaFrame::Base));
+            }
+            let back: Vec<_> = path.iter().rev().skip(1).copied().collect();
+            path.extend(back);
+            let (mut q_free, mut q_rest) = (q0, q0);
+            for pose in &path[1..] {
+                let a = arm.solve_ik(&IkTarget::Pose(*pose), &q_free, &free);
+                let b = arm.solve_ik(&IkTarget::Pose(*pose), &q_rest, &with_rest);
+                reached_free += usize::from(a.converged);
+                reached_rest += usize::from(b.converged);
+                poses += 1;
+                q_free = a.q_rad;
+                q_rest = b.q_rad;
+            }
+            drift_free += (q_free - q0).norm() / trials as f64;
+            drift_rest += (q_rest - q0).norm() / trials as f64;
+        }
+        assert!(
+            reached_rest * 100 >= poses * 90 && reached_rest + poses / 100 >= reached_free,
+            "{} {}: {reached_rest} poses reached with rest, {reached_free} without, of {poses}",
+            arm.version,
+            arm.side
+        );
+        assert!(
+            drift_rest < 0.5 * drift_free,
+            "{} {}: back at the start pose, the joints are {drift_rest:.4} rad from the start with rest, {drift_free:.4} without (means)",
+            arm.version,
+            arm.side
+        );
+    }
+}
+
+#[test]
+fn a_low_orientation_weight_gives_up_orientation_before_position() {
+    // Poses out of reach (a reachable pose moved up to 30 cm and turned up
+    // to 1 rad): where even weighting (1 m/rad) misses, 0.1 m/rad lands
+    // nearer in position and farther in orientation, on average.
+    let mut rng = SmallRng::seed_from_u64(5);
+    for arm in arms() {
+        let (mut n, mut p_even, mut p_low, mut r_even, mut r_low) = (0, 0.0, 0.0, 0.0, 0.0);
+        for _ in 0..300 {
+            let q = random_q(&arm, &mut rng);
+            let delta = EeDelta {
+                translation_m: Vector3::from_fn(|_, _| rng.random_range(-0.3..=0.3)),
+                rotation_rad: Vector3::from_fn(|_, _| rng.random_range(-0.6..=0.6)),
+            };
+            let target = apply_delta(&arm.base_from_tcp(&q), &delta, DeltaFrame::Base);
+            let solve = |w: f64| {
+                let options = IkOptions {
+                    max_restarts: 0,
+                    orientation_weight_m: w,
+                    ..IkOptions::default()
+                };
+                arm.solve_ik(&IkTarget::Pose(target), &q, &options)
+            };
+            let (even, low) = (solve(1.0), solve(0.1));
+            if even.converged || low.converged {
+                continue;
+            }
+            n += 1;
+            p_even += even.position_error_m;
+            p_low += low.position_error_m;
+            r_even += even.orientation_error_rad;
+            r_low += low.orientation_error_rad;
+        }
+        assert!(n >= 20, "{} {}: only {n} unreachable poses", arm.version, arm.side);
+        assert!(
+            p_low < p_even && r_low > r_even,
+            "{} {} over {n} poses: weight 0.1: {:.1} mm, {:.3} rad; weight 1: {:.1} mm, {:.3} rad (means)",
+            arm.version,
+            arm.side,
+            p_low / n as f64 * 1e3,
+            r_low / n as f64,
+            p_even / n as f64 * 1e3,
+            r_even / n as f64
+        );
+    }
+}
+
+#[test]
 fn ik_reports_an_unreachable_target() {
     let arm = RobotModel::v10().arm(Side::Right).clone();
     let far = Isometry3::translation(2.0, 0.0, 0.7);

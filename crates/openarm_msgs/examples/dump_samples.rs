@@ -238,6 +238,16 @@ fn main() {
                 },
             ],
             error: "IK did not converge".into(),
+            task: "pick the red cube".into(),
+            tasks: vec!["pick the red cube".into(), "hand the cube over".into()],
+            last_request_id: 9,
+            last_request_reason: "task `fold` is not one the checkpoint knows".into(),
+        }),
+        line(&PolicyTask {
+            header: header("console"),
+            request_id: 9,
+            task: "hand the cube over".into(),
+            requester: "console".into(),
         }),
     ];
     for l in lines {

@@ -9,6 +9,7 @@
 //! | `openarm/<robot>/mode/state` | [`crate::ModeState`] | robot node |
 //! | `openarm/<robot>/health` | [`crate::Health`] | robot node |
 //! | `openarm/<robot>/policy/telemetry` | [`crate::PolicyTelemetry`] | policy node |
+//! | `openarm/<robot>/policy/task` | [`crate::PolicyTask`] | console, CLI |
 //! | `openarm/<robot>/node/info` | [`crate::NodeInfo`] | robot node (queryable) |
 //! | `openarm/<robot>/collector/control` | [`crate::EpisodeCommand`] | console, CLI, pedal |
 //! | `openarm/<robot>/collector/state` | [`crate::CollectorState`] | collector |
@@ -88,6 +89,10 @@ impl RobotKeys {
     pub fn policy_telemetry(&self) -> String {
         format!("{ROOT}/{}/policy/telemetry", self.robot)
     }
+    /// `openarm/<robot>/policy/task`
+    pub fn policy_task(&self) -> String {
+        format!("{ROOT}/{}/policy/task", self.robot)
+    }
     /// `openarm/<robot>/node/info` (queryable)
     pub fn node_info(&self) -> String {
         format!("{ROOT}/{}/node/info", self.robot)
@@ -119,7 +124,7 @@ impl RobotKeys {
 pub fn topic_type(key: &str) -> Option<(&'static str, &'static str)> {
     use crate::{
         ArmState, CanFrames, CollectorState, EpisodeCommand, Health, JointCommand, JointState, Message, ModeRequest,
-        ModeState, NodeInfo, PolicyTelemetry, SceneState,
+        ModeState, NodeInfo, PolicyTask, PolicyTelemetry, SceneState,
     };
     fn of<M: Message>() -> Option<(&'static str, &'static str)> {
         Some((M::TYPE_NAME, M::SCHEMA))
@@ -137,6 +142,7 @@ pub fn topic_type(key: &str) -> Option<(&'static str, &'static str)> {
         ["mode", "state"] => of::<ModeState>(),
         ["health"] => of::<Health>(),
         ["policy", "telemetry"] => of::<PolicyTelemetry>(),
+        ["policy", "task"] => of::<PolicyTask>(),
         ["node", "info"] => of::<NodeInfo>(),
         ["collector", "control"] => of::<EpisodeCommand>(),
         ["collector", "state"] => of::<CollectorState>(),

@@ -39,7 +39,9 @@ use serde::de::DeserializeOwned;
 /// layout: recorded episodes and peers compare it before trusting bytes.
 /// 2: `ModeState.cycle`; `EpisodeCommand`, `CollectorState`, `StreamStats`,
 /// `NodeInfo`, `ArmInfo`. 3: `SceneState`. 4: `PolicyTelemetry.error`.
-pub const SCHEMA_VERSION: u32 = 4;
+/// 5: `PolicyTask`; `PolicyTelemetry.task`, `tasks`, `last_request_id`,
+/// `last_request_reason`.
+pub const SCHEMA_VERSION: u32 = 5;
 
 /// MCAP message encoding of every message here.
 pub const MESSAGE_ENCODING: &str = "cdr";

@@ -404,6 +404,14 @@ pub struct PolicyTelemetry {
     pub arms: Vec<ArmTelemetry>,
     /// Empty while commanding; else why the policy stopped commanding.
     pub error: String,
+    /// The instruction it acts on.
+    pub task: String,
+    /// Every instruction its checkpoint knows.
+    pub tasks: Vec<String>,
+    /// The last [`PolicyTask::request_id`] seen (0: none yet).
+    pub last_request_id: u64,
+    /// Why that request was refused; empty: accepted.
+    pub last_request_reason: String,
 }
 
 impl Message for PolicyTelemetry {
@@ -415,6 +423,24 @@ impl Message for PolicyTelemetry {
         "MSG: openarm_msgs/ArmTelemetry\n",
         include_str!("../msg/ArmTelemetry.msg")
     );
+}
+
+/// `openarm_msgs/msg/PolicyTask`: choose the policy's instruction.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PolicyTask {
+    /// Stamp: when asked.
+    pub header: Header,
+    /// Echoed in [`PolicyTelemetry::last_request_id`].
+    pub request_id: u64,
+    /// The instruction, one of [`PolicyTelemetry::tasks`].
+    pub task: String,
+    /// Who asks.
+    pub requester: String,
+}
+
+impl Message for PolicyTask {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/PolicyTask";
+    const SCHEMA: &'static str = concat!(include_str!("../msg/PolicyTask.msg"), dep_header!());
 }
 
 /// `openarm_msgs/msg/SceneState`: poses of a scene's objects and goals.

@@ -419,13 +419,19 @@ fn health_and_bus_health() {
 #[test]
 fn policy_telemetry() {
     // stamp 0..8, "" 8..13, pad 3, chunk 16..24, latency 24..32, arms
-    // count 32..36 (0), error "ik" 36..43.
+    // count 32..36 (0), error "ik" 36..43, pad 1, task "a" 44..50, pad 2,
+    // tasks count 52..56, "a" 56..62, "bc" 64..71 (pad 2 between), pad 1,
+    // last id 72..80, reason "" 80..85.
     let msg = PolicyTelemetry {
         header: header(0, 0, ""),
         chunk_index: 5,
         inference_latency_s: 0.004,
         arms: vec![],
         error: "ik".into(),
+        task: "a".into(),
+        tasks: vec!["a".into(), "bc".into()],
+        last_request_id: 7,
+        last_request_reason: String::new(),
     };
     check(
         &msg,
@@ -437,7 +443,40 @@ fn policy_telemetry() {
             .u64(5)
             .f64(0.004)
             .u32(0)
-            .str("ik"),
+            .str("ik")
+            .pad(1)
+            .str("a")
+            .pad(2)
+            .u32(2)
+            .str("a")
+            .pad(2)
+            .str("bc")
+            .pad(1)
+            .u64(7)
+            .str(""),
+    );
+}
+
+#[test]
+fn policy_task() {
+    // stamp 0..8, "" 8..13, pad 3, id 16..24, "t" 24..30, pad 2, "c" 32..38.
+    let msg = PolicyTask {
+        header: header(0, 0, ""),
+        request_id: 2,
+        task: "t".into(),
+        requester: "c".into(),
+    };
+    check(
+        &msg,
+        Bytes::new()
+            .i32(0)
+            .u32(0)
+            .str("")
+            .pad(3)
+            .u64(2)
+            .str("t")
+            .pad(2)
+            .str("c"),
     );
 }
 

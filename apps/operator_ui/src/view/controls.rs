@@ -79,7 +79,7 @@ fn mode(ui: &mut egui::Ui, app: &mut ConsoleUi, now: Instant) {
     answer(ui, app.console.mode_request.as_ref(), "node", now);
 }
 
-fn answer(ui: &mut egui::Ui, request: Option<&Request>, who: &str, now: Instant) {
+pub(super) fn answer(ui: &mut egui::Ui, request: Option<&Request>, who: &str, now: Instant) {
     let Some(r) = request else { return };
     let waited = now.saturating_duration_since(r.first_sent_at).as_secs_f64();
     let (color, text) = match &r.answer {

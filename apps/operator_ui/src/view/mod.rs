@@ -163,7 +163,7 @@ impl ConsoleUi {
             ui.separator();
             match self.settings.tab {
                 Tab::Arms => arms::show(ui, &self.console, &mut self.settings, now),
-                Tab::Policy => policy::show(ui, &self.console, &mut self.settings, now),
+                Tab::Policy => policy::show(ui, &mut self.console, &mut self.settings, now),
                 Tab::Health => health::show(ui, &self.console, now),
             }
         });

@@ -31,7 +31,7 @@ pub fn project(p_m: [f64; 3], yaw_rad: f64, pitch_rad: f64, center: Pos2, px_per
     Pos2::new(center.x + x as f32, center.y - y as f32)
 }
 
-pub(super) fn show(ui: &mut egui::Ui, console: &Console, settings: &mut Settings, now: Instant) {
+pub(super) fn show(ui: &mut egui::Ui, console: &mut Console, settings: &mut Settings, now: Instant) {
     let Some(t) = &console.telemetry else {
         ui.colored_label(
             colors::OFF,
@@ -55,6 +55,8 @@ pub(super) fn show(ui: &mut egui::Ui, console: &Console, settings: &mut Settings
         ui.label(format!("inference {} ms", num(t.msg.inference_latency_s * 1e3, 2)));
         ui.label(format!("{} messages", console.telemetry_received));
     });
+    task_choice(ui, console, now);
+    let Some(t) = &console.telemetry else { return };
     if !t.msg.error.is_empty() {
         ui.colored_label(
             colors::BAD,
@@ -72,6 +74,33 @@ pub(super) fn show(ui: &mut egui::Ui, console: &Console, settings: &mut Settings
             }
         });
     });
+}
+
+/// The instruction the policy acts on, and a choice among its checkpoint's.
+fn task_choice(ui: &mut egui::Ui, console: &mut Console, now: Instant) {
+    let Some(t) = &console.telemetry else { return };
+    let (current, tasks) = (t.msg.task.clone(), t.msg.tasks.clone());
+    let mut chosen = None;
+    // One button per instruction of the checkpoint (a handful): one click
+    // asks the policy, the current one is highlighted.
+    ui.horizontal_wrapped(|ui| {
+        ui.label("Task:");
+        for task in &tasks {
+            let button = ui
+                .selectable_label(task == &current, task)
+                .on_hover_text("act on this instruction from the next inference step");
+            if button.clicked() && task != &current {
+                chosen = Some(task.clone());
+            }
+        }
+        if tasks.len() < 2 {
+            ui.weak("(the checkpoint knows this task only)");
+        }
+    });
+    if let Some(task) = chosen {
+        console.request_task(&task, now);
+    }
+    super::controls::answer(ui, console.task_request.as_ref(), "policy node", now);
 }
 
 /// R_t's columns (the frame's axes in the base frame) from the row-major message.
