@@ -1,5 +1,6 @@
 //! Inverse kinematics: damped least squares (Levenberg–Marquardt with
 //! error-dependent damping) with joint limits as an active set, an
+//! orientation weight, an
 //! optional rest posture in the null space, bounded iterations and seeded
 //! restarts.
 
@@ -231,19 +232,20 @@ fn limited_step<const R: usize>(
     let mut j = *jacobian;
     let mut step = dls_step(&j, error, min_damping)?;
     // Each pass freezes at least one more joint, so at most JOINT_COUNT.
+    let mut frozen = [false; JOINT_COUNT];
     for _ in 0..JOINT_COUNT {
-        let pinned: Vec<usize> = (0..JOINT_COUNT)
-            .filter(|&i| {
-                j.column(i).iter().any(|&x| x != 0.0)
-                    && ((q[i] <= lower[i] + AT_LIMIT_RAD && step[i] < 0.0)
-                        || (q[i] >= upper[i] - AT_LIMIT_RAD && step[i] > 0.0))
-            })
-            .collect();
-        if pinned.is_empty() {
-            break;
+        let mut more = false;
+        for i in 0..JOINT_COUNT {
+            let pushes_out = (q[i] <= lower[i] + AT_LIMIT_RAD && step[i] < 0.0)
+                || (q[i] >= upper[i] - AT_LIMIT_RAD && step[i] > 0.0);
+            if !frozen[i] && pushes_out {
+                frozen[i] = true;
+                j.column_mut(i).fill(0.0);
+                more = true;
+            }
         }
-        for i in pinned {
-            j.column_mut(i).fill(0.0);
+        if !more {
+            break;
         }
         step = dls_step(&j, error, min_damping)?;
     }
@@ -251,13 +253,12 @@ fn limited_step<const R: usize>(
 }
 
 /// `toward` projected into the null space of `jacobian` (the joint motion
-/// that leaves the tool where it is, to first order), from its SVD: the
-/// components along the right singular vectors of the non-zero singular
-/// values are removed. At most [`MAX_PULL_RAD`] long, so the pull never
-/// dominates an iteration.
+/// that leaves the tool where it is, to first order): its components along
+/// the eigenvectors of JᵀJ with non-zero eigenvalues (the row space) are
+/// removed. At most [`MAX_PULL_RAD`] long, so the pull never dominates an
+/// iteration.
 fn null_space_pull<const R: usize>(jacobian: &SMatrix<f64, R, JOINT_COUNT>, toward: &JointVector) -> JointVector {
-    // The row space of J is spanned by the eigenvectors of JᵀJ (7 × 7,
-    // symmetric) whose eigenvalues (σ²) are not zero.
+    // JᵀJ is 7 × 7 and symmetric; its eigenvalues are the σ² of J.
     let eigen = nalgebra::SymmetricEigen::new(jacobian.transpose() * jacobian);
     let largest = eigen.eigenvalues.max().max(1e-24);
     let mut pull = *toward;
