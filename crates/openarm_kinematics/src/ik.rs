@@ -1,8 +1,7 @@
 //! Inverse kinematics: damped least squares (Levenberg–Marquardt with
 //! error-dependent damping) with joint limits as an active set, an
-//! orientation weight, an
-//! optional rest posture in the null space, bounded iterations and seeded
-//! restarts.
+//! orientation weight, an optional rest posture in the null space, bounded
+//! iterations and seeded restarts.
 
 use nalgebra::{Isometry3, SMatrix, SVector, Vector3};
 use rand::{Rng, SeedableRng, rngs::SmallRng};
