@@ -32,25 +32,35 @@ export DISPLAY=":$(cat "$tmp/display")"
 unset WAYLAND_DISPLAY
 robot=console_demo
 node="unixsock-stream/$tmp/node.sock"
+# Everything shares this machine (CI: two cores) with a software renderer.
+# The node's 1 kHz loop comes first, as on a robot: a cycle over 20 ms late
+# reads as motors that stopped answering (`stale_motor_ms`), and the node
+# holds. So the other processes run niced, and llvmpipe on one thread
+# instead of one per core.
+export LP_NUM_THREADS=1
 "$bin/openarm-node" --sim --robot "$robot" --listen "$node" >"$tmp/node.log" 2>&1 &
 pids+=($!)
-"$bin/collector" record --dataset demo --datasets-dir "$tmp/datasets" --robot "$robot" --node "$node" \
+nice -n 10 "$bin/collector" record --dataset demo --datasets-dir "$tmp/datasets" --robot "$robot" --node "$node" \
   --no-fsync >"$tmp/collector.log" 2>&1 &
 pids+=($!)
-"$bin/openarm-console" --robot "$robot" --node "$node" synthetic-telemetry >"$tmp/telemetry.log" 2>&1 &
+nice -n 10 "$bin/openarm-console" --robot "$robot" --node "$node" synthetic-telemetry >"$tmp/telemetry.log" 2>&1 &
 pids+=($!)
 # The node answers once its loop runs: teleop, so the followers move.
 "$bin/openarm-node" --robot "$robot" request teleop --node "$node" --timeout-secs 60
 "$bin/collector" start --task "hand the cube to the left arm" --operator demo --robot "$robot" --node "$node" >/dev/null
 status=0
 for tab in arms policy; do
-  line=$("$bin/openarm-console" --robot "$robot" --node "$node" --fresh --tab "$tab" \
+  line=$(nice -n 10 "$bin/openarm-console" --robot "$robot" --node "$node" --fresh --tab "$tab" \
     --screenshot "$out/$tab.png" --screenshot-after-secs 6)
   echo "$line"
   for want in "node alive" "collector alive" "policy alive" "arms live 4/4" "mode teleop"; do
     [[ $line == *"$want"* ]] || { echo "console-screenshot: the $tab screenshot did not see: $want" >&2; status=1; }
   done
 done
+if ((status != 0)); then
+  echo "console-screenshot: the node's log (last 20 lines):" >&2
+  tail -n 20 "$tmp/node.log" >&2
+fi
 # Independent check of the files: PNG signature and size from the header.
 python3 - "$out/arms.png" "$out/policy.png" <<'PY'
 import struct, sys, zlib

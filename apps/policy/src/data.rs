@@ -10,7 +10,10 @@ use openarm_msgs::{ArmState, SceneState};
 use serde::{Deserialize, Serialize};
 
 use crate::PolicyError;
-use crate::features::{ACTION_LAYOUT, ARM_ACTION_DIMS, DataSpec, Kinematics, StepObservation, arm_action, hold_action};
+use crate::features::{
+    ACTION_LAYOUT, ARM_ACTION_DIMS, ARM_JOINTS, ARM_STATE_DIMS, DataSpec, Kinematics, StepObservation, arm_action,
+    hold_action,
+};
 
 /// One episode, resampled to the policy rate.
 #[derive(Clone, Debug)]
@@ -248,7 +251,8 @@ pub fn load_episodes(
 pub struct NormStats {
     /// Per state dimension.
     pub state_mean: Vec<f32>,
-    /// Per state dimension (at least [`STD_FLOOR`]).
+    /// Per state dimension (at least [`JOINT_STD_FLOOR_RAD`] for joint
+    /// positions, [`STD_FLOOR`] for the rest).
     pub state_std: Vec<f32>,
     /// Per arm, m.
     pub translation_scale: Vec<f32>,
@@ -262,6 +266,24 @@ pub struct NormStats {
 
 /// Smallest standard deviation / scale used (a constant input stays finite).
 pub const STD_FLOOR: f32 = 1e-2;
+/// Smallest standard deviation of a joint position input, rad (3°). A joint
+/// the demonstrations held still has a spread of the sensor noise, and
+/// normalised by it a drift of 0.1 rad, small for the arm, reads as ten
+/// standard deviations: an input the network never saw, and it extrapolates.
+/// Measured in the whole-loop test (five demonstrations with four joints
+/// held still, floor 0.01 rad): the left arm's J2 drifted 0.1 rad under the
+/// policy, which then predicted 30 mm steps no IK could reach; with this
+/// floor the same drift reads as two and the arms stay at the goal.
+pub const JOINT_STD_FLOOR_RAD: f32 = 0.05;
+
+/// The floor of state dimension `i` of a layout with `arms` arms.
+fn state_std_floor(i: usize, arms: usize) -> f32 {
+    if i < arms * ARM_STATE_DIMS && i % ARM_STATE_DIMS < ARM_JOINTS {
+        JOINT_STD_FLOOR_RAD
+    } else {
+        STD_FLOOR
+    }
+}
 const SCALE_FLOOR: f32 = 1e-4;
 
 impl NormStats {
@@ -301,7 +323,8 @@ impl NormStats {
         let state_std = sum
             .iter()
             .zip(&sq)
-            .map(|(s, q)| (((q / n) - (s / n).powi(2)).max(0.0).sqrt() as f32).max(STD_FLOOR))
+            .enumerate()
+            .map(|(i, (s, q))| (((q / n) - (s / n).powi(2)).max(0.0).sqrt() as f32).max(state_std_floor(i, arms)))
             .collect();
         let rms = |v: &Vec<f64>| {
             v.iter()
@@ -431,5 +454,62 @@ impl SampleSet {
     /// Whether empty.
     pub fn is_empty(&self) -> bool {
         self.tasks.is_empty()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, reason = "tests")]
+    use super::*;
+
+    fn spec() -> DataSpec {
+        DataSpec {
+            model: "v10".into(),
+            arms: vec!["right_follower".into()],
+            sides: vec!["right".into()],
+            joint_names: (1..=8).map(|j| format!("j{j}")).collect(),
+            scene_entries: Vec::new(),
+            tasks: vec!["reach".into()],
+            policy_hz: 10.0,
+            action_layout: ACTION_LAYOUT.iter().map(|s| (*s).to_owned()).collect(),
+        }
+    }
+
+    #[test]
+    fn a_joint_held_still_is_normalised_by_the_joint_floor_and_a_moving_one_by_its_spread() {
+        let spec = spec();
+        let kin = Kinematics::new(&spec).unwrap();
+        // J3 moves ±0.2 rad; every other joint holds (J1 with sensor noise).
+        let steps: Vec<StepObservation> = (0..40)
+            .map(|t| {
+                let mut q = vec![0.0, 0.0, 0.0, 0.9, 0.0, 0.3, 0.0, -0.4];
+                q[2] = if t % 2 == 0 { 0.2 } else { -0.2 };
+                q[0] = if t % 2 == 0 { 1e-3 } else { -1e-3 };
+                StepObservation {
+                    positions: vec![q],
+                    scene: Vec::new(),
+                }
+            })
+            .collect();
+        let tools = steps
+            .iter()
+            .map(|s| vec![kin.base_from_tool(0, &s.positions[0])])
+            .collect();
+        let episode = LoadedEpisode {
+            path: PathBuf::from("synthetic.mcap"),
+            task: "reach".into(),
+            label: Label::Unlabelled,
+            steps,
+            tools,
+        };
+        let stats = NormStats::compute(&[episode], &kin, 1);
+        assert_eq!(stats.state_std.len(), ARM_STATE_DIMS);
+        assert!((stats.state_std[2] - 0.2).abs() < 1e-4, "{}", stats.state_std[2]);
+        for j in [0, 1, 3, 4, 5, 6, 7] {
+            assert_eq!(stats.state_std[j], JOINT_STD_FLOOR_RAD, "joint {}", j + 1);
+        }
+        // The tool's height barely changes with J3 at J2 = 0: the metric floor, not the joint one.
+        let smallest_tool = stats.state_std[ARM_JOINTS..].iter().copied().fold(f32::MAX, f32::min);
+        assert_eq!(smallest_tool, STD_FLOOR);
     }
 }

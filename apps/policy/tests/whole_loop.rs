@@ -147,7 +147,6 @@ impl Drop for Kill {
 }
 
 #[test]
-#[ignore = "passes 25 in 26 runs on a quiet machine but failed in the clean-clone CI run (the left arm's J2 reaches its limit and a first chunk step is out of reach): run with --ignored; apps/policy/README.md"]
 fn demonstrate_train_hand_over_and_take_back() {
     // The lab: node (router), collector, console logic, an observer.
     let endpoint = socket("lab");
@@ -285,13 +284,22 @@ fn demonstrate_train_hand_over_and_take_back() {
         .unwrap();
     assert!(out.status.success(), "train: {}", String::from_utf8_lossy(&out.stderr));
 
-    // The followers back at the start: hold when the leaders are down again.
-    console.wait_for("the leaders' upper half", || {
-        phase(&latest(&states, "right_leader")) > 0.5
-    });
-    console.wait_for("the leaders' lowest point", || {
-        phase(&latest(&states, "right_leader")) < 0.03
-    });
+    // The followers back at the start: hold when they are down again (they
+    // lag the leaders, more so on a loaded machine).
+    let followers_phase = |states: &States| {
+        followers
+            .iter()
+            .map(|a| phase(&latest(states, a)))
+            .fold(f64::MIN, f64::max)
+    };
+    console.wait_for("the followers' upper half", || followers_phase(&states) > 0.5);
+    console.wait_for("the followers' lowest point", || followers_phase(&states) < 0.03);
+    assert_eq!(
+        console.mode(),
+        Some((ModeState::TELEOP, ModeState::TELEOP)),
+        "the node left teleop: {:?}",
+        console.console.mode.as_ref().map(|m| m.msg.last_request_reason.clone())
+    );
     assert_eq!(console.request(ModeRequest::HOLD), Answer::Accepted);
     let start: Vec<_> = followers
         .iter()
@@ -300,9 +308,9 @@ fn demonstrate_train_hand_over_and_take_back() {
     for k in 0..2 {
         assert!(
             (start[k] - goals[k]).norm() > 3.0 * GOAL_TOLERANCE_M,
-            "the start is already at the goal: {:?} vs {:?}",
-            start[k],
-            goals[k]
+            "the start is already at the goal: {:.1} mm from it (followers' phase {:.2})",
+            (start[k] - goals[k]).norm() * 1e3,
+            followers_phase(&states)
         );
     }
 
