@@ -32,31 +32,38 @@ export DISPLAY=":$(cat "$tmp/display")"
 unset WAYLAND_DISPLAY
 robot=console_demo
 node="unixsock-stream/$tmp/node.sock"
-# Everything shares this machine (CI: two cores) with a software renderer.
-# The node's 1 kHz loop comes first, as on a robot: a cycle over 20 ms late
-# reads as motors that stopped answering (`stale_motor_ms`), and the node
-# holds. So the other processes run niced, and llvmpipe on one thread
-# instead of one per core.
-export LP_NUM_THREADS=1
-"$bin/openarm-node" --sim --robot "$robot" --listen "$node" >"$tmp/node.log" 2>&1 &
+# The simulated motors answer from threads of a process that shares the
+# machine (CI: two cores) with a software renderer: a scheduling gap of
+# 20 ms is not a silent motor, yet with the shipped stale_motor_ms (20) it
+# sent the node to hold in three CI runs ("right_leader: j1 (0x01): no
+# answer (stale)"). Here a motor is stale after 250 ms, as in the policy's
+# whole-loop test; stale detection has tests of its own.
+"$bin/openarm-node" --print-config | sed 's/^stale_motor_ms = .*/stale_motor_ms = 250.0/' >"$tmp/robot.toml"
+grep -q '^stale_motor_ms = 250.0$' "$tmp/robot.toml" || { echo "console-screenshot: no stale_motor_ms in the node's configuration" >&2; exit 1; }
+"$bin/openarm-node" --config "$tmp/robot.toml" --sim --robot "$robot" --listen "$node" >"$tmp/node.log" 2>&1 &
 pids+=($!)
-nice -n 10 "$bin/collector" record --dataset demo --datasets-dir "$tmp/datasets" --robot "$robot" --node "$node" \
+"$bin/collector" record --dataset demo --datasets-dir "$tmp/datasets" --robot "$robot" --node "$node" \
   --no-fsync >"$tmp/collector.log" 2>&1 &
 pids+=($!)
-nice -n 10 "$bin/openarm-console" --robot "$robot" --node "$node" synthetic-telemetry >"$tmp/telemetry.log" 2>&1 &
+"$bin/openarm-console" --robot "$robot" --node "$node" synthetic-telemetry >"$tmp/telemetry.log" 2>&1 &
 pids+=($!)
 # The node answers once its loop runs: teleop, so the followers move.
 "$bin/openarm-node" --robot "$robot" request teleop --node "$node" --timeout-secs 60
 "$bin/collector" start --task "hand the cube to the left arm" --operator demo --robot "$robot" --node "$node" >/dev/null
 status=0
 for tab in arms policy; do
-  line=$(nice -n 10 "$bin/openarm-console" --robot "$robot" --node "$node" --fresh --tab "$tab" \
+  line=$("$bin/openarm-console" --robot "$robot" --node "$node" --fresh --tab "$tab" \
     --screenshot "$out/$tab.png" --screenshot-after-secs 6)
   echo "$line"
   for want in "node alive" "collector alive" "policy alive" "arms live 4/4" "mode teleop"; do
     [[ $line == *"$want"* ]] || { echo "console-screenshot: the $tab screenshot did not see: $want" >&2; status=1; }
   done
 done
+# The node logs every change of mode with its reason: say it if it left teleop.
+if grep "openarm-node: mode" "$tmp/node.log" | tail -n 1 | grep -qv "mode teleop"; then
+  echo "console-screenshot: warning: the node left teleop:" >&2
+  grep "openarm-node: mode" "$tmp/node.log" >&2
+fi
 if ((status != 0)); then
   echo "console-screenshot: the node's log (last 20 lines):" >&2
   tail -n 20 "$tmp/node.log" >&2

@@ -23,19 +23,16 @@ cleanup() {
 }
 trap cleanup EXIT
 trap 'exit 130' INT TERM
-# The node's 1 kHz loop comes first (a cycle over 20 ms late reads as
-# motors that stopped answering, `stale_motor_ms`, and it holds): the rest
-# runs niced.
 "$bin/openarm-node" --sim &
 pids+=($!)
-nice -n 10 "$bin/collector" record --dataset sim &
+"$bin/collector" record --dataset sim &
 pids+=($!)
-nice -n 10 "$bin/openarm-console" synthetic-telemetry 2>/dev/null &
+"$bin/openarm-console" synthetic-telemetry 2>/dev/null &
 pids+=($!)
 if [[ -z ${DISPLAY:-} && -z ${WAYLAND_DISPLAY:-} ]]; then
   echo "run-sim: no display (DISPLAY is not set): running the node and the collector without the console; Ctrl-C stops" >&2
   echo "run-sim: from another terminal: cargo run -p robot_node --bin openarm-node -- request teleop" >&2
   wait "${pids[0]}"
 else
-  nice -n 10 "$bin/openarm-console"
+  "$bin/openarm-console"
 fi

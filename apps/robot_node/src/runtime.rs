@@ -571,6 +571,27 @@ fn publish_loop(
             }
             Item::Mode(info) => {
                 report(mode_pub.put(&mode_state(&info, wall.stamp(info.at))));
+                // Every change of mode goes to the log with its reason (a
+                // fault, a refused jump, a silent policy, a request).
+                if last_mode
+                    .as_ref()
+                    .is_none_or(|m| (m.mode, m.target_mode) != (info.mode, info.target_mode))
+                {
+                    let target = if info.target_mode == info.mode {
+                        String::new()
+                    } else {
+                        format!(" (aligning for {})", mode_name(info.target_mode))
+                    };
+                    eprintln!(
+                        "openarm-node: mode {}{target}: {}",
+                        mode_name(info.mode),
+                        match (info.reason.as_str(), info.last_id) {
+                            ("", 0) => "start-up".to_owned(),
+                            ("", id) => format!("request {id} accepted"),
+                            (reason, _) => reason.to_owned(),
+                        }
+                    );
+                }
                 last_mode = Some(info);
                 last_mode_sent = Instant::now();
                 continue;
@@ -616,6 +637,18 @@ impl WallClock {
     fn stamp_now(&self) -> Time {
         let unix = SystemTime::now().duration_since(UNIX_EPOCH).unwrap_or_default();
         Time::from_nanos(unix.as_nanos() as u64)
+    }
+}
+
+/// The word for a `ModeState` mode constant.
+fn mode_name(mode: u8) -> &'static str {
+    match mode {
+        ModeState::IDLE => "idle",
+        ModeState::HOLD => "hold",
+        ModeState::TELEOP => "teleop",
+        ModeState::AUTONOMOUS => "autonomous",
+        ModeState::ESTOP => "e-stop",
+        _ => "unknown",
     }
 }
 

@@ -64,3 +64,61 @@ fn request_prints_the_answer_and_sets_the_exit_code() {
         .unwrap();
     assert!(!o.status.success());
 }
+
+#[test]
+fn the_node_logs_every_change_of_mode_with_its_reason() {
+    use std::io::BufRead;
+    let path = std::env::temp_dir().join(format!("openarm-cli-log-{}.sock", std::process::id()));
+    std::fs::remove_file(&path).ok();
+    let endpoint = format!("unixsock-stream/{}", path.display());
+    let mut node = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
+        .args(["--sim", "--robot", "cli_log", "--listen", &endpoint])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (tx, lines) = std::sync::mpsc::channel::<String>();
+    let stderr = node.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stderr).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let mut seen = Vec::new();
+    let mut until = |prefix: &str| loop {
+        let line = lines
+            .recv_timeout(Duration::from_secs(60))
+            .unwrap_or_else(|_| panic!("no `{prefix}` in the node's log: {seen:#?}"));
+        seen.push(line.clone());
+        if line.starts_with(prefix) {
+            return line;
+        }
+    };
+    until("openarm-node: mode hold: start-up");
+    let ask = |mode: &str| {
+        let o = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
+            .args([
+                "--robot",
+                "cli_log",
+                "request",
+                mode,
+                "--node",
+                &endpoint,
+                "--timeout-secs",
+                "30",
+            ])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    ask("teleop");
+    let aligning = until("openarm-node: mode hold (aligning for teleop): request ");
+    assert!(aligning.ends_with(" accepted"), "{aligning}");
+    until("openarm-node: mode teleop: request ");
+    ask("estop");
+    until("openarm-node: mode e-stop: ");
+    node.kill().ok();
+    node.wait().ok();
+}
