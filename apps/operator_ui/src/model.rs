@@ -802,15 +802,7 @@ fn mode_request(id: u64, mode: u8) -> ModeRequest {
 
 /// A mode's name.
 pub fn mode_name(mode: u8) -> &'static str {
-    match mode {
-        ModeRequest::IDLE => "idle",
-        ModeRequest::HOLD => "hold",
-        ModeRequest::TELEOP => "teleop",
-        ModeRequest::AUTONOMOUS => "autonomous",
-        ModeRequest::ESTOP => "e-stop",
-        ModeRequest::RESET => "reset",
-        _ => "unknown",
-    }
+    openarm_msgs::ModeState::mode_name(mode)
 }
 
 /// An episode command's name.

@@ -580,11 +580,11 @@ fn publish_loop(
                     let target = if info.target_mode == info.mode {
                         String::new()
                     } else {
-                        format!(" (aligning for {})", mode_name(info.target_mode))
+                        format!(" (aligning for {})", ModeState::mode_name(info.target_mode))
                     };
                     eprintln!(
                         "openarm-node: mode {}{target}: {}",
-                        mode_name(info.mode),
+                        ModeState::mode_name(info.mode),
                         match (info.reason.as_str(), info.last_id) {
                             ("", 0) => "start-up".to_owned(),
                             ("", id) => format!("request {id} accepted"),
@@ -637,18 +637,6 @@ impl WallClock {
     fn stamp_now(&self) -> Time {
         let unix = SystemTime::now().duration_since(UNIX_EPOCH).unwrap_or_default();
         Time::from_nanos(unix.as_nanos() as u64)
-    }
-}
-
-/// The word for a `ModeState` mode constant.
-fn mode_name(mode: u8) -> &'static str {
-    match mode {
-        ModeState::IDLE => "idle",
-        ModeState::HOLD => "hold",
-        ModeState::TELEOP => "teleop",
-        ModeState::AUTONOMOUS => "autonomous",
-        ModeState::ESTOP => "e-stop",
-        _ => "unknown",
     }
 }
 

@@ -212,6 +212,22 @@ impl ModeState {
     pub const ESTOP: u8 = 4;
 }
 
+impl ModeState {
+    /// The word for a mode constant of `ModeState` or `ModeRequest` (they
+    /// share their values; `ModeRequest::RESET` is "reset").
+    pub fn mode_name(mode: u8) -> &'static str {
+        match mode {
+            Self::IDLE => "idle",
+            Self::HOLD => "hold",
+            Self::TELEOP => "teleop",
+            Self::AUTONOMOUS => "autonomous",
+            Self::ESTOP => "e-stop",
+            ModeRequest::RESET => "reset",
+            _ => "unknown",
+        }
+    }
+}
+
 impl Message for ModeState {
     const TYPE_NAME: &'static str = "openarm_msgs/msg/ModeState";
     const SCHEMA: &'static str = concat!(include_str!("../msg/ModeState.msg"), dep_header!());
