@@ -520,10 +520,10 @@ fn control_loop(
             }
             Err(TrySendError::Disconnected(_)) => break,
         }
-        // Mode state only on change (building it clones a string).
+        // Mode state only on change (building it clones a string); a change
+        // the full queue refused goes again next cycle, so none is lost.
         let version = node.controller().state_version();
-        if version != last_version {
-            tx.try_send(Item::Mode(mode_info(node, cycle_start))).ok();
+        if version != last_version && tx.try_send(Item::Mode(mode_info(node, cycle_start))).is_ok() {
             last_version = version;
         }
         next += period;

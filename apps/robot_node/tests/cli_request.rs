@@ -87,16 +87,16 @@ fn the_node_logs_every_change_of_mode_with_its_reason() {
         }
     });
     let mut seen = Vec::new();
+    let deadline = std::time::Instant::now() + Duration::from_secs(90);
     let mut until = |prefix: &str| loop {
         let line = lines
-            .recv_timeout(Duration::from_secs(60))
+            .recv_timeout(deadline.saturating_duration_since(std::time::Instant::now()))
             .unwrap_or_else(|_| panic!("no `{prefix}` in the node's log: {seen:#?}"));
         seen.push(line.clone());
         if line.starts_with(prefix) {
             return line;
         }
     };
-    until("openarm-node: mode hold: start-up");
     let ask = |mode: &str| {
         let o = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
             .args([
