@@ -271,7 +271,14 @@ fn demonstrate_train_hand_over_and_take_back() {
         "head = \"full\"\nsteps = 2000\nbatch_size = 32\nwarmup_steps = 50\nhidden = [64, 64]\nlog_every = 100\ncheckpoint_every = 1000\nvalidation_every_nth_episode = 0\n",
     )
     .unwrap();
-    let out = policy_bin()
+    // Niced, as a training job next to a running robot should be: the
+    // node's 1 kHz loop shares these two cores, and the motors disable
+    // themselves after 100 ms without a command.
+    let mut train = Command::new("nice");
+    train
+        .args(["-n", "10", env!("CARGO_BIN_EXE_policy")])
+        .env("RAYON_NUM_THREADS", "1");
+    let out = train
         .args([
             "train",
             ds.root().to_str().unwrap(),

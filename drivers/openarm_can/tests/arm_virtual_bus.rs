@@ -259,3 +259,58 @@ fn scripted_operator_moves_a_passive_leader() {
     assert!(worst < 0.1, "the arm lags the hand by up to {worst} rad");
     assert_eq!(sim.dynamics_failures(), 0);
 }
+
+#[test]
+fn a_frame_is_stamped_with_its_arrival_not_with_when_it_was_read() {
+    let clock = ManualClock::new();
+    let bus = VirtualBus::new("stamps", true, Arc::new(clock.clone()));
+    let mut a = bus.endpoint();
+    let mut b = bus.endpoint();
+    clock.advance(Duration::from_millis(1));
+    a.send(&frame(1, true)).unwrap();
+    clock.advance(Duration::from_millis(1));
+    a.send(&frame(2, true)).unwrap();
+    // The reader was busy for 40 ms.
+    clock.advance(Duration::from_millis(40));
+    let stamps: Vec<_> = (0..2)
+        .map(|_| b.receive(Duration::ZERO).unwrap().unwrap().timestamp)
+        .collect();
+    assert_eq!(stamps, [Duration::from_millis(1), Duration::from_millis(2)]);
+}
+
+#[test]
+fn a_stalled_simulator_thread_does_not_trip_the_motors_comm_loss_timer() {
+    // Motors are hardware: they never stall. The simulator's thread can (a
+    // loaded host). The commands that came meanwhile must count as received
+    // at their arrival, as on hardware, not as a silence of 300 ms.
+    let mut rig = common::Rig::new(&buses(true), true, |_| {});
+    let q0 = openarm_kinematics::JointVector::from_row_slice(&common::HOLD_POSE);
+    rig.start_at(&q0);
+    for _ in 0..20 {
+        let cmds = rig.hold_commands(&q0, true);
+        rig.cycle(&cmds);
+    }
+    let handle = rig.sim.handle();
+    let stalled = handle.arm();
+    // 300 ms of 1 kHz commands (the motors' TIMEOUT is 100 ms) while the
+    // simulator's thread waits for the lock; no answer can come meanwhile.
+    rig.arm.set_reply_timeout(Duration::ZERO);
+    let cmds = rig.hold_commands(&q0, true);
+    for _ in 0..300 {
+        rig.cycle(&cmds);
+    }
+    drop(stalled);
+    rig.arm.set_reply_timeout(Duration::from_millis(200));
+    for _ in 0..20 {
+        let cmds = rig.hold_commands(&q0, true);
+        let report = rig.cycle(&cmds);
+        assert!(report.faults.is_empty(), "{report:?}");
+    }
+    let sim = rig.sim.arm();
+    for (i, m) in sim.motors().iter().enumerate() {
+        assert!(m.is_enabled(), "motor {i}: {:?}", m.status());
+    }
+    // And the physics caught up with the clock.
+    let lag = openarm_can::Clock::now(&rig.clock).saturating_sub(sim.time());
+    assert!(lag < Duration::from_millis(5), "simulation {lag:?} behind");
+}

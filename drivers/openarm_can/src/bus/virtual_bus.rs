@@ -36,10 +36,20 @@ impl Default for FaultInjection {
     }
 }
 
+/// An event on its way to one endpoint.
+#[derive(Clone, Copy, Debug)]
+struct Pending {
+    /// Real time from which the endpoint can read it (send time + latency).
+    deliver_at: Instant,
+    /// Its arrival on the bus's clock: the receive timestamp.
+    arrived_at: Duration,
+    event: BusEvent,
+}
+
 #[derive(Debug)]
 struct Queue {
     alive: bool,
-    pending: VecDeque<(Instant, BusEvent)>,
+    pending: VecDeque<Pending>,
     status: BusStatus,
 }
 
@@ -120,9 +130,13 @@ impl VirtualBus {
     /// bus-off, error-passive, …).
     pub fn inject_error_frame(&self, info: ErrorFrameInfo) {
         let mut state = self.shared.lock();
-        let at = Instant::now();
+        let item = Pending {
+            deliver_at: Instant::now(),
+            arrived_at: self.shared.clock.now(),
+            event: BusEvent::Error(info),
+        };
         for q in state.queues.iter_mut().filter(|q| q.alive) {
-            q.pending.push_back((at, BusEvent::Error(info)));
+            q.pending.push_back(item);
         }
         drop(state);
         self.shared.arrived.notify_all();
@@ -176,11 +190,15 @@ impl CanBus for VirtualEndpoint {
             frame.data_mut()[bit / 8] ^= 1 << (bit % 8);
             state.frames_corrupted += 1;
         }
-        let at = Instant::now() + faults.latency;
+        let item = Pending {
+            deliver_at: Instant::now() + faults.latency,
+            arrived_at: self.shared.clock.now() + faults.latency,
+            event: BusEvent::Frame(frame),
+        };
         let me = self.index;
         for (i, q) in state.queues.iter_mut().enumerate() {
             if i != me && q.alive {
-                q.pending.push_back((at, BusEvent::Frame(frame)));
+                q.pending.push_back(item);
             }
         }
         drop(state);
@@ -194,24 +212,28 @@ impl CanBus for VirtualEndpoint {
         loop {
             let now = Instant::now();
             let q = &mut state.queues[self.index];
-            if let Some(&(at, event)) = q.pending.front()
-                && at <= now
+            if let Some(&item) = q.pending.front()
+                && item.deliver_at <= now
             {
                 q.pending.pop_front();
-                match &event {
+                match &item.event {
                     BusEvent::Frame(_) => q.status.frames_received += 1,
                     BusEvent::Error(info) => q.status.record_error_frame(info),
                 }
+                // Stamped with its arrival, as a controller's receive
+                // timestamp would be, not with the time it was read: a
+                // reader that stalled still learns when each frame came.
+                // Never later than the clock (a manual clock may lag).
                 return Ok(Some(Received {
-                    event,
-                    timestamp: self.shared.clock.now(),
+                    event: item.event,
+                    timestamp: item.arrived_at.min(self.shared.clock.now()),
                 }));
             }
             if now >= deadline {
                 return Ok(None);
             }
             let wake = match q.pending.front() {
-                Some(&(at, _)) => at.min(deadline),
+                Some(item) => item.deliver_at.min(deadline),
                 None => deadline,
             };
             state = self

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use super::arm::SimArm;
 use crate::bus::{BusError, CanBus};
 use crate::clock::SharedClock;
-use crate::frame::{BusEvent, CanFrame};
+use crate::frame::{BusEvent, CanFrame, Received};
 
 /// A simulated arm attached to a bus, served by a background thread.
 /// Dropping it stops the thread.
@@ -125,18 +125,36 @@ fn serve<B: CanBus>(
         }
         let next_delayed = delayed.iter().map(|(t, _)| t.saturating_duration_since(now)).min();
         let timeout = next_delayed.map_or(IDLE_WAKE, |d| d.min(IDLE_WAKE));
-        let received = bus.receive(timeout)?;
+        let mut received = bus.receive(timeout)?;
         let mut guard = lock(arm);
-        guard.advance_to(clock.now());
-        if let Some(rx) = received
-            && let BusEvent::Frame(frame) = rx.event
-        {
-            for reply in guard.handle_frame(&frame) {
-                if reply.delay.is_zero() {
-                    send_reply(bus, &reply.frame)?;
-                } else {
-                    delayed.push((Instant::now() + reply.delay, reply.frame));
+        // A motor is hardware: it handles each frame when it arrives, even
+        // if this thread was not scheduled then. So physics runs up to each
+        // frame's arrival (its receive timestamp), and up to "now" only once
+        // the queue is empty: after a stall of this thread, the frames
+        // queued meanwhile are handled at their own times, and the motor's
+        // comm-loss timer sees the commands that really came.
+        loop {
+            if let Some(Received {
+                event: BusEvent::Frame(frame),
+                timestamp,
+            }) = received
+            {
+                guard.advance_to(timestamp.min(clock.now()));
+                for reply in guard.handle_frame(&frame) {
+                    if reply.delay.is_zero() {
+                        send_reply(bus, &reply.frame)?;
+                    } else {
+                        delayed.push((Instant::now() + reply.delay, reply.frame));
+                    }
                 }
+            }
+            // The time is read before the queue is: an empty queue then
+            // means no frame arrived up to that time.
+            let checked_at = clock.now();
+            received = bus.receive(Duration::ZERO)?;
+            if received.is_none() {
+                guard.advance_to(checked_at);
+                break;
             }
         }
     }
