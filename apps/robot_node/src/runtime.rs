@@ -467,8 +467,14 @@ fn control_loop(
     let mut remote_cache: Vec<Option<RemoteState>> = vec![None; inputs.remotes.len()];
     let period = node.config().period();
     let mut next = Instant::now();
-    let mut last_version = node.controller().state_version();
-    tx.try_send(Item::Mode(mode_info(node, clock.now()))).ok();
+    // The version last published; `None` until the start-up state is out
+    // (sent again next cycle if the queue refused it, like any change).
+    let mut published_version = {
+        let version = node.controller().state_version();
+        tx.try_send(Item::Mode(mode_info(node, clock.now())))
+            .is_ok()
+            .then_some(version)
+    };
     while !stop.load(Ordering::SeqCst) {
         while let Ok(req) = mode_rx.try_recv() {
             stats.mode_requests.fetch_add(1, Ordering::Relaxed);
@@ -523,8 +529,8 @@ fn control_loop(
         // Mode state only on change (building it clones a string); a change
         // the full queue refused goes again next cycle, so none is lost.
         let version = node.controller().state_version();
-        if version != last_version && tx.try_send(Item::Mode(mode_info(node, cycle_start))).is_ok() {
-            last_version = version;
+        if published_version != Some(version) && tx.try_send(Item::Mode(mode_info(node, cycle_start))).is_ok() {
+            published_version = Some(version);
         }
         next += period;
         let now = Instant::now();
