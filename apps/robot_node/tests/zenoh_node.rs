@@ -91,36 +91,48 @@ fn request(session: &Session, keys: &RobotKeys, id: u64, mode: u8) {
 }
 
 #[test]
-fn four_arm_states_arrive_at_the_rate_with_contiguous_sequence_numbers() {
+fn four_arm_states_arrive_once_per_cycle_at_the_configured_period() {
     let rate_hz = 500.0;
     let (running, client, keys) = start("rate", rate_hz);
     let (rx, _sub) = subscribe::<ArmState>(&client, &keys.all_arm_states());
-    // Skip the start (the subscription is being established), then count 1 s.
-    let mut seen: BTreeMap<String, Vec<u64>> = BTreeMap::new();
-    let deadline = Instant::now() + Duration::from_secs(20);
-    let mut window_start = None;
-    while Instant::now() < deadline {
+    // Skip the start (the subscription is being established), then take
+    // 600 cycles of every arm: (seq, the node's stamp in seconds).
+    let mut seen: BTreeMap<String, Vec<(u64, f64)>> = BTreeMap::new();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut first_seq = None;
+    while seen.len() < 4 || seen.values().any(|v| v.len() < 600) {
+        assert!(
+            Instant::now() < deadline,
+            "600 states of each arm within 30 s: {:?}",
+            seen.keys()
+        );
         let (key, state) = rx.recv_timeout(Duration::from_secs(5)).expect("states keep coming");
         assert_eq!(state.name, ["j1", "j2", "j3", "j4", "j5", "j6", "j7", "gripper"]);
         assert_eq!(key, keys.arm_state(&state.header.frame_id));
-        let start = *window_start.get_or_insert_with(|| (Instant::now(), state.seq + 50));
-        if state.seq < start.1 {
+        let first = *first_seq.get_or_insert(state.seq + 50);
+        if state.seq < first {
             continue;
         }
-        seen.entry(state.header.frame_id.clone()).or_default().push(state.seq);
-        if start.0.elapsed() > Duration::from_millis(1200) {
-            break;
-        }
+        let stamp_secs = f64::from(state.header.stamp.sec) + f64::from(state.header.stamp.nanosec) * 1e-9;
+        seen.entry(state.header.frame_id.clone())
+            .or_default()
+            .push((state.seq, stamp_secs));
     }
-    let elapsed = window_start.unwrap().0.elapsed().as_secs_f64();
-    assert_eq!(seen.len(), 4, "arms seen: {:?}", seen.keys().collect::<Vec<_>>());
-    for (arm, seqs) in &seen {
-        let gaps: Vec<_> = seqs.windows(2).filter(|w| w[1] != w[0] + 1).collect();
+    for (arm, states) in &seen {
+        // One state per cycle: the sequence numbers count cycles, so a
+        // dropped snapshot or a lost message is a gap.
+        let gaps: Vec<_> = states.windows(2).filter(|w| w[1].0 != w[0].0 + 1).collect();
         assert!(gaps.is_empty(), "{arm}: sequence gaps {gaps:?}");
-        let rate = seqs.len() as f64 / elapsed;
+        // The period, on the node's own stamps (not when they arrived here).
+        // The loop paces itself on absolute deadlines, so it can never run
+        // faster than configured; a loaded machine can only slow it, and the
+        // lower bound is loose for that (the loop rate's benchmark measures
+        // it; this catches a period in the wrong unit).
+        let (first, last) = (states[0], states[states.len() - 1]);
+        let measured_hz = (last.0 - first.0) as f64 / (last.1 - first.1);
         assert!(
-            (rate - rate_hz).abs() < 0.15 * rate_hz,
-            "{arm}: {rate:.0} Hz, configured {rate_hz}"
+            measured_hz < 1.05 * rate_hz && measured_hz > 0.5 * rate_hz,
+            "{arm}: {measured_hz:.0} Hz on the node's stamps, configured {rate_hz}"
         );
     }
     let stats = running.stats();
@@ -433,24 +445,29 @@ fn raw_can_frames_are_published_per_cycle() {
     let (running, client, keys) = start("can", 500.0);
     let (rx, _sub) = subscribe::<openarm_msgs::CanFrames>(&client, &keys.can_frames("right_follower"));
     let mut last_seq = None;
-    let mut checked = 0;
-    while checked < 200 {
+    let mut cycles = 0_u64;
+    // Feedback frames per id. A reply that missed its cycle's deadline (a
+    // loaded machine) is logged in the cycle that received it, so the
+    // count is per id over the run, not per cycle.
+    let mut replies: BTreeMap<u32, u64> = BTreeMap::new();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while cycles < 200 || replies.len() < 8 || replies.values().any(|n| *n < 200) {
+        assert!(
+            Instant::now() < deadline,
+            "the replies to 200 cycles of commands within 30 s: {replies:?} after {cycles} cycles"
+        );
         let (_, frames) = rx.recv_timeout(Duration::from_secs(10)).expect("frames arrive");
         if let Some(prev) = last_seq {
             assert_eq!(frames.seq, prev + 1, "one CanFrames per cycle, no gaps");
         }
         last_seq = Some(frames.seq);
+        cycles += 1;
         let tx: Vec<_> = frames
             .frames
             .iter()
             .filter(|f| f.direction == openarm_msgs::CanFrame::TX)
             .collect();
-        let rx_frames: Vec<_> = frames
-            .frames
-            .iter()
-            .filter(|f| f.direction == openarm_msgs::CanFrame::RX)
-            .collect();
-        // 8 MIT commands out (ids 0x01..0x08, FD + BRS), 8 feedback frames in (0x11..0x18).
+        // 8 MIT commands out every cycle (ids 0x01..0x08, FD + BRS).
         assert_eq!(
             tx.iter().map(|f| f.id).collect::<Vec<_>>(),
             (1..=8).collect::<Vec<u32>>()
@@ -458,10 +475,20 @@ fn raw_can_frames_are_published_per_cycle() {
         assert!(tx.iter().all(
             |f| f.flags == openarm_msgs::CanFrame::FLAG_FD | openarm_msgs::CanFrame::FLAG_BRS && f.data.len() == 8
         ));
-        let mut ids: Vec<u32> = rx_frames.iter().map(|f| f.id).collect();
-        ids.sort_unstable();
-        assert_eq!(ids, (0x11..=0x18).collect::<Vec<u32>>());
-        checked += 1;
+        // Feedback in (0x11..0x18), each one logged once.
+        for f in frames
+            .frames
+            .iter()
+            .filter(|f| f.direction == openarm_msgs::CanFrame::RX)
+        {
+            assert!((0x11..=0x18).contains(&f.id), "feedback id {:#x}", f.id);
+            *replies.entry(f.id).or_default() += 1;
+        }
+    }
+    // One answer per command: a reply logged twice would count double.
+    // (The margin: replies to commands sent before the first cycle seen.)
+    for (id, n) in &replies {
+        assert!(*n <= cycles + 50, "{id:#x}: {n} replies logged in {cycles} cycles");
     }
     running.stop();
 }
