@@ -32,7 +32,12 @@
 //! let bus = VirtualBus::new("right_follower", true, Arc::new(clock.clone()));
 //! let model = RobotModel::v10().arm(Side::Right).clone();
 //! let _sim = SimNode::spawn(SimArm::new(SimArmConfig::openarm(model, true)), bus.endpoint(), Arc::new(clock.clone()));
-//! let mut arm = Arm::new(bus.endpoint(), ArmConfig::openarm(true), Arc::new(clock.clone())).unwrap();
+//! let mut config = ArmConfig::openarm(true);
+//! // The simulated motors answer from a thread: on a busy host give them
+//! // longer than hardware needs (the default deadline is 2 ms per cycle).
+//! config.reply_timeout = std::time::Duration::from_millis(200);
+//! config.config_timeout = std::time::Duration::from_millis(200);
+//! let mut arm = Arm::new(bus.endpoint(), config, Arc::new(clock.clone())).unwrap();
 //! arm.enable_all().unwrap();
 //! let report = arm.refresh_all().unwrap();
 //! assert_eq!(report.replies, 8);
