@@ -158,7 +158,7 @@ impl App {
                             c.arms.len(),
                             c.mode
                                 .as_ref()
-                                .map_or("unknown", |m| operator_ui::model::mode_name(m.msg.mode)),
+                                .map_or("unknown", |m| openarm_msgs::ModeState::mode_name(m.msg.mode)),
                         ),
                         Err(e) => {
                             if let Ok(mut f) = self.failed.lock() {

@@ -413,7 +413,7 @@ impl Console {
         } else {
             None
         };
-        let request = self.open_request(mode, mode_name(mode), blocked, now);
+        let request = self.open_request(mode, ModeState::mode_name(mode), blocked, now);
         if request.pending() {
             if mode == ModeRequest::ESTOP && !self.node_alive(now) {
                 self.log(
@@ -599,9 +599,13 @@ impl Console {
         let previous = self.mode.as_ref().map(|m| (m.msg.mode, m.msg.target_mode));
         if previous != Some((state.mode, state.target_mode)) {
             let text = if state.mode == state.target_mode {
-                format!("mode: {}", mode_name(state.mode))
+                format!("mode: {}", ModeState::mode_name(state.mode))
             } else {
-                format!("mode: {} -> {}", mode_name(state.mode), mode_name(state.target_mode))
+                format!(
+                    "mode: {} -> {}",
+                    ModeState::mode_name(state.mode),
+                    ModeState::mode_name(state.target_mode)
+                )
             };
             let severity = if state.mode == ModeState::ESTOP {
                 Severity::Error
@@ -798,11 +802,6 @@ fn mode_request(id: u64, mode: u8) -> ModeRequest {
         mode,
         requester: "console".into(),
     }
-}
-
-/// A mode's name.
-pub fn mode_name(mode: u8) -> &'static str {
-    openarm_msgs::ModeState::mode_name(mode)
 }
 
 /// An episode command's name.

@@ -3,11 +3,11 @@
 use std::time::Instant;
 
 use egui::{Color32, RichText};
-use openarm_msgs::{CollectorState, ModeRequest};
+use openarm_msgs::{CollectorState, ModeRequest, ModeState};
 
 use super::{ConsoleUi, colors, num};
 use crate::keymap::Action;
-use crate::model::{Answer, Request, Severity, mode_name, phase_name};
+use crate::model::{Answer, Request, Severity, phase_name};
 
 pub(super) fn show(ui: &mut egui::Ui, app: &mut ConsoleUi, now: Instant) {
     mode(ui, app, now);
@@ -65,7 +65,7 @@ fn mode(ui: &mut egui::Ui, app: &mut ConsoleUi, now: Instant) {
                 egui::ProgressBar::new(m.msg.transition_progress as f32)
                     .text(format!(
                         "aligning into {}: {:.0} %",
-                        mode_name(m.msg.target_mode),
+                        ModeState::mode_name(m.msg.target_mode),
                         m.msg.transition_progress * 100.0
                     ))
                     .animate(true),

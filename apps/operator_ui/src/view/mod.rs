@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::keymap::{Action, Keymap};
 use crate::link::Link;
-use crate::model::{Console, LinkState, mode_name};
+use crate::model::{Console, LinkState};
 
 pub use policy::project;
 
@@ -368,12 +368,12 @@ fn mode_badge(ui: &mut egui::Ui, c: &Console, now: Instant) {
         _ => colors::OFF,
     };
     let text = if m.msg.mode == m.msg.target_mode {
-        mode_name(m.msg.mode).to_uppercase()
+        ModeState::mode_name(m.msg.mode).to_uppercase()
     } else {
         format!(
             "{} -> {} ({:.0} %)",
-            mode_name(m.msg.mode).to_uppercase(),
-            mode_name(m.msg.target_mode).to_uppercase(),
+            ModeState::mode_name(m.msg.mode).to_uppercase(),
+            ModeState::mode_name(m.msg.target_mode).to_uppercase(),
             m.msg.transition_progress * 100.0
         )
     };
