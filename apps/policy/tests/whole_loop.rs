@@ -133,7 +133,20 @@ impl ConsoleLogic {
 }
 
 fn policy_bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_policy"));
+    policy_command(None)
+}
+
+/// The policy binary on one compute thread, under `nice -n N` if given.
+fn policy_command(nice: Option<u8>) -> Command {
+    let bin = env!("CARGO_BIN_EXE_policy");
+    let mut c = match nice {
+        Some(n) => {
+            let mut c = Command::new("nice");
+            c.args(["-n", &n.to_string(), bin]);
+            c
+        }
+        None => Command::new(bin),
+    };
     c.env("RAYON_NUM_THREADS", "1");
     c
 }
@@ -274,11 +287,7 @@ fn demonstrate_train_hand_over_and_take_back() {
     // Niced, as a training job next to a running robot should be: the
     // node's 1 kHz loop shares these two cores, and the motors disable
     // themselves after 100 ms without a command.
-    let mut train = Command::new("nice");
-    train
-        .args(["-n", "10", env!("CARGO_BIN_EXE_policy")])
-        .env("RAYON_NUM_THREADS", "1");
-    let out = train
+    let out = policy_command(Some(10))
         .args([
             "train",
             ds.root().to_str().unwrap(),
