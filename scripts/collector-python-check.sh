@@ -4,7 +4,11 @@
 # Python's mcap and mcap-ros2-support (apps/collector/tests/check_episodes.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build -q -p robot_node --bin openarm-node -p collector --bin collector
+# The binaries of the test build (`cargo test --workspace`): building them
+# alone (`cargo build -p ...`) resolves other features and compiles zenoh,
+# eframe and candle a second time (time and gigabytes of disk); after
+# `cargo test --workspace` this compiles nothing.
+cargo test -q --workspace --no-run
 work=$(mktemp -d /tmp/openarm-collector-check.XXXXXX)
 endpoint="unixsock-stream/$work/node.sock"
 target/debug/openarm-node --sim --robot pyrec --listen "$endpoint" --duration-secs 300 2>"$work/node.log" &

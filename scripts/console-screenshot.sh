@@ -13,7 +13,11 @@ cd "$(dirname "$0")/.."
 out=${1:-docs/console}
 mkdir -p "$out"
 command -v Xvfb >/dev/null || { echo "console-screenshot: Xvfb is missing: run scripts/setup.sh" >&2; exit 1; }
-cargo build -q -p robot_node -p collector -p operator_ui --bins
+# The binaries of the test build (`cargo test --workspace`): building them
+# alone (`cargo build -p ...`) resolves other features and compiles zenoh,
+# eframe and candle a second time (time and gigabytes of disk); after
+# `cargo test --workspace` this compiles nothing.
+cargo test -q --workspace --no-run
 bin=target/debug
 tmp=$(mktemp -d)
 pids=()

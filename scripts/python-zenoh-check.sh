@@ -4,7 +4,11 @@
 # node with SIGTERM and require a clean, safe shutdown (exit 0).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build -q -p robot_node --bin openarm-node
+# The binaries of the test build (`cargo test --workspace`): building them
+# alone (`cargo build -p ...`) resolves other features and compiles zenoh,
+# eframe and candle a second time (time and gigabytes of disk); after
+# `cargo test --workspace` this compiles nothing.
+cargo test -q --workspace --no-run
 sock=$(mktemp -u /tmp/openarm-pycheck.XXXXXX.sock)
 endpoint="unixsock-stream/$sock"
 target/debug/openarm-node --sim --robot pycheck --listen "$endpoint" --duration-secs 120 &
