@@ -40,11 +40,9 @@ node="unixsock-stream/$tmp/node.sock"
 # machine (CI: two cores) with a software renderer: a scheduling gap of
 # 20 ms is not a silent motor, yet with the shipped stale_motor_ms (20) it
 # sent the node to hold in three CI runs ("right_leader: j1 (0x01): no
-# answer (stale)"). Here a motor is stale after 250 ms, as in the policy's
-# whole-loop test; stale detection has tests of its own.
-"$bin/openarm-node" --print-config | sed 's/^stale_motor_ms = .*/stale_motor_ms = 250.0/' >"$tmp/robot.toml"
-grep -q '^stale_motor_ms = 250.0$' "$tmp/robot.toml" || { echo "console-screenshot: no stale_motor_ms in the node's configuration" >&2; exit 1; }
-"$bin/openarm-node" --config "$tmp/robot.toml" --sim --robot "$robot" --listen "$node" >"$tmp/node.log" 2>&1 &
+# answer (stale)"). Here a motor is stale after 250 ms, as in run-sim.sh and
+# the policy's whole-loop test; stale detection has tests of its own.
+"$bin/openarm-node" --sim --stale-motor-ms 250 --robot "$robot" --listen "$node" >"$tmp/node.log" 2>&1 &
 pids+=($!)
 "$bin/collector" record --dataset demo --datasets-dir "$tmp/datasets" --robot "$robot" --node "$node" \
   --no-fsync >"$tmp/collector.log" 2>&1 &

@@ -23,7 +23,11 @@ cleanup() {
 }
 trap cleanup EXIT
 trap 'exit 130' INT TERM
-"$bin/openarm-node" --sim &
+# Simulated motors answer from threads that share this machine with the
+# console's software renderer: a late answer is not a silent motor, so a
+# motor counts as stale after 250 ms here (the shipped 20 ms is for real
+# motors; see openarm-node --help).
+"$bin/openarm-node" --sim --stale-motor-ms 250 &
 pids+=($!)
 "$bin/collector" record --dataset sim &
 pids+=($!)

@@ -42,7 +42,7 @@ struct ControlArgs {
     #[arg(long, default_value = DEFAULT_NODE_ENDPOINT)]
     node: String,
     /// How long to wait for the collector's answer.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, value_parser = openarm_report::secs_arg, default_value_t = 30.0)]
     timeout_secs: f64,
 }
 
@@ -66,10 +66,10 @@ enum Command {
         #[arg(long)]
         listen: Option<String>,
         /// Seconds of reset phase after each episode.
-        #[arg(long, default_value_t = 10.0)]
+        #[arg(long, value_parser = openarm_report::secs_arg, default_value_t = 10.0)]
         reset_secs: f64,
         /// Chunk duration: the most a crash can lose, seconds.
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, value_parser = openarm_report::secs_arg, default_value_t = 1.0)]
         chunk_secs: f64,
         /// Do not fsync each chunk (a crash still loses at most a chunk;
         /// a power cut may lose what the OS had not written).
@@ -89,7 +89,7 @@ enum Command {
         #[arg(long)]
         start: Option<String>,
         /// Exit after this many seconds (finishing the episode in progress).
-        #[arg(long)]
+        #[arg(long, value_parser = openarm_report::secs_arg)]
         duration_secs: Option<f64>,
     },
     /// Start an episode on a running collector.

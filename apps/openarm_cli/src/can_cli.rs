@@ -129,14 +129,14 @@ pub enum CanCommand {
         #[arg(long, default_value_t = 10.0)]
         rate_hz: f64,
         /// Stop after this long (default: until interrupted).
-        #[arg(long)]
+        #[arg(long, value_parser = openarm_report::secs_arg)]
         duration_secs: Option<f64>,
     },
     /// Simulated arm at 1 kHz: hold a pose under gravity with the teleop
     /// gains, track a trajectory, then disable and let it fall. Needs --sim.
     Demo {
         /// Length of each phase.
-        #[arg(long, default_value_t = 2.0)]
+        #[arg(long, value_parser = openarm_report::secs_arg, default_value_t = 2.0)]
         phase_secs: f64,
     },
     /// Print the frame for a command (no bus needed).
@@ -337,6 +337,27 @@ fn frame_out(f: &CanFrame) -> FrameOut {
 /// Run `encode`.
 pub fn encode(args: &EncodeArgs, json: bool) -> Result<String> {
     let mt = motor_type(&args.motor_type)?;
+    // The codec maps NaN to the range's low end, as it must for a frame on
+    // a live bus; typed on a command line it is a mistake.
+    let numbers: Vec<(&str, f64)> = match &args.command {
+        EncodeCommand::Mit { q, dq, kp, kd, tau } => {
+            vec![
+                ("--q", *q),
+                ("--dq", *dq),
+                ("--kp", *kp),
+                ("--kd", *kd),
+                ("--tau", *tau),
+            ]
+        }
+        EncodeCommand::PosVel { q, v } => vec![("--q", *q), ("--v", *v)],
+        EncodeCommand::Vel { v } => vec![("--v", *v)],
+        EncodeCommand::PosForce { q, v, i } => vec![("--q", *q), ("--v", *v), ("--i", *i)],
+        EncodeCommand::Write { value, .. } => vec![("the value", *value)],
+        _ => Vec::new(),
+    };
+    if let Some((name, v)) = numbers.iter().find(|(_, v)| !v.is_finite()) {
+        bail!("{name} {v}: give a finite number");
+    }
     let command = match &args.command {
         EncodeCommand::Mit { q, dq, kp, kd, tau } => Command::Mit(MitCommand {
             position_rad: *q,

@@ -81,6 +81,28 @@ fn encode_refuses_bad_input() {
     assert!(stderr(&o).contains("unknown motor type `DM9999`"), "{}", stderr(&o));
     let o = can(&["encode", "--id", "4", "write", "MST_ID", "1.5"]);
     assert!(stderr(&o).contains("unsigned 32-bit integer"), "{}", stderr(&o));
+    // NaN and infinity are refused by name (the codec would send NaN as
+    // the range's low end).
+    for (args, named) in [
+        (&["mit", "--q", "nan"][..], "--q NaN"),
+        (&["mit", "--kp", "inf"][..], "--kp inf"),
+        (&["pos-vel", "--q", "0", "--v", "nan"][..], "--v NaN"),
+        (&["write", "KP_ASR", "nan"][..], "the value NaN"),
+    ] {
+        let o = can(&[&["encode", "--id", "4"][..], args].concat());
+        assert!(!o.status.success(), "{args:?}");
+        assert!(
+            stderr(&o).contains(&format!("{named}: give a finite number")),
+            "{args:?}: {}",
+            stderr(&o)
+        );
+    }
+    // The same commands with numbers still encode.
+    assert!(
+        can(&["encode", "--id", "4", "mit", "--q", "0.5", "--kp", "10"])
+            .status
+            .success()
+    );
 }
 
 #[test]

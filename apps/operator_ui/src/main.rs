@@ -59,7 +59,7 @@ struct Args {
     #[arg(long)]
     screenshot: Option<PathBuf>,
     /// Seconds after start for --screenshot.
-    #[arg(long, default_value_t = 8.0, requires = "screenshot")]
+    #[arg(long, value_parser = openarm_report::secs_arg, default_value_t = 8.0, requires = "screenshot")]
     screenshot_after_secs: f64,
     #[command(subcommand)]
     command: Option<Command>,
@@ -74,7 +74,7 @@ enum Command {
         #[arg(long, default_value_t = 30.0)]
         rate_hz: f64,
         /// Stop after this long (default: until killed).
-        #[arg(long)]
+        #[arg(long, value_parser = openarm_report::secs_arg)]
         duration_secs: Option<f64>,
     },
 }
@@ -276,7 +276,16 @@ fn synthetic(args: &Args, rate_hz: f64, duration_secs: Option<f64>) -> Result<Ex
         bail!("--rate-hz {rate_hz}: give 0.1..1000");
     }
     let keys = openarm_msgs::keys::RobotKeys::new(&args.robot)?;
-    let session = openarm_transport::Session::open(zenoh_config(args)?)?;
+    let config = zenoh_config(args)?;
+    // Opening waits for the node (it may start after this); say so.
+    match &args.zenoh_config {
+        Some(path) => eprintln!("synthetic telemetry: connecting as {} says", path.display()),
+        None => eprintln!(
+            "synthetic telemetry: connecting to the robot node at {} (waiting for it to start)",
+            args.node
+        ),
+    }
+    let session = openarm_transport::Session::open(config)?;
     let publisher = session.publisher::<openarm_msgs::PolicyTelemetry>(&keys.policy_telemetry(), false)?;
     eprintln!(
         "publishing synthetic policy telemetry on {} at {rate_hz} Hz",

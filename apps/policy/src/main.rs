@@ -138,7 +138,7 @@ enum Command {
         #[arg(long, default_value_t = 0.01)]
         ensemble_decay: f64,
         /// Stop after this long (default: until Ctrl-C).
-        #[arg(long)]
+        #[arg(long, value_parser = openarm_report::secs_arg)]
         duration_secs: Option<f64>,
     },
     /// Benchmarks: the ablation suite, inference latency, training throughput.

@@ -289,7 +289,9 @@ impl RobotConfig {
         std::time::Duration::from_secs_f64(1.0 / self.rate_hz)
     }
 
-    fn validate(&self) -> Result<(), ConfigError> {
+    /// Check the configuration (as `from_toml` does): for one edited after
+    /// parsing, e.g. by a command-line override.
+    pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |m: String| Err(ConfigError::Invalid(m));
         openarm_msgs::keys::RobotKeys::new(&self.robot).map_err(|e| ConfigError::Invalid(e.to_string()))?;
         if self.model.parse::<ModelVersion>().is_err() {
@@ -343,10 +345,26 @@ impl RobotConfig {
             }
         }
         let s = &self.safety;
-        if !(s.max_step_rad > 0.0 && s.command_timeout_ms > 0.0 && s.stale_motor_ms > 0.0 && s.ramp_speed_rad_s > 0.0) {
-            return bad(
-                "safety: max_step_rad, command_timeout_ms, stale_motor_ms and ramp_speed_rad_s must be > 0".into(),
-            );
+        // Durations become `Duration`s: infinity or NaN would panic there.
+        for (name, ms) in [
+            ("command_timeout_ms", s.command_timeout_ms),
+            ("stale_motor_ms", s.stale_motor_ms),
+            ("remote_stale_ms", s.remote_stale_ms),
+        ] {
+            if !(ms.is_finite() && ms > 0.0 && ms <= 60_000.0) {
+                return bad(format!(
+                    "safety: {name} = {ms}: give a number of milliseconds in (0, 60000]"
+                ));
+            }
+        }
+        for (name, v) in [
+            ("max_step_rad", s.max_step_rad),
+            ("ramp_speed_rad_s", s.ramp_speed_rad_s),
+            ("align_tolerance_rad", s.align_tolerance_rad),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(format!("safety: {name} = {v}: must be a finite number > 0"));
+            }
         }
         if s.velocity_limit_rad_s
             .iter()

@@ -45,8 +45,15 @@ struct Args {
     /// Override the Zenoh connect endpoints (repeatable).
     #[arg(long)]
     connect: Vec<String>,
+    /// Override `safety.stale_motor_ms`: a motor that has not answered for
+    /// this long sends the node to hold. The shipped 20 ms suits real motors
+    /// on a lab PC; simulated motors answer from threads that share a busy
+    /// machine (a desktop, a software-rendered console) and can be late
+    /// without being silent: scripts/run-sim.sh passes 250.
+    #[arg(long, value_name = "MS")]
+    stale_motor_ms: Option<f64>,
     /// Stop by itself after this long (default: until Ctrl-C / SIGTERM).
-    #[arg(long)]
+    #[arg(long, value_parser = openarm_report::secs_arg)]
     duration_secs: Option<f64>,
     /// Print the default configuration and exit.
     #[arg(long)]
@@ -66,7 +73,7 @@ enum Client {
         #[arg(long, default_value = openarm_transport::DEFAULT_NODE_ENDPOINT)]
         node: String,
         /// How long to wait for the answer.
-        #[arg(long, default_value_t = 5.0)]
+        #[arg(long, value_parser = openarm_report::secs_arg, default_value_t = 5.0)]
         timeout_secs: f64,
     },
 }
@@ -162,6 +169,10 @@ fn run(args: Args) -> Result<ExitCode> {
     if let Some(robot) = &args.robot {
         openarm_msgs::keys::RobotKeys::new(robot).context("--robot")?;
         config.robot = robot.clone();
+    }
+    if let Some(ms) = args.stale_motor_ms {
+        config.safety.stale_motor_ms = ms;
+        config.validate().context("--stale-motor-ms")?;
     }
     if !args.listen.is_empty() || !args.connect.is_empty() {
         config.zenoh.listen = args.listen.clone();

@@ -122,3 +122,75 @@ fn the_node_logs_every_change_of_mode_with_its_reason() {
     node.kill().ok();
     node.wait().ok();
 }
+
+#[test]
+fn stale_motor_ms_overrides_the_configuration_the_node_runs() {
+    let path = std::env::temp_dir().join(format!("openarm-cli-stale-{}.sock", std::process::id()));
+    std::fs::remove_file(&path).ok();
+    let endpoint = format!("unixsock-stream/{}", path.display());
+    let mut node = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
+        .args([
+            "--sim",
+            "--robot",
+            "cli_stale",
+            "--listen",
+            &endpoint,
+            "--stale-motor-ms",
+            "250",
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let session =
+        Session::open(openarm_transport::client_config(&[&endpoint], Some(Duration::from_secs(60))).unwrap()).unwrap();
+    let keys = openarm_msgs::keys::RobotKeys::new("cli_stale").unwrap();
+    // The node answers once its queryable is declared, shortly after the
+    // session connects: ask until it does.
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    let info = loop {
+        match session.get::<openarm_msgs::NodeInfo>(&keys.node_info(), Duration::from_secs(2)) {
+            Ok(info) => break info,
+            Err(e) => assert!(std::time::Instant::now() < deadline, "no NodeInfo: {e}"),
+        }
+    };
+    node.kill().ok();
+    node.wait().ok();
+    let running = RobotConfig::from_toml(&info.config_toml).unwrap();
+    assert_eq!(running.safety.stale_motor_ms, 250.0);
+    assert_ne!(RobotConfig::default_config().safety.stale_motor_ms, 250.0);
+}
+
+#[test]
+fn bad_numbers_on_the_command_line_are_refused_with_the_option_named() {
+    let node = |args: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
+            .args(args)
+            .output()
+            .unwrap();
+        (o.status.code(), String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    // These used to reach Duration::from_secs_f64 and panic.
+    for (args, option) in [
+        (&["--sim", "--duration-secs", "nan"][..], "--duration-secs"),
+        (&["--sim", "--duration-secs", "inf"][..], "--duration-secs"),
+        (&["request", "hold", "--timeout-secs", "inf"][..], "--timeout-secs"),
+        (&["request", "hold", "--timeout-secs", "1e30"][..], "--timeout-secs"),
+    ] {
+        let (code, stderr) = node(args);
+        assert_eq!(code, Some(2), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains(option) && stderr.contains("finite number of seconds"),
+            "{args:?}: {stderr}"
+        );
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    }
+    for ms in ["0", "nan", "inf"] {
+        let (code, stderr) = node(&["--sim", "--stale-motor-ms", ms]);
+        assert_eq!(code, Some(1), "{ms}: {stderr}");
+        assert!(
+            stderr.contains("--stale-motor-ms") && stderr.contains("stale_motor_ms = "),
+            "{ms}: {stderr}"
+        );
+    }
+}

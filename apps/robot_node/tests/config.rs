@@ -52,3 +52,31 @@ fn mistakes_are_named() {
     );
     assert!(err(&bad_map).contains("motors must list 8 motors"), "{}", err(&bad_map));
 }
+
+#[test]
+fn safety_times_and_steps_must_be_finite_and_positive() {
+    // Each of these becomes a Duration or a per-cycle bound in the loop:
+    // infinity, NaN, zero or a negative value is a configuration error with
+    // the key's name, not a panic when the node starts.
+    for (key, good) in [
+        ("command_timeout_ms", "50.0"),
+        ("stale_motor_ms", "20.0"),
+        ("remote_stale_ms", "100.0"),
+    ] {
+        for bad in ["inf", "nan", "0.0", "-5.0", "1e9"] {
+            let e = err(&with(&format!("{key} = {good}"), &format!("{key} = {bad}")));
+            assert!(e.contains(&format!("safety: {key} = ")), "{key} = {bad}: {e}");
+            assert!(e.contains("(0, 60000]"), "{key} = {bad}: {e}");
+        }
+    }
+    for (key, good) in [
+        ("max_step_rad", "0.2"),
+        ("ramp_speed_rad_s", "0.5"),
+        ("align_tolerance_rad", "0.02"),
+    ] {
+        for bad in ["inf", "nan", "0.0", "-1.0"] {
+            let e = err(&with(&format!("{key} = {good}"), &format!("{key} = {bad}")));
+            assert!(e.contains(&format!("safety: {key} = ")), "{key} = {bad}: {e}");
+        }
+    }
+}
