@@ -11,11 +11,27 @@ use openarm_transport::Session;
 use robot_node::config::RobotConfig;
 use robot_node::node::{Backend, RobotNode};
 
+/// A Unix-socket endpoint of this test process's own.
+fn endpoint(name: &str) -> String {
+    let path = std::env::temp_dir().join(format!("openarm-{name}-{}.sock", std::process::id()));
+    std::fs::remove_file(&path).ok();
+    format!("unixsock-stream/{}", path.display())
+}
+
+/// `openarm-node --sim --robot <robot> --listen <endpoint> <extra>`.
+fn spawn_node(robot: &str, endpoint: &str, extra: &[&str], stderr: std::process::Stdio) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_openarm-node"))
+        .args(["--sim", "--robot", robot, "--listen", endpoint])
+        .args(extra)
+        .stdout(std::process::Stdio::null())
+        .stderr(stderr)
+        .spawn()
+        .unwrap()
+}
+
 #[test]
 fn request_prints_the_answer_and_sets_the_exit_code() {
-    let path = std::env::temp_dir().join(format!("openarm-cli-{}.sock", std::process::id()));
-    std::fs::remove_file(&path).ok();
-    let endpoint = format!("unixsock-stream/{}", path.display());
+    let endpoint = endpoint("cli");
     let mut config = RobotConfig::default_config();
     config.robot = "cli_test".into();
     config.rate_hz = 200.0;
@@ -68,15 +84,8 @@ fn request_prints_the_answer_and_sets_the_exit_code() {
 #[test]
 fn the_node_logs_every_change_of_mode_with_its_reason() {
     use std::io::BufRead;
-    let path = std::env::temp_dir().join(format!("openarm-cli-log-{}.sock", std::process::id()));
-    std::fs::remove_file(&path).ok();
-    let endpoint = format!("unixsock-stream/{}", path.display());
-    let mut node = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
-        .args(["--sim", "--robot", "cli_log", "--listen", &endpoint])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let endpoint = endpoint("cli-log");
+    let mut node = spawn_node("cli_log", &endpoint, &[], std::process::Stdio::piped());
     let (tx, lines) = std::sync::mpsc::channel::<String>();
     let stderr = node.stderr.take().unwrap();
     std::thread::spawn(move || {
@@ -125,23 +134,13 @@ fn the_node_logs_every_change_of_mode_with_its_reason() {
 
 #[test]
 fn stale_motor_ms_overrides_the_configuration_the_node_runs() {
-    let path = std::env::temp_dir().join(format!("openarm-cli-stale-{}.sock", std::process::id()));
-    std::fs::remove_file(&path).ok();
-    let endpoint = format!("unixsock-stream/{}", path.display());
-    let mut node = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
-        .args([
-            "--sim",
-            "--robot",
-            "cli_stale",
-            "--listen",
-            &endpoint,
-            "--stale-motor-ms",
-            "250",
-        ])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let endpoint = endpoint("cli-stale");
+    let mut node = spawn_node(
+        "cli_stale",
+        &endpoint,
+        &["--stale-motor-ms", "250"],
+        std::process::Stdio::null(),
+    );
     let session =
         Session::open(openarm_transport::client_config(&[&endpoint], Some(Duration::from_secs(60))).unwrap()).unwrap();
     let keys = openarm_msgs::keys::RobotKeys::new("cli_stale").unwrap();
