@@ -4,14 +4,10 @@
 # Python's mcap and mcap-ros2-support (apps/collector/tests/check_episodes.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-# The binaries of the test build (`cargo test --workspace`): building them
-# alone (`cargo build -p ...`) resolves other features and compiles zenoh,
-# eframe and candle a second time (time and gigabytes of disk); after
-# `cargo test --workspace` this compiles nothing.
-cargo test -q --workspace --no-run
+source scripts/lib/test-build.sh
 work=$(mktemp -d /tmp/openarm-collector-check.XXXXXX)
 endpoint="unixsock-stream/$work/node.sock"
-target/debug/openarm-node --sim --robot pyrec --listen "$endpoint" --duration-secs 300 2>"$work/node.log" &
+"$bin/openarm-node" --sim --robot pyrec --listen "$endpoint" --duration-secs 300 2>"$work/node.log" &
 node=$!
 collector_pid=
 cleanup() {
@@ -21,7 +17,7 @@ cleanup() {
     rm -rf "$work"
 }
 trap cleanup EXIT
-rec=(target/debug/collector record --robot pyrec --node "$endpoint" --datasets-dir "$work" --dataset py --reset-secs 0)
+rec=("$bin/collector" record --robot pyrec --node "$endpoint" --datasets-dir "$work" --dataset py --reset-secs 0)
 # A finished episode: the collector finishes it when its time is up.
 "${rec[@]}" --start "pick and place" --duration-secs 4
 # A killed one: kill -9 once it has recorded for a while.
@@ -37,5 +33,5 @@ kill -9 "$collector_pid"
 wait "$collector_pid" 2>/dev/null || true
 collector_pid=
 python3 apps/collector/tests/check_episodes.py \
-    "$work/py/episode_000000.mcap" "$work/py/episode_000001.mcap.part" target/debug/collector "$work"
-target/debug/collector validate "$work/py/episode_000000.mcap"
+    "$work/py/episode_000000.mcap" "$work/py/episode_000001.mcap.part" "$bin/collector" "$work"
+"$bin/collector" validate "$work/py/episode_000000.mcap"

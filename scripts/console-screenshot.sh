@@ -13,12 +13,7 @@ cd "$(dirname "$0")/.."
 out=${1:-docs/console}
 mkdir -p "$out"
 command -v Xvfb >/dev/null || { echo "console-screenshot: Xvfb is missing: run scripts/setup.sh" >&2; exit 1; }
-# The binaries of the test build (`cargo test --workspace`): building them
-# alone (`cargo build -p ...`) resolves other features and compiles zenoh,
-# eframe and candle a second time (time and gigabytes of disk); after
-# `cargo test --workspace` this compiles nothing.
-cargo test -q --workspace --no-run
-bin=target/debug
+source scripts/lib/test-build.sh
 tmp=$(mktemp -d)
 pids=()
 cleanup() {

@@ -4,14 +4,10 @@
 # node with SIGTERM and require a clean, safe shutdown (exit 0).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-# The binaries of the test build (`cargo test --workspace`): building them
-# alone (`cargo build -p ...`) resolves other features and compiles zenoh,
-# eframe and candle a second time (time and gigabytes of disk); after
-# `cargo test --workspace` this compiles nothing.
-cargo test -q --workspace --no-run
+source scripts/lib/test-build.sh
 sock=$(mktemp -u /tmp/openarm-pycheck.XXXXXX.sock)
 endpoint="unixsock-stream/$sock"
-target/debug/openarm-node --sim --robot pycheck --listen "$endpoint" --duration-secs 120 &
+"$bin/openarm-node" --sim --robot pycheck --listen "$endpoint" --duration-secs 120 &
 node=$!
 trap 'kill $node 2>/dev/null || true; rm -f "$sock"' EXIT
 python3 apps/robot_node/tests/python/zenoh_subscriber_check.py "$endpoint" pycheck
