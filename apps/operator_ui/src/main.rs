@@ -279,7 +279,10 @@ fn synthetic(args: &Args, rate_hz: f64, duration_secs: Option<f64>) -> Result<Ex
     let config = zenoh_config(args)?;
     // Opening waits for the node (it may start after this); say so.
     match &args.zenoh_config {
-        Some(path) => eprintln!("synthetic telemetry: connecting as {} says", path.display()),
+        Some(path) => eprintln!(
+            "synthetic telemetry: connecting with the Zenoh configuration {}",
+            path.display()
+        ),
         None => eprintln!(
             "synthetic telemetry: connecting to the robot node at {} (waiting for it to start)",
             args.node
