@@ -339,42 +339,32 @@ pub fn encode(args: &EncodeArgs, json: bool) -> Result<String> {
     let mt = motor_type(&args.motor_type)?;
     // The codec maps NaN to the range's low end, as it must for a frame on
     // a live bus; typed on a command line it is a mistake.
-    let numbers: Vec<(&str, f64)> = match &args.command {
-        EncodeCommand::Mit { q, dq, kp, kd, tau } => {
-            vec![
-                ("--q", *q),
-                ("--dq", *dq),
-                ("--kp", *kp),
-                ("--kd", *kd),
-                ("--tau", *tau),
-            ]
+    let finite = |name: &str, v: f64| -> Result<f64> {
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            bail!("{name} {v}: give a finite number")
         }
-        EncodeCommand::PosVel { q, v } => vec![("--q", *q), ("--v", *v)],
-        EncodeCommand::Vel { v } => vec![("--v", *v)],
-        EncodeCommand::PosForce { q, v, i } => vec![("--q", *q), ("--v", *v), ("--i", *i)],
-        EncodeCommand::Write { value, .. } => vec![("the value", *value)],
-        _ => Vec::new(),
     };
-    if let Some((name, v)) = numbers.iter().find(|(_, v)| !v.is_finite()) {
-        bail!("{name} {v}: give a finite number");
-    }
     let command = match &args.command {
         EncodeCommand::Mit { q, dq, kp, kd, tau } => Command::Mit(MitCommand {
-            position_rad: *q,
-            velocity_rad_s: *dq,
-            kp: *kp,
-            kd: *kd,
-            torque_ff_nm: *tau,
+            position_rad: finite("--q", *q)?,
+            velocity_rad_s: finite("--dq", *dq)?,
+            kp: finite("--kp", *kp)?,
+            kd: finite("--kd", *kd)?,
+            torque_ff_nm: finite("--tau", *tau)?,
         }),
         EncodeCommand::PosVel { q, v } => Command::PosVel {
-            position_rad: *q,
-            velocity_rad_s: *v,
+            position_rad: finite("--q", *q)?,
+            velocity_rad_s: finite("--v", *v)?,
         },
-        EncodeCommand::Vel { v } => Command::Vel { velocity_rad_s: *v },
+        EncodeCommand::Vel { v } => Command::Vel {
+            velocity_rad_s: finite("--v", *v)?,
+        },
         EncodeCommand::PosForce { q, v, i } => Command::PosForce {
-            position_rad: *q,
-            velocity_rad_s: *v,
-            current_pu: *i,
+            position_rad: finite("--q", *q)?,
+            velocity_rad_s: finite("--v", *v)?,
+            current_pu: finite("--i", *i)?,
         },
         EncodeCommand::Enable => Command::Enable,
         EncodeCommand::Disable => Command::Disable,
@@ -384,7 +374,8 @@ pub fn encode(args: &EncodeArgs, json: bool) -> Result<String> {
         EncodeCommand::Read { register } => Command::ReadRegister(rid(register)?),
         EncodeCommand::Write { register, value } => {
             let r = rid(register)?;
-            Command::WriteRegister(r, RegisterValue::for_register(r, *value).map_err(anyhow::Error::msg)?)
+            let value = finite("the value", *value)?;
+            Command::WriteRegister(r, RegisterValue::for_register(r, value).map_err(anyhow::Error::msg)?)
         }
         EncodeCommand::Save => Command::SaveToFlash,
     };

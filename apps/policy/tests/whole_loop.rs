@@ -132,10 +132,6 @@ impl ConsoleLogic {
     }
 }
 
-fn policy_bin() -> Command {
-    policy_command(None)
-}
-
 /// The policy binary on one compute thread, under `nice -n N` if given.
 fn policy_command(nice: Option<u8>) -> Command {
     let bin = env!("CARGO_BIN_EXE_policy");
@@ -340,7 +336,7 @@ fn demonstrate_train_hand_over_and_take_back() {
         })
         .unwrap();
     let policy = Kill(
-        policy_bin()
+        policy_command(None)
             .args([
                 "run",
                 ckpt.to_str().unwrap(),
