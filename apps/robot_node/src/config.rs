@@ -82,8 +82,20 @@ pub struct Gains {
 pub struct SafetyConfig {
     /// Velocity limit per joint, rad/s.
     pub velocity_limit_rad_s: [f64; 8],
-    /// Torque limit per joint, N m.
+    /// Torque limit per joint of what a follower is commanded to apply,
+    /// `|kp (p − q)| + |kd (v − dq)| + |τ_ff|`, N m.
     pub torque_limit_nm: [f64; 8],
+    /// The same bound for the leaders (the arms in the operator's hands),
+    /// N m: it caps gravity compensation, friction feed-forward and the
+    /// bilateral force feedback.
+    #[serde(default = "default_leader_torque_limit_nm")]
+    pub leader_torque_limit_nm: [f64; 8],
+    /// Largest kp the node sends, per joint (a command's kp is clamped to it).
+    #[serde(default = "default_kp_max")]
+    pub kp_max: [f64; 8],
+    /// Largest kd the node sends, per joint.
+    #[serde(default = "default_kd_max")]
+    pub kd_max: [f64; 8],
     /// Largest target step in one cycle before a latched stop, rad.
     pub max_step_rad: f64,
     /// Autonomous command watchdog, ms.
@@ -201,6 +213,20 @@ impl From<SideName> for Side {
 
 fn default_remote_stale_ms() -> f64 {
     100.0
+}
+
+/// Defaults of the keys added after the first release (the shipped
+/// `config/robot.toml` lists the same values).
+fn default_leader_torque_limit_nm() -> [f64; 8] {
+    [20.0, 20.0, 10.0, 10.0, 3.0, 3.0, 3.0, 3.0]
+}
+
+fn default_kp_max() -> [f64; 8] {
+    [300.0, 300.0, 300.0, 300.0, 50.0, 50.0, 50.0, 50.0]
+}
+
+fn default_kd_max() -> [f64; 8] {
+    [5.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0, 1.0]
 }
 
 /// The whole file.
@@ -366,12 +392,39 @@ impl RobotConfig {
                 return bad(format!("safety: {name} = {v}: must be a finite number > 0"));
             }
         }
-        if s.velocity_limit_rad_s
-            .iter()
-            .chain(&s.torque_limit_nm)
-            .any(|v| v.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater))
-        {
-            return bad("safety: velocity and torque limits must be > 0".into());
+        for (name, values) in [
+            ("velocity_limit_rad_s", &s.velocity_limit_rad_s),
+            ("torque_limit_nm", &s.torque_limit_nm),
+            ("leader_torque_limit_nm", &s.leader_torque_limit_nm),
+        ] {
+            if let Some((j, v)) = values.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v > 0.0)) {
+                return bad(format!("safety: {name}[{j}] = {v}: limits must be finite numbers > 0"));
+            }
+        }
+        for j in 0..8 {
+            let (kp, kd) = (s.kp_max[j], s.kd_max[j]);
+            if !((0.0..=500.0).contains(&kp) && (0.0..=5.0).contains(&kd)) {
+                return bad(format!(
+                    "safety: kp_max[{j}] = {kp}, kd_max[{j}] = {kd}: the motors take kp 0..500 and kd 0..5"
+                ));
+            }
+            for (name, gain, cap, cap_name) in [
+                ("gains.kp", self.gains.kp[j], kp, "kp_max"),
+                ("gains.kd", self.gains.kd[j], kd, "kd_max"),
+                ("gains.damping_kd", self.gains.damping_kd[j], kd, "kd_max"),
+            ] {
+                if gain > cap {
+                    return bad(format!(
+                        "{name}[{j}] = {gain} is above safety.{cap_name}[{j}] = {cap}: lower the gain or raise the cap"
+                    ));
+                }
+            }
+        }
+        let [lo, hi] = s.gripper_limits_rad;
+        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+            return bad(format!(
+                "safety: gripper_limits_rad = [{lo}, {hi}]: give [lower, upper], finite, lower < upper"
+            ));
         }
         Ok(())
     }

@@ -1,7 +1,9 @@
 //! The control logic of one robot, as pure code: modes, leader→follower
-//! teleop, autonomous commands, the aligning ramp and the safety layer.
-//! No I/O and no allocation per cycle: the node's loop (and the tests)
-//! feed it the arms' feedback and the time, and send what it returns.
+//! teleop, autonomous commands and the aligning ramp. Each mode's law says
+//! what it wants of an arm ([`Request`]); the [`SafetyLayer`] turns that
+//! into the commands sent, for every arm and every mode. No I/O and no
+//! allocation per cycle: the node's loop (and the tests) feed it the arms'
+//! feedback and the time, and send what it returns.
 
 use std::time::Duration;
 
@@ -10,18 +12,10 @@ use openarm_kinematics::{ArmModel, JOINT_COUNT, JointVector, RobotModel};
 use openarm_msgs::ModeRequest;
 
 use crate::config::{InitialMode, RobotConfig, Role, TeleopKind};
+use crate::safety::{Motion, Request, SafeCommands, SafetyLayer};
 
 /// Motors per arm (7 joints + gripper).
 pub const MOTORS: usize = 8;
-
-/// Per-motor position, kp, kd, feed-forward and velocity of a command source.
-type Sources = (
-    [f64; MOTORS],
-    [f64; MOTORS],
-    [f64; MOTORS],
-    [f64; MOTORS],
-    [f64; MOTORS],
-);
 
 /// Friction model of Enactic's teleop (openarm.md §4.4), as coded:
 /// `Fc·tanh(0.1·k·ω) + Fv·ω + Fo` (leader values; J1..J7, gripper).
@@ -149,13 +143,8 @@ struct ArmCtl {
     model: ArmModel,
     /// Index of the arm on the other side of the teleop pair.
     partner: Option<usize>,
-    /// Last commanded position targets.
-    target: [f64; MOTORS],
-    has_target: bool,
     /// Pose held in Hold.
     hold: [f64; MOTORS],
-    lower: [f64; MOTORS],
-    upper: [f64; MOTORS],
     command: Option<AutonomousCommand>,
 }
 
@@ -175,13 +164,13 @@ pub struct RequestOutcome {
 pub struct Controller {
     config: RobotConfig,
     arms: Vec<ArmCtl>,
+    safety: SafetyLayer,
     mode: Mode,
     target_mode: Mode,
     ramp_start_error_rad: f64,
     progress: f64,
     latched_stop: Option<String>,
     last_request: RequestOutcome,
-    dt_secs: f64,
     version: u64,
 }
 
@@ -192,28 +181,12 @@ impl Controller {
         let mut arms: Vec<ArmCtl> = config
             .bus
             .iter()
-            .map(|b| {
-                let model = robot.arm(b.side.into()).clone();
-                let (lo, hi) = model.position_limits_rad();
-                let mut lower = [0.0; MOTORS];
-                let mut upper = [0.0; MOTORS];
-                for j in 0..JOINT_COUNT {
-                    lower[j] = lo[j];
-                    upper[j] = hi[j];
-                }
-                lower[7] = config.safety.gripper_limits_rad[0];
-                upper[7] = config.safety.gripper_limits_rad[1];
-                ArmCtl {
-                    role: b.role,
-                    model,
-                    partner: None,
-                    target: [0.0; MOTORS],
-                    has_target: false,
-                    hold: [0.0; MOTORS],
-                    lower,
-                    upper,
-                    command: None,
-                }
+            .map(|b| ArmCtl {
+                role: b.role,
+                model: robot.arm(b.side.into()).clone(),
+                partner: None,
+                hold: [0.0; MOTORS],
+                command: None,
             })
             .collect();
         let local = config.bus.len();
@@ -240,8 +213,8 @@ impl Controller {
             InitialMode::Idle => Mode::Idle,
             InitialMode::Hold => Mode::Hold,
         };
-        let dt_secs = 1.0 / config.rate_hz;
         Self {
+            safety: SafetyLayer::new(&config),
             config,
             arms,
             mode,
@@ -250,7 +223,6 @@ impl Controller {
             progress: 1.0,
             latched_stop: None,
             last_request: RequestOutcome::default(),
-            dt_secs,
             version: 0,
         }
     }
@@ -295,9 +267,15 @@ impl Controller {
         &self.config
     }
 
-    /// Last commanded position targets of arm `i`.
+    /// Last commanded position targets of arm `i` (rate-limited, before
+    /// the torque clamp; the hold pose before the first command).
     pub fn targets(&self, i: usize) -> [f64; MOTORS] {
-        self.arms[i].target
+        self.safety.target_rad(i).unwrap_or(self.arms[i].hold)
+    }
+
+    /// The safety layer every command passes.
+    pub fn safety(&self) -> &SafetyLayer {
+        &self.safety
     }
 
     /// Store an autonomous command for arm `i`.
@@ -424,15 +402,18 @@ impl Controller {
         let from_limp = matches!(self.mode, Mode::Idle | Mode::Estop);
         for (i, arm) in self.arms.iter_mut().enumerate() {
             let measured = feedback.get(i).map(|f| f.position_rad);
+            let sent = self.safety.sent_rad(i);
             // Leaders float in teleop, so their last target is stale: they
             // (and every arm coming out of a limp mode) hold where they are.
-            if (!arm.has_target || from_limp || arm.role == Role::Leader)
-                && let Some(q) = measured
-            {
-                arm.target = q;
-                arm.has_target = true;
-            }
-            arm.hold = arm.target;
+            // A follower holds where it was last sent (after the torque
+            // clamp): one pressing on an obstacle keeps the force it had
+            // rather than the whole gap to its target.
+            arm.hold = match (sent, measured) {
+                (Some(_), Some(q)) if from_limp || arm.role == Role::Leader => q,
+                (Some(p), _) => p,
+                (None, Some(q)) => q,
+                (None, None) => arm.hold,
+            };
         }
         match wanted {
             Mode::Teleop | Mode::Autonomous => {
@@ -490,30 +471,38 @@ impl Controller {
 
     /// Commands for every arm of `role` this cycle (the loop sends leaders
     /// first, then followers with the leaders' fresh feedback).
-    /// `out[i]` is filled for the arms of that role.
-    pub fn commands(&mut self, role: Role, feedback: &[ArmFeedback], out: &mut [[MitCommand; MOTORS]]) {
+    /// `out[i]` is filled for the arms of that role, each by the safety layer.
+    pub fn commands(&mut self, role: Role, feedback: &[ArmFeedback], out: &mut [Option<SafeCommands>]) {
         let mut ramp_error = 0.0f64;
         for i in 0..self.arms.len() {
             if self.arms[i].role != role {
                 continue;
             }
             let fb = feedback[i];
-            let cmds = match role {
-                Role::Leader => self.leader_commands(i, &fb, feedback),
+            let request = match role {
+                Role::Leader => self.leader_request(i, &fb, feedback),
                 Role::Follower => {
-                    let (cmds, err) = self.follower_commands(i, &fb, feedback);
+                    let (request, err) = self.follower_request(i, &fb, feedback);
                     ramp_error = ramp_error.max(err);
-                    cmds
+                    request
                 }
             };
-            match cmds {
-                Ok(c) => out[i] = c,
-                Err(reason) => {
-                    // A jump: latched stop, and hold this very cycle.
-                    self.stop(reason, feedback, true);
-                    out[i] = self.hold_commands(i, &fb);
+            out[i] = Some(match self.safety.filter(i, &fb, &request) {
+                Ok(c) => c,
+                Err(refusal) => {
+                    // A jump or a non-finite request: latched stop, and
+                    // hold this very cycle.
+                    self.stop(refusal.to_string(), feedback, true);
+                    let hold = self.hold_request(i, &fb);
+                    match self.safety.filter(i, &fb, &hold) {
+                        Ok(c) => c,
+                        Err(_) => {
+                            let g = self.gravity(i, &fb);
+                            self.safety.stop(i, &fb, &g)
+                        }
+                    }
                 }
-            }
+            });
         }
         if role == Role::Follower && self.target_mode != self.mode && self.latched_stop.is_none() {
             if self.ramp_start_error_rad.is_nan() {
@@ -537,177 +526,123 @@ impl Controller {
         out
     }
 
-    fn damping_commands(&self, i: usize, fb: &ArmFeedback) -> [MitCommand; MOTORS] {
+    /// Idle, e-stop and shutdown: damping with gravity compensation.
+    fn damping_request(&self, i: usize, fb: &ArmFeedback) -> Request {
         let g = self.gravity(i, fb);
-        std::array::from_fn(|j| MitCommand {
-            position_rad: 0.0,
-            velocity_rad_s: 0.0,
-            kp: 0.0,
-            kd: self.config.gains.damping_kd[j],
-            torque_ff_nm: g[j],
-        })
+        Request {
+            motion: Motion::Limp,
+            motors: std::array::from_fn(|j| MitCommand {
+                position_rad: 0.0,
+                velocity_rad_s: 0.0,
+                kp: 0.0,
+                kd: self.config.gains.damping_kd[j],
+                torque_ff_nm: g[j],
+            }),
+        }
     }
 
-    fn hold_commands(&self, i: usize, fb: &ArmFeedback) -> [MitCommand; MOTORS] {
+    fn hold_request(&self, i: usize, fb: &ArmFeedback) -> Request {
         let g = self.gravity(i, fb);
         let arm = &self.arms[i];
-        std::array::from_fn(|j| MitCommand {
-            position_rad: arm.hold[j],
-            velocity_rad_s: 0.0,
-            kp: self.config.gains.kp[j],
-            kd: self.config.gains.kd[j],
-            torque_ff_nm: g[j],
-        })
+        Request {
+            motion: Motion::Hold,
+            motors: std::array::from_fn(|j| MitCommand {
+                position_rad: arm.hold[j],
+                velocity_rad_s: 0.0,
+                kp: self.config.gains.kp[j],
+                kd: self.config.gains.kd[j],
+                torque_ff_nm: g[j],
+            }),
+        }
     }
 
-    fn leader_commands(
-        &mut self,
-        i: usize,
-        fb: &ArmFeedback,
-        all: &[ArmFeedback],
-    ) -> Result<[MitCommand; MOTORS], String> {
+    fn leader_request(&self, i: usize, fb: &ArmFeedback, all: &[ArmFeedback]) -> Request {
         let teleop_active = matches!(self.mode, Mode::Teleop) || self.target_mode == Mode::Teleop;
         match self.mode {
-            Mode::Idle | Mode::Estop => Ok(self.damping_commands(i, fb)),
-            Mode::Hold if !teleop_active => Ok(self.hold_commands(i, fb)),
+            Mode::Idle | Mode::Estop => self.damping_request(i, fb),
+            Mode::Hold if !teleop_active => self.hold_request(i, fb),
             _ if self.config.teleop == TeleopKind::Bilateral && self.mode == Mode::Teleop => {
+                // Force feedback: the leader tracks its follower, so the
+                // operator feels what blocks it (within the leader's limits).
                 let partner = self.arms[i].partner.map(|p| all[p]).unwrap_or(*fb);
                 let g = self.gravity(i, fb);
-                Ok(std::array::from_fn(|j| MitCommand {
-                    position_rad: partner.position_rad[j],
-                    velocity_rad_s: partner.velocity_rad_s[j],
-                    kp: self.config.gains.kp[j],
-                    kd: self.config.gains.kd[j],
-                    torque_ff_nm: g[j] + friction_compensation_nm(j, fb.velocity_rad_s[j]),
-                }))
+                Request {
+                    motion: Motion::Track,
+                    motors: std::array::from_fn(|j| MitCommand {
+                        position_rad: partner.position_rad[j],
+                        velocity_rad_s: partner.velocity_rad_s[j],
+                        kp: self.config.gains.kp[j],
+                        kd: self.config.gains.kd[j],
+                        torque_ff_nm: g[j] + friction_compensation_nm(j, fb.velocity_rad_s[j]),
+                    }),
+                }
             }
             // Teleop (and its ramp) and autonomous: the leader floats under
             // gravity compensation + 0.3 × friction (openarm.md §4.2).
             _ => {
                 let g = self.gravity(i, fb);
-                Ok(std::array::from_fn(|j| MitCommand {
-                    torque_ff_nm: g[j] + 0.3 * friction_compensation_nm(j, fb.velocity_rad_s[j]),
-                    ..MitCommand::zero_torque()
-                }))
+                Request {
+                    motion: Motion::Limp,
+                    motors: std::array::from_fn(|j| MitCommand {
+                        torque_ff_nm: g[j] + 0.3 * friction_compensation_nm(j, fb.velocity_rad_s[j]),
+                        ..MitCommand::zero_torque()
+                    }),
+                }
             }
         }
     }
 
-    /// Follower commands and the remaining alignment error of the ramp.
-    fn follower_commands(
-        &mut self,
-        i: usize,
-        fb: &ArmFeedback,
-        all: &[ArmFeedback],
-    ) -> (Result<[MitCommand; MOTORS], String>, f64) {
-        let source_mode = if self.target_mode != self.mode {
-            self.target_mode
-        } else {
-            self.mode
-        };
+    /// The follower's request and the distance its ramp still has to go.
+    fn follower_request(&self, i: usize, fb: &ArmFeedback, all: &[ArmFeedback]) -> (Request, f64) {
+        let ramping = self.target_mode != self.mode;
+        let source_mode = if ramping { self.target_mode } else { self.mode };
         let g = self.gravity(i, fb);
         let gains = &self.config.gains;
-        let (source, kp, kd, ff, velocity): Sources = match source_mode {
-            Mode::Idle | Mode::Estop => return (Ok(self.damping_commands(i, fb)), 0.0),
-            Mode::Hold => return (Ok(self.hold_commands(i, fb)), 0.0),
+        let wanted: [MitCommand; MOTORS] = match source_mode {
+            Mode::Idle | Mode::Estop => return (self.damping_request(i, fb), 0.0),
+            Mode::Hold => return (self.hold_request(i, fb), 0.0),
             Mode::Teleop => {
                 let leader = self.arms[i].partner.map(|p| all[p]).unwrap_or(*fb);
-                let ff = if self.config.follower_gravity_compensation {
-                    g
-                } else {
-                    [0.0; MOTORS]
-                };
-                let mut ff_bilateral = ff;
-                if self.config.teleop == TeleopKind::Bilateral {
-                    for (j, v) in ff_bilateral.iter_mut().enumerate() {
-                        *v = g[j] + friction_compensation_nm(j, fb.velocity_rad_s[j]);
-                    }
-                }
-                (
-                    leader.position_rad,
-                    gains.kp,
-                    gains.kd,
-                    ff_bilateral,
-                    leader.velocity_rad_s,
-                )
+                std::array::from_fn(|j| MitCommand {
+                    position_rad: leader.position_rad[j],
+                    velocity_rad_s: leader.velocity_rad_s[j],
+                    kp: gains.kp[j],
+                    kd: gains.kd[j],
+                    torque_ff_nm: match self.config.teleop {
+                        TeleopKind::Bilateral => g[j] + friction_compensation_nm(j, fb.velocity_rad_s[j]),
+                        TeleopKind::Unilateral if self.config.follower_gravity_compensation => g[j],
+                        TeleopKind::Unilateral => 0.0,
+                    },
+                })
             }
             Mode::Autonomous => match self.arms[i].command {
-                Some(c) => (
-                    c.motors.map(|m| m.position_rad),
-                    c.motors.map(|m| m.kp),
-                    c.motors.map(|m| m.kd),
-                    c.motors.map(|m| m.torque_ff_nm),
-                    c.motors.map(|m| m.velocity_rad_s),
-                ),
-                None => return (Ok(self.hold_commands(i, fb)), 0.0),
+                Some(c) => c.motors,
+                None => return (self.hold_request(i, fb), 0.0),
             },
         };
-        let ramping = self.target_mode != self.mode;
-        let safety = &self.config.safety;
-        let arm = &self.arms[i];
-        let mut out = [MitCommand::zero_torque(); MOTORS];
-        let mut ramp_error = 0.0f64;
-        let mut next_target = arm.target;
-        for j in 0..MOTORS {
-            if !source[j].is_finite()
-                || !kp[j].is_finite()
-                || !kd[j].is_finite()
-                || !ff[j].is_finite()
-                || !velocity[j].is_finite()
-            {
-                return (
-                    Err(format!(
-                        "{}: non-finite command for motor {}",
-                        self.config.bus[i].name,
-                        j + 1
-                    )),
-                    0.0,
-                );
-            }
-            let wanted = source[j].clamp(arm.lower[j], arm.upper[j]);
-            let step = wanted - arm.target[j];
-            ramp_error = ramp_error.max(step.abs());
-            if !ramping && step.abs() > safety.max_step_rad {
-                return (
-                    Err(format!(
-                        "{} motor {} target jumped {:.3} rad in one cycle (limit {} rad)",
-                        self.config.bus[i].name,
-                        j + 1,
-                        step.abs(),
-                        safety.max_step_rad
-                    )),
-                    0.0,
-                );
-            }
-            let max_step = if ramping {
-                safety.ramp_speed_rad_s * self.dt_secs
-            } else {
-                safety.velocity_limit_rad_s[j] * self.dt_secs
-            };
-            let target = arm.target[j] + step.clamp(-max_step, max_step);
-            next_target[j] = target;
-            let kp_j = kp[j].clamp(0.0, 500.0);
-            let tau_lim = safety.torque_limit_nm[j];
-            let tau_ff = if ramping { g[j] } else { ff[j] }.clamp(-tau_lim, tau_lim);
-            // Torque limit: |kp (p - q)| + |tau_ff| <= tau_lim.
-            let position = if kp_j > 0.0 {
-                let reach = ((tau_lim - tau_ff.abs()) / kp_j).max(0.0);
-                target.clamp(fb.position_rad[j] - reach, fb.position_rad[j] + reach)
-            } else {
-                target
-            };
-            let v_lim = safety.velocity_limit_rad_s[j];
-            out[j] = MitCommand {
-                position_rad: position,
-                velocity_rad_s: if ramping { 0.0 } else { velocity[j].clamp(-v_lim, v_lim) },
-                kp: if ramping { gains.kp[j] } else { kp_j },
-                kd: if ramping { gains.kd[j] } else { kd[j].clamp(0.0, 5.0) },
-                torque_ff_nm: tau_ff,
-            };
+        if !ramping {
+            return (
+                Request {
+                    motion: Motion::Track,
+                    motors: wanted,
+                },
+                0.0,
+            );
         }
-        let arm = &mut self.arms[i];
-        arm.target = next_target;
-        arm.hold = next_target;
-        (Ok(out), ramp_error)
+        // The ramp: towards the new source at the ramp speed, with the
+        // configured gains and gravity feed-forward, no velocity target.
+        let source = wanted.map(|m| m.position_rad);
+        let remaining = self.safety.distance_to_rad(i, &source);
+        let request = Request {
+            motion: Motion::Ramp,
+            motors: std::array::from_fn(|j| MitCommand {
+                position_rad: source[j],
+                velocity_rad_s: 0.0,
+                kp: gains.kp[j],
+                kd: gains.kd[j],
+                torque_ff_nm: g[j],
+            }),
+        };
+        (request, remaining)
     }
 }

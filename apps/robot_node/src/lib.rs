@@ -3,7 +3,8 @@
 //! modes and the safety layer, and talks to everything else over Zenoh.
 //!
 //! * [`config`]: the TOML file.
-//! * [`control`]: modes, teleop, autonomous, ramp, safety — pure logic.
+//! * [`control`]: modes, teleop, autonomous, ramp — pure logic.
+//! * [`safety`]: the safety layer, the only code that builds motor commands.
 //! * [`node`]: buses and arms, one control cycle.
 //! * [`runtime`]: the real-time loop, Zenoh publishers and subscribers.
 
@@ -11,3 +12,4 @@ pub mod config;
 pub mod control;
 pub mod node;
 pub mod runtime;
+pub mod safety;

@@ -10,10 +10,11 @@ use openarm_can::{
     Arm, ArmConfig, BusStatus, CanBus, ControllerState, LinkStats, LoggedFrame, MitCommand, MotorState, SharedClock,
     SocketCanBus, VirtualBus,
 };
-use openarm_kinematics::{JOINT_COUNT, JointVector, RobotModel};
+use openarm_kinematics::{JointVector, RobotModel};
 
 use crate::config::{RobotConfig, Role};
 use crate::control::{ArmFault, ArmFeedback, Controller, MOTORS};
+use crate::safety::{MotorBus, SafeCommands};
 
 /// Where the motors are.
 #[derive(Clone, Debug)]
@@ -94,12 +95,12 @@ pub enum NodeError {
 /// The robot: its arms, the control logic, the loop clock.
 pub struct RobotNode {
     config: RobotConfig,
-    arms: Vec<Arm<Box<dyn CanBus>>>,
+    arms: Vec<MotorBus>,
     sims: Vec<SimNode>,
     _virtual_buses: Vec<VirtualBus>,
     controller: Controller,
     feedback: Vec<ArmFeedback>,
-    commands: Vec<[MitCommand; MOTORS]>,
+    commands: Vec<Option<SafeCommands>>,
     startup_frames: Vec<Vec<LoggedFrame>>,
     time_origin: (u64, Duration),
     clock: SharedClock,
@@ -219,7 +220,7 @@ impl RobotNode {
             arm.refresh_all().map_err(err)?;
             startup_frames.push(arm.frame_log().to_vec());
             arm.clear_frame_log();
-            arms.push(arm);
+            arms.push(MotorBus::new(arm));
         }
         let n = arms.len();
         let config_remote = config.remote_leader.len();
@@ -230,7 +231,7 @@ impl RobotNode {
             sims,
             _virtual_buses: virtual_buses,
             feedback: vec![ArmFeedback::empty(); n + config_remote],
-            commands: vec![[MitCommand::zero_torque(); MOTORS]; n],
+            commands: vec![None; n],
             startup_frames,
             time_origin,
             clock,
@@ -277,7 +278,7 @@ impl RobotNode {
 
     /// The arm drivers.
     pub fn arm(&self, i: usize) -> &Arm<Box<dyn CanBus>> {
-        &self.arms[i]
+        self.arms[i].arm()
     }
 
     /// Frames of arm `i`'s start-up exchange (limit reads, enable, refresh).
@@ -305,6 +306,7 @@ impl RobotNode {
             .iter()
             .zip(&self.arms)
             .map(|(bus, arm)| {
+                let arm = arm.arm();
                 let specs = bus.motor_map().unwrap_or_default();
                 let limits: Vec<_> = (0..arm.motor_count()).filter_map(|m| arm.limits(m)).collect();
                 openarm_msgs::ArmInfo {
@@ -334,13 +336,14 @@ impl RobotNode {
         }
     }
 
-    /// Commands sent to arm `i` in the last cycle.
+    /// Commands sent to arm `i` in the last cycle (zero torque before the
+    /// first).
     pub fn last_commands(&self, i: usize) -> [MitCommand; MOTORS] {
-        self.commands[i]
+        self.commands[i].map_or([MitCommand::zero_torque(); MOTORS], |c| *c.motors())
     }
 
     fn read_feedback(&self, i: usize) -> ArmFeedback {
-        let arm = &self.arms[i];
+        let arm = self.arms[i].arm();
         let mut fb = ArmFeedback::empty();
         fb.valid = true;
         for m in 0..MOTORS.min(arm.motor_count()) {
@@ -389,8 +392,10 @@ impl RobotNode {
         // Send on every bus of this role, then collect: the buses work in parallel.
         let mut started: [Option<Instant>; 4] = [None; 4];
         for (i, slot) in started.iter_mut().enumerate().take(self.arms.len()) {
-            if self.config.bus[i].role == role {
-                *slot = Some(self.arms[i].send_mit(&self.commands[i])?);
+            if self.config.bus[i].role == role
+                && let Some(commands) = &self.commands[i]
+            {
+                *slot = Some(self.arms[i].send(commands)?);
             }
         }
         *sent = Some(Instant::now());
@@ -417,6 +422,9 @@ impl RobotNode {
         // arm's feedback turns stale and the controller holds.
         let mut leaders_sent = None;
         self.half_cycle(Role::Leader, &mut leaders_sent).ok();
+        // A leader that faulted in this very half must not drive its
+        // follower in the next: supervise again on the fresh feedback.
+        self.controller.supervise(self.clock.now(), &self.feedback);
         let leaders_done = Instant::now();
         let mut followers_sent = None;
         self.half_cycle(Role::Follower, &mut followers_sent).ok();
@@ -442,7 +450,7 @@ impl RobotNode {
     }
 
     fn arm_snapshot(&self, i: usize) -> ArmSnapshot {
-        let arm = &self.arms[i];
+        let arm = self.arms[i].arm();
         let mut frames = [None; MAX_FRAMES_PER_CYCLE];
         let log = arm.frame_log();
         for (slot, f) in frames.iter_mut().zip(log) {
@@ -487,12 +495,6 @@ impl RobotNode {
 
     /// Clear faults of arm `i` (clear-error then enable on faulted motors).
     pub fn clear_faults(&mut self, i: usize) -> Result<(), openarm_can::ArmError> {
-        for m in 0..JOINT_COUNT + 1 {
-            if self.arms[i].state(m).is_some_and(|s| s.status.is_fault()) {
-                self.arms[i].command_one(m, &openarm_can::Command::ClearError)?;
-                self.arms[i].command_one(m, &openarm_can::Command::Enable)?;
-            }
-        }
-        Ok(())
+        self.arms[i].clear_faults()
     }
 }

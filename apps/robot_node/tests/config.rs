@@ -1,6 +1,6 @@
 //! The configuration file: the shipped default parses, mistakes are named.
 
-use robot_node::config::{RobotConfig, Role};
+use robot_node::config::{DEFAULT_CONFIG, RobotConfig, Role};
 
 fn with(replace: &str, by: &str) -> String {
     let text = robot_node::config::DEFAULT_CONFIG;
@@ -79,4 +79,51 @@ fn safety_times_and_steps_must_be_finite_and_positive() {
             assert!(e.contains(&format!("safety: {key} = ")), "{key} = {bad}: {e}");
         }
     }
+}
+
+#[test]
+fn safety_caps_and_limits_are_checked_and_have_defaults() {
+    // Every new cap is in the shipped file, so a config written before it
+    // existed (the keys removed) still parses, to the same values.
+    let shipped = RobotConfig::from_toml(DEFAULT_CONFIG).unwrap();
+    let mut old = String::new();
+    for line in DEFAULT_CONFIG.lines() {
+        if !["leader_torque_limit_nm =", "kp_max =", "kd_max ="]
+            .iter()
+            .any(|k| line.starts_with(k))
+        {
+            old.push_str(line);
+            old.push('\n');
+        }
+    }
+    assert_eq!(RobotConfig::from_toml(&old).unwrap().safety, shipped.safety);
+    let leader = "leader_torque_limit_nm = [20.0, 20.0, 10.0, 10.0, 3.0, 3.0, 3.0, 3.0]";
+    for bad in ["nan", "inf", "0.0", "-1.0"] {
+        let e = err(&with(
+            leader,
+            &format!("leader_torque_limit_nm = [20.0, 20.0, {bad}, 10.0, 3.0, 3.0, 3.0, 3.0]"),
+        ));
+        assert!(e.contains("safety: leader_torque_limit_nm[2]"), "{bad}: {e}");
+    }
+    let e = err(&with(
+        "torque_limit_nm = [30.0, 30.0, 20.0, 20.0, 5.0, 5.0, 5.0, 5.0]",
+        "torque_limit_nm = [30.0, 30.0, 20.0, 20.0, 5.0, 5.0, 5.0, nan]",
+    ));
+    assert!(e.contains("safety: torque_limit_nm[7]"), "{e}");
+    // A gain above its cap is refused with both named.
+    let e = err(&with(
+        "kp_max = [300.0, 300.0, 300.0, 300.0, 50.0, 50.0, 50.0, 50.0]",
+        "kp_max = [300.0, 200.0, 300.0, 300.0, 50.0, 50.0, 50.0, 50.0]",
+    ));
+    assert!(e.contains("gains.kp[1] = 240 is above safety.kp_max[1] = 200"), "{e}");
+    let e = err(&with(
+        "kd_max = [5.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0, 1.0]",
+        "kd_max = [5.0, 5.0, 5.0, 9.0, 1.0, 1.0, 1.0, 1.0]",
+    ));
+    assert!(e.contains("kd_max[3] = 9"), "{e}");
+    let e = err(&with(
+        "gripper_limits_rad = [-1.0472, 0.0]",
+        "gripper_limits_rad = [0.0, -1.0]",
+    ));
+    assert!(e.contains("gripper_limits_rad"), "{e}");
 }

@@ -2,7 +2,7 @@
 //! gripper) on one bus, driving the rigid-body model of the arm from
 //! `openarm_kinematics` (gravity, inertia, Coriolis), with joint friction,
 //! motor rotor inertia, mechanical stops, and optionally a scripted
-//! operator's hand pushing it.
+//! operator's hand pushing it and an obstacle in the way of one joint.
 
 use std::time::Duration;
 
@@ -137,6 +137,46 @@ impl ScriptedOperator {
     }
 }
 
+/// Something in the way of one joint: a stiff one-sided spring-damper that
+/// pushes back once the joint passes `position_rad` in the `blocks`
+/// direction (a table, a wall, a person's hand in front of a follower).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Obstacle {
+    /// Joint index (0 = J1 … 6 = J7).
+    pub joint: usize,
+    /// Where contact starts, rad.
+    pub position_rad: f64,
+    /// `true`: blocks motion above `position_rad`; `false`: below it.
+    pub blocks_increasing: bool,
+    /// Contact stiffness, N m/rad.
+    pub stiffness_nm_rad: f64,
+    /// Contact damping (while pressing in), N m s/rad.
+    pub damping_nm_s_rad: f64,
+}
+
+impl Obstacle {
+    /// The torque it applies at `q`, `qd`, with the stiffness and damping
+    /// to treat implicitly (0 when not in contact).
+    pub fn torque_nm(&self, q_rad: f64, qd_rad_s: f64) -> (f64, f64, f64) {
+        let (k, d) = (self.stiffness_nm_rad, self.damping_nm_s_rad);
+        if self.blocks_increasing && q_rad > self.position_rad {
+            (
+                -k * (q_rad - self.position_rad) - d * qd_rad_s.max(0.0),
+                k,
+                if qd_rad_s > 0.0 { d } else { 0.0 },
+            )
+        } else if !self.blocks_increasing && q_rad < self.position_rad {
+            (
+                k * (self.position_rad - q_rad) - d * qd_rad_s.min(0.0),
+                k,
+                if qd_rad_s < 0.0 { d } else { 0.0 },
+            )
+        } else {
+            (0.0, 0.0, 0.0)
+        }
+    }
+}
+
 /// Configuration of a simulated arm.
 #[derive(Clone, Debug)]
 pub struct SimArmConfig {
@@ -204,6 +244,8 @@ pub struct SimArm {
     gripper_qd: f64,
     time: Duration,
     operator: Option<ScriptedOperator>,
+    obstacle: Option<Obstacle>,
+    contact_torque_nm: f64,
     dynamics_failures: u64,
 }
 
@@ -222,6 +264,8 @@ impl SimArm {
             gripper_qd: 0.0,
             time: Duration::ZERO,
             operator: None,
+            obstacle: None,
+            contact_torque_nm: 0.0,
             dynamics_failures: 0,
         }
     }
@@ -229,6 +273,18 @@ impl SimArm {
     /// Let a scripted operator move the arm (a leader arm in teleop tests).
     pub fn set_operator(&mut self, operator: Option<ScriptedOperator>) {
         self.operator = operator;
+    }
+
+    /// Put an obstacle in the way of one joint (or take it away).
+    pub fn set_obstacle(&mut self, obstacle: Option<Obstacle>) {
+        self.obstacle = obstacle;
+        self.contact_torque_nm = 0.0;
+    }
+
+    /// The torque the obstacle applied in the last physics step, N m
+    /// (0 without contact).
+    pub fn contact_torque_nm(&self) -> f64 {
+        self.contact_torque_nm
     }
 
     /// The motors, J1..J7 then the gripper.
@@ -349,6 +405,13 @@ impl SimArm {
                 tau[i] += op.stiffness_nm_rad * (q_op - self.q[i]) + op.damping_nm_s_rad * (qd_op - self.qd[i]);
                 stiffness[i] += op.stiffness_nm_rad;
                 damping[i] += op.damping_nm_s_rad;
+            }
+            if let Some(ob) = self.obstacle.filter(|o| o.joint == i) {
+                let (t, k, d) = ob.torque_nm(self.q[i], self.qd[i]);
+                self.contact_torque_nm = t;
+                tau[i] += t;
+                stiffness[i] += k;
+                damping[i] += d;
             }
         }
         let model = &self.config.model;

@@ -4,6 +4,6 @@ mod arm;
 mod motor;
 mod node;
 
-pub use arm::{Friction, OPENARM_FRICTION, ScriptedOperator, SimArm, SimArmConfig};
+pub use arm::{Friction, OPENARM_FRICTION, Obstacle, ScriptedOperator, SimArm, SimArmConfig};
 pub use motor::{ControlMode, MotorFault, Reply, SimMotor, SimMotorConfig};
 pub use node::{SimArmHandle, SimNode};
