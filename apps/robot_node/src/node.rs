@@ -29,9 +29,11 @@ pub enum Backend {
     },
 }
 
-/// Most frames one bus logs in one cycle (8 commands, 8 replies, late
-/// replies, error frames).
-pub const MAX_FRAMES_PER_CYCLE: usize = 48;
+/// Most frames one bus logs in one cycle: 8 commands and 8 replies, the
+/// late replies a stalled cycle leaves (a loaded host cut 48-frame logs a
+/// few times a minute), a RESET's clear-error and enable exchange, error
+/// frames. Past it the frames are counted, not logged.
+pub const MAX_FRAMES_PER_CYCLE: usize = 96;
 
 /// What one arm did in one cycle (plain data: copied to the publisher).
 #[derive(Clone, Copy, Debug)]
@@ -107,6 +109,9 @@ pub struct RobotNode {
     cycle: u64,
     last_start: Option<Duration>,
     reply_timeout: Duration,
+    /// Arms whose faulted motors get clear-error + enable at the start of
+    /// the next cycle (so the exchange is logged in that cycle's frames).
+    clear_pending: Vec<bool>,
 }
 
 impl std::fmt::Debug for RobotNode {
@@ -238,6 +243,7 @@ impl RobotNode {
             cycle: 0,
             last_start: None,
             reply_timeout,
+            clear_pending: vec![false; n],
         };
         for i in 0..n {
             node.feedback[i] = node.read_feedback(i);
@@ -380,14 +386,37 @@ impl RobotNode {
         }
     }
 
-    /// Apply a mode request.
+    /// Apply a mode request. RESET also clears the faulted motors of every
+    /// arm (clear-error + enable) at the start of the next cycle, whose
+    /// published frames then hold that exchange: live and replayed nodes do
+    /// exactly the same.
     pub fn request_mode(&mut self, mode: u8, id: u64) -> Result<(), String> {
+        if mode == openarm_msgs::ModeRequest::RESET {
+            self.clear_pending.iter_mut().for_each(|p| *p = true);
+        }
         let now = self.clock.now();
         self.controller.request_mode(mode, id, now, &self.feedback)
     }
 
     /// Returns when the sends of this half finished.
-    fn half_cycle(&mut self, role: Role, sent: &mut Option<Instant>) -> Result<(), openarm_can::ArmError> {
+    fn half_cycle(
+        &mut self,
+        role: Role,
+        started_at: Duration,
+        sent: &mut Option<Instant>,
+    ) -> Result<(), openarm_can::ArmError> {
+        // Late replies first: the commands are computed from the freshest
+        // feedback, the one the safety layer bounds the torque on.
+        for i in 0..self.arms.len() {
+            if self.config.bus[i].role == role {
+                self.arms[i].drain_replies()?;
+                self.feedback[i] = self.read_feedback(i);
+            }
+        }
+        // Faults, stale motors and the watchdog on that feedback: before
+        // the followers' half it includes the leaders' replies of this very
+        // cycle, so a leader that faulted never drives its follower again.
+        self.controller.supervise(started_at, &self.feedback);
         self.controller.commands(role, &self.feedback, &mut self.commands);
         // Send on every bus of this role, then collect: the buses work in parallel.
         let mut started: [Option<Instant>; 4] = [None; 4];
@@ -417,17 +446,19 @@ impl RobotNode {
         for arm in &mut self.arms {
             arm.clear_frame_log();
         }
-        self.controller.supervise(started_at, &self.feedback);
+        for i in 0..self.arms.len() {
+            if std::mem::take(&mut self.clear_pending[i]) {
+                // A motor that does not answer stays faulted: its feedback says so.
+                self.arms[i].clear_faults().ok();
+            }
+        }
         // A bus error (interface gone, queue full) is not fatal here: the
         // arm's feedback turns stale and the controller holds.
         let mut leaders_sent = None;
-        self.half_cycle(Role::Leader, &mut leaders_sent).ok();
-        // A leader that faulted in this very half must not drive its
-        // follower in the next: supervise again on the fresh feedback.
-        self.controller.supervise(self.clock.now(), &self.feedback);
+        self.half_cycle(Role::Leader, started_at, &mut leaders_sent).ok();
         let leaders_done = Instant::now();
         let mut followers_sent = None;
-        self.half_cycle(Role::Follower, &mut followers_sent).ok();
+        self.half_cycle(Role::Follower, started_at, &mut followers_sent).ok();
         let leader_to_follower_us =
             followers_sent.map_or(0.0, |t| t.saturating_duration_since(leaders_done).as_secs_f64() * 1e6);
         let period_us = self
@@ -493,8 +524,11 @@ impl RobotNode {
         }
     }
 
-    /// Clear faults of arm `i` (clear-error then enable on faulted motors).
-    pub fn clear_faults(&mut self, i: usize) -> Result<(), openarm_can::ArmError> {
-        self.arms[i].clear_faults()
+    /// Clear the faults of arm `i` (clear-error then enable on its faulted
+    /// motors) at the start of the next cycle, logged in its frames.
+    pub fn clear_faults(&mut self, i: usize) {
+        if let Some(p) = self.clear_pending.get_mut(i) {
+            *p = true;
+        }
     }
 }

@@ -478,11 +478,6 @@ fn control_loop(
     while !stop.load(Ordering::SeqCst) {
         while let Ok(req) = mode_rx.try_recv() {
             stats.mode_requests.fetch_add(1, Ordering::Relaxed);
-            if req.mode == ModeRequest::RESET {
-                for i in 0..node.config().bus.len() {
-                    node.clear_faults(i).ok();
-                }
-            }
             node.request_mode(req.mode, req.request_id).ok();
         }
         let now = clock.now();

@@ -407,6 +407,11 @@ impl MotorBus {
         self.arm.send_mit(&commands.motors)
     }
 
+    /// Take the replies already received, without waiting.
+    pub fn drain_replies(&mut self) -> Result<(), ArmError> {
+        self.arm.drain_replies()
+    }
+
     /// Collect the replies of the last send until `deadline`.
     pub fn collect_replies(&mut self, started: Instant, deadline: Instant) -> Result<CycleReport, ArmError> {
         self.arm.collect_replies(started, deadline)

@@ -317,7 +317,7 @@ fn a_motor_fault_in_teleop_holds_and_is_reported() {
     let refused = node.request_mode(ModeRequest::TELEOP, 5).unwrap_err();
     assert!(refused.contains("has a fault"), "{refused}");
     // Clearing the motor lets teleop start again.
-    node.clear_faults(FOLLOWERS[1]).unwrap();
+    node.clear_faults(FOLLOWERS[1]);
     run(&mut node, &clock, 3);
     assert!(node.feedback()[FOLLOWERS[1]].fault.is_none());
     node.request_mode(ModeRequest::TELEOP, 6).unwrap();

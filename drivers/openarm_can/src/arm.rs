@@ -163,6 +163,10 @@ struct Slot {
     link: LinkStats,
     awaiting: bool,
     pending_register: Option<Rid>,
+    /// A save-to-flash was sent and its echo not yet seen: only then is a
+    /// frame whose byte 2 is 0xAA the echo. (A feedback frame has 0xAA
+    /// there whenever its position's low byte is 0xAA, 1 position in 256.)
+    pending_save: bool,
     register_reply: Option<codec::RegisterReply>,
     raw_reply: Option<[u8; 8]>,
 }
@@ -238,6 +242,7 @@ impl<B: CanBus> Arm<B> {
                 awaiting: false,
                 pending_register: None,
                 register_reply: None,
+                pending_save: false,
                 raw_reply: None,
             })
             .collect();
@@ -443,6 +448,7 @@ impl<B: CanBus> Arm<B> {
             Command::ReadRegister(rid) | Command::WriteRegister(rid, _) => Some(*rid),
             _ => None,
         };
+        slot.pending_save = matches!(command, Command::SaveToFlash);
         slot.register_reply = None;
         slot.raw_reply = None;
         self.bus.send(&frame)?;
@@ -456,6 +462,13 @@ impl<B: CanBus> Arm<B> {
         slot.awaiting = true;
         slot.link.commands_sent += 1;
         Ok(())
+    }
+
+    /// Take every frame already received (late replies of an earlier
+    /// cycle) without waiting, so the motor states are the freshest before
+    /// a command is computed. Sends do this too.
+    pub fn drain_replies(&mut self) -> Result<(), ArmError> {
+        self.drain()
     }
 
     /// Consume frames that arrived since the last cycle (late answers).
@@ -537,7 +550,8 @@ impl<B: CanBus> Arm<B> {
             slot.register_reply = codec::decode_register_reply(data).ok();
             return Self::mark_answer(slot, timestamp);
         }
-        if data.len() >= 3 && data[2] == 0xAA {
+        if slot.pending_save && data.len() >= 3 && data[2] == 0xAA {
+            slot.pending_save = false;
             // Echo of a save-to-flash request.
             let mut raw = [0u8; 8];
             raw[..data.len().min(8)].copy_from_slice(&data[..data.len().min(8)]);

@@ -130,3 +130,8 @@ fn fd_on_a_classic_interface_is_refused_at_open() {
 fn delayed_answers_are_late_not_shifted() {
     common::delayed_answers_are_late_not_shifted(&buses("vcan10", true), true);
 }
+
+#[test]
+fn feedback_that_looks_like_a_flash_echo_is_feedback() {
+    common::feedback_that_looks_like_a_flash_echo_is_feedback(&buses("vcan11", true), true);
+}

@@ -314,3 +314,8 @@ fn a_stalled_simulator_thread_does_not_trip_the_motors_comm_loss_timer() {
     let lag = openarm_can::Clock::now(&rig.clock).saturating_sub(sim.time());
     assert!(lag < Duration::from_millis(5), "simulation {lag:?} behind");
 }
+
+#[test]
+fn feedback_that_looks_like_a_flash_echo_is_feedback() {
+    common::feedback_that_looks_like_a_flash_echo_is_feedback(&buses(true), true);
+}

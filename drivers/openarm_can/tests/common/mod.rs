@@ -402,3 +402,43 @@ pub fn delayed_answers_are_late_not_shifted(buses: Buses, fd: bool) {
     let link = rig.arm.link_stats(5).unwrap();
     assert_eq!((link.missed, link.late_replies), (5, 5), "{link:?}");
 }
+
+/// A feedback frame whose byte 2 (the position's low byte) is 0xAA, the
+/// save-to-flash opcode, is feedback like any other: the state follows it.
+/// (It used to be taken for a flash echo and dropped, 1 position in 256:
+/// the robot node's adversarial test saw commands bounded on stale states.)
+pub fn feedback_that_looks_like_a_flash_echo_is_feedback(buses: Buses, fd: bool) {
+    let mut rig = Rig::new(buses, fd, |_| {});
+    let q0 = hold_pose();
+    rig.start_at(&q0);
+    let limits = rig.arm.limits(3).unwrap();
+    // J4 where the 16-bit position code ends in 0xAA (mid-step, so the
+    // truncating encoder lands on it).
+    let code = (0x82AA_u32 as f64 + 0.5) / 65535.0;
+    let q_aa = -limits.p_max_rad + code * 2.0 * limits.p_max_rad;
+    let mut q = q0;
+    q[3] = q_aa;
+    rig.sim.arm().set_joint_positions(&q, -0.3);
+    let mut cmds = rig.hold_commands(&q, true);
+    for c in &mut cmds {
+        c.kp = 0.0;
+        c.kd = 0.0;
+        c.torque_ff_nm = 0.0;
+    }
+    rig.clock.advance(Duration::from_millis(1));
+    let report = rig.arm.mit_all(&cmds).unwrap();
+    assert!(report.missing.is_empty(), "{report:?}");
+    let st = rig.arm.state(3).unwrap();
+    assert!(
+        (st.position_rad - q_aa).abs() < 1e-3,
+        "J4 state {} for {q_aa}",
+        st.position_rad
+    );
+    let sent = openarm_can::codec::float_to_uint(st.position_rad, -limits.p_max_rad, limits.p_max_rad, 16);
+    assert_eq!(sent & 0xFF, 0xAA, "the test must hit a position code ending in 0xAA");
+    assert_eq!(
+        rig.arm.link_stats(3).unwrap().replies,
+        2,
+        "enable + this cycle, both counted as replies"
+    );
+}
