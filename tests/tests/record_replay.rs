@@ -131,6 +131,7 @@ fn record_session(dir: &Path) -> PathBuf {
         Duration::from_millis(5),
     )
     .unwrap();
+    let right_follower = node.sims()[2].handle();
     let prepared = robot_node::runtime::prepare(node, node_session, clock).unwrap();
     let started = client
         .send(command(EpisodeCommand::START, "pick and place"), t)
@@ -150,20 +151,46 @@ fn record_session(dir: &Path) -> PathBuf {
         request(&requests, &modes, 9, ModeRequest::TELEOP).unwrap();
     }
     // Five seconds of teleop.
-    let deadline = Instant::now() + Duration::from_secs(60);
+    let wait_states = |n: u64| {
+        let deadline = Instant::now() + Duration::from_secs(60);
+        loop {
+            let s: CollectorState = states
+                .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+                .unwrap();
+            let arms: Vec<_> = s
+                .streams
+                .iter()
+                .filter(|t| t.topic.contains("/arm/") && t.topic.ends_with("/state"))
+                .collect();
+            if arms.len() == 4 && arms.iter().all(|t| t.messages >= n) {
+                break;
+            }
+        }
+    };
+    wait_states(5000);
+    // A follower's elbow motor faults (over-current): the node holds; the
+    // operator resets (clear-error + enable, on the bus and so in the
+    // recording) and goes back to teleop for two more seconds.
+    right_follower
+        .arm()
+        .inject_fault(3, openarm_can::sim::MotorFault::OverCurrent);
+    let deadline = Instant::now() + Duration::from_secs(30);
     loop {
-        let s: CollectorState = states
+        let m = modes
             .recv_timeout(deadline.saturating_duration_since(Instant::now()))
-            .unwrap();
-        let arms: Vec<_> = s
-            .streams
-            .iter()
-            .filter(|t| t.topic.contains("/arm/") && t.topic.ends_with("/state"))
-            .collect();
-        if arms.len() == 4 && arms.iter().all(|t| t.messages >= 5000) {
+            .expect("the fault makes the node hold");
+        if m.mode == ModeRequest::HOLD && m.last_request_reason.contains("over-current") {
             break;
         }
     }
+    request(&requests, &modes, 10, ModeRequest::RESET).unwrap();
+    let mut id = 11;
+    while let Err(reason) = request(&requests, &modes, id, ModeRequest::TELEOP) {
+        // The clear-error goes out in the cycle after the RESET.
+        assert!(reason.contains("has a fault") && id < 100, "{reason}");
+        id += 1;
+    }
+    wait_states(7000);
     let stopped = client.send(command(EpisodeCommand::STOP, ""), t).unwrap();
     assert!(stopped.last_request_accepted);
     running.stop();
@@ -221,7 +248,29 @@ fn a_recorded_teleop_session_replays_bit_for_bit() {
     let report = replay_can(&episode).unwrap();
     assert!(report.cycles >= 5000, "{} cycles", report.cycles);
     assert_eq!(report.cycles_missing, 0, "the recording has every cycle");
-    assert!(report.mode_requests >= 1, "the teleop request is replayed at its cycle");
+    assert!(
+        report.mode_requests >= 3,
+        "the teleop, reset and teleop requests are replayed at their cycles"
+    );
+    // The fault and its clearing are in the recording: the right follower's
+    // elbow answered with the over-current status, then clear-error (0xFB)
+    // and enable (0xFC) went to it.
+    let mut faulted = false;
+    let mut cleared = false;
+    for m in episode.messages() {
+        let m = m.unwrap();
+        if m.topic().ends_with("/arm/right_follower/can") {
+            let frames: CanFrames = m.decode().unwrap();
+            for f in &frames.frames {
+                faulted |= f.direction == CanFrame::RX && f.id == 0x14 && f.data[0] >> 4 == 0xA;
+                cleared |= f.direction == CanFrame::TX && f.id == 0x04 && f.data[7] == 0xFB;
+            }
+        }
+    }
+    assert!(
+        faulted && cleared,
+        "fault reported {faulted}, clear-error sent {cleared}"
+    );
     for arm in &report.arms {
         assert!(
             arm.states_compared >= 5000,

@@ -341,8 +341,9 @@ impl Controller {
                 return Ok(());
             }
             ModeRequest::RESET => {
-                if self.mode != Mode::Estop && self.latched_stop.is_none() {
-                    return self.refuse(id, "nothing to reset: no e-stop or latched stop".into());
+                let faulted = feedback.iter().any(|f| matches!(f.fault, Some(ArmFault::Motor { .. })));
+                if self.mode != Mode::Estop && self.latched_stop.is_none() && !faulted {
+                    return self.refuse(id, "nothing to reset: no e-stop, latched stop or motor fault".into());
                 }
                 self.latched_stop = None;
                 self.enter(Mode::Idle, feedback);

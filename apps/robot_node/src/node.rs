@@ -391,11 +391,12 @@ impl RobotNode {
     /// published frames then hold that exchange: live and replayed nodes do
     /// exactly the same.
     pub fn request_mode(&mut self, mode: u8, id: u64) -> Result<(), String> {
-        if mode == openarm_msgs::ModeRequest::RESET {
+        let now = self.clock.now();
+        let answer = self.controller.request_mode(mode, id, now, &self.feedback);
+        if mode == openarm_msgs::ModeRequest::RESET && answer.is_ok() {
             self.clear_pending.iter_mut().for_each(|p| *p = true);
         }
-        let now = self.clock.now();
-        self.controller.request_mode(mode, id, now, &self.feedback)
+        answer
     }
 
     /// Returns when the sends of this half finished.
