@@ -4,6 +4,7 @@
 # - the SocketCAN test VM: qemu-system-x86, xz-utils, cpio
 # - the console's window under Xvfb (tests, screenshots): xvfb, Mesa's
 #   OpenGL (libgl1-mesa-dri, libegl-mesa0), libxkbcommon-x11-0 for winit
+# - stress-ng: the CPU hog that scripts/load-test.sh runs beside the suite
 # - python3 with mcap-ros2-support, to decode the wire format independently
 #   (the kernel .deb is downloaded, never installed, by tests/vcan_vm/vcan-vm.sh)
 set -euo pipefail
@@ -11,7 +12,7 @@ sudo=""
 [[ $(id -u) -ne 0 ]] && sudo="sudo"
 need=()
 for pkg in gcc qemu-system-x86 xz-utils cpio xvfb libgl1-mesa-dri libegl-mesa0 libegl1 libgl1 libxkbcommon-x11-0 \
-  libx11-6 libx11-xcb1 libxcursor1 libxrandr2 libxi6; do
+  libx11-6 libx11-xcb1 libxcursor1 libxrandr2 libxi6 stress-ng; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
 done
 # The VM harness downloads the kernel package: the apt lists must know it.

@@ -134,6 +134,9 @@ fn load(episode: &Episode) -> Result<Recording, CanReplayError> {
     let robot = episode
         .robot()?
         .ok_or_else(|| CanReplayError::Unusable("the episode has no `openarm.robot` metadata".into()))?;
+    // Replaying rebuilds the very node that ran: that takes its whole
+    // configuration (the one place a client reads `config_toml`, with the
+    // node's own parser; everything else reads the typed `ArmInfo` fields).
     let config = RobotConfig::from_toml(&robot.config_toml)
         .map_err(|e| CanReplayError::Unusable(format!("the recorded node configuration does not parse: {e}")))?;
     let index: HashMap<String, usize> = config

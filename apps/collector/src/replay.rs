@@ -20,7 +20,6 @@ use openarm_episode::{Episode, EpisodeError};
 use openarm_msgs::keys::RobotKeys;
 use openarm_msgs::{ArmState, Header, JointCommand, ModeRequest, ModeState, NodeInfo, Time};
 use openarm_transport::{RawPublisher, Session, TransportError};
-use robot_node::config::{RobotConfig, Role};
 
 /// Why a replay stopped.
 #[derive(Debug, thiserror::Error)]
@@ -156,12 +155,12 @@ struct Trajectory {
     points: Vec<(u64, Vec<ArmPoint>)>,
 }
 
-fn trajectory(episode: &Episode, config: &RobotConfig) -> Result<Trajectory, ReplayError> {
-    let followers: Vec<String> = config
-        .bus
+fn trajectory(episode: &Episode, live: &NodeInfo) -> Result<Trajectory, ReplayError> {
+    let followers: Vec<String> = live
+        .arms
         .iter()
-        .filter(|b| b.role == Role::Follower)
-        .map(|b| b.name.clone())
+        .filter(|a| a.is_follower())
+        .map(|a| a.name.clone())
         .collect();
     if followers.is_empty() {
         return Err(ReplayError::Refused("the recorded robot has no follower arms".into()));
@@ -242,9 +241,20 @@ pub fn drive_followers(
             differences.join("\n  ")
         )));
     }
-    let config = RobotConfig::from_toml(&live.config_toml)
-        .map_err(|e| ReplayError::Refused(format!("the node's configuration does not parse: {e}")))?;
-    let traj = trajectory(episode, &config)?;
+    let traj = trajectory(episode, &live)?;
+    // Each follower gets the gains the node uses for it.
+    let gains = traj
+        .arms
+        .iter()
+        .map(|name| {
+            live.arms
+                .iter()
+                .find(|a| &a.name == name)
+                .filter(|a| a.kp.len() == 8 && a.kd.len() == 8)
+                .map(|a| (a.kp.clone(), a.kd.clone()))
+                .ok_or_else(|| ReplayError::Refused(format!("the node publishes no gains for `{name}`")))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     let publishers: Vec<_> = traj
         .arms
         .iter()
@@ -256,7 +266,7 @@ pub fn drive_followers(
     let period = Duration::from_secs_f64(1.0 / live.rate_hz.max(1.0));
     let mut seq = 0u64;
     let send = |point: &[ArmPoint], seq: u64| -> Result<(), ReplayError> {
-        for (p, (q, qd)) in publishers.iter().zip(point) {
+        for ((p, (q, qd)), (kp, kd)) in publishers.iter().zip(point).zip(&gains) {
             p.put(&JointCommand {
                 header: Header {
                     stamp: Time::from_nanos(openarm_episode::unix_now_ns()),
@@ -266,8 +276,8 @@ pub fn drive_followers(
                 name: names.clone(),
                 position: q.to_vec(),
                 velocity: qd.to_vec(),
-                kp: config.gains.kp.to_vec(),
-                kd: config.gains.kd.to_vec(),
+                kp: kp.clone(),
+                kd: kd.clone(),
                 effort: vec![0.0; 8],
             })?;
         }

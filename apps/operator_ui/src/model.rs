@@ -9,9 +9,9 @@
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-use openarm_can::codec::MotorStatus;
 use openarm_kinematics::{JointVector, ModelVersion, RobotModel, Side};
 use openarm_msgs::keys::ARMS;
+use openarm_msgs::motor_status;
 use openarm_msgs::{
     ArmState, CollectorState, EpisodeCommand, Header, Health, ModeRequest, ModeState, NodeInfo, PolicyTask,
     PolicyTelemetry,
@@ -229,19 +229,17 @@ impl ArmView {
             .status
             .iter()
             .enumerate()
-            .filter_map(|(j, &code)| {
-                let status = MotorStatus::from_code(code);
-                status.is_fault().then(|| MotorFault {
-                    arm: self.name.clone(),
-                    motor: state
-                        .msg
-                        .name
-                        .get(j)
-                        .cloned()
-                        .unwrap_or_else(|| format!("motor {}", j + 1)),
-                    code,
-                    what: status.describe(),
-                })
+            .filter(|&(_, &code)| motor_status::is_fault(code))
+            .map(|(j, &code)| MotorFault {
+                arm: self.name.clone(),
+                motor: state
+                    .msg
+                    .name
+                    .get(j)
+                    .cloned()
+                    .unwrap_or_else(|| format!("motor {}", j + 1)),
+                code,
+                what: motor_status::describe(code),
             })
             .collect()
     }
@@ -634,10 +632,11 @@ impl Console {
     }
 
     fn apply_node_info(&mut self, info: NodeInfo, now: Instant) {
-        let changed = self
-            .node_info
-            .as_ref()
-            .is_none_or(|old| old.config_toml != info.config_toml || old.software_version != info.software_version);
+        let changed = self.node_info.as_ref().is_none_or(|old| {
+            old.config_toml != info.config_toml
+                || old.software_version != info.software_version
+                || old.arms != info.arms
+        });
         if !changed {
             return;
         }
@@ -664,9 +663,21 @@ impl Console {
             ModelVersion::V10
         });
         self.model = RobotModel::builtin(version);
-        let gripper = gripper_limits(&info.config_toml).unwrap_or(DEFAULT_GRIPPER_LIMITS_RAD);
         for arm in &mut self.arms {
-            arm.limits_rad = limits(&self.model, arm.side, gripper);
+            let named = info.arms.iter().find(|a| a.name == arm.name);
+            // The node's word on role and side beats the naming convention.
+            if let Some(a) = named {
+                arm.follower = a.is_follower();
+                arm.side = if a.is_left() { Side::Left } else { Side::Right };
+            }
+            // The range the node's safety layer holds this arm to; the
+            // model's (and the v1 gripper's) for an arm the node does not name.
+            let node_range = named.and_then(|a| {
+                let lower: [f64; MOTORS] = a.joint_lower_rad.as_slice().try_into().ok()?;
+                let upper: [f64; MOTORS] = a.joint_upper_rad.as_slice().try_into().ok()?;
+                Some(std::array::from_fn(|j| (lower[j], upper[j])))
+            });
+            arm.limits_rad = node_range.unwrap_or_else(|| limits(&self.model, arm.side, DEFAULT_GRIPPER_LIMITS_RAD));
         }
         self.log(
             now,
@@ -770,15 +781,6 @@ fn to_array(v: &[f64]) -> [f64; MOTORS] {
 fn limits(model: &RobotModel, side: Side, gripper: (f64, f64)) -> [(f64, f64); MOTORS] {
     let (lower, upper) = model.arm(side).position_limits_rad();
     std::array::from_fn(|j| if j < 7 { (lower[j], upper[j]) } else { gripper })
-}
-
-/// `[safety] gripper_limits_rad` of the node's configuration.
-fn gripper_limits(config_toml: &str) -> Option<(f64, f64)> {
-    let value: toml::Table = config_toml.parse().ok()?;
-    let limits = value.get("safety")?.get("gripper_limits_rad")?.as_array()?;
-    let lo = limits.first()?.as_float()?;
-    let hi = limits.get(1)?.as_float()?;
-    Some((lo, hi))
 }
 
 /// A header stamped now (UNIX clock).

@@ -4,7 +4,7 @@
 
 use std::time::{Duration, Instant};
 
-use openarm_msgs::{ArmState, CollectorState, EpisodeCommand, ModeRequest, ModeState, NodeInfo};
+use openarm_msgs::{ArmState, CollectorState, EpisodeCommand, ModeRequest, ModeState};
 use operator_ui::model::{
     ALIVE_SECS, ANSWER_TIMEOUT_SECS, Answer, Console, ESTOP_RESEND_SECS, HISTORY_HZ, HISTORY_SECS, Incoming, Outgoing,
 };
@@ -249,28 +249,33 @@ fn faults_name_the_motor_and_the_code() {
 fn node_info_sets_limits_and_flags_a_schema_mismatch() {
     let t0 = Instant::now();
     let mut c = connected(t0);
-    let config = robot_node::config::RobotConfig::default_config();
-    let mut toml_text = config.to_toml();
-    toml_text = toml_text.replace(
-        "gripper_limits_rad = [-1.0472, 0.0]",
-        "gripper_limits_rad = [-0.5, 0.25]",
-    );
-    assert!(
-        toml_text.contains("gripper_limits_rad = [-0.5, 0.25]"),
-        "the test's edit did not apply"
-    );
-    let info = NodeInfo {
-        robot: "lab".into(),
-        schema_version: openarm_msgs::SCHEMA_VERSION + 1,
-        model: "v20".into(),
-        config_toml: toml_text,
-        ..NodeInfo::default()
-    };
+    // What a real node (v2.0, a narrower gripper) says it runs.
+    let mut config = robot_node::config::RobotConfig::default_config();
+    config.model = "v20".into();
+    config.safety.gripper_limits_rad = [-0.5, 0.25];
+    let node = robot_node::node::RobotNode::open(
+        config,
+        robot_node::node::Backend::Sim { operator: None },
+        std::sync::Arc::new(openarm_can::MonotonicClock::new()),
+        Duration::from_millis(5),
+    )
+    .unwrap();
+    let mut info = node.info();
+    drop(node);
+    info.schema_version += 1;
+    // The configuration text is for display: the typed fields count.
+    info.config_toml = "not toml [".into();
+    // An arm the node does not name keeps the model's ranges.
+    info.arms.retain(|a| a.name != "left_leader");
     c.apply(Incoming::NodeInfo(Box::new(info)), t0);
-    let arm = &c.arms[0];
-    assert_eq!(arm.limits_rad[7], (-0.5, 0.25));
     let v20 = openarm_kinematics::RobotModel::v20();
-    let (lo, hi) = v20.arm(arm.side).position_limits_rad();
-    assert_eq!(arm.limits_rad[0], (lo[0], hi[0]));
+    let follower = c.arms.iter().find(|a| a.name == "left_follower").unwrap();
+    assert_eq!(follower.limits_rad[7], (-0.5, 0.25));
+    let (lo, hi) = v20.arm(follower.side).position_limits_rad();
+    assert_eq!(follower.limits_rad[0], (lo[0], hi[0]));
+    let unnamed = c.arms.iter().find(|a| a.name == "left_leader").unwrap();
+    let (lo, hi) = v20.arm(unnamed.side).position_limits_rad();
+    assert_eq!(unnamed.limits_rad[3], (lo[3], hi[3]));
+    assert_eq!(unnamed.limits_rad[7], (-std::f64::consts::FRAC_PI_3, 0.0));
     assert!(c.events.iter().any(|e| e.text.contains("schema")), "{:?}", c.events);
 }

@@ -107,8 +107,8 @@ pub fn load_episode(path: &Path, policy_hz: f64) -> Result<(LoadedEpisode, DataS
         .start()?
         .ok_or_else(|| bad("no openarm.episode metadata".into()))?;
     let label = episode.end()?.map_or(Label::Unlabelled, |e| e.label);
-    let mut followers: Vec<_> = robot.arms.iter().filter(|a| a.role == "follower").collect();
-    followers.sort_by_key(|a| (a.side != "left", a.name.clone()));
+    let mut followers: Vec<_> = robot.arms.iter().filter(|a| a.is_follower()).collect();
+    followers.sort_by_key(|a| (!a.is_left(), a.name.clone()));
     if followers.is_empty() {
         return Err(bad("the robot has no follower arms".into()));
     }

@@ -121,12 +121,10 @@ impl Kinematics {
         let arms = spec
             .sides
             .iter()
-            .map(|s| match s.as_str() {
-                "left" => Ok(model.arm(Side::Left).clone()),
-                "right" => Ok(model.arm(Side::Right).clone()),
-                other => Err(PolicyError::Data(format!(
-                    "arm side `{other}` is neither left nor right"
-                ))),
+            .map(|s| {
+                s.parse::<Side>()
+                    .map(|side| model.arm(side).clone())
+                    .map_err(|_| PolicyError::Data(format!("arm side `{s}` is neither left nor right")))
             })
             .collect::<Result<_, _>>()?;
         Ok(Self { arms })

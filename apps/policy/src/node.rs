@@ -134,7 +134,7 @@ pub fn check_fit(runner: &PolicyRunner, info: &NodeInfo, task: &str) -> Result<(
                 info.arms.iter().map(|a| a.name.as_str()).collect::<Vec<_>>()
             )),
             Some(a) => {
-                if a.role != "follower" {
+                if !a.is_follower() {
                     problems.push(format!(
                         "`{arm}` is a {} on the robot, the policy drives followers",
                         a.role
@@ -145,6 +145,9 @@ pub fn check_fit(runner: &PolicyRunner, info: &NodeInfo, task: &str) -> Result<(
                         "`{arm}`: checkpoint side {}, robot side {}",
                         spec.sides[k], a.side
                     ));
+                }
+                if a.kp.len() != 8 || a.kd.len() != 8 {
+                    problems.push(format!("`{arm}`: the node publishes no gains for it"));
                 }
                 if a.motor_names != spec.joint_names {
                     problems.push(format!(
@@ -185,22 +188,28 @@ pub fn check_fit(runner: &PolicyRunner, info: &NodeInfo, task: &str) -> Result<(
     }
 }
 
-/// MIT gains for the followers: the node's teleop gains (`[gains]` of its
-/// configuration), or Enactic's defaults.
-pub fn gains(info: &NodeInfo) -> ([f64; 8], [f64; 8]) {
-    let default = (
-        [240.0, 240.0, 240.0, 240.0, 24.0, 31.0, 25.0, 16.0],
-        [3.0, 3.0, 3.0, 3.0, 0.2, 0.2, 0.2, 0.2],
-    );
-    let Ok(config) = info.config_toml.parse::<toml::Table>() else {
-        return default;
-    };
-    let read = |key: &str| -> Option<[f64; 8]> {
-        let list = config.get("gains")?.get(key)?.as_array()?;
-        let v: Vec<f64> = list.iter().filter_map(|x| x.as_float()).collect();
-        v.try_into().ok()
-    };
-    (read("kp").unwrap_or(default.0), read("kd").unwrap_or(default.1))
+/// The MIT gains the node uses for follower `arm` (`ArmInfo.kp`, `kd`):
+/// what the policy sends it.
+pub fn gains(info: &NodeInfo, arm: &str) -> Result<([f64; 8], [f64; 8]), PolicyError> {
+    let a = info
+        .arms
+        .iter()
+        .find(|a| a.name == arm)
+        .ok_or_else(|| PolicyError::Robot(format!("the robot has no arm `{arm}`")))?;
+    let kp: [f64; 8] = a.kp.as_slice().try_into().map_err(|_| {
+        PolicyError::Robot(format!(
+            "the node gives {} kp and {} kd values for `{arm}`, 8 each expected",
+            a.kp.len(),
+            a.kd.len()
+        ))
+    })?;
+    let kd: [f64; 8] = a.kd.as_slice().try_into().map_err(|_| {
+        PolicyError::Robot(format!(
+            "the node gives {} kd values for `{arm}`, 8 expected",
+            a.kd.len()
+        ))
+    })?;
+    Ok((kp, kd))
 }
 
 /// The constant damping of the tracking IK (λ of (JᵀJ + λI)): directions
@@ -232,10 +241,9 @@ impl ChunkPlanner {
         let sides = spec
             .sides
             .iter()
-            .map(|s| match s.as_str() {
-                "left" => Ok(Side::Left),
-                "right" => Ok(Side::Right),
-                other => Err(PolicyError::Checkpoint(format!("arm side `{other}`: left or right"))),
+            .map(|s| {
+                s.parse::<Side>()
+                    .map_err(|_| PolicyError::Checkpoint(format!("arm side `{s}`: left or right")))
             })
             .collect::<Result<Vec<_>, _>>()?;
         // The state vector starts, per arm, with its joint positions
@@ -536,7 +544,12 @@ pub fn start(runner: PolicyRunner, session: &Session, config: RunConfig) -> Resu
     let keys = RobotKeys::new(&config.robot).map_err(|e| PolicyError::Config(e.to_string()))?;
     let info: NodeInfo = session.get(&keys.node_info(), config.node_info_timeout)?;
     check_fit(&runner, &info, &config.task)?;
-    let (kp, kd) = gains(&info);
+    let arm_gains = runner
+        .spec()
+        .arms
+        .iter()
+        .map(|a| gains(&info, a))
+        .collect::<Result<Vec<_>, _>>()?;
     let planner = ChunkPlanner::new(&runner, &config)?;
     let arms = runner.spec().arms.clone();
     let uses_scene = !runner.spec().scene_entries.is_empty();
@@ -627,8 +640,7 @@ pub fn start(runner: PolicyRunner, session: &Session, config: RunConfig) -> Resu
                 .find(|a| a.name == arms[0])
                 .map(|a| a.motor_names.clone())
                 .unwrap_or_default(),
-            kp,
-            kd,
+            gains: arm_gains,
             period: Duration::from_secs_f64(1.0 / config.command_rate_hz),
             pubs: command_pubs,
             executor,
@@ -853,8 +865,8 @@ impl Inference {
 struct Commander {
     arms: Vec<String>,
     names: Vec<String>,
-    kp: [f64; 8],
-    kd: [f64; 8],
+    /// (kp, kd) per arm, in `arms` order.
+    gains: Vec<([f64; 8], [f64; 8])>,
     period: Duration,
     pubs: Vec<Publisher<JointCommand>>,
     executor: Arc<Mutex<ChunkExecutor>>,
@@ -908,7 +920,14 @@ impl Commander {
                     .collect(),
                 _ => vec![[0.0; 8]; target.len()],
             };
-            for (((publisher, q), v), arm) in self.pubs.iter().zip(&target).zip(&velocity).zip(&self.arms) {
+            for ((((publisher, q), v), arm), (kp, kd)) in self
+                .pubs
+                .iter()
+                .zip(&target)
+                .zip(&velocity)
+                .zip(&self.arms)
+                .zip(&self.gains)
+            {
                 let mut header = header_now();
                 header.frame_id.clone_from(arm);
                 let msg = JointCommand {
@@ -917,8 +936,8 @@ impl Commander {
                     name: self.names.clone(),
                     position: q.to_vec(),
                     velocity: v.to_vec(),
-                    kp: self.kp.to_vec(),
-                    kd: self.kd.to_vec(),
+                    kp: kp.to_vec(),
+                    kd: kd.to_vec(),
                     effort: vec![0.0; 8],
                 };
                 if publisher.put(&msg).is_ok() {

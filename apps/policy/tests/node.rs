@@ -83,17 +83,25 @@ fn the_gains_are_the_nodes_teleop_gains() {
     config.gains.kp[0] = 123.0;
     config.gains.kd[7] = 0.7;
     let info = node_info(config.clone());
-    let (kp, kd) = gains(&info);
+    let (kp, kd) = gains(&info, "right_follower").unwrap();
     assert_eq!(
         (kp.to_vec(), kd.to_vec()),
         (config.gains.kp.to_vec(), config.gains.kd.to_vec())
     );
+    // The configuration text is for display only: the typed fields count.
     let garbage = NodeInfo {
         config_toml: "not toml [".into(),
-        ..info
+        ..info.clone()
     };
-    let (kp, _) = gains(&garbage);
-    assert_eq!(kp[0], 240.0, "Enactic's default");
+    assert_eq!(gains(&garbage, "right_follower").unwrap().0[0], 123.0);
+    let e = gains(&info, "third_arm").unwrap_err().to_string();
+    assert!(e.contains("no arm `third_arm`"), "{e}");
+    let mut old = info;
+    for a in &mut old.arms {
+        a.kp.clear();
+    }
+    let e = gains(&old, "right_follower").unwrap_err().to_string();
+    assert!(e.contains("0 kp"), "{e}");
 }
 
 #[test]

@@ -20,11 +20,11 @@ pub enum Role {
 }
 
 impl Role {
-    /// `leader` / `follower`, as in the file.
+    /// `leader` / `follower`, as in the file and in `ArmInfo.role`.
     pub fn as_str(self) -> &'static str {
         match self {
-            Role::Leader => "leader",
-            Role::Follower => "follower",
+            Role::Leader => openarm_msgs::ArmInfo::ROLE_LEADER,
+            Role::Follower => openarm_msgs::ArmInfo::ROLE_FOLLOWER,
         }
     }
 }
@@ -193,11 +193,11 @@ pub enum SideName {
 }
 
 impl SideName {
-    /// `left` / `right`, as in the file.
+    /// `left` / `right`, as in the file and in `ArmInfo.side`.
     pub fn as_str(self) -> &'static str {
         match self {
-            SideName::Left => "left",
-            SideName::Right => "right",
+            SideName::Left => openarm_msgs::ArmInfo::SIDE_LEFT,
+            SideName::Right => openarm_msgs::ArmInfo::SIDE_RIGHT,
         }
     }
 }

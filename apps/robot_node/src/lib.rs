@@ -6,10 +6,12 @@
 //! * [`control`]: modes, teleop, autonomous, ramp — pure logic.
 //! * [`safety`]: the safety layer, the only code that builds motor commands.
 //! * [`node`]: buses and arms, one control cycle.
-//! * [`runtime`]: the real-time loop, Zenoh publishers and subscribers.
+//! * [`runtime`]: the real-time loop and publisher threads, Zenoh subscriptions.
+//! * `wire`: snapshots to messages and back (pure, unit-tested), the publishers.
 
 pub mod config;
 pub mod control;
 pub mod node;
 pub mod runtime;
 pub mod safety;
+mod wire;

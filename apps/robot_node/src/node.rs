@@ -311,8 +311,11 @@ impl RobotNode {
             .bus
             .iter()
             .zip(&self.arms)
-            .map(|(bus, arm)| {
+            .enumerate()
+            .map(|(i, (bus, arm))| {
                 let arm = arm.arm();
+                let safety = self.controller.safety();
+                let (lower, upper) = safety.position_limits_rad(i);
                 let specs = bus.motor_map().unwrap_or_default();
                 let limits: Vec<_> = (0..arm.motor_count()).filter_map(|m| arm.limits(m)).collect();
                 openarm_msgs::ArmInfo {
@@ -326,6 +329,11 @@ impl RobotNode {
                     position_limit_rad: limits.iter().map(|l| l.p_max_rad).collect(),
                     velocity_limit_rad_s: limits.iter().map(|l| l.v_max_rad_s).collect(),
                     torque_limit_nm: limits.iter().map(|l| l.t_max_nm).collect(),
+                    kp: self.config.gains.kp.to_vec(),
+                    kd: self.config.gains.kd.to_vec(),
+                    joint_lower_rad: lower.to_vec(),
+                    joint_upper_rad: upper.to_vec(),
+                    command_torque_limit_nm: safety.torque_limit_nm(i).to_vec(),
                 }
             })
             .collect();

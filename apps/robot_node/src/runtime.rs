@@ -1,28 +1,24 @@
 //! The running node: the real-time control thread (owns the buses), the
-//! publisher thread (encodes and publishes; the control loop never waits
-//! on the network), and the Zenoh subscriptions that feed mode requests
-//! and autonomous commands back into the loop.
+//! publisher thread (publishes what `wire` builds; the control loop never
+//! waits on the network), and the Zenoh subscriptions that feed mode
+//! requests and autonomous commands back into the loop.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
-use openarm_can::{BusEvent, ControllerState, FrameDirection, FrameFormat, LoggedFrame, MitCommand, SharedClock};
+use openarm_can::{LoggedFrame, SharedClock};
 use openarm_msgs::keys::RobotKeys;
-use openarm_msgs::{
-    ArmState, BusHealth, CanFrame, CanFrames, Header, Health, JointCommand, Message, ModeRequest, ModeState, MotorLink,
-    NodeInfo, Time,
-};
+use openarm_msgs::{ArmState, CanFrames, Health, JointCommand, Message, ModeRequest, ModeState, NodeInfo};
 use openarm_transport::{Publisher, Session, Subscription, TransportError};
 
 use crate::config::Role;
-use crate::control::{ArmFault, ArmFeedback, AutonomousCommand, MOTORS};
+use crate::control::{ArmFault, ArmFeedback};
 use crate::node::{RobotNode, Snapshot};
-
-/// Motor names on the wire, in order.
-pub const MOTOR_NAMES: [&str; MOTORS] = ["j1", "j2", "j3", "j4", "j5", "j6", "j7", "gripper"];
+pub use crate::wire::MOTOR_NAMES;
+use crate::wire::{ModeInfo, Publishers, RemoteState, WallClock, command_fits, health_msg, to_autonomous};
 
 /// Counters of the running node.
 #[derive(Debug, Default)]
@@ -40,20 +36,6 @@ pub struct RuntimeStats {
     pub commands_refused: AtomicU64,
     /// Puts that failed.
     pub publish_errors: AtomicU64,
-}
-
-/// Mode information sent to the publisher with every cycle.
-#[derive(Clone, Debug, PartialEq)]
-struct ModeInfo {
-    mode: u8,
-    target_mode: u8,
-    progress: f64,
-    last_id: u64,
-    accepted: bool,
-    reason: String,
-    /// The cycle in which it took effect, and that cycle's start.
-    cycle: u64,
-    at: Duration,
 }
 
 enum Item {
@@ -123,26 +105,6 @@ pub fn schemas() -> Vec<(&'static str, &'static str)> {
     ]
 }
 
-/// UNIX time of the loop clock.
-#[derive(Clone, Copy, Debug)]
-struct WallClock {
-    unix_at_origin_nanos: u64,
-    mono_at_origin: Duration,
-}
-
-impl WallClock {
-    fn new((unix_at_origin_nanos, mono_at_origin): (u64, Duration)) -> Self {
-        Self {
-            unix_at_origin_nanos,
-            mono_at_origin,
-        }
-    }
-    fn stamp(&self, t: Duration) -> Time {
-        let since = t.saturating_sub(self.mono_at_origin).as_nanos() as u64;
-        Time::from_nanos(self.unix_at_origin_nanos + since)
-    }
-}
-
 /// Start the node on `session`: publishers, subscriptions, the control
 /// thread at the configured rate and the publisher thread.
 pub fn spawn(node: RobotNode, session: Session, clock: SharedClock) -> Result<Running, TransportError> {
@@ -162,7 +124,7 @@ pub struct Prepared {
     subscriptions: Vec<Subscription>,
     queryables: [openarm_transport::Queryable; 2],
     inputs: PreparedInputs,
-    outputs: PreparedOutputs,
+    outputs: Publishers,
 }
 
 impl std::fmt::Debug for Prepared {
@@ -175,14 +137,6 @@ struct PreparedInputs {
     mode_rx: Receiver<ModeRequest>,
     command_slots: Vec<Arc<Mutex<Option<JointCommand>>>>,
     remote_slots: Vec<Arc<Mutex<Option<RemoteState>>>>,
-}
-
-struct PreparedOutputs {
-    states: Vec<Publisher<ArmState>>,
-    frames: Vec<Publisher<CanFrames>>,
-    health: Publisher<Health>,
-    mode_pub: Publisher<ModeState>,
-    wall: WallClock,
 }
 
 impl Prepared {
@@ -221,20 +175,7 @@ impl Prepared {
             let config = config.clone();
             std::thread::Builder::new()
                 .name("node-publisher".into())
-                .spawn(move || {
-                    let o = outputs;
-                    publish_loop(
-                        rx,
-                        &pool_tx,
-                        &config,
-                        o.wall,
-                        &o.states,
-                        &o.frames,
-                        &o.health,
-                        &o.mode_pub,
-                        &stats,
-                    )
-                })
+                .spawn(move || publish_loop(rx, &pool_tx, &config, &outputs, &stats))
                 .ok()
         };
         let stop = Arc::new(AtomicBool::new(false));
@@ -301,13 +242,7 @@ pub fn prepare(node: RobotNode, session: Session, clock: SharedClock) -> Result<
         subscriptions.push(session.subscribe::<JointCommand, _>(
             &keys.command(&bus.name),
             move |_, msg| match msg {
-                Ok(cmd)
-                    if cmd.position.len() == MOTORS
-                        && cmd.velocity.len() == MOTORS
-                        && cmd.kp.len() == MOTORS
-                        && cmd.kd.len() == MOTORS
-                        && cmd.effort.len() == MOTORS =>
-                {
+                Ok(cmd) if command_fits(&cmd) => {
                     if let Ok(mut s) = slot.lock() {
                         *s = Some(cmd);
                     }
@@ -381,11 +316,11 @@ pub fn prepare(node: RobotNode, session: Session, clock: SharedClock) -> Result<
             command_slots,
             remote_slots,
         },
-        outputs: PreparedOutputs {
+        outputs: Publishers {
             states,
             frames,
             health,
-            mode_pub,
+            mode: mode_pub,
             wall,
         },
     })
@@ -404,45 +339,6 @@ fn mode_info(node: &mut RobotNode, at: Duration) -> ModeInfo {
         reason: last.reason,
         cycle,
         at,
-    }
-}
-
-fn to_autonomous(cmd: &JointCommand, now: Duration) -> AutonomousCommand {
-    AutonomousCommand {
-        motors: std::array::from_fn(|j| MitCommand {
-            position_rad: cmd.position[j],
-            velocity_rad_s: cmd.velocity[j],
-            kp: cmd.kp[j],
-            kd: cmd.kd[j],
-            torque_ff_nm: cmd.effort[j],
-        }),
-        received_at: now,
-    }
-}
-
-/// A remote leader's latest state, as the control loop needs it.
-#[derive(Clone, Copy, Debug)]
-struct RemoteState {
-    feedback: ArmFeedback,
-    received_at: Duration,
-}
-
-impl RemoteState {
-    fn from_message(state: &ArmState, received_at: Duration) -> Option<Self> {
-        if state.position.len() != MOTORS || state.velocity.len() != MOTORS || state.status.len() != MOTORS {
-            return None;
-        }
-        let mut feedback = ArmFeedback::empty();
-        feedback.valid = state.position.iter().chain(&state.velocity).all(|v| v.is_finite());
-        for m in 0..MOTORS {
-            feedback.position_rad[m] = state.position[m];
-            feedback.velocity_rad_s[m] = state.velocity[m];
-            let status = openarm_can::MotorStatus::from_code(state.status[m]);
-            if status.is_fault() && feedback.fault.is_none() {
-                feedback.fault = Some(ArmFault::Motor { motor: m, status });
-            }
-        }
-        Some(Self { feedback, received_at })
     }
 }
 
@@ -541,23 +437,18 @@ fn control_loop(
     tx.try_send(Item::Mode(mode_info(node, clock.now()))).ok();
 }
 
-#[expect(clippy::too_many_arguments, reason = "the publisher thread owns every publisher")]
 fn publish_loop(
     rx: Receiver<Item>,
     pool: &SyncSender<Box<Snapshot>>,
     config: &crate::config::RobotConfig,
-    wall: WallClock,
-    states: &[Publisher<ArmState>],
-    frames: &[Publisher<CanFrames>],
-    health: &Publisher<Health>,
-    mode_pub: &Publisher<ModeState>,
+    out: &Publishers,
     stats: &RuntimeStats,
 ) {
     let health_every = (config.rate_hz / config.health_rate_hz).round().max(1.0) as u64;
     let mut periods: Vec<f64> = Vec::with_capacity(4096);
     let mut last_mode: Option<ModeInfo> = None;
     let mut last_mode_sent = Instant::now();
-    let report = |r: Result<(), TransportError>| {
+    let mut report = |r: Result<(), TransportError>| {
         if r.is_err() {
             stats.publish_errors.fetch_add(1, Ordering::Relaxed);
         }
@@ -565,13 +456,11 @@ fn publish_loop(
     for item in rx {
         let snapshot = match item {
             Item::Startup(logs) => {
-                for (i, (bus, log)) in config.bus.iter().zip(&logs).enumerate() {
-                    report(frames[i].put(&can_frames(&bus.name, 0, log.iter(), &wall, wall.mono_at_origin)));
-                }
+                report(out.startup(config, &logs));
                 continue;
             }
             Item::Mode(info) => {
-                report(mode_pub.put(&mode_state(&info, wall.stamp(info.at))));
+                report(out.mode(&info));
                 // Every change of mode goes to the log with its reason (a
                 // fault, a refused jump, a silent policy, a request).
                 if last_mode
@@ -605,215 +494,19 @@ fn publish_loop(
             }
             periods.push(snapshot.period_us);
         }
-        let publish_states = snapshot.cycle % u64::from(config.publish_divisor) == 0;
-        for (i, bus) in config.bus.iter().enumerate() {
-            let Some(arm) = snapshot.arms.get(i).copied().flatten() else {
-                continue;
-            };
-            if publish_states {
-                report(states[i].put(&arm_state(
-                    &bus.name,
-                    snapshot.cycle / u64::from(config.publish_divisor),
-                    &arm,
-                    &wall,
-                )));
-            }
-            let log = arm.frames.iter().flatten();
-            report(frames[i].put(&can_frames(&bus.name, snapshot.cycle, log, &wall, snapshot.started_at)));
-        }
+        out.cycle(config, &snapshot, &mut report);
         if snapshot.cycle % health_every == 0 {
-            report(health.put(&health_msg(config, &snapshot, &mut periods, stats, &wall)));
+            report(
+                out.health
+                    .put(&health_msg(config, &snapshot, &mut periods, stats, &out.wall)),
+            );
         }
         if let Some(info) = &last_mode
             && last_mode_sent.elapsed() >= Duration::from_millis(100)
         {
-            report(mode_pub.put(&mode_state(info, wall.stamp(info.at))));
+            report(out.mode(info));
             last_mode_sent = Instant::now();
         }
         pool.try_send(snapshot).ok();
-    }
-}
-
-impl WallClock {
-    fn stamp_now(&self) -> Time {
-        let unix = SystemTime::now().duration_since(UNIX_EPOCH).unwrap_or_default();
-        Time::from_nanos(unix.as_nanos() as u64)
-    }
-}
-
-fn mode_state(info: &ModeInfo, stamp: Time) -> ModeState {
-    ModeState {
-        header: Header {
-            stamp,
-            frame_id: String::new(),
-        },
-        mode: info.mode,
-        target_mode: info.target_mode,
-        transition_progress: info.progress,
-        last_request_id: info.last_id,
-        last_request_accepted: info.accepted,
-        last_request_reason: info.reason.clone(),
-        cycle: info.cycle,
-    }
-}
-
-fn arm_state(name: &str, seq: u64, arm: &crate::node::ArmSnapshot, wall: &WallClock) -> ArmState {
-    let newest = arm
-        .states
-        .iter()
-        .flatten()
-        .map(|s| s.received_at)
-        .max()
-        .unwrap_or_default();
-    let get =
-        |f: fn(&openarm_can::MotorState) -> f64| arm.states.iter().map(|s| s.map_or(f64::NAN, |s| f(&s))).collect();
-    ArmState {
-        header: Header {
-            stamp: wall.stamp(newest),
-            frame_id: name.to_owned(),
-        },
-        seq,
-        name: MOTOR_NAMES.iter().map(|s| (*s).to_owned()).collect(),
-        position: get(|s| s.position_rad),
-        velocity: get(|s| s.velocity_rad_s),
-        effort: get(|s| s.torque_nm),
-        temperature_mos_c: arm
-            .states
-            .iter()
-            .map(|s| s.map_or(0, |s| s.temperature_mos_c))
-            .collect(),
-        temperature_rotor_c: arm
-            .states
-            .iter()
-            .map(|s| s.map_or(0, |s| s.temperature_rotor_c))
-            .collect(),
-        status: arm.states.iter().map(|s| s.map_or(0xFF, |s| s.status.code())).collect(),
-        received_at: arm
-            .states
-            .iter()
-            .map(|s| s.map_or(Time::default(), |s| wall.stamp(s.received_at)))
-            .collect(),
-    }
-}
-
-fn can_frames<'a>(
-    name: &str,
-    seq: u64,
-    log: impl Iterator<Item = &'a LoggedFrame>,
-    wall: &WallClock,
-    at: Duration,
-) -> CanFrames {
-    let frames = log
-        .map(|f| {
-            let direction = match f.direction {
-                FrameDirection::Rx => CanFrame::RX,
-                FrameDirection::Tx => CanFrame::TX,
-            };
-            match f.event {
-                BusEvent::Frame(frame) => {
-                    let mut flags = 0;
-                    if frame.is_extended() {
-                        flags |= CanFrame::FLAG_EXTENDED;
-                    }
-                    if let FrameFormat::Fd { brs } = frame.format() {
-                        flags |= CanFrame::FLAG_FD;
-                        if brs {
-                            flags |= CanFrame::FLAG_BRS;
-                        }
-                    }
-                    CanFrame {
-                        stamp: wall.stamp(f.timestamp),
-                        direction,
-                        id: frame.id(),
-                        flags,
-                        data: frame.data().to_vec(),
-                    }
-                }
-                BusEvent::Error(info) => CanFrame {
-                    stamp: wall.stamp(f.timestamp),
-                    direction,
-                    id: info.class_bits,
-                    flags: CanFrame::FLAG_ERROR,
-                    data: Vec::new(),
-                },
-            }
-        })
-        .collect();
-    CanFrames {
-        header: Header {
-            stamp: wall.stamp(at),
-            frame_id: name.to_owned(),
-        },
-        bus: name.to_owned(),
-        seq,
-        frames,
-    }
-}
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return 0.0;
-    }
-    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
-}
-
-fn health_msg(
-    config: &crate::config::RobotConfig,
-    snapshot: &Snapshot,
-    periods: &mut [f64],
-    stats: &RuntimeStats,
-    wall: &WallClock,
-) -> Health {
-    let mut sorted = periods.to_vec();
-    sorted.sort_by(f64::total_cmp);
-    let buses = config
-        .bus
-        .iter()
-        .enumerate()
-        .filter_map(|(i, bus)| {
-            let arm = snapshot.arms.get(i).copied().flatten()?;
-            Some(BusHealth {
-                arm: bus.name.clone(),
-                interface: bus.interface.clone(),
-                cycles: stats.cycles.load(Ordering::Relaxed),
-                overruns: stats.overruns.load(Ordering::Relaxed),
-                period_p50_us: percentile(&sorted, 0.5),
-                period_p99_us: percentile(&sorted, 0.99),
-                period_max_us: sorted.last().copied().unwrap_or(0.0),
-                bus_state: match arm.bus.state {
-                    ControllerState::Active => BusHealth::default().bus_state,
-                    ControllerState::Warning => 1,
-                    ControllerState::Passive => 2,
-                    ControllerState::BusOff => 3,
-                },
-                frames_sent: arm.bus.frames_sent,
-                frames_received: arm.bus.frames_received,
-                error_frames: arm.bus.error_frames,
-                unmatched_frames: arm.unmatched,
-                motors: (0..MOTORS)
-                    .map(|m| {
-                        let l = arm.links[m];
-                        MotorLink {
-                            name: MOTOR_NAMES[m].to_owned(),
-                            commands_sent: l.commands_sent,
-                            replies: l.replies,
-                            late_replies: l.late_replies,
-                            missed: l.missed,
-                            miss_rate: l.miss_rate(),
-                            stale: arm.stale_mask & (1 << m) != 0,
-                        }
-                    })
-                    .collect(),
-                faults: arm.fault.map(|f| vec![f.to_string()]).unwrap_or_default(),
-            })
-        })
-        .collect();
-    Health {
-        header: Header {
-            stamp: wall.stamp(snapshot.started_at),
-            frame_id: String::new(),
-        },
-        snapshots_dropped: stats.snapshots_dropped.load(Ordering::Relaxed),
-        buses,
     }
 }

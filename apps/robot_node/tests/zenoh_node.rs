@@ -327,63 +327,80 @@ fn followers_follow_leaders_on_another_node_over_zenoh() {
     // refused until the remote streams are live, and a stall of the remote
     // stream during the ramp (a loaded CI machine) sends B back to hold with
     // the reason: both are correct behaviour, so ask again.
-    let deadline = Instant::now() + Duration::from_secs(60);
+    let deadline = Instant::now() + Duration::from_secs(90);
     let mut id = 10;
     let mut history = Vec::new();
-    'teleop: loop {
-        assert!(Instant::now() < deadline, "node B never reached teleop: {history:?}");
-        request(&client, &keys_b, id, ModeRequest::TELEOP);
-        let m = wait_mode(&modes_b, "request answered", |m| m.last_request_id == id);
-        id += 1;
-        if !m.last_request_accepted {
-            assert!(
-                m.last_request_reason.contains("remote leader") || m.last_request_reason.contains("no valid feedback"),
-                "{m:?}"
-            );
-            history.push(m.last_request_reason);
-            continue;
-        }
-        let ramp_deadline = Instant::now() + Duration::from_secs(15);
-        while Instant::now() < ramp_deadline {
-            let Ok((_, m)) = modes_b.recv_timeout(Duration::from_secs(1)) else {
-                continue;
-            };
-            if m.mode == ModeRequest::TELEOP {
-                break 'teleop;
-            }
-            if m.target_mode == ModeRequest::HOLD {
-                // Fell back to hold; the reason is kept for the failure message.
-                history.push(m.last_request_reason);
-                continue 'teleop;
-            }
-        }
-    }
-    // Compare leader and follower states as published, for 2 s.
     let (states, _s) = subscribe::<ArmState>(&client, "openarm/*/arm/*/state");
-    let mut latest: BTreeMap<String, (Instant, Vec<f64>)> = BTreeMap::new();
-    let mut worst = 0.0f64;
-    let mut compared = 0;
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_secs(2) {
-        let (_, s) = states.recv_timeout(Duration::from_secs(5)).expect("states");
-        latest.insert(s.header.frame_id.clone(), (Instant::now(), s.position.clone()));
-        for side in ["left", "right"] {
-            if let (Some(l), Some(f)) = (
-                latest.get(&format!("{side}_leader")),
-                latest.get(&format!("{side}_follower")),
-            ) && (l.0.duration_since(f.0).as_millis() < 5 || f.0.duration_since(l.0).as_millis() < 5)
-            {
-                let err =
-                    l.1.iter()
-                        .zip(&f.1)
-                        .take(7)
-                        .map(|(a, b)| (a - b).abs())
-                        .fold(0.0, f64::max);
-                worst = worst.max(err);
-                compared += 1;
+    let (worst, compared) = 'window: loop {
+        'teleop: loop {
+            assert!(Instant::now() < deadline, "node B never reached teleop: {history:?}");
+            request(&client, &keys_b, id, ModeRequest::TELEOP);
+            let m = wait_mode(&modes_b, "request answered", |m| m.last_request_id == id);
+            id += 1;
+            if !m.last_request_accepted {
+                assert!(
+                    m.last_request_reason.contains("remote leader")
+                        || m.last_request_reason.contains("no valid feedback"),
+                    "{m:?}"
+                );
+                history.push(m.last_request_reason);
+                continue;
+            }
+            let ramp_deadline = Instant::now() + Duration::from_secs(15);
+            while Instant::now() < ramp_deadline {
+                let Ok((_, m)) = modes_b.recv_timeout(Duration::from_secs(1)) else {
+                    continue;
+                };
+                if m.mode == ModeRequest::TELEOP {
+                    break 'teleop;
+                }
+                if m.target_mode == ModeRequest::HOLD {
+                    // Fell back to hold; the reason is kept for the failure message.
+                    history.push(m.last_request_reason);
+                    continue 'teleop;
+                }
             }
         }
-    }
+        // Compare leader and follower states as published, for 2 s of teleop,
+        // pairing them by the nodes' own stamps (the feedback's receive time,
+        // one clock on one machine), not by when they reach this test. A safety
+        // stop in the window (a motor stale on a loaded machine sends B to hold)
+        // is correct behaviour: the window starts again after a new teleop.
+        while states.try_recv().is_ok() {}
+        let mut latest: BTreeMap<String, (Duration, Vec<f64>)> = BTreeMap::new();
+        let mut worst = 0.0f64;
+        let mut compared = 0;
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(2) {
+            if let Some((_, m)) =
+                std::iter::from_fn(|| modes_b.try_recv().ok()).find(|(_, m)| m.mode != ModeRequest::TELEOP)
+            {
+                history.push(format!("left teleop during the window: {}", m.last_request_reason));
+                assert!(Instant::now() < deadline, "no 2 s of teleop: {history:?}");
+                continue 'window;
+            }
+            let (_, s) = states.recv_timeout(Duration::from_secs(5)).expect("states");
+            let stamp = Duration::new(u64::from(s.header.stamp.sec as u32), s.header.stamp.nanosec);
+            latest.insert(s.header.frame_id.clone(), (stamp, s.position.clone()));
+            for side in ["left", "right"] {
+                if let (Some(l), Some(f)) = (
+                    latest.get(&format!("{side}_leader")),
+                    latest.get(&format!("{side}_follower")),
+                ) && l.0.abs_diff(f.0) < Duration::from_millis(5)
+                {
+                    let err =
+                        l.1.iter()
+                            .zip(&f.1)
+                            .take(7)
+                            .map(|(a, b)| (a - b).abs())
+                            .fold(0.0, f64::max);
+                    worst = worst.max(err);
+                    compared += 1;
+                }
+            }
+        }
+        break (worst, compared);
+    };
     assert!(compared > 500, "only {compared} comparisons");
     assert!(worst < 0.1, "follower off its remote leader by {worst} rad");
     run_b.stop();

@@ -33,6 +33,11 @@ fn robot() -> RobotInfo {
             position_limit_rad: vec![12.5, 12.5],
             velocity_limit_rad_s: vec![45.0, 30.0],
             torque_limit_nm: vec![54.0, 10.0],
+            kp: vec![240.0, 16.0],
+            kd: vec![3.0, 0.2],
+            joint_lower_rad: vec![-3.49, -1.0],
+            joint_upper_rad: vec![1.4, 0.0],
+            command_torque_limit_nm: vec![20.0, 3.0],
         }],
     }
 }
@@ -444,4 +449,36 @@ fn garbage_is_an_error_not_a_panic() {
         assert_eq!(report.messages, 0);
         Episode::open(&out).expect("valid");
     }
+}
+
+/// Episodes recorded before schema 6 describe their arms without the typed
+/// gains, ranges and torque bounds: they still read (the fields empty), and
+/// the schema version tells them apart.
+#[test]
+fn robot_info_recorded_before_schema_6_still_reads() {
+    let mut map = robot().to_map();
+    let arms = map.get("arms").unwrap().clone();
+    let mut old: serde_json::Value = serde_json::from_str(&arms).unwrap();
+    for arm in old.as_array_mut().unwrap() {
+        let arm = arm.as_object_mut().unwrap();
+        for key in [
+            "kp",
+            "kd",
+            "joint_lower_rad",
+            "joint_upper_rad",
+            "command_torque_limit_nm",
+        ] {
+            assert!(arm.remove(key).is_some(), "{key} is written");
+        }
+    }
+    map.insert("arms".into(), old.to_string());
+    map.insert("schema_version".into(), "5".into());
+    let read = RobotInfo::from_map(&map).unwrap();
+    assert_eq!(read.schema_version, 5);
+    assert_eq!(read.arms[0].motor_types, robot().arms[0].motor_types);
+    assert!(read.arms[0].kp.is_empty() && read.arms[0].command_torque_limit_nm.is_empty());
+    assert!(
+        !read.compat().differences(&robot().compat()).is_empty(),
+        "a schema 5 dataset refuses schema 6 episodes"
+    );
 }

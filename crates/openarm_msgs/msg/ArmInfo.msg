@@ -13,3 +13,15 @@ string[] motor_types
 float64[] position_limit_rad
 float64[] velocity_limit_rad_s
 float64[] torque_limit_nm
+# The MIT gains the node uses for this arm (teleop and hold), per motor:
+# what a client commanding it should send.
+float64[] kp
+float64[] kd
+# The joint range the node's safety layer holds every command to, per
+# motor (J1..J7 from the kinematic model, the gripper from the node's
+# configuration), rad.
+float64[] joint_lower_rad
+float64[] joint_upper_rad
+# The bound on |kp (p - q)| + |kd (v - dq)| + |tau_ff| of every command the
+# node sends this arm, per motor (its role's limit), N m.
+float64[] command_torque_limit_nm

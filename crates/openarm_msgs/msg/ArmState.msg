@@ -16,7 +16,10 @@ float64[] effort
 uint8[] temperature_mos_c
 # Coil (rotor) temperature per motor, degrees C
 uint8[] temperature_rotor_c
-# Damiao status nibble per motor: 0 disabled, 1 enabled, >= 8 fault
+# Damiao status nibble per motor: 0 disabled, 1 enabled, 8..14 a fault
+# (over-voltage, under-voltage, over-current, MOSFET over-temperature, coil
+# over-temperature, communication lost, overload); 255: no feedback from
+# this motor yet (not a motor code: the node's own)
 uint8[] status
 # Receive time (UNIX clock) of each motor's last feedback frame
 builtin_interfaces/Time[] received_at

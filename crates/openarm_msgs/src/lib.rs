@@ -40,8 +40,9 @@ use serde::de::DeserializeOwned;
 /// 2: `ModeState.cycle`; `EpisodeCommand`, `CollectorState`, `StreamStats`,
 /// `NodeInfo`, `ArmInfo`. 3: `SceneState`. 4: `PolicyTelemetry.error`.
 /// 5: `PolicyTask`; `PolicyTelemetry.task`, `tasks`, `last_request_id`,
-/// `last_request_reason`.
-pub const SCHEMA_VERSION: u32 = 5;
+/// `last_request_reason`. 6: `ArmInfo.kp`, `kd`, `joint_lower_rad`,
+/// `joint_upper_rad`, `command_torque_limit_nm`.
+pub const SCHEMA_VERSION: u32 = 6;
 
 /// MCAP message encoding of every message here.
 pub const MESSAGE_ENCODING: &str = "cdr";

@@ -116,7 +116,7 @@ pub struct ArmState {
     pub temperature_mos_c: Vec<u8>,
     /// °C per motor.
     pub temperature_rotor_c: Vec<u8>,
-    /// Damiao status nibble per motor.
+    /// Damiao status nibble per motor ([`motor_status`]).
     pub status: Vec<u8>,
     /// Receive time of each motor's last feedback.
     pub received_at: Vec<Time>,
@@ -609,6 +609,99 @@ pub struct ArmInfo {
     pub velocity_limit_rad_s: Vec<f64>,
     /// TMAX per motor, N m.
     pub torque_limit_nm: Vec<f64>,
+    /// The MIT kp the node uses for this arm, per motor.
+    #[serde(default)]
+    pub kp: Vec<f64>,
+    /// The MIT kd the node uses for this arm, per motor.
+    #[serde(default)]
+    pub kd: Vec<f64>,
+    /// Lower end of the joint range the node holds commands to, rad.
+    #[serde(default)]
+    pub joint_lower_rad: Vec<f64>,
+    /// Upper end of the joint range the node holds commands to, rad.
+    #[serde(default)]
+    pub joint_upper_rad: Vec<f64>,
+    /// The node's bound on the torque of every command to this arm, N m.
+    #[serde(default)]
+    pub command_torque_limit_nm: Vec<f64>,
+}
+
+impl ArmInfo {
+    /// `role` of a leader arm.
+    pub const ROLE_LEADER: &'static str = "leader";
+    /// `role` of a follower arm.
+    pub const ROLE_FOLLOWER: &'static str = "follower";
+    /// `side` of a left arm.
+    pub const SIDE_LEFT: &'static str = "left";
+    /// `side` of a right arm.
+    pub const SIDE_RIGHT: &'static str = "right";
+
+    /// A follower (driven by teleop or the policy)?
+    pub fn is_follower(&self) -> bool {
+        self.role == Self::ROLE_FOLLOWER
+    }
+
+    /// A leader (moved by the operator)?
+    pub fn is_leader(&self) -> bool {
+        self.role == Self::ROLE_LEADER
+    }
+
+    /// A left arm?
+    pub fn is_left(&self) -> bool {
+        self.side == Self::SIDE_LEFT
+    }
+}
+
+/// The per-motor status codes of `ArmState.status`.
+pub mod motor_status {
+    /// Not enabled.
+    pub const DISABLED: u8 = 0x0;
+    /// Enabled.
+    pub const ENABLED: u8 = 0x1;
+    /// Codes from here up (to [`LAST_FAULT`]) are faults, latched by the
+    /// motor until clear-error.
+    pub const FIRST_FAULT: u8 = 0x8;
+    /// Over-voltage.
+    pub const OVER_VOLTAGE: u8 = 0x8;
+    /// Under-voltage.
+    pub const UNDER_VOLTAGE: u8 = 0x9;
+    /// Over-current.
+    pub const OVER_CURRENT: u8 = 0xA;
+    /// MOSFET over-temperature.
+    pub const MOS_OVER_TEMPERATURE: u8 = 0xB;
+    /// Coil over-temperature.
+    pub const COIL_OVER_TEMPERATURE: u8 = 0xC;
+    /// Communication lost (the motor's command watchdog fired; torque off).
+    pub const COMMUNICATION_LOST: u8 = 0xD;
+    /// Overload.
+    pub const OVERLOAD: u8 = 0xE;
+    /// The last fault code.
+    pub const LAST_FAULT: u8 = 0xE;
+    /// Not a motor code: the node has had no feedback from this motor yet.
+    pub const NO_FEEDBACK: u8 = 0xFF;
+
+    /// A fault the motor reported (8..=14, or an unknown code 15)?
+    /// [`NO_FEEDBACK`] is not one: the motor has not spoken.
+    pub fn is_fault(code: u8) -> bool {
+        (FIRST_FAULT..=0xF).contains(&code)
+    }
+
+    /// What the code means, in words.
+    pub fn describe(code: u8) -> &'static str {
+        match code {
+            DISABLED => "disabled",
+            ENABLED => "enabled",
+            OVER_VOLTAGE => "over-voltage",
+            UNDER_VOLTAGE => "under-voltage",
+            OVER_CURRENT => "over-current",
+            MOS_OVER_TEMPERATURE => "MOSFET over-temperature",
+            COIL_OVER_TEMPERATURE => "coil over-temperature",
+            COMMUNICATION_LOST => "communication lost",
+            OVERLOAD => "overload",
+            NO_FEEDBACK => "no feedback yet",
+            _ => "unknown status code",
+        }
+    }
 }
 
 impl Message for ArmInfo {

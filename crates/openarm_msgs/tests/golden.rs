@@ -644,6 +644,11 @@ fn node_info_with_arm() {
             position_limit_rad: vec![12.5],
             velocity_limit_rad_s: vec![],
             torque_limit_nm: vec![54.0],
+            kp: vec![240.0],
+            kd: vec![],
+            joint_lower_rad: vec![],
+            joint_upper_rad: vec![],
+            command_torque_limit_nm: vec![20.0],
         }],
     };
     check(
@@ -684,6 +689,16 @@ fn node_info_with_arm() {
             .f64(12.5)
             .u32(0)
             .u32(1)
-            .f64(54.0),
+            .f64(54.0)
+            // kp count 152..156, pad 4, 160..168; kd, lower, upper counts
+            // 168..180; torque count 180..184, 184..192 (aligned already).
+            .u32(1)
+            .pad(4)
+            .f64(240.0)
+            .u32(0)
+            .u32(0)
+            .u32(0)
+            .u32(1)
+            .f64(20.0),
     );
 }

@@ -24,7 +24,7 @@ pub fn sim_robot_info() -> RobotInfo {
         let m = model.arm(side);
         ArmInfo {
             name: name.to_owned(),
-            role: "follower".into(),
+            role: ArmInfo::ROLE_FOLLOWER.into(),
             side: side.as_str().into(),
             interface: "sim".into(),
             fd: true,
@@ -41,6 +41,8 @@ pub fn sim_robot_info() -> RobotInfo {
                 .collect(),
             velocity_limit_rad_s: vec![crate::MAX_JOINT_SPEED_RAD_S; 8],
             torque_limit_nm: vec![0.0; 8],
+            // No node: no gains, no safety layer.
+            ..ArmInfo::default()
         }
     };
     RobotInfo {

@@ -219,3 +219,40 @@ fn dm4340_uses_vmax_10_and_register_types() {
         assert!(!Rid(rid).is_u32(), "RID {rid}");
     }
 }
+
+/// The wire contract's status codes (`openarm_msgs::motor_status`, what
+/// clients read in `ArmState.status`) agree with the driver's decoding of
+/// every nibble, and the node's "no feedback" code is no motor code.
+#[test]
+fn the_contract_status_codes_agree_with_the_driver() {
+    use openarm_can::MotorStatus;
+    use openarm_msgs::motor_status as wire;
+    for code in 0u8..=0x0F {
+        let status = MotorStatus::from_code(code);
+        assert_eq!(status.code(), code);
+        assert_eq!(wire::is_fault(code), status.is_fault(), "code {code:#x}");
+        assert_eq!(wire::describe(code), status.describe(), "code {code:#x}");
+    }
+    for (wire_code, status) in [
+        (wire::DISABLED, MotorStatus::Disabled),
+        (wire::ENABLED, MotorStatus::Enabled),
+        (wire::OVER_VOLTAGE, MotorStatus::OverVoltage),
+        (wire::UNDER_VOLTAGE, MotorStatus::UnderVoltage),
+        (wire::OVER_CURRENT, MotorStatus::OverCurrent),
+        (wire::MOS_OVER_TEMPERATURE, MotorStatus::MosOverTemperature),
+        (wire::COIL_OVER_TEMPERATURE, MotorStatus::CoilOverTemperature),
+        (wire::COMMUNICATION_LOST, MotorStatus::CommunicationLost),
+        (wire::OVERLOAD, MotorStatus::Overload),
+    ] {
+        assert_eq!(status.code(), wire_code, "{status:?}");
+    }
+    // The contract's named fault range is exactly the driver's named faults.
+    for code in 0u8..=0x0F {
+        let named_fault = (wire::FIRST_FAULT..=wire::LAST_FAULT).contains(&code);
+        let driver_named_fault = !matches!(MotorStatus::from_code(code), MotorStatus::Unknown(_)) && code >= 8;
+        assert_eq!(named_fault, driver_named_fault, "code {code:#x}");
+    }
+    // 0xFF is the node's own: no feedback yet, not a fault.
+    assert!(!wire::is_fault(wire::NO_FEEDBACK));
+    assert_eq!(wire::describe(wire::NO_FEEDBACK), "no feedback yet");
+}

@@ -9,6 +9,8 @@ use egui::{Color32, RichText, Sense};
 use egui_plot::{Line, Plot, PlotPoints};
 
 use super::{Settings, colors, num};
+use openarm_msgs::motor_status;
+
 use crate::model::{ArmView, Console, MOTORS};
 
 pub(super) fn show(ui: &mut egui::Ui, console: &Console, settings: &mut Settings, now: Instant) {
@@ -97,22 +99,16 @@ fn card(ui: &mut egui::Ui, console: &Console, arm: &ArmView, now: Instant) {
                         RichText::new(format!("{mos}/{rotor}")).monospace(),
                     )
                     .on_hover_text("MOSFET / rotor temperature, °C");
-                    let code = s.status.get(j).copied().unwrap_or(0);
-                    let status = openarm_can::codec::MotorStatus::from_code(code);
-                    let color = if status.is_fault() {
-                        colors::BAD
-                    } else if code == 1 {
-                        colors::OK
-                    } else {
-                        colors::OFF
+                    let code = s.status.get(j).copied().unwrap_or(motor_status::NO_FEEDBACK);
+                    let (color, short) = match code {
+                        motor_status::DISABLED => (colors::OFF, "off"),
+                        motor_status::ENABLED => (colors::OK, "on"),
+                        motor_status::NO_FEEDBACK => (colors::OFF, "no data"),
+                        c if motor_status::is_fault(c) => (colors::BAD, "FAULT"),
+                        _ => (colors::OFF, "?"),
                     };
-                    let short = match code {
-                        0 => "off",
-                        1 => "on",
-                        _ if status.is_fault() => "FAULT",
-                        _ => "?",
-                    };
-                    ui.colored_label(color, short).on_hover_text(status.describe());
+                    ui.colored_label(color, short)
+                        .on_hover_text(motor_status::describe(code));
                     if let Some(e) = error {
                         let big = e[j].abs() > 0.05;
                         ui.colored_label(

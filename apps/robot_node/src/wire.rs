@@ -1,0 +1,543 @@
+//! The node's side of the wire contract, as pure functions: control-loop
+//! snapshots to `ArmState`, `CanFrames`, `Health` and `ModeState`; incoming
+//! `JointCommand`s and remote leaders' `ArmState`s to what the control loop
+//! takes. No Zenoh here ([`Publishers`] holds the publishers and puts what
+//! these build; the threads are in `runtime`).
+
+use std::sync::atomic::Ordering;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use openarm_can::{BusEvent, ControllerState, FrameDirection, FrameFormat, LoggedFrame, MitCommand};
+use openarm_msgs::{
+    ArmState, BusHealth, CanFrame, CanFrames, Header, Health, JointCommand, ModeState, MotorLink, Time, motor_status,
+};
+use openarm_transport::{Publisher, TransportError};
+
+use crate::config::RobotConfig;
+use crate::control::{ArmFault, ArmFeedback, AutonomousCommand, MOTORS};
+use crate::node::{ArmSnapshot, Snapshot};
+use crate::runtime::RuntimeStats;
+
+/// Motor names on the wire, in order.
+pub const MOTOR_NAMES: [&str; MOTORS] = ["j1", "j2", "j3", "j4", "j5", "j6", "j7", "gripper"];
+
+/// A joint command that can drive a follower: every per-motor field has
+/// one value per motor. Anything else is refused (and counted) at the
+/// subscriber, before it reaches the control loop.
+pub(crate) fn command_fits(cmd: &JointCommand) -> bool {
+    [&cmd.position, &cmd.velocity, &cmd.kp, &cmd.kd, &cmd.effort]
+        .iter()
+        .all(|v| v.len() == MOTORS)
+}
+
+/// The contract's `BusHealth.bus_state` of a controller state.
+pub(crate) fn bus_state(state: ControllerState) -> u8 {
+    match state {
+        ControllerState::Active => BusHealth::ACTIVE,
+        ControllerState::Warning => BusHealth::WARNING,
+        ControllerState::Passive => BusHealth::PASSIVE,
+        ControllerState::BusOff => BusHealth::BUS_OFF,
+    }
+}
+
+/// Mode information sent to the publisher with every cycle.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct ModeInfo {
+    pub(crate) mode: u8,
+    pub(crate) target_mode: u8,
+    pub(crate) progress: f64,
+    pub(crate) last_id: u64,
+    pub(crate) accepted: bool,
+    pub(crate) reason: String,
+    /// The cycle in which it took effect, and that cycle's start.
+    pub(crate) cycle: u64,
+    pub(crate) at: Duration,
+}
+
+/// UNIX time of the loop clock.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct WallClock {
+    unix_at_origin_nanos: u64,
+    pub(crate) mono_at_origin: Duration,
+}
+
+impl WallClock {
+    pub(crate) fn new((unix_at_origin_nanos, mono_at_origin): (u64, Duration)) -> Self {
+        Self {
+            unix_at_origin_nanos,
+            mono_at_origin,
+        }
+    }
+    pub(crate) fn stamp(&self, t: Duration) -> Time {
+        let since = t.saturating_sub(self.mono_at_origin).as_nanos() as u64;
+        Time::from_nanos(self.unix_at_origin_nanos + since)
+    }
+}
+
+impl WallClock {
+    pub(crate) fn stamp_now(&self) -> Time {
+        let unix = SystemTime::now().duration_since(UNIX_EPOCH).unwrap_or_default();
+        Time::from_nanos(unix.as_nanos() as u64)
+    }
+}
+
+pub(crate) fn to_autonomous(cmd: &JointCommand, now: Duration) -> AutonomousCommand {
+    AutonomousCommand {
+        motors: std::array::from_fn(|j| MitCommand {
+            position_rad: cmd.position[j],
+            velocity_rad_s: cmd.velocity[j],
+            kp: cmd.kp[j],
+            kd: cmd.kd[j],
+            torque_ff_nm: cmd.effort[j],
+        }),
+        received_at: now,
+    }
+}
+
+/// A remote leader's latest state, as the control loop needs it.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct RemoteState {
+    pub(crate) feedback: ArmFeedback,
+    pub(crate) received_at: Duration,
+}
+
+impl RemoteState {
+    pub(crate) fn from_message(state: &ArmState, received_at: Duration) -> Option<Self> {
+        if state.position.len() != MOTORS || state.velocity.len() != MOTORS || state.status.len() != MOTORS {
+            return None;
+        }
+        let mut feedback = ArmFeedback::empty();
+        // A motor the remote node has not heard yet is no fault, but its
+        // arm has no valid feedback (teleop is refused until it answers).
+        feedback.valid = state.position.iter().chain(&state.velocity).all(|v| v.is_finite())
+            && !state.status.contains(&motor_status::NO_FEEDBACK);
+        for m in 0..MOTORS {
+            feedback.position_rad[m] = state.position[m];
+            feedback.velocity_rad_s[m] = state.velocity[m];
+            let code = state.status[m];
+            if motor_status::is_fault(code) && feedback.fault.is_none() {
+                feedback.fault = Some(ArmFault::Motor {
+                    motor: m,
+                    status: openarm_can::MotorStatus::from_code(code),
+                });
+            }
+        }
+        Some(Self { feedback, received_at })
+    }
+}
+
+pub(crate) fn mode_state(info: &ModeInfo, stamp: Time) -> ModeState {
+    ModeState {
+        header: Header {
+            stamp,
+            frame_id: String::new(),
+        },
+        mode: info.mode,
+        target_mode: info.target_mode,
+        transition_progress: info.progress,
+        last_request_id: info.last_id,
+        last_request_accepted: info.accepted,
+        last_request_reason: info.reason.clone(),
+        cycle: info.cycle,
+    }
+}
+
+pub(crate) fn arm_state(name: &str, seq: u64, arm: &ArmSnapshot, wall: &WallClock) -> ArmState {
+    let newest = arm
+        .states
+        .iter()
+        .flatten()
+        .map(|s| s.received_at)
+        .max()
+        .unwrap_or_default();
+    let get =
+        |f: fn(&openarm_can::MotorState) -> f64| arm.states.iter().map(|s| s.map_or(f64::NAN, |s| f(&s))).collect();
+    ArmState {
+        header: Header {
+            stamp: wall.stamp(newest),
+            frame_id: name.to_owned(),
+        },
+        seq,
+        name: MOTOR_NAMES.iter().map(|s| (*s).to_owned()).collect(),
+        position: get(|s| s.position_rad),
+        velocity: get(|s| s.velocity_rad_s),
+        effort: get(|s| s.torque_nm),
+        temperature_mos_c: arm
+            .states
+            .iter()
+            .map(|s| s.map_or(0, |s| s.temperature_mos_c))
+            .collect(),
+        temperature_rotor_c: arm
+            .states
+            .iter()
+            .map(|s| s.map_or(0, |s| s.temperature_rotor_c))
+            .collect(),
+        status: arm
+            .states
+            .iter()
+            .map(|s| s.map_or(motor_status::NO_FEEDBACK, |s| s.status.code()))
+            .collect(),
+        received_at: arm
+            .states
+            .iter()
+            .map(|s| s.map_or(Time::default(), |s| wall.stamp(s.received_at)))
+            .collect(),
+    }
+}
+
+pub(crate) fn can_frames<'a>(
+    name: &str,
+    seq: u64,
+    log: impl Iterator<Item = &'a LoggedFrame>,
+    wall: &WallClock,
+    at: Duration,
+) -> CanFrames {
+    let frames = log
+        .map(|f| {
+            let direction = match f.direction {
+                FrameDirection::Rx => CanFrame::RX,
+                FrameDirection::Tx => CanFrame::TX,
+            };
+            match f.event {
+                BusEvent::Frame(frame) => {
+                    let mut flags = 0;
+                    if frame.is_extended() {
+                        flags |= CanFrame::FLAG_EXTENDED;
+                    }
+                    if let FrameFormat::Fd { brs } = frame.format() {
+                        flags |= CanFrame::FLAG_FD;
+                        if brs {
+                            flags |= CanFrame::FLAG_BRS;
+                        }
+                    }
+                    CanFrame {
+                        stamp: wall.stamp(f.timestamp),
+                        direction,
+                        id: frame.id(),
+                        flags,
+                        data: frame.data().to_vec(),
+                    }
+                }
+                BusEvent::Error(info) => CanFrame {
+                    stamp: wall.stamp(f.timestamp),
+                    direction,
+                    id: info.class_bits,
+                    flags: CanFrame::FLAG_ERROR,
+                    data: Vec::new(),
+                },
+            }
+        })
+        .collect();
+    CanFrames {
+        header: Header {
+            stamp: wall.stamp(at),
+            frame_id: name.to_owned(),
+        },
+        bus: name.to_owned(),
+        seq,
+        frames,
+    }
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
+}
+
+pub(crate) fn health_msg(
+    config: &RobotConfig,
+    snapshot: &Snapshot,
+    periods: &mut [f64],
+    stats: &RuntimeStats,
+    wall: &WallClock,
+) -> Health {
+    let mut sorted = periods.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let buses = config
+        .bus
+        .iter()
+        .enumerate()
+        .filter_map(|(i, bus)| {
+            let arm = snapshot.arms.get(i).copied().flatten()?;
+            Some(BusHealth {
+                arm: bus.name.clone(),
+                interface: bus.interface.clone(),
+                cycles: stats.cycles.load(Ordering::Relaxed),
+                overruns: stats.overruns.load(Ordering::Relaxed),
+                period_p50_us: percentile(&sorted, 0.5),
+                period_p99_us: percentile(&sorted, 0.99),
+                period_max_us: sorted.last().copied().unwrap_or(0.0),
+                bus_state: bus_state(arm.bus.state),
+                frames_sent: arm.bus.frames_sent,
+                frames_received: arm.bus.frames_received,
+                error_frames: arm.bus.error_frames,
+                unmatched_frames: arm.unmatched,
+                motors: (0..MOTORS)
+                    .map(|m| {
+                        let l = arm.links[m];
+                        MotorLink {
+                            name: MOTOR_NAMES[m].to_owned(),
+                            commands_sent: l.commands_sent,
+                            replies: l.replies,
+                            late_replies: l.late_replies,
+                            missed: l.missed,
+                            miss_rate: l.miss_rate(),
+                            stale: arm.stale_mask & (1 << m) != 0,
+                        }
+                    })
+                    .collect(),
+                faults: arm.fault.map(|f| vec![f.to_string()]).unwrap_or_default(),
+            })
+        })
+        .collect();
+    Health {
+        header: Header {
+            stamp: wall.stamp(snapshot.started_at),
+            frame_id: String::new(),
+        },
+        snapshots_dropped: stats.snapshots_dropped.load(Ordering::Relaxed),
+        buses,
+    }
+}
+
+/// Every publisher of the node's streams, owned by the publisher thread.
+pub(crate) struct Publishers {
+    pub(crate) states: Vec<Publisher<ArmState>>,
+    pub(crate) frames: Vec<Publisher<CanFrames>>,
+    pub(crate) health: Publisher<Health>,
+    pub(crate) mode: Publisher<ModeState>,
+    pub(crate) wall: WallClock,
+}
+
+impl Publishers {
+    /// The start-up exchange of every bus, as cycle 0.
+    pub(crate) fn startup(&self, config: &RobotConfig, logs: &[Vec<LoggedFrame>]) -> Result<(), TransportError> {
+        let mut result = Ok(());
+        for (i, (bus, log)) in config.bus.iter().zip(logs).enumerate() {
+            let msg = can_frames(&bus.name, 0, log.iter(), &self.wall, self.wall.mono_at_origin);
+            result = result.and(self.frames[i].put(&msg));
+        }
+        result
+    }
+
+    /// A mode state.
+    pub(crate) fn mode(&self, info: &ModeInfo) -> Result<(), TransportError> {
+        self.mode.put(&mode_state(info, self.wall.stamp(info.at)))
+    }
+
+    /// One cycle's states (every `publish_divisor` cycles) and frames of
+    /// every arm; `report` hears each put's outcome.
+    pub(crate) fn cycle(
+        &self,
+        config: &RobotConfig,
+        snapshot: &Snapshot,
+        report: &mut dyn FnMut(Result<(), TransportError>),
+    ) {
+        let divisor = u64::from(config.publish_divisor);
+        let publish_states = snapshot.cycle.is_multiple_of(divisor);
+        for (i, bus) in config.bus.iter().enumerate() {
+            let Some(arm) = snapshot.arms.get(i).copied().flatten() else {
+                continue;
+            };
+            if publish_states {
+                report(self.states[i].put(&arm_state(&bus.name, snapshot.cycle / divisor, &arm, &self.wall)));
+            }
+            let log = arm.frames.iter().flatten();
+            report(self.frames[i].put(&can_frames(
+                &bus.name,
+                snapshot.cycle,
+                log,
+                &self.wall,
+                snapshot.started_at,
+            )));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, reason = "tests: a panic is a failure")]
+
+    use openarm_can::{BusStatus, CanFrame as DriverFrame, LinkStats, MotorState, MotorStatus};
+
+    use super::*;
+    use crate::node::MAX_FRAMES_PER_CYCLE;
+
+    fn wall() -> WallClock {
+        WallClock::new((1_000_000_000_000, Duration::from_secs(5)))
+    }
+
+    fn snapshot_arm() -> ArmSnapshot {
+        let mut states = [None; MOTORS];
+        for (m, s) in states.iter_mut().enumerate().take(7) {
+            *s = Some(MotorState {
+                position_rad: 0.1 * m as f64,
+                velocity_rad_s: -0.5,
+                torque_nm: 1.5,
+                temperature_mos_c: 30,
+                temperature_rotor_c: 35,
+                status: if m == 3 {
+                    MotorStatus::OverCurrent
+                } else {
+                    MotorStatus::Enabled
+                },
+                received_at: Duration::from_secs(6),
+            });
+        }
+        let mut frames = [None; MAX_FRAMES_PER_CYCLE];
+        frames[0] = Some(LoggedFrame {
+            timestamp: Duration::from_secs(6),
+            direction: FrameDirection::Tx,
+            event: BusEvent::Frame(DriverFrame::new(0x01, &[1; 8], FrameFormat::Fd { brs: true }).unwrap()),
+        });
+        ArmSnapshot {
+            states,
+            links: [LinkStats::default(); MOTORS],
+            stale_mask: 0b1000_0000,
+            bus: BusStatus {
+                state: ControllerState::BusOff,
+                ..BusStatus::default()
+            },
+            unmatched: 2,
+            fault: None,
+            frames,
+            frames_dropped: 0,
+        }
+    }
+
+    #[test]
+    fn an_arm_state_says_which_motor_has_not_answered() {
+        let s = arm_state("right_follower", 9, &snapshot_arm(), &wall());
+        assert_eq!(s.seq, 9);
+        assert_eq!(s.header.frame_id, "right_follower");
+        // One second after the origin of the loop clock.
+        assert_eq!(s.header.stamp, Time::from_nanos(1_000_000_000_000 + 1_000_000_000));
+        assert_eq!(s.name, MOTOR_NAMES.map(String::from).to_vec());
+        assert_eq!(s.status[0], motor_status::ENABLED);
+        assert_eq!(s.status[3], motor_status::OVER_CURRENT);
+        assert_eq!(s.status[7], motor_status::NO_FEEDBACK);
+        assert!(s.position[7].is_nan() && s.velocity[7].is_nan());
+        assert_eq!(s.position[2], 0.2);
+        assert_eq!(s.received_at[7], Time::default());
+    }
+
+    #[test]
+    fn frames_keep_their_flags_and_bytes() {
+        let arm = snapshot_arm();
+        let msg = can_frames("b", 4, arm.frames.iter().flatten(), &wall(), Duration::from_secs(6));
+        assert_eq!((msg.bus.as_str(), msg.seq, msg.frames.len()), ("b", 4, 1));
+        let f = &msg.frames[0];
+        assert_eq!(f.direction, CanFrame::TX);
+        assert_eq!(f.flags, CanFrame::FLAG_FD | CanFrame::FLAG_BRS);
+        assert_eq!((f.id, f.data.as_slice()), (0x01, &[1u8; 8][..]));
+    }
+
+    #[test]
+    fn health_uses_the_contract_bus_states() {
+        let mut config = RobotConfig::default_config();
+        config.bus.truncate(1);
+        let mut snapshot = Snapshot {
+            cycle: 10,
+            started_at: Duration::from_secs(6),
+            period_us: 1000.0,
+            busy_us: 100.0,
+            leader_to_follower_us: 10.0,
+            arms: [Some(snapshot_arm()), None, None, None],
+        };
+        let stats = RuntimeStats::default();
+        let mut periods = vec![900.0, 1000.0, 1100.0];
+        let h = health_msg(&config, &snapshot, &mut periods, &stats, &wall());
+        assert_eq!(h.buses[0].bus_state, BusHealth::BUS_OFF);
+        assert_eq!(h.buses[0].period_p50_us, 1000.0);
+        assert!(h.buses[0].motors[7].stale && !h.buses[0].motors[0].stale);
+        for (state, code) in [
+            (ControllerState::Active, BusHealth::ACTIVE),
+            (ControllerState::Warning, BusHealth::WARNING),
+            (ControllerState::Passive, BusHealth::PASSIVE),
+        ] {
+            snapshot.arms[0].as_mut().unwrap().bus.state = state;
+            assert_eq!(
+                health_msg(&config, &snapshot, &mut periods, &stats, &wall()).buses[0].bus_state,
+                code
+            );
+        }
+    }
+
+    fn remote(status: [u8; MOTORS]) -> ArmState {
+        ArmState {
+            position: vec![0.5; MOTORS],
+            velocity: vec![0.0; MOTORS],
+            status: status.to_vec(),
+            ..ArmState::default()
+        }
+    }
+
+    #[test]
+    fn a_remote_leader_state_becomes_feedback() {
+        let at = Duration::from_millis(3);
+        let ok = RemoteState::from_message(&remote([motor_status::ENABLED; MOTORS]), at).unwrap();
+        assert!(ok.feedback.valid && ok.feedback.fault.is_none());
+        assert_eq!((ok.feedback.position_rad[4], ok.received_at), (0.5, at));
+        let mut faulted = [motor_status::ENABLED; MOTORS];
+        faulted[2] = motor_status::COMMUNICATION_LOST;
+        let f = RemoteState::from_message(&remote(faulted), at).unwrap();
+        assert_eq!(
+            f.feedback.fault,
+            Some(ArmFault::Motor {
+                motor: 2,
+                status: MotorStatus::CommunicationLost
+            })
+        );
+        // A motor the remote node has not heard yet: no fault, but no valid
+        // feedback either (it used to read as an unknown fault).
+        let mut silent = [motor_status::ENABLED; MOTORS];
+        silent[7] = motor_status::NO_FEEDBACK;
+        let s = RemoteState::from_message(&remote(silent), at).unwrap();
+        assert!(!s.feedback.valid && s.feedback.fault.is_none());
+        let mut nan = remote([motor_status::ENABLED; MOTORS]);
+        nan.velocity[1] = f64::NAN;
+        assert!(!RemoteState::from_message(&nan, at).unwrap().feedback.valid);
+        let mut short = remote([motor_status::ENABLED; MOTORS]);
+        short.position.pop();
+        assert!(RemoteState::from_message(&short, at).is_none());
+    }
+
+    #[test]
+    fn a_joint_command_fits_only_with_eight_of_everything() {
+        let cmd = JointCommand {
+            position: vec![0.1; MOTORS],
+            velocity: vec![0.2; MOTORS],
+            kp: vec![3.0; MOTORS],
+            kd: vec![0.4; MOTORS],
+            effort: vec![0.5; MOTORS],
+            ..JointCommand::default()
+        };
+        assert!(command_fits(&cmd));
+        let a = to_autonomous(&cmd, Duration::from_millis(7));
+        assert_eq!(a.received_at, Duration::from_millis(7));
+        assert_eq!(
+            a.motors[5],
+            MitCommand {
+                position_rad: 0.1,
+                velocity_rad_s: 0.2,
+                kp: 3.0,
+                kd: 0.4,
+                torque_ff_nm: 0.5
+            }
+        );
+        for field in 0..5 {
+            let mut bad = cmd.clone();
+            [
+                &mut bad.position,
+                &mut bad.velocity,
+                &mut bad.kp,
+                &mut bad.kd,
+                &mut bad.effort,
+            ][field]
+                .pop();
+            assert!(!command_fits(&bad), "field {field} short");
+        }
+    }
+}
