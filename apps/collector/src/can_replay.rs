@@ -271,11 +271,14 @@ pub fn replay_can(episode: &Episode) -> Result<CanReplayReport, CanReplayError> 
         Duration::from_secs(10),
     )
     .map_err(|e| CanReplayError::Node(e.to_string()))?;
+    // The last cycle every bus recorded: a stop that lands while the node
+    // publishes one cycle's frames bus after bus leaves that cycle on some
+    // buses only. That is where the episode ends, not a missing cycle.
     let last_cycle = rec
         .frames
         .iter()
-        .filter_map(|f| f.keys().next_back().copied())
-        .max()
+        .map(|f| f.keys().next_back().copied().unwrap_or(0))
+        .min()
         .unwrap_or(0);
     let divisor = u64::from(rec.config.publish_divisor.max(1));
     let mut report = CanReplayReport {

@@ -8,6 +8,8 @@
 //! feedback the node had when it sent it.
 #![allow(clippy::unwrap_used, reason = "test set-up: a panic is a test failure")]
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::process::{Command, Stdio};
 use std::sync::mpsc::{Receiver, channel};
@@ -16,7 +18,6 @@ use std::time::{Duration, Instant};
 
 use openarm_can::MotorLimits;
 use openarm_can::codec::{decode_feedback, decode_mit_payload};
-use openarm_kinematics::{JOINT_COUNT, RobotModel};
 use openarm_msgs::keys::RobotKeys;
 use openarm_msgs::{ArmState, CanFrame, CanFrames, Header, JointCommand, ModeRequest, ModeState, NodeInfo};
 use openarm_transport::Session;
@@ -34,12 +35,7 @@ fn endpoint(name: &str) -> String {
 struct ArmCheck {
     name: String,
     wire: Vec<MotorLimits>,
-    lower: [f64; MOTORS],
-    upper: [f64; MOTORS],
-    torque_nm: [f64; MOTORS],
-    velocity_rad_s: [f64; MOTORS],
-    kp_max: [f64; MOTORS],
-    kd_max: [f64; MOTORS],
+    limits: common::Limits,
     /// Per motor, the (q, dq) of the replies the node may have computed its
     /// next command from: the last one before its previous command and every
     /// one since (it takes late replies just before computing, so one that
@@ -55,10 +51,6 @@ struct ArmCheck {
 impl ArmCheck {
     fn new(info: &NodeInfo, config: &RobotConfig, i: usize) -> Self {
         let arm = &info.arms[i];
-        let bus = &config.bus[i];
-        let model = RobotModel::builtin(config.model_version());
-        let (lo, hi) = model.arm(bus.side.into()).position_limits_rad();
-        let s = &config.safety;
         Self {
             name: arm.name.clone(),
             wire: (0..MOTORS)
@@ -68,27 +60,7 @@ impl ArmCheck {
                     t_max_nm: arm.torque_limit_nm[m],
                 })
                 .collect(),
-            lower: std::array::from_fn(|j| {
-                if j < JOINT_COUNT {
-                    lo[j]
-                } else {
-                    s.gripper_limits_rad[0]
-                }
-            }),
-            upper: std::array::from_fn(|j| {
-                if j < JOINT_COUNT {
-                    hi[j]
-                } else {
-                    s.gripper_limits_rad[1]
-                }
-            }),
-            torque_nm: match bus.role {
-                Role::Follower => s.torque_limit_nm,
-                Role::Leader => s.leader_torque_limit_nm,
-            },
-            velocity_rad_s: s.velocity_limit_rad_s,
-            kp_max: s.kp_max,
-            kd_max: s.kd_max,
+            limits: common::limits(config, i),
             candidates: std::array::from_fn(|_| Vec::new()),
             last_seq: None,
             history: Default::default(),
@@ -205,17 +177,17 @@ impl ArmCheck {
         let v_step = 2.0 * w.v_max_rad_s / 4095.0;
         let (kp_step, kd_step) = (500.0 / 4095.0, 5.0 / 4095.0);
         let t_step = 2.0 * w.t_max_nm / 4095.0;
-        if c.kp > self.kp_max[m] + kp_step || c.kd > self.kd_max[m] + kd_step {
+        if c.kp > self.limits.kp_max[m] + kp_step || c.kd > self.limits.kd_max[m] + kd_step {
             return Err(format!("gains over the caps: {c:?}"));
         }
-        if c.position_rad < self.lower[m] - p_step || c.position_rad > self.upper[m] + p_step {
+        if c.position_rad < self.limits.lower[m] - p_step || c.position_rad > self.limits.upper[m] + p_step {
             return Err(format!(
                 "position outside [{}, {}]: {c:?}",
-                self.lower[m], self.upper[m]
+                self.limits.lower[m], self.limits.upper[m]
             ));
         }
-        if c.velocity_rad_s.abs() > self.velocity_rad_s[m] + v_step {
-            return Err(format!("velocity over {}: {c:?}", self.velocity_rad_s[m]));
+        if c.velocity_rad_s.abs() > self.limits.velocity_rad_s[m] + v_step {
+            return Err(format!("velocity over {}: {c:?}", self.limits.velocity_rad_s[m]));
         }
         let torque =
             (c.kp * (c.position_rad - q)).abs() + (c.kd * (c.velocity_rad_s - dq)).abs() + c.torque_ff_nm.abs();
@@ -225,11 +197,11 @@ impl ArmCheck {
             + kd_step * ((c.velocity_rad_s - dq).abs() + 2.0 * v_step)
             + c.kd * 2.0 * v_step
             + t_step;
-        let margin = self.torque_nm[m] + slack - torque;
+        let margin = self.limits.torque_nm[m] + slack - torque;
         if margin < 0.0 {
             return Err(format!(
                 "torque bound {torque:.3} N m over {} (+{slack:.3} quantisation) at q {q:.4}, dq {dq:.4}: {c:?}",
-                self.torque_nm[m]
+                self.limits.torque_nm[m]
             ));
         }
         self.worst_margin_nm = self.worst_margin_nm.min(margin);

@@ -3,6 +3,8 @@
 //! e-stop, faults.
 #![allow(clippy::unwrap_used, reason = "test helpers: a panic is a test failure")]
 
+mod common;
+
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -20,17 +22,7 @@ const LEADERS: [usize; 2] = [0, 1];
 const FOLLOWERS: [usize; 2] = [2, 3];
 
 fn sim_robot(operator: Option<ScriptedOperator>) -> (RobotNode, ManualClock) {
-    let clock = ManualClock::new();
-    let node = RobotNode::open(
-        RobotConfig::default_config(),
-        Backend::Sim {
-            operator: operator.map(Box::new),
-        },
-        Arc::new(clock.clone()),
-        Duration::from_millis(200),
-    )
-    .expect("simulated robot opens");
-    (node, clock)
+    common::sim_robot(RobotConfig::default_config(), operator)
 }
 
 fn run(node: &mut RobotNode, clock: &ManualClock, cycles: usize) {

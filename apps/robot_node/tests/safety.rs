@@ -6,9 +6,11 @@
 //! taken from the configuration and the robot model, not from the layer.
 #![allow(clippy::unwrap_used, reason = "test helpers: a panic is a test failure")]
 
-use std::sync::Arc;
+mod common;
+
 use std::time::Duration;
 
+use common::{Limits, limits};
 use openarm_can::sim::{MotorFault, Obstacle, ScriptedOperator};
 use openarm_can::{ManualClock, MitCommand};
 use openarm_kinematics::{JOINT_COUNT, JointVector, RobotModel};
@@ -16,53 +18,13 @@ use openarm_msgs::ModeRequest;
 use proptest::prelude::*;
 use robot_node::config::{RobotConfig, Role, TeleopKind};
 use robot_node::control::{ArmFeedback, AutonomousCommand, Controller, MOTORS, Mode};
-use robot_node::node::{Backend, RobotNode};
+use robot_node::node::RobotNode;
 use robot_node::safety::{Motion, Request, SafeCommands, SafetyLayer, SafetyRefusal};
 
 /// Arm indices in the shipped config: right_leader, left_leader, right_follower, left_follower.
 const LEADERS: [usize; 2] = [0, 1];
 const FOLLOWERS: [usize; 2] = [2, 3];
 const DT: Duration = Duration::from_millis(1);
-
-/// The limits of arm `i`, read from the configuration and the model.
-struct Limits {
-    lower: [f64; MOTORS],
-    upper: [f64; MOTORS],
-    torque_nm: [f64; MOTORS],
-    velocity_rad_s: [f64; MOTORS],
-    kp_max: [f64; MOTORS],
-    kd_max: [f64; MOTORS],
-}
-
-fn limits(config: &RobotConfig, i: usize) -> Limits {
-    let bus = &config.bus[i];
-    let model = RobotModel::builtin(config.model_version());
-    let (lo, hi) = model.arm(bus.side.into()).position_limits_rad();
-    let s = &config.safety;
-    Limits {
-        lower: std::array::from_fn(|j| {
-            if j < JOINT_COUNT {
-                lo[j]
-            } else {
-                s.gripper_limits_rad[0]
-            }
-        }),
-        upper: std::array::from_fn(|j| {
-            if j < JOINT_COUNT {
-                hi[j]
-            } else {
-                s.gripper_limits_rad[1]
-            }
-        }),
-        torque_nm: match bus.role {
-            Role::Follower => s.torque_limit_nm,
-            Role::Leader => s.leader_torque_limit_nm,
-        },
-        velocity_rad_s: s.velocity_limit_rad_s,
-        kp_max: s.kp_max,
-        kd_max: s.kd_max,
-    }
-}
 
 /// Every bound of the layer's contract, on one arm's frame.
 fn check_frame(l: &Limits, q: &[f64; MOTORS], dq: &[f64; MOTORS], frame: &[MitCommand; MOTORS]) -> Result<(), String> {
@@ -305,17 +267,7 @@ fn sim_robot(config: RobotConfig, operator: Option<ScriptedOperator>) -> (RobotN
         RobotConfig::default_config().safety,
         "step_checked takes the shipped limits"
     );
-    let clock = ManualClock::new();
-    let node = RobotNode::open(
-        config,
-        Backend::Sim {
-            operator: operator.map(Box::new),
-        },
-        Arc::new(clock.clone()),
-        Duration::from_millis(200),
-    )
-    .expect("simulated robot opens");
-    (node, clock)
+    common::sim_robot(config, operator)
 }
 
 /// Step the robot; check every frame of every arm against its limits at
