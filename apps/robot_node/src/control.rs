@@ -633,7 +633,7 @@ impl Controller {
         // The ramp: towards the new source at the ramp speed, with the
         // configured gains and gravity feed-forward, no velocity target.
         let source = wanted.map(|m| m.position_rad);
-        let remaining = self.safety.distance_to_rad(i, &source);
+        let remaining = self.safety.distance_to_rad(i, fb, &source);
         let request = Request {
             motion: Motion::Ramp,
             motors: std::array::from_fn(|j| MitCommand {

@@ -203,11 +203,10 @@ impl SafetyLayer {
     }
 
     /// Largest distance, over the motors of arm `i`, from its current target
-    /// to `source` clamped to the joint range: what a ramp still has to go.
-    pub fn distance_to_rad(&self, i: usize, source: &[f64; MOTORS]) -> f64 {
-        let Some(target) = self.target_rad(i) else {
-            return f64::INFINITY;
-        };
+    /// (where it is, before its first command) to `source` clamped to the
+    /// joint range: what a ramp still has to go.
+    pub fn distance_to_rad(&self, i: usize, state: &ArmFeedback, source: &[f64; MOTORS]) -> f64 {
+        let target = self.target_rad(i).unwrap_or_else(|| measured(state));
         let a = &self.arms[i];
         (0..MOTORS)
             .map(|j| {
