@@ -401,9 +401,11 @@ impl MotorBus {
         &self.arm
     }
 
-    /// Send one MIT frame per motor; returns when the sends finished.
+    /// Send one MIT frame per motor; returns when the sends finished. Late
+    /// replies are not taken here: the caller took them
+    /// ([`MotorBus::drain_replies`]) before computing `commands`.
     pub fn send(&mut self, commands: &SafeCommands) -> Result<Instant, ArmError> {
-        self.arm.send_mit(&commands.motors)
+        self.arm.send_mit_drained(&commands.motors)
     }
 
     /// Take the replies already received, without waiting.

@@ -391,13 +391,17 @@ impl<B: CanBus> Arm<B> {
     }
 
     fn send_each(&mut self, count: usize, command: impl Fn(usize) -> Command) -> Result<Instant, ArmError> {
+        self.drain()?;
+        self.send_each_undrained(count, command)
+    }
+
+    fn send_each_undrained(&mut self, count: usize, command: impl Fn(usize) -> Command) -> Result<Instant, ArmError> {
         if count != self.slots.len() {
             return Err(ArmError::CommandCount {
                 expected: self.slots.len(),
                 got: count,
             });
         }
-        self.drain()?;
         let start = Instant::now();
         for i in 0..count {
             self.send_to(i, &command(i))?;
@@ -410,6 +414,15 @@ impl<B: CanBus> Arm<B> {
     /// then [`Arm::collect_replies`] on each. Returns the send time.
     pub fn send_mit(&mut self, commands: &[MitCommand]) -> Result<Instant, ArmError> {
         self.send_each(commands.len(), |i| Command::Mit(commands[i]))
+    }
+
+    /// [`Arm::send_mit`] without taking late replies first, for a caller
+    /// that took them ([`Arm::drain_replies`]) just before computing
+    /// `commands`: the replies logged before the sends are then exactly
+    /// those the commands were computed from (one that lands in between is
+    /// read, and logged, after the sends), which a replay of the log needs.
+    pub fn send_mit_drained(&mut self, commands: &[MitCommand]) -> Result<Instant, ArmError> {
+        self.send_each_undrained(commands.len(), |i| Command::Mit(commands[i]))
     }
 
     /// First half of a cycle with any command per motor (see [`Arm::send_mit`]).
