@@ -456,7 +456,7 @@ fn publish_loop(
     for item in rx {
         let snapshot = match item {
             Item::Startup(logs) => {
-                report(out.startup(config, &logs));
+                out.startup(config, &logs, &mut report);
                 continue;
             }
             Item::Mode(info) => {

@@ -184,11 +184,6 @@ impl SafetyLayer {
         self.arms[i].torque_nm
     }
 
-    /// The safety settings.
-    pub fn config(&self) -> &SafetyConfig {
-        &self.config
-    }
-
     /// The last rate-limited target of arm `i` (before the torque clamp),
     /// or `None` before its first command.
     pub fn target_rad(&self, i: usize) -> Option<[f64; MOTORS]> {
@@ -271,11 +266,7 @@ impl SafetyLayer {
                 Motion::Limp => q[j].clamp(lo, hi),
             };
         }
-        let out = self.bound(i, state, &target, request);
-        self.target_rad[i] = target;
-        self.sent_rad[i] = out.map(|m| m.position_rad);
-        self.has_target[i] = true;
-        Ok(SafeCommands { motors: out })
+        Ok(self.commit(i, state, target, request))
     }
 
     /// The stop of arm `i`: damping (`gains.damping_kd`) with `gravity_nm`
@@ -295,11 +286,17 @@ impl SafetyLayer {
         let q = measured(state);
         let limits = &self.arms[i];
         let target: [f64; MOTORS] = std::array::from_fn(|j| q[j].clamp(limits.lower_rad[j], limits.upper_rad[j]));
-        let out = self.bound(i, state, &target, &request);
+        self.commit(i, state, target, &request)
+    }
+
+    /// Bound the commands around the measured state and remember the target
+    /// and what is sent.
+    fn commit(&mut self, i: usize, state: &ArmFeedback, target: [f64; MOTORS], request: &Request) -> SafeCommands {
+        let motors = self.bound(i, state, &target, request);
         self.target_rad[i] = target;
-        self.sent_rad[i] = out.map(|m| m.position_rad);
+        self.sent_rad[i] = motors.map(|m| m.position_rad);
         self.has_target[i] = true;
-        SafeCommands { motors: out }
+        SafeCommands { motors }
     }
 
     /// Gains, velocity and torque bounds around the measured state. The
@@ -363,15 +360,6 @@ fn measured(state: &ArmFeedback) -> [f64; MOTORS] {
 
 fn measured_velocity(state: &ArmFeedback) -> [f64; MOTORS] {
     state.velocity_rad_s.map(|x| if x.is_finite() { x } else { 0.0 })
-}
-
-/// The torque the motor applies for `command` at `q`, `dq` (the MIT law:
-/// `kp (p − q) + kd (v − dq) + τ_ff`), bounded in absolute value as the
-/// layer bounds it: `|kp (p − q)| + |kd (v − dq)| + |τ_ff|`.
-pub fn torque_bound_nm(command: &MitCommand, q_rad: f64, dq_rad_s: f64) -> f64 {
-    (command.kp * (command.position_rad - q_rad)).abs()
-        + (command.kd * (command.velocity_rad_s - dq_rad_s)).abs()
-        + command.torque_ff_nm.abs()
 }
 
 /// One arm's bus, behind the safety layer: MIT frames go out only as

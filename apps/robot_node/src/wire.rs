@@ -312,14 +312,18 @@ pub(crate) struct Publishers {
 }
 
 impl Publishers {
-    /// The start-up exchange of every bus, as cycle 0.
-    pub(crate) fn startup(&self, config: &RobotConfig, logs: &[Vec<LoggedFrame>]) -> Result<(), TransportError> {
-        let mut result = Ok(());
+    /// The start-up exchange of every bus, as cycle 0; `report` hears each
+    /// put's outcome.
+    pub(crate) fn startup(
+        &self,
+        config: &RobotConfig,
+        logs: &[Vec<LoggedFrame>],
+        report: &mut dyn FnMut(Result<(), TransportError>),
+    ) {
         for (i, (bus, log)) in config.bus.iter().zip(logs).enumerate() {
             let msg = can_frames(&bus.name, 0, log.iter(), &self.wall, self.wall.mono_at_origin);
-            result = result.and(self.frames[i].put(&msg));
+            report(self.frames[i].put(&msg));
         }
-        result
     }
 
     /// A mode state.

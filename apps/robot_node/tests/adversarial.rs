@@ -13,7 +13,7 @@ mod common;
 use std::collections::BTreeMap;
 use std::process::{Command, Stdio};
 use std::sync::mpsc::{Receiver, channel};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 use openarm_can::MotorLimits;
@@ -24,6 +24,9 @@ use openarm_transport::Session;
 use robot_node::config::{RobotConfig, Role};
 
 const MOTORS: usize = 8;
+
+/// The latest positions per follower, and a wake-up when one arrives.
+type Positions = (Mutex<BTreeMap<String, Vec<f64>>>, Condvar);
 
 fn endpoint(name: &str) -> String {
     let path = std::env::temp_dir().join(format!("openarm-{name}-{}.sock", std::process::id()));
@@ -338,7 +341,7 @@ fn every_frame_the_node_puts_on_the_bus_is_bounded_under_attack() {
         .filter(|b| b.role == Role::Follower)
         .map(|b| b.name.clone())
         .collect();
-    let positions: Arc<Mutex<BTreeMap<String, Vec<f64>>>> = Arc::default();
+    let positions: Arc<Positions> = Arc::default();
     let mut state_subs = Vec::new();
     for name in &followers {
         let positions = Arc::clone(&positions);
@@ -347,7 +350,8 @@ fn every_frame_the_node_puts_on_the_bus_is_bounded_under_attack() {
             session
                 .subscribe::<ArmState, _>(&keys.arm_state(name), move |_, s| {
                     if let Ok(s) = s {
-                        positions.lock().unwrap().insert(name2.clone(), s.position);
+                        positions.0.lock().unwrap().insert(name2.clone(), s.position);
+                        positions.1.notify_all();
                     }
                 })
                 .unwrap(),
@@ -379,18 +383,18 @@ fn every_frame_the_node_puts_on_the_bus_is_bounded_under_attack() {
             .unwrap();
     };
     let wait_positions = || {
-        let deadline = Instant::now() + Duration::from_secs(30);
-        loop {
-            let p = positions.lock().unwrap().clone();
-            if followers.iter().all(|n| {
+        let usable = |p: &BTreeMap<String, Vec<f64>>| {
+            followers.iter().all(|n| {
                 p.get(n)
                     .is_some_and(|v| v.len() == MOTORS && v.iter().all(|x| x.is_finite()))
-            }) {
-                break p;
-            }
-            assert!(Instant::now() < deadline, "no follower states");
-            std::thread::sleep(Duration::from_millis(5));
-        }
+            })
+        };
+        let (lock, arrived) = &*positions;
+        let (p, timeout) = arrived
+            .wait_timeout_while(lock.lock().unwrap(), Duration::from_secs(30), |p| !usable(p))
+            .unwrap();
+        assert!(!timeout.timed_out(), "no follower states");
+        p.clone()
     };
     let mut dice = Dice(0x5EED_0017);
     let mut seq = 0;
@@ -502,7 +506,7 @@ fn every_frame_the_node_puts_on_the_bus_is_bounded_under_attack() {
     ];
     while Instant::now() < until {
         request(modes_to_try[(dice.next() % modes_to_try.len() as u64) as usize]);
-        let p = positions.lock().unwrap().clone();
+        let p = positions.0.lock().unwrap().clone();
         let burst = if dice.next().is_multiple_of(4) { 50 } else { 1 };
         for _ in 0..burst {
             seq += 1;
