@@ -5,9 +5,34 @@
 # simulated stack, then the SocketCAN suite inside
 # a QEMU guest with a real Linux CAN stack (tests/vcan_vm). Run
 # scripts/setup.sh once first.
+#
+# --under-load: the workspace tests run with a CPU hog on every core beside
+# them (stress-ng --cpu $(nproc), at the tests' own priority; the build
+# comes first, unloaded); the rest runs as usual. CI runs this once.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo test --workspace
+under_load=false
+for arg in "$@"; do
+  case "$arg" in
+    --under-load) under_load=true ;;
+    -h|--help) sed -n '2,/^set -euo/p' "$0" | sed '$d; s/^# \{0,1\}//'; exit 0 ;;
+    *) echo "test.sh: unknown argument '$arg' (try --help)" >&2; exit 2 ;;
+  esac
+done
+if $under_load; then
+  command -v stress-ng >/dev/null || { echo "test.sh: --under-load needs stress-ng: run scripts/setup.sh" >&2; exit 1; }
+  cargo test --workspace --no-run
+  stress-ng --cpu "$(nproc)" --timeout 0 >/dev/null 2>&1 &
+  hog=$!
+  trap 'kill "$hog" 2>/dev/null || true' EXIT
+  echo "test.sh: cargo test --workspace with stress-ng --cpu $(nproc) beside it"
+  cargo test --workspace
+  kill "$hog" 2>/dev/null || true
+  wait "$hog" 2>/dev/null || true
+  trap - EXIT
+else
+  cargo test --workspace
+fi
 # The wire contract, decoded by an independent implementation.
 cargo run -q -p openarm_msgs --example dump_samples | python3 crates/openarm_msgs/tests/check_with_mcap_ros2.py
 # The robot node seen by a Python Zenoh subscriber, and a clean SIGTERM shutdown.

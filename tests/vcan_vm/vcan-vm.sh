@@ -10,7 +10,7 @@
 # (TCG), shares the host's / read-only and the current directory read-write
 # at the same paths, runs COMMAND as root in a chroot of that view, and
 # exits with COMMAND's exit status. Build on the host; run binaries in the
-# guest (the guest is ~10x slower). Design notes: shared/docs/vcan_vm.md.
+# guest (the guest is ~10x slower). Design notes: tests/README.md.
 #
 # Needs: qemu-system-x86 (qemu-system-x86_64), xz-utils, cpio, apt-get (to
 # download, not install, the kernel and busybox-static .debs the first time).

@@ -1,7 +1,8 @@
 //! `collector bench`: write throughput of the episode writer, the
-//! collector's CPU recording a live simulated robot at full load, and the
-//! time `collector ls` takes on a large dataset. Prints figures; the
-//! numbers and the machine go in this app's README.
+//! collector's CPU recording a live simulated robot at full load, the
+//! time `collector ls` takes on a large dataset, and (`--kills N`) the
+//! loss of a kill -9 at random moments with every core busy. Prints
+//! figures; the numbers and the machine go in this app's README.
 
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
@@ -139,6 +140,7 @@ fn write_offline(dir: &Path, seconds: f64, fsync: bool) -> Result<()> {
         messages: count,
         stop_reason: "bench".into(),
         streams: w.streams(),
+        exposure: None,
     };
     let path = w.finish(&end)?;
     let wall = t0.elapsed().as_secs_f64();
@@ -156,7 +158,11 @@ fn write_offline(dir: &Path, seconds: f64, fsync: bool) -> Result<()> {
         pct(0.5),
         pct(0.99),
         pct(1.0),
-        if fsync { " + fsync" } else { "" }
+        if fsync {
+            "; the fsync runs on its own thread"
+        } else {
+            ""
+        }
     );
     Ok(())
 }
@@ -320,6 +326,151 @@ fn live(dir: &Path, seconds: f64) -> Result<()> {
             s.gaps
         );
     }
+    Ok(())
+}
+
+/// A CPU hog: `threads` threads spinning until dropped (the bench's own
+/// stand-in for `stress-ng --cpu N`, so it needs nothing installed).
+struct Hog {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl Hog {
+    fn start(threads: usize) -> Self {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let threads = (0..threads)
+            .map(|_| {
+                let stop = std::sync::Arc::clone(&stop);
+                std::thread::spawn(move || {
+                    let mut x = 1u64;
+                    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                        for _ in 0..10_000 {
+                            x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+                        }
+                    }
+                })
+            })
+            .collect();
+        Self { stop, threads }
+    }
+}
+
+impl Drop for Hog {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            t.join().ok();
+        }
+    }
+}
+
+/// The `q` quantile of sorted `v` (nearest rank).
+fn quantile(v: &[f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let rank = (q * v.len() as f64).ceil() as usize;
+    v[rank.clamp(1, v.len()) - 1]
+}
+
+/// Kill -9 `collector record` `kills` times, each after a random 1–4 s of
+/// recording (seeded), with `hog_threads` spinning threads beside it, and
+/// print what each recovered file lost against the promised bound.
+pub fn kills(kills: u32, hog_threads: usize, seed: u64) -> Result<()> {
+    let dir = tempfile::tempdir()?;
+    let dir = dir.path();
+    let exe = std::env::current_exe()?;
+    let node_bin = exe.with_file_name("openarm-node");
+    if !node_bin.exists() {
+        bail!(
+            "{} not found: build it first (cargo build --release -p robot_node)",
+            node_bin.display()
+        );
+    }
+    let node_ep = format!("unixsock-stream/{}", dir.join("node.sock").display());
+    let _node = KillOnDrop(
+        Command::new(&node_bin)
+            .args(["--sim", "--robot", "bench", "--listen", &node_ep])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .context("cannot start openarm-node")?,
+    );
+    let session = openarm_transport::Session::open(openarm_transport::client_config(&[&node_ep], None)?)?;
+    let client = ControlClient::new(&session, "bench")?;
+    let _hog = Hog::start(hog_threads);
+    let mut rng = SmallRng::seed_from_u64(seed);
+    let mut lost = Vec::new();
+    let mut reported = Vec::new();
+    let mut bound = f64::NAN;
+    println!(
+        "kill -9 bench: {kills} kills after 1–4 s of recording (seed {seed}), {hog_threads} spinning threads beside \
+         the node and the collector on {} cores",
+        std::thread::available_parallelism().map_or(0, usize::from)
+    );
+    for i in 0..kills {
+        let mut child = KillOnDrop(
+            Command::new(&exe)
+                .args(["record", "--robot", "bench", "--node", &node_ep, "--dataset", "kills"])
+                .arg("--datasets-dir")
+                .arg(dir)
+                .args(["--start", &format!("kill {i}"), "--reset-secs", "0"])
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .context("cannot start collector record")?,
+        );
+        let kill_after = rng.random_range(1.0..4.0);
+        let deadline = Instant::now() + Duration::from_secs(60);
+        let state = loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let Some(s) = client.next_state(left) else {
+                bail!("kill {i}: the collector did not record for {kill_after:.2} s within 60 s");
+            };
+            if s.phase == openarm_msgs::CollectorState::RECORDING
+                && s.episode_index == i64::from(i)
+                && s.episode_duration_s >= kill_after
+            {
+                break s;
+            }
+        };
+        // States come at 10 Hz: a random part of a tick more makes the
+        // moment random, not aligned with the collector's ticks.
+        std::thread::sleep(Duration::from_secs_f64(rng.random_range(0.0..0.1)));
+        child.0.kill().context("kill -9")?;
+        let killed_at = openarm_episode::unix_now_ns();
+        child.0.wait().ok();
+        bound = state.loss_bound_s;
+        let ds = Dataset::at(&dir.join("kills"))?;
+        let part = ds.part_path(u64::from(i));
+        let report = ds
+            .recover_part(&part)
+            .with_context(|| format!("kill {i}: cannot recover {}", part.display()))?;
+        let last = report.last_log_time_ns;
+        let loss_s = killed_at.saturating_sub(last) as f64 * 1e-9;
+        println!(
+            "  kill {i:>2} after {:>4.2} s: lost the last {loss_s:.3} s (the collector last reported {:.3} s at risk, \
+             worst {:.3} s; {} messages kept)",
+            state.episode_duration_s, state.unsaved_s, state.max_unsaved_s, report.messages
+        );
+        lost.push(loss_s);
+        reported.push(state.max_unsaved_s);
+    }
+    lost.sort_by(f64::total_cmp);
+    reported.sort_by(f64::total_cmp);
+    let over = lost.iter().filter(|l| **l > bound).count();
+    println!(
+        "kill -9 loss over {kills} kills: p50 {:.3} s, p95 {:.3} s, max {:.3} s; bound {bound:.2} s, exceeded {over} times",
+        quantile(&lost, 0.5),
+        quantile(&lost, 0.95),
+        quantile(&lost, 1.0)
+    );
+    println!(
+        "the collector's own worst-case report (CollectorState.max_unsaved_s): p50 {:.3} s, max {:.3} s",
+        quantile(&reported, 0.5),
+        quantile(&reported, 1.0)
+    );
     Ok(())
 }
 

@@ -68,11 +68,14 @@ enum Command {
         /// Seconds of reset phase after each episode.
         #[arg(long, value_parser = openarm_report::secs_arg, default_value_t = 10.0)]
         reset_secs: f64,
-        /// Chunk duration: the most a crash can lose, seconds.
+        /// Chunk duration, seconds: a kill -9 of the collector loses at most
+        /// this + 0.25 s while the machine leaves the writer the CPU it needs
+        /// (what it would lose is measured and shown: CollectorState.unsaved_s).
         #[arg(long, value_parser = openarm_report::secs_arg, default_value_t = 1.0)]
         chunk_secs: f64,
-        /// Do not fsync each chunk (a crash still loses at most a chunk;
-        /// a power cut may lose what the OS had not written).
+        /// Do not fsync each chunk (fsync runs in the background and never
+        /// delays the writer; without it a crash still loses at most a
+        /// chunk, a power cut may lose what the OS had not written).
         #[arg(long)]
         no_fsync: bool,
         /// Recover .part files left by a stopped collector before starting.
@@ -197,6 +200,18 @@ enum Command {
         /// Skip the live part (needs the openarm-node binary next to this one).
         #[arg(long)]
         offline: bool,
+        /// Instead of the rest: kill -9 `collector record` this many times at
+        /// random moments and print the loss distribution against the bound
+        /// (needs openarm-node next to this binary).
+        #[arg(long)]
+        kills: Option<u32>,
+        /// With --kills: threads spinning beside it (default: one per core,
+        /// every core busy; 0 for an idle machine).
+        #[arg(long)]
+        hog_threads: Option<usize>,
+        /// With --kills: the seed of the kill moments.
+        #[arg(long, default_value_t = 2026)]
+        seed: u64,
     },
 }
 
@@ -363,13 +378,15 @@ fn record(
             last_report = Instant::now();
             let s = recorder.stats();
             eprintln!(
-                "collector: {} received, {} written, queue {} (max {}), {} dropped (queue full), {} write errors",
+                "collector: {} received, {} written, queue {} (max {}), {} dropped (queue full), {} write errors, \
+                 a kill -9 now would lose {:.2} s",
                 s.received.load(Ordering::Relaxed),
                 s.written.load(Ordering::Relaxed),
                 s.queued.load(Ordering::Relaxed),
                 s.max_queued.load(Ordering::Relaxed),
                 s.dropped_queue_full.load(Ordering::Relaxed),
-                s.write_errors.load(Ordering::Relaxed)
+                s.write_errors.load(Ordering::Relaxed),
+                s.unsaved_ms.load(Ordering::Relaxed) as f64 * 1e-3
             );
         }
     }
@@ -703,9 +720,21 @@ fn run(args: Args) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Bench {
+            kills: Some(kills),
+            hog_threads,
+            seed,
+            ..
+        } => {
+            let hog = hog_threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(2, usize::from));
+            collector::bench::kills(kills, hog, seed)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Bench {
             seconds,
             episodes,
             offline,
+            kills: None,
+            ..
         } => {
             collector::bench::run(seconds, episodes, offline)?;
             Ok(ExitCode::SUCCESS)

@@ -3,9 +3,14 @@
 //! `collector/control` drive the episodes; `CollectorState` on
 //! `collector/state` reports them (on change and at 10 Hz).
 //!
-//! Zenoh callbacks only stamp the sample and queue it (unbounded: a slow
-//! disk delays, it never drops); one writer thread owns the dataset and the
-//! file, so episodes, commands and samples are handled in arrival order.
+//! Zenoh callbacks only stamp the sample and queue it (bounded by
+//! `max_queue_bytes`); one writer thread owns the dataset and the file, so
+//! episodes, commands and samples are handled in arrival order. The writer
+//! never waits for the disk (the episode writer fsyncs in the background):
+//! what a kill -9 would lose is the open chunk and the queue in front of it,
+//! measured at every tick and chunk close ([`Exposure`]), published in
+//! `CollectorState`, warned about on the terminal when it passes the bound,
+//! and kept in the episode's end metadata.
 
 use std::fs::File;
 use std::path::PathBuf;
@@ -15,7 +20,7 @@ use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use openarm_episode::{Dataset, EpisodeError, EpisodeStart, EpisodeWriter, Label, RobotInfo, WriterOptions};
+use openarm_episode::{Dataset, EpisodeError, EpisodeStart, EpisodeWriter, Exposure, Label, RobotInfo, WriterOptions};
 use openarm_msgs::keys::RobotKeys;
 use openarm_msgs::{CollectorState, EpisodeCommand, Header, NodeInfo, StreamStats, Time};
 use openarm_transport::{Publisher, Session, Subscription, TransportError};
@@ -77,6 +82,10 @@ pub struct RecorderStats {
     pub dropped_queue_full: AtomicU64,
     /// Write errors (the episode is closed and kept as `.part`).
     pub write_errors: AtomicU64,
+    /// What a kill -9 would lose now, ms (0 when not recording).
+    pub unsaved_ms: AtomicU64,
+    /// Ticks at which that exceeded the loss bound.
+    pub bound_exceeded_ticks: AtomicU64,
 }
 
 enum Event {
@@ -219,6 +228,9 @@ pub fn spawn(
         phase: Phase::Idle,
         last: None,
         last_request: (0, true, String::new()),
+        head_at_ns: 0,
+        max_unsaved_s: 0.0,
+        warned_at: None,
         state_pub,
         stats: Arc::clone(&stats),
     };
@@ -273,6 +285,13 @@ struct Worker {
     phase: Phase,
     last: Option<Finished>,
     last_request: (u64, bool, String),
+    /// Receive time of the last sample taken from the queue: the queue's
+    /// oldest sample is no older.
+    head_at_ns: u64,
+    /// The worst exposure of the episode, queue included.
+    max_unsaved_s: f64,
+    /// When the terminal was last told the bound is broken.
+    warned_at: Option<Instant>,
     state_pub: Publisher<CollectorState>,
     stats: Arc<RecorderStats>,
 }
@@ -302,6 +321,7 @@ impl Worker {
                 Ok(Event::Sample { key, at_ns, bytes }) => {
                     self.stats.queued.fetch_sub(1, Ordering::Relaxed);
                     self.stats.queued_bytes.fetch_sub(bytes.len() as u64, Ordering::Relaxed);
+                    self.head_at_ns = at_ns;
                     self.sample(&key, at_ns, &bytes);
                 }
                 Ok(Event::Command(cmd)) => {
@@ -359,6 +379,46 @@ impl Worker {
             }
             Phase::Resetting { until } if Instant::now() >= *until => self.phase = Phase::Idle,
             _ => {}
+        }
+        self.watch_exposure();
+    }
+
+    /// What a kill -9 would lose now: the writer's open chunk and the queue
+    /// in front of it (`None` when not recording).
+    fn exposure(&self) -> Option<Exposure> {
+        let Phase::Recording { writer, .. } = &self.phase else {
+            return None;
+        };
+        let now = openarm_episode::unix_now_ns();
+        let queued = (self.stats.queued.load(Ordering::Relaxed) > 0).then_some(self.head_at_ns);
+        let mut e = writer.exposure(now).with_queue(queued, now);
+        e.max_unsaved_s = e.max_unsaved_s.max(self.max_unsaved_s);
+        Some(e)
+    }
+
+    /// Keep the episode's worst exposure and tell the terminal (at most
+    /// every 5 s) when it passes the bound.
+    fn watch_exposure(&mut self) {
+        let Some(e) = self.exposure() else {
+            self.stats.unsaved_ms.store(0, Ordering::Relaxed);
+            return;
+        };
+        self.max_unsaved_s = e.max_unsaved_s;
+        self.stats
+            .unsaved_ms
+            .store((e.unsaved_s * 1e3) as u64, Ordering::Relaxed);
+        if e.unsaved_s > e.loss_bound_s {
+            self.stats.bound_exceeded_ticks.fetch_add(1, Ordering::Relaxed);
+            if self.warned_at.is_none_or(|t| t.elapsed() >= Duration::from_secs(5)) {
+                self.warned_at = Some(Instant::now());
+                eprintln!(
+                    "collector: warning: a kill -9 now would lose the last {:.2} s (the bound is {:.2} s): \
+                     the writer is behind ({} samples queued); the machine is too busy for it",
+                    e.unsaved_s,
+                    e.loss_bound_s,
+                    self.stats.queued.load(Ordering::Relaxed)
+                );
+            }
         }
     }
 
@@ -426,6 +486,8 @@ impl Worker {
             self.config.writer,
         )
         .map_err(|e| e.to_string())?;
+        self.max_unsaved_s = 0.0;
+        self.warned_at = None;
         self.phase = Phase::Recording {
             writer: Box::new(writer),
             label: Label::Unlabelled,
@@ -442,7 +504,11 @@ impl Worker {
         else {
             return Err("not recording".into());
         };
-        let end = writer.end_now(label, reason);
+        let mut end = writer.end_now(label, reason);
+        let worst = self.max_unsaved_s;
+        if let Some(e) = end.exposure.as_mut() {
+            e.max_unsaved_s = e.max_unsaved_s.max(worst);
+        }
         let skipped: Vec<String> = writer
             .skipped_topics()
             .iter()
@@ -461,6 +527,22 @@ impl Worker {
                     end.messages,
                     file.display()
                 );
+                if let Some(e) = &end.exposure {
+                    eprintln!(
+                        "  crash safety: a kill -9 would have lost at most {:.2} s (bound {:.2} s{}), a power cut {}",
+                        e.max_unsaved_s,
+                        e.loss_bound_s,
+                        if e.bound_exceeded() {
+                            ": EXCEEDED, the machine starved the writer"
+                        } else {
+                            ": held"
+                        },
+                        e.max_unsynced_s
+                            .map_or("anything since the start (--no-fsync)".to_owned(), |u| format!(
+                                "at most {u:.2} s"
+                            ))
+                    );
+                }
                 if !skipped.is_empty() {
                     eprintln!(
                         "  not recorded (keys outside the message contract, no schema): {}",
@@ -556,6 +638,7 @@ impl Worker {
                 }
             }
         };
+        let exposure = self.exposure();
         let reset_remaining_s = match &self.phase {
             Phase::Resetting { until } => until.saturating_duration_since(Instant::now()).as_secs_f64(),
             _ => 0.0,
@@ -580,6 +663,11 @@ impl Worker {
             last_request_accepted: self.last_request.1,
             last_request_reason: self.last_request.2.clone(),
             streams,
+            unsaved_s: exposure.map_or(0.0, |e| e.unsaved_s),
+            max_unsaved_s: exposure.map_or(0.0, |e| e.max_unsaved_s),
+            unsynced_s: exposure.map_or(0.0, |e| e.unsynced_s.unwrap_or(-1.0)),
+            max_unsynced_s: exposure.map_or(0.0, |e| e.max_unsynced_s.unwrap_or(-1.0)),
+            loss_bound_s: self.config.writer.loss_bound().as_secs_f64(),
         }
     }
 

@@ -83,6 +83,7 @@ fn episode(ds: &Dataset, index: u64, task: &str, label: Label, messages: u64) {
         messages: w.messages(),
         stop_reason: "stopped".into(),
         streams: w.streams(),
+        exposure: None,
     };
     w.finish(&end).unwrap();
 }

@@ -49,7 +49,7 @@ fn kill_dash_nine_loses_at_most_the_last_second() {
             std::thread::spawn(move || BufReader::new(stderr).lines().map_while(Result::ok).collect::<Vec<_>>());
         let kill_after = rng.random_range(1.2..3.5);
         let index = run as i64;
-        wait_state(&states, "the episode records long enough", |s| {
+        let state = wait_state(&states, "the episode records long enough", |s| {
             s.phase == CollectorState::RECORDING && s.episode_index == index && s.episode_duration_s >= kill_after
         });
         child.kill().unwrap(); // SIGKILL
@@ -73,9 +73,18 @@ fn kill_dash_nine_loses_at_most_the_last_second() {
         assert!(v.is_valid(), "run {run}: {:?}", v.problems);
         let last_log = ep.messages().map(|m| m.unwrap().log_time_ns).max().unwrap();
         let lost_s = killed_at.saturating_sub(last_log) as f64 * 1e-9;
+        // The promise with the default 1 s chunks: 1 s + 0.25 s of close slack.
+        assert_eq!(state.loss_bound_s, 1.25, "the bound the collector states");
         assert!(
             lost_s < 1.25,
-            "run {run}: killed after {kill_after:.2} s, the recovered file ends {lost_s:.3} s before the kill ({report:?})"
+            "run {run}: killed after {kill_after:.2} s, the recovered file ends {lost_s:.3} s before the kill \
+             (the collector last said {:.3} s were at risk, {:.3} s at worst) ({report:?})",
+            state.unsaved_s,
+            state.max_unsaved_s
+        );
+        assert!(
+            state.unsaved_s > 0.0 && state.unsaved_s < 1.25 && state.unsynced_s >= 0.0,
+            "run {run}: while recording the collector reports what is at risk: {state:?}"
         );
         // Every stream is contiguous up to where the file ends.
         for s in &v.streams {

@@ -1,5 +1,6 @@
 //! The binaries as a user runs them: arguments, output, exit codes.
-//! Expected bytes and numbers come from shared/docs/openarm.md §2.8 / §5.2.
+//! Expected bytes and numbers come from outside this project: the maker's
+//! encoder (Enactic's `openarm_can` @ 98666042) and yourdfpy on the v1.0 URDF.
 
 use std::process::{Command, Output};
 

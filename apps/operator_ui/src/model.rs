@@ -819,6 +819,36 @@ pub fn command_name(command: u8) -> &'static str {
     }
 }
 
+/// The crash-safety line of a recording collector (`None` when it is not
+/// recording): what a kill -9 of it would lose now and at worst in this
+/// episode against the bound it promises, and what a power cut would lose.
+/// A warning once the worst passed the bound (the machine starved the
+/// writer: the episode is still good, but a crash then would have lost more).
+pub fn crash_safety(s: &CollectorState) -> Option<(String, Severity)> {
+    if s.phase != CollectorState::RECORDING {
+        return None;
+    }
+    let power = if s.unsynced_s < 0.0 {
+        "a power cut: everything since the start (--no-fsync)".to_owned()
+    } else {
+        format!("a power cut: {:.1} s", s.unsynced_s)
+    };
+    let text = format!(
+        "a crash would lose {:.1} s now, {:.1} s at worst (bound {:.2} s); {power}",
+        s.unsaved_s, s.max_unsaved_s, s.loss_bound_s
+    );
+    if s.unsaved_s > s.loss_bound_s {
+        Some((format!("{text}: the writer is behind NOW"), Severity::Error))
+    } else if s.max_unsaved_s > s.loss_bound_s {
+        Some((
+            format!("{text}: the bound was broken (machine too busy)"),
+            Severity::Warning,
+        ))
+    } else {
+        Some((text, Severity::Info))
+    }
+}
+
 /// A collector phase's name.
 pub fn phase_name(phase: u8) -> &'static str {
     match phase {

@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 use openarm_msgs::{ArmState, CollectorState, EpisodeCommand, ModeRequest, ModeState};
 use operator_ui::model::{
     ALIVE_SECS, ANSWER_TIMEOUT_SECS, Answer, Console, ESTOP_RESEND_SECS, HISTORY_HZ, HISTORY_SECS, Incoming, Outgoing,
+    Severity, crash_safety,
 };
 
 fn secs(t: f64) -> Duration {
@@ -278,4 +279,30 @@ fn node_info_sets_limits_and_flags_a_schema_mismatch() {
     assert_eq!(unnamed.limits_rad[3], (lo[3], hi[3]));
     assert_eq!(unnamed.limits_rad[7], (-std::f64::consts::FRAC_PI_3, 0.0));
     assert!(c.events.iter().any(|e| e.text.contains("schema")), "{:?}", c.events);
+}
+
+#[test]
+fn crash_safety_warns_when_the_collector_falls_behind_its_bound() {
+    let recording = |unsaved_s: f64, max_unsaved_s: f64, unsynced_s: f64| CollectorState {
+        phase: CollectorState::RECORDING,
+        unsaved_s,
+        max_unsaved_s,
+        unsynced_s,
+        max_unsynced_s: unsynced_s,
+        loss_bound_s: 1.25,
+        ..CollectorState::default()
+    };
+    assert_eq!(crash_safety(&CollectorState::default()), None, "idle: no line");
+    let (text, severity) = crash_safety(&recording(0.4, 1.0, 0.5)).unwrap();
+    assert_eq!(severity, Severity::Info, "{text}");
+    assert!(
+        text.contains("0.4 s now") && text.contains("bound 1.25 s") && text.contains("power cut: 0.5 s"),
+        "{text}"
+    );
+    let (text, severity) = crash_safety(&recording(0.4, 3.2, 0.5)).unwrap();
+    assert_eq!(severity, Severity::Warning, "the bound was broken earlier: {text}");
+    assert!(text.contains("3.2 s at worst"), "{text}");
+    let (text, severity) = crash_safety(&recording(2.0, 2.0, -1.0)).unwrap();
+    assert_eq!(severity, Severity::Error, "behind now: {text}");
+    assert!(text.contains("--no-fsync"), "{text}");
 }

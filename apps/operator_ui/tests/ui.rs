@@ -161,6 +161,9 @@ fn recording_controls_drive_the_collector_and_the_episode_keeps_the_task() {
                 .any(|s| s.topic.ends_with("/state") && s.messages > 200)
         })
     });
+    // What a crash would lose, from the collector's own figures.
+    h.get_by_label_contains("a crash would lose");
+    h.get_by_label_contains("(bound 1.25 s)");
     h.get_by_label("Success").click();
     h.run_ok();
     frames_until(&mut h, "the label", |ui| {
@@ -403,4 +406,45 @@ fn with_nothing_answering_the_console_says_so_and_sends_nothing() {
         requests.try_iter().all(|r| r.mode == ModeRequest::ESTOP),
         "only the e-stop went out"
     );
+}
+
+/// The banner (node not answering, no Zenoh) takes its line whether or not
+/// it shows: the tabs and buttons below it stay where the operator aims.
+/// (Under load a banner that came and went between two frames moved the
+/// tabs under a click.)
+#[test]
+fn a_banner_coming_or_going_moves_nothing_below_it() {
+    let t0 = Instant::now();
+    let ui = operator_ui::ConsoleUi::new(
+        operator_ui::model::Console::new("lab", "tcp/127.0.0.1:7447", t0),
+        None,
+        Settings::default(),
+        operator_ui::Keymap::default(),
+    );
+    let mut h = egui_kittest::Harness::builder()
+        .with_size(egui::vec2(1280.0, 800.0))
+        .build_ui_state(|ui, state: &mut operator_ui::ConsoleUi| state.frame(ui), ui);
+    h.run_ok();
+    h.get_by_label_contains("Waiting for the robot node");
+    let with_banner = [h.get_by_label("Policy").rect(), h.get_by_label("Teleop").rect()];
+    let now = Instant::now();
+    let console = &mut h.state_mut().console;
+    console.apply(operator_ui::model::Incoming::Connected, now);
+    console.apply(
+        operator_ui::model::Incoming::ModeState(Box::new(ModeState {
+            mode: ModeState::HOLD,
+            target_mode: ModeState::HOLD,
+            transition_progress: 1.0,
+            ..ModeState::default()
+        })),
+        now,
+    );
+    h.run_ok();
+    assert!(h.query_by_label_contains("Waiting for the robot node").is_none());
+    assert!(
+        h.query_by_label_contains("is not answering").is_none(),
+        "the node answers"
+    );
+    let without = [h.get_by_label("Policy").rect(), h.get_by_label("Teleop").rect()];
+    assert_eq!(with_banner, without);
 }

@@ -17,7 +17,7 @@ use policy::{analyze, data};
     name = "policy",
     version,
     about = "MCF-Proto policy for the OpenArm: train on recorded episodes, analyse the learned frame, benchmark the action heads",
-    long_about = "MCF-Proto policy for the OpenArm (shared/paper/mcf_proto.tex).\n\n\
+    long_about = "MCF-Proto policy for the OpenArm (the action head of \"Beyond World-Frame Action Heads: Motion-Centric Action Frames for Vision-Language-Action Models\").\n\n\
 Episodes are the MCAP files the collector records (or the task suite writes): \
 a dataset folder or single files. Checkpoints are folders (model.safetensors, \
 optimizer.safetensors, checkpoint.json, loss.csv, loss.png)."

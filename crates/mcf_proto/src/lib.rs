@@ -1,6 +1,7 @@
 //! # mcf_proto
 //!
-//! The MCF-Proto action head (`shared/paper/mcf_proto.tex`, §3) and its
+//! The MCF-Proto action head (§3 of "Beyond World-Frame Action Heads:
+//! Motion-Centric Action Frames for Vision-Language-Action Models") and its
 //! ablations, on a pluggable backbone, in candle. A pure network: no I/O,
 //! built from a [`candle_nn::VarBuilder`], so the same code trains (from a
 //! `VarMap`) and runs (from a safetensors checkpoint).

@@ -329,6 +329,50 @@ pub struct EpisodeEnd {
     pub stop_reason: String,
     /// Per-stream cadence report.
     pub streams: Vec<StreamSummary>,
+    /// What a crash or a power cut could have lost while recording (files
+    /// written before schema 7 and recovered files have none).
+    pub exposure: Option<Exposure>,
+}
+
+/// What a crash of the recorder (kill -9) or a power cut would lose:
+/// ages of the oldest message not yet safe, seconds. Ages are measured on
+/// the log-time clock (receive time at the recorder).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Exposure {
+    /// Now: the oldest received message not yet handed to the OS.
+    pub unsaved_s: f64,
+    /// The worst `unsaved_s` of the episode (measured at each chunk close).
+    pub max_unsaved_s: f64,
+    /// Now: the oldest message not yet synced to the disk (`None`: fsync off).
+    pub unsynced_s: Option<f64>,
+    /// The worst `unsynced_s` of the episode (`None`: fsync off).
+    pub max_unsynced_s: Option<f64>,
+    /// The promise for `unsaved_s`: chunk duration + close slack.
+    pub loss_bound_s: f64,
+}
+
+impl Exposure {
+    /// Whether the crash bound was broken during the episode.
+    pub fn bound_exceeded(&self) -> bool {
+        self.max_unsaved_s > self.loss_bound_s
+    }
+
+    /// Add a queue in front of the writer whose oldest message was received
+    /// at `oldest_queued_ns` (it is unsaved too).
+    pub fn with_queue(mut self, oldest_queued_ns: Option<u64>, now_ns: u64) -> Self {
+        if let Some(q) = oldest_queued_ns {
+            let age = now_ns.saturating_sub(q) as f64 * 1e-9;
+            self.unsaved_s = self.unsaved_s.max(age);
+            self.max_unsaved_s = self.max_unsaved_s.max(age);
+            if let Some(u) = self.unsynced_s.as_mut() {
+                *u = u.max(age);
+            }
+            if let Some(u) = self.max_unsynced_s.as_mut() {
+                *u = u.max(age);
+            }
+        }
+        self
+    }
 }
 
 impl EpisodeEnd {
@@ -346,6 +390,9 @@ impl EpisodeEnd {
             ("messages_missing".into(), missing.to_string()),
             ("streams".into(), to_json(&self.streams)),
         ])
+        .into_iter()
+        .chain(self.exposure.map(|e| ("exposure".to_owned(), to_json(&e))))
+        .collect()
     }
 
     /// From a metadata map.
@@ -357,6 +404,10 @@ impl EpisodeEnd {
             messages: parse(map, "messages")?,
             stop_reason: get(map, "stop_reason")?.to_owned(),
             streams: json(map, "streams")?,
+            exposure: match map.get("exposure") {
+                Some(_) => Some(json(map, "exposure")?),
+                None => None,
+            },
         })
     }
 }
@@ -404,8 +455,23 @@ mod tests {
             messages: 10,
             stop_reason: "stopped".into(),
             streams: vec![],
+            exposure: None,
         };
-        assert_eq!(EpisodeEnd::from_map(&end.to_map()), Ok(end));
+        assert_eq!(EpisodeEnd::from_map(&end.to_map()), Ok(end.clone()));
+        // The exposure round-trips, fsync off (None) included.
+        for unsynced in [None, Some(0.7)] {
+            let with = EpisodeEnd {
+                exposure: Some(Exposure {
+                    unsaved_s: 0.1,
+                    max_unsaved_s: 1.1,
+                    unsynced_s: unsynced,
+                    max_unsynced_s: unsynced.map(|u| u * 3.0),
+                    loss_bound_s: 1.25,
+                }),
+                ..end.clone()
+            };
+            assert_eq!(EpisodeEnd::from_map(&with.to_map()), Ok(with));
+        }
         let mut broken = Map::new();
         broken.insert("label".into(), "maybe".into());
         let err = EpisodeEnd::from_map(&broken).expect_err("bad label");

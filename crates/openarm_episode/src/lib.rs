@@ -33,7 +33,7 @@ pub mod writer;
 
 pub use dataset::{Dataset, DatasetConfig, EpisodeListing};
 pub use error::EpisodeError;
-pub use format::{Compat, EpisodeEnd, EpisodeStart, Label, RobotInfo};
+pub use format::{Compat, EpisodeEnd, EpisodeStart, Exposure, Label, RobotInfo};
 pub use reader::{Episode, RecordedMessage, ValidationReport};
 pub use recover::{RecoverReport, recover};
 pub use stats::{StreamTracker, sequence_of, source_stamp_ns};

@@ -285,6 +285,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, EpisodeErro
             messages: copier.messages,
             stop_reason: "recovered".into(),
             streams: copier.trackers.values().map(StreamTracker::summary).collect(),
+            exposure: None,
         };
         copier.metadata(&Metadata {
             name: format::META_END.into(),

@@ -5,32 +5,41 @@
 //! any byte holds a readable prefix (header, start metadata, complete
 //! chunks). A chunk is closed once it spans `chunk_duration` of log time
 //! (or grows past `chunk_bytes`), and [`EpisodeWriter::tick`] closes an old
-//! one when messages stop. Each close flushes to the OS and, with `fsync`,
-//! to the disk. Until [`EpisodeWriter::finish`] the file is named
-//! `….mcap.part`; finishing writes the summary and renames it.
+//! one when messages stop. Each close hands the chunk to the operating
+//! system (a `write`): from then on a crash of this process (kill -9) does
+//! not lose it. With `fsync`, a background thread then syncs it to the disk
+//! (a power cut does not lose it either); the writer never waits for the
+//! disk, because on a busy machine one `fsync` can take seconds (ext4
+//! commits other processes' dirty data with it), and a writer blocked that
+//! long would stop handing chunks to the OS. What a crash or a power cut
+//! would lose at any moment is measured ([`Exposure`]). Until
+//! [`EpisodeWriter::finish`] the file is named `….mcap.part`; finishing
+//! syncs everything, writes the summary and renames it.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Condvar, Mutex, PoisonError};
+use std::thread::JoinHandle;
 use std::time::Duration;
 
 use mcap::records::{MessageHeader, Metadata};
 use mcap::write::NoSeek;
 
 use crate::error::EpisodeError;
-use crate::format::{self, EpisodeEnd, EpisodeStart, RobotInfo};
+use crate::format::{self, EpisodeEnd, EpisodeStart, Exposure, RobotInfo};
 use crate::stats::{StreamSummary, StreamTracker, sequence_of, source_stamp_ns};
 
 /// How an episode is written.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct WriterOptions {
-    /// Close a chunk once it spans this much log time (the most a crash
-    /// loses).
+    /// Close a chunk once it spans this much log time (what a crash loses,
+    /// plus [`CLOSE_SLACK`]).
     pub chunk_duration: Duration,
     /// Close a chunk once its uncompressed messages exceed this.
     pub chunk_bytes: usize,
-    /// `fsync` the file at every chunk (power loss, not just a crash).
+    /// `fsync` every chunk, in the background (power loss, not just a crash).
     pub fsync: bool,
     /// LZ4-compress chunks.
     pub compress: bool,
@@ -47,10 +56,25 @@ impl Default for WriterOptions {
     }
 }
 
-/// The file under the MCAP writer: buffered, and `flush` reaches the disk.
+/// What a chunk close may add to the chunk duration: the caller's tick
+/// period (100 ms in the collector) and the compression and `write` of the
+/// chunk.
+pub const CLOSE_SLACK: Duration = Duration::from_millis(250);
+
+impl WriterOptions {
+    /// The promise: a crash of the writing process loses at most this much
+    /// of the newest messages, as long as the writer keeps up with them
+    /// (it is not starved of CPU, its `write`s are not throttled). The
+    /// measured figure is [`EpisodeWriter::exposure`].
+    pub fn loss_bound(&self) -> Duration {
+        self.chunk_duration + CLOSE_SLACK
+    }
+}
+
+/// The file under the MCAP writer: buffered; `flush` reaches the OS (not
+/// the disk: that is the syncer's job).
 struct SyncedFile {
     inner: BufWriter<File>,
-    fsync: bool,
 }
 
 impl Write for SyncedFile {
@@ -61,11 +85,142 @@ impl Write for SyncedFile {
         self.inner.write_all(buf)
     }
     fn flush(&mut self) -> std::io::Result<()> {
-        self.inner.flush()?;
-        if self.fsync {
-            self.inner.get_ref().sync_data()?;
+        self.inner.flush()
+    }
+}
+
+/// Log-time span `[first, last]` of messages handed to the OS and not yet
+/// known to be on the disk.
+#[derive(Clone, Copy, Debug)]
+struct Span {
+    first_ns: u64,
+    last_ns: u64,
+}
+
+#[derive(Debug, Default)]
+struct SyncState {
+    /// Handed to the OS, waiting for the next `fsync`.
+    pending: Option<Span>,
+    /// Being synced now.
+    in_flight: Option<Span>,
+    /// Worst age (now − first log time) a span reached before its sync
+    /// finished.
+    max_unsynced_ns: u64,
+    /// The first failure (reported by the next close).
+    error: Option<std::io::Error>,
+    /// The parent directory is synced with the first sync (the `.part`'s
+    /// name survives a power cut).
+    dir_synced: bool,
+    stop: bool,
+}
+
+/// The background `fsync` thread of one file.
+struct Syncer {
+    shared: Arc<(Mutex<SyncState>, Condvar)>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl Syncer {
+    fn spawn(file: File, dir: Option<PathBuf>) -> std::io::Result<Self> {
+        let shared = Arc::new((Mutex::new(SyncState::default()), Condvar::new()));
+        let thread = std::thread::Builder::new().name("episode-fsync".into()).spawn({
+            let shared = Arc::clone(&shared);
+            move || sync_loop(&file, dir.as_deref(), &shared)
+        })?;
+        Ok(Self {
+            shared,
+            thread: Some(thread),
+        })
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, SyncState> {
+        self.shared.0.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// Ask for `span` (just handed to the OS) to be synced; never blocks on
+    /// the disk. Returns a failure of an earlier sync.
+    fn request(&self, span: Span) -> std::io::Result<()> {
+        let mut st = self.lock();
+        if let Some(e) = st.error.take() {
+            return Err(e);
         }
+        st.pending = Some(match st.pending {
+            Some(p) => Span {
+                first_ns: p.first_ns,
+                last_ns: span.last_ns,
+            },
+            None => span,
+        });
+        self.shared.1.notify_one();
         Ok(())
+    }
+
+    /// Log time of the oldest message not yet on the disk.
+    fn unsynced_since_ns(&self) -> Option<u64> {
+        let st = self.lock();
+        st.in_flight.or(st.pending).map(|s| s.first_ns)
+    }
+
+    fn max_unsynced_ns(&self) -> u64 {
+        self.lock().max_unsynced_ns
+    }
+
+    /// Wait for every requested sync, stop the thread, and return the first
+    /// failure.
+    fn finish(mut self) -> std::io::Result<u64> {
+        {
+            let mut st = self.lock();
+            st.stop = true;
+            self.shared.1.notify_all();
+        }
+        if let Some(t) = self.thread.take() {
+            t.join().ok();
+        }
+        let mut st = self.lock();
+        match st.error.take() {
+            Some(e) => Err(e),
+            None => Ok(st.max_unsynced_ns),
+        }
+    }
+}
+
+impl Drop for Syncer {
+    fn drop(&mut self) {
+        self.lock().stop = true;
+        self.shared.1.notify_all();
+        if let Some(t) = self.thread.take() {
+            t.join().ok();
+        }
+    }
+}
+
+fn sync_loop(file: &File, dir: Option<&Path>, shared: &(Mutex<SyncState>, Condvar)) {
+    let (lock, cvar) = shared;
+    let mut st = lock.lock().unwrap_or_else(PoisonError::into_inner);
+    loop {
+        while st.pending.is_none() && !st.stop {
+            st = cvar.wait(st).unwrap_or_else(PoisonError::into_inner);
+        }
+        let Some(span) = st.pending.take() else {
+            return; // stop, nothing left to sync
+        };
+        st.in_flight = Some(span);
+        let sync_dir_too = !st.dir_synced;
+        drop(st);
+        let result = file.sync_data();
+        if sync_dir_too && let Some(dir) = dir {
+            sync_dir_path(dir);
+        }
+        let done_ns = crate::unix_now_ns();
+        st = lock.lock().unwrap_or_else(PoisonError::into_inner);
+        st.in_flight = None;
+        st.dir_synced = true;
+        st.max_unsynced_ns = st.max_unsynced_ns.max(done_ns.saturating_sub(span.first_ns));
+        if let Err(e) = result
+            && st.error.is_none()
+        {
+            st.error = Some(e);
+        }
     }
 }
 
@@ -84,7 +239,12 @@ pub struct EpisodeWriter {
     options: WriterOptions,
     channels: HashMap<String, Channel>,
     chunk_first_ns: Option<u64>,
+    chunk_last_ns: u64,
     chunk_bytes: usize,
+    /// Worst age (close time − first log time) of a chunk when it reached the OS.
+    max_unsaved_ns: u64,
+    /// `None` with `fsync` off.
+    syncer: Option<Syncer>,
     start: EpisodeStart,
     messages: u64,
     bytes: u64,
@@ -102,8 +262,9 @@ impl std::fmt::Debug for EpisodeWriter {
 
 impl EpisodeWriter {
     /// Create `part_path` (it must not exist) and write the header and the
-    /// start metadata, flushed to the disk before this returns. `final_path`
-    /// is the name it gets when finished.
+    /// start metadata, handed to the OS before this returns (and synced in
+    /// the background with `fsync`). `final_path` is the name it gets when
+    /// finished.
     pub fn create(
         part_path: &Path,
         final_path: &Path,
@@ -125,9 +286,14 @@ impl EpisodeWriter {
                     source: e,
                 },
             })?;
+        let syncer = if options.fsync {
+            let clone = file.try_clone().map_err(EpisodeError::io(part_path))?;
+            Some(Syncer::spawn(clone, part_path.parent().map(Path::to_owned)).map_err(EpisodeError::io(part_path))?)
+        } else {
+            None
+        };
         let sink = SyncedFile {
             inner: BufWriter::with_capacity(1 << 16, file),
-            fsync: options.fsync,
         };
         let mcap_err = |what| EpisodeError::mcap(part_path, what);
         let mut writer = mcap::WriteOptions::new()
@@ -150,6 +316,15 @@ impl EpisodeWriter {
                 .map_err(mcap_err("cannot write the start metadata"))?;
         }
         writer.flush().map_err(mcap_err("cannot flush the start metadata"))?;
+        let now = crate::unix_now_ns();
+        if let Some(syncer) = &syncer {
+            syncer
+                .request(Span {
+                    first_ns: now,
+                    last_ns: now,
+                })
+                .map_err(EpisodeError::io(part_path))?;
+        }
         Ok(Self {
             writer,
             part_path: part_path.to_owned(),
@@ -157,7 +332,10 @@ impl EpisodeWriter {
             options,
             channels: HashMap::new(),
             chunk_first_ns: None,
+            chunk_last_ns: 0,
             chunk_bytes: 0,
+            max_unsaved_ns: 0,
+            syncer,
             start: start.clone(),
             messages: 0,
             bytes: 0,
@@ -222,6 +400,7 @@ impl EpisodeWriter {
         self.bytes += data.len() as u64;
         self.chunk_bytes += data.len();
         let first = *self.chunk_first_ns.get_or_insert(log_time_ns);
+        self.chunk_last_ns = self.chunk_last_ns.max(log_time_ns);
         let age = Duration::from_nanos(log_time_ns.saturating_sub(first));
         if age >= self.options.chunk_duration || self.chunk_bytes >= self.options.chunk_bytes {
             self.close_chunk()?;
@@ -241,15 +420,57 @@ impl EpisodeWriter {
         Ok(())
     }
 
-    /// Write the open chunk to the disk now.
+    /// Hand the open chunk to the OS now (and, with `fsync`, ask the
+    /// background thread to sync it). Fails on a failed `write`, or on a
+    /// failed `fsync` of an earlier chunk.
     pub fn close_chunk(&mut self) -> Result<(), EpisodeError> {
-        if self.chunk_first_ns.take().is_some() {
+        if let Some(first_ns) = self.chunk_first_ns.take() {
             self.chunk_bytes = 0;
             self.writer
                 .flush()
                 .map_err(EpisodeError::mcap(&self.part_path, "cannot write a chunk"))?;
+            let now = crate::unix_now_ns();
+            self.max_unsaved_ns = self.max_unsaved_ns.max(now.saturating_sub(first_ns));
+            if let Some(syncer) = &self.syncer {
+                syncer
+                    .request(Span {
+                        first_ns,
+                        last_ns: self.chunk_last_ns,
+                    })
+                    .map_err(EpisodeError::io(&self.part_path))?;
+            }
         }
         Ok(())
+    }
+
+    /// Log time of the oldest message written here and not yet handed to
+    /// the OS (what a crash would lose), `None` when there is none.
+    pub fn unsaved_since_ns(&self) -> Option<u64> {
+        self.chunk_first_ns
+    }
+
+    /// What a crash or a power cut would lose at `now_ns`, and the worst
+    /// so far. The caller adds what it holds in front of the writer (a
+    /// queue): see [`Exposure`].
+    pub fn exposure(&self, now_ns: u64) -> Exposure {
+        let unsaved = self.chunk_first_ns.map_or(0, |f| now_ns.saturating_sub(f));
+        let (unsynced, max_unsynced) = match &self.syncer {
+            Some(s) => {
+                let since = s.unsynced_since_ns().or(self.chunk_first_ns);
+                (
+                    Some(since.map_or(0, |f| now_ns.saturating_sub(f))),
+                    Some(s.max_unsynced_ns()),
+                )
+            }
+            None => (None, None),
+        };
+        Exposure {
+            unsaved_s: unsaved as f64 * 1e-9,
+            max_unsaved_s: self.max_unsaved_ns.max(unsaved) as f64 * 1e-9,
+            unsynced_s: unsynced.map(|n| n as f64 * 1e-9),
+            max_unsynced_s: max_unsynced.map(|m| m.max(unsynced.unwrap_or(0)) as f64 * 1e-9),
+            loss_bound_s: self.options.loss_bound().as_secs_f64(),
+        }
     }
 
     /// Messages written.
@@ -274,10 +495,14 @@ impl EpisodeWriter {
         out
     }
 
-    /// Write the end metadata and the summary, reach the disk, and rename
-    /// the file to its final name. Returns that name.
+    /// Write the end metadata and the summary, reach the disk (this one
+    /// waits for it, whatever `fsync` says), and rename the file to its
+    /// final name. Returns that name.
     pub fn finish(mut self, end: &EpisodeEnd) -> Result<PathBuf, EpisodeError> {
         let path = self.part_path.clone();
+        if let Some(syncer) = self.syncer.take() {
+            syncer.finish().map_err(EpisodeError::io(&path))?;
+        }
         self.writer
             .write_metadata(&Metadata {
                 name: format::META_END.to_owned(),
@@ -288,8 +513,8 @@ impl EpisodeWriter {
             .finish()
             .map_err(EpisodeError::mcap(&path, "cannot write the summary"))?;
         let mut sink = self.writer.into_inner().into_inner();
-        sink.fsync = true;
         sink.flush().map_err(EpisodeError::io(&path))?;
+        sink.inner.get_ref().sync_all().map_err(EpisodeError::io(&path))?;
         drop(sink);
         if self.final_path.exists() {
             return Err(EpisodeError::Exists(self.final_path));
@@ -303,6 +528,7 @@ impl EpisodeWriter {
     pub fn end_now(&self, label: format::Label, stop_reason: &str) -> EpisodeEnd {
         let end = crate::unix_now_ns();
         EpisodeEnd {
+            exposure: Some(self.exposure(end)),
             label,
             end_time_unix_ns: end,
             duration_s: end.saturating_sub(self.start.start_time_unix_ns) as f64 * 1e-9,
@@ -315,9 +541,13 @@ impl EpisodeWriter {
 
 /// Make a rename durable (best effort: not every file system supports it).
 pub(crate) fn sync_dir(path: &Path) {
-    if let Some(dir) = path.parent()
-        && let Ok(d) = File::open(dir)
-    {
+    if let Some(dir) = path.parent() {
+        sync_dir_path(dir);
+    }
+}
+
+fn sync_dir_path(dir: &Path) {
+    if let Ok(d) = File::open(dir) {
         d.sync_all().ok();
     }
 }

@@ -113,6 +113,7 @@ fn write_episode(dir: &Path, index: u64, count: u64, options: WriterOptions) -> 
         messages: w.messages(),
         stop_reason: "stopped".into(),
         streams: w.streams(),
+        exposure: None,
     };
     w.finish(&end).expect("finish")
 }
@@ -481,4 +482,69 @@ fn robot_info_recorded_before_schema_6_still_reads() {
         !read.compat().differences(&robot().compat()).is_empty(),
         "a schema 5 dataset refuses schema 6 episodes"
     );
+}
+
+/// What a crash would lose is measured: the open chunk's age, and, at each
+/// close, how old its first message had become (a writer that fell behind,
+/// here messages received 5 s ago, shows as a broken bound). The fsync
+/// runs in the background and `finish` still leaves a synced, valid file.
+#[test]
+fn the_writer_measures_what_a_crash_or_a_power_cut_would_lose() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let options = WriterOptions {
+        chunk_duration: Duration::from_secs(1),
+        fsync: true,
+        ..WriterOptions::default()
+    };
+    let part = dir.path().join(format::part_file_name(0));
+    let done = dir.path().join(format::episode_file_name(0));
+    let mut w = EpisodeWriter::create(&part, &done, &start(0), &robot(), options).expect("create");
+    let t0 = unix_now_ns() - 5_000_000_000;
+    let ms = 1_000_000;
+    for i in 0..900 {
+        let (topic, _, data) = message(i);
+        w.write(&topic, t0 + i * ms, &data).expect("write");
+    }
+    assert_eq!(w.unsaved_since_ns(), Some(t0), "the open chunk is not on the OS yet");
+    let e = w.exposure(t0 + 1_000 * ms);
+    assert!((e.unsaved_s - 1.0).abs() < 1e-9, "{e:?}");
+    assert!((e.loss_bound_s - options.loss_bound().as_secs_f64()).abs() < 1e-12);
+    assert!(e.unsynced_s.is_some_and(|u| u >= e.unsaved_s), "fsync on: {e:?}");
+    assert!(!e.bound_exceeded(), "1 s open is within the bound: {e:?}");
+    // The message 1 s after the first closes the chunk.
+    let (topic, _, data) = message(900);
+    w.write(&topic, t0 + 1_000 * ms, &data).expect("write");
+    assert_eq!(w.unsaved_since_ns(), None, "closed: handed to the OS");
+    let now = unix_now_ns();
+    let e = w.exposure(now);
+    assert_eq!(e.unsaved_s, 0.0);
+    assert!(
+        e.max_unsaved_s >= 5.0,
+        "the chunk reached the OS 5 s after its first message: {e:?}"
+    );
+    assert!(e.bound_exceeded());
+    let end = w.end_now(Label::Success, "stopped");
+    let exposure = end.exposure.expect("the end metadata carries the exposure");
+    assert!(exposure.max_unsynced_s.is_some_and(|m| m >= 5.0), "{exposure:?}");
+    let path = w.finish(&end).expect("finish");
+    assert!(validate(&path).expect("validate").is_valid());
+    let read = Episode::open(&path).expect("open").end().expect("end").expect("some");
+    assert_eq!(read.exposure, Some(exposure));
+
+    // fsync off: no power-cut figure.
+    let part = dir.path().join(format::part_file_name(1));
+    let done = dir.path().join(format::episode_file_name(1));
+    let w = EpisodeWriter::create(
+        &part,
+        &done,
+        &start(1),
+        &robot(),
+        WriterOptions {
+            fsync: false,
+            ..options
+        },
+    )
+    .expect("create");
+    let e = w.exposure(unix_now_ns());
+    assert_eq!((e.unsynced_s, e.max_unsynced_s), (None, None));
 }

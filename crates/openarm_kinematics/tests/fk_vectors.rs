@@ -1,5 +1,6 @@
-//! Forward-kinematics test vectors from shared/docs/openarm.md §5.2 (v10,
-//! checked there against yourdfpy) and §5.3 (v20, checked against MuJoCo).
+//! Forward-kinematics test vectors computed outside this project: v10 by
+//! yourdfpy on the URDF rendered from enactic/openarm_description @ af6f0358,
+//! v20 by MuJoCo on enactic/openarm_mujoco v2/openarm_bimanual.xml @ 396c88d8.
 //!
 //! The published numbers carry six decimals, so they are compared to within
 //! half a unit of the last printed digit (5e-7); agreement between our own

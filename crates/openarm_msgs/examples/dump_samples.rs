@@ -160,6 +160,11 @@ fn main() {
                 rate_hz: 999.75,
                 largest_interval_s: 0.004,
             }],
+            unsaved_s: 0.375,
+            max_unsaved_s: 1.0625,
+            unsynced_s: 0.5,
+            max_unsynced_s: 2.25,
+            loss_bound_s: 1.25,
         }),
         line(&NodeInfo {
             header: header(""),

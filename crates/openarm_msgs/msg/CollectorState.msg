@@ -20,3 +20,15 @@ uint64 last_request_id
 bool last_request_accepted
 string last_request_reason
 openarm_msgs/StreamStats[] streams
+# Crash safety of the episode being recorded (schema version 7; all 0 when
+# not recording). Ages, seconds, of the oldest received message that a
+# kill -9 of the collector would lose now (not yet handed to the OS), and
+# the worst of this episode:
+float64 unsaved_s
+float64 max_unsaved_s
+# The same for a power cut (not yet fsynced); -1 with fsync off:
+float64 unsynced_s
+float64 max_unsynced_s
+# The collector's promise for unsaved_s (chunk duration + close slack); a
+# max_unsaved_s above it means the machine starved the writer.
+float64 loss_bound_s

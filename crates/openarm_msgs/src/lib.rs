@@ -41,8 +41,9 @@ use serde::de::DeserializeOwned;
 /// `NodeInfo`, `ArmInfo`. 3: `SceneState`. 4: `PolicyTelemetry.error`.
 /// 5: `PolicyTask`; `PolicyTelemetry.task`, `tasks`, `last_request_id`,
 /// `last_request_reason`. 6: `ArmInfo.kp`, `kd`, `joint_lower_rad`,
-/// `joint_upper_rad`, `command_torque_limit_nm`.
-pub const SCHEMA_VERSION: u32 = 6;
+/// `joint_upper_rad`, `command_torque_limit_nm`. 7: `CollectorState.unsaved_s`,
+/// `max_unsaved_s`, `unsynced_s`, `max_unsynced_s`, `loss_bound_s`.
+pub const SCHEMA_VERSION: u32 = 7;
 
 /// MCAP message encoding of every message here.
 pub const MESSAGE_ENCODING: &str = "cdr";

@@ -566,6 +566,17 @@ pub struct CollectorState {
     pub last_request_reason: String,
     /// Per-topic figures of the current episode.
     pub streams: Vec<StreamStats>,
+    /// What a kill -9 of the collector would lose now: age of the oldest
+    /// received message not yet handed to the OS, s (0 when not recording).
+    pub unsaved_s: f64,
+    /// The worst `unsaved_s` of this episode, s.
+    pub max_unsaved_s: f64,
+    /// What a power cut would lose now (not yet fsynced), s; -1: fsync off.
+    pub unsynced_s: f64,
+    /// The worst `unsynced_s` of this episode, s; -1: fsync off.
+    pub max_unsynced_s: f64,
+    /// The promise for `unsaved_s`, s (chunk duration + close slack).
+    pub loss_bound_s: f64,
 }
 
 #[expect(missing_docs, reason = "phase constants as in the .msg")]

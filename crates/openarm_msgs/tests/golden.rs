@@ -558,7 +558,8 @@ fn collector_state_with_streams() {
     // stamp 0..8, "" 8..13, pad 3, "d" 16..22, phase 22, pad 1, index 24..32,
     // "" 32..37, pad 3, "ok" 40..47, pad 1, duration 48..56, reset 56..64,
     // episodes 64..72, id 72..80, accepted 80, pad 3, "" 84..89, pad 3,
-    // count 92..96; StreamStats: "a" 96..102, pad 2, 5 × 8 bytes 104..144.
+    // count 92..96; StreamStats: "a" 96..102, pad 2, 5 × 8 bytes 104..144;
+    // the exposure (schema 7), 5 × 8 bytes 144..184.
     let msg = CollectorState {
         header: header(1, 2, ""),
         dataset: "d".into(),
@@ -580,6 +581,11 @@ fn collector_state_with_streams() {
             rate_hz: 1000.0,
             largest_interval_s: 0.25,
         }],
+        unsaved_s: 0.5,
+        max_unsaved_s: 1.0,
+        unsynced_s: -1.0,
+        max_unsynced_s: -1.0,
+        loss_bound_s: 1.25,
     };
     check(
         &msg,
@@ -611,7 +617,12 @@ fn collector_state_with_streams() {
             .u64(1)
             .u64(2)
             .f64(1000.0)
-            .f64(0.25),
+            .f64(0.25)
+            .f64(0.5)
+            .f64(1.0)
+            .f64(-1.0)
+            .f64(-1.0)
+            .f64(1.25),
     );
 }
 

@@ -122,6 +122,10 @@ impl SceneRecorder {
         let mut end: EpisodeEnd = self.writer.end_now(label, "stopped");
         end.end_time_unix_ns = end_ns;
         end.duration_s = (end_ns - self.start_ns) as f64 * 1e-9;
+        // Log times here are simulated, not receive times: the writer's
+        // crash exposure (ages against the wall clock) means nothing, and a
+        // recording must be the same bytes every run.
+        end.exposure = None;
         Ok(self.writer.finish(&end)?)
     }
 }

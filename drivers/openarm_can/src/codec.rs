@@ -2,7 +2,8 @@
 //!
 //! Byte-exact to Enactic's `openarm_can` (`CanPacketEncoder` /
 //! `CanPacketDecoder`, `main` @ 98666042 with the DM4340 VMAX = 10 fix of
-//! PR #146); see shared/docs/openarm.md §2.
+//! PR #146, <https://github.com/enactic/openarm_can>) and to Damiao's
+//! manuals (<https://github.com/enactic/damiao>).
 //!
 //! | command | CAN id | payload |
 //! |---|---|---|

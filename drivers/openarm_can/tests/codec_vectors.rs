@@ -1,6 +1,6 @@
-//! The worked examples of shared/docs/openarm.md §2.8, produced there by
-//! the maker's C++ encoder/decoder and its Python bindings, reproduced
-//! byte for byte.
+//! Worked examples produced by the maker's C++ encoder/decoder (Enactic's
+//! `openarm_can`, `main` @ 98666042) and its Python bindings (`openarm-can`
+//! 1.4.1 on PyPI), reproduced byte for byte.
 
 use openarm_can::codec::{
     self, Command, MitCommand, MotorLimits, MotorStatus, MotorType, RegisterValue, Rid, decode_feedback,

@@ -7,7 +7,7 @@ use openarm_msgs::{CollectorState, ModeRequest, ModeState};
 
 use super::{ConsoleUi, colors, num};
 use crate::keymap::Action;
-use crate::model::{Answer, Request, Severity, phase_name};
+use crate::model::{Answer, Request, Severity, crash_safety, phase_name};
 
 pub(super) fn show(ui: &mut egui::Ui, app: &mut ConsoleUi, now: Instant) {
     mode(ui, app, now);
@@ -196,6 +196,16 @@ fn recording(ui: &mut egui::Ui, app: &mut ConsoleUi, now: Instant) {
         ui.label("Episodes");
         ui.label(format!("{} in the dataset", s.episodes_in_dataset));
         ui.end_row();
+        if let Some((text, severity)) = crash_safety(&s) {
+            ui.label("Crash safety");
+            let color = match severity {
+                Severity::Info => colors::OK,
+                Severity::Warning => colors::WARN,
+                Severity::Error => colors::BAD,
+            };
+            ui.colored_label(color, text);
+            ui.end_row();
+        }
         let missing: u64 = s.streams.iter().map(|t| t.missing).sum();
         ui.label("Drops");
         ui.colored_label(

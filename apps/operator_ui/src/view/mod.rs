@@ -312,9 +312,11 @@ impl ConsoleUi {
             )),
             LinkState::Connected => None,
         };
-        if let Some((color, text)) = banner {
-            ui.colored_label(color, RichText::new(text).strong());
-        }
+        // One line whether or not there is a banner (never wrapped), so
+        // nothing below moves when it comes or goes: no button jumps away
+        // from the pointer as the operator clicks it.
+        let (color, text) = banner.unwrap_or((colors::OFF, " ".to_owned()));
+        ui.add(egui::Label::new(RichText::new(text).strong().color(color)).extend());
     }
 
     fn key_table(&mut self, ctx: &egui::Context) {
