@@ -10,14 +10,16 @@ use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use mcf_proto::{AdamW, AdamWConfig, HeadConfig, HeadKind, ModelConfig, Observation, OrthoVariant, Policy};
 use openarm_episode::Dataset;
-use openarm_kinematics::{DeltaFrame, EeDelta, apply_delta};
+use openarm_kinematics::{DeltaFrame, EeDelta, JointVector, apply_delta, pose_delta};
 use openarm_tasks::record::record_demo;
-use openarm_tasks::{ARM_NAMES, ArmCommand, Perturbation, PerturbationKind, Scene, TaskInstance, TaskKind};
+use openarm_tasks::{ARM_NAMES, ArmCommand, Expert, Perturbation, PerturbationKind, Scene, TaskInstance, TaskKind};
 use rand::{Rng, SeedableRng, rngs::SmallRng};
 use serde::{Deserialize, Serialize};
 
 use crate::PolicyError;
 use crate::data;
+use crate::executor::{ArmJoints, ChunkExecutor};
+use crate::node::{ChunkPlanner, RunConfig};
 use crate::runner::PolicyRunner;
 use crate::stats::{self, PairedComparison, Rate};
 use crate::train::{self, OfflineError, TrainConfig};
@@ -61,23 +63,178 @@ pub fn generate_demos(
     Ok(attempts)
 }
 
-/// One closed-loop attempt of `runner` on `instance`: observe, predict a
-/// chunk, execute its first `execute_steps` actions (each a tool delta
-/// from the current tool pose, through the suite's IK), repeat.
-pub fn rollout(runner: &PolicyRunner, instance: &TaskInstance, execute_steps: usize) -> Result<bool, PolicyError> {
+/// `policy run`'s execution in the suite: at every step the policy sees the
+/// scene, its chunk is planned from the observed joints (the node's
+/// [`ChunkPlanner`]: IK per step, cut where unreachable) and pushed into the
+/// node's [`ChunkExecutor`]; the step's joint target is the ensemble at the
+/// next step's time. No chunk covering it (every plan failed): the attempt
+/// fails, as the node would stop commanding.
+fn rollout_ensembled(runner: &PolicyRunner, instance: &TaskInstance, decay: f64) -> Result<bool, PolicyError> {
     if runner.spec().arms != ARM_NAMES {
         return Err(PolicyError::Checkpoint(format!(
             "the suite drives {ARM_NAMES:?}; the checkpoint's arms are {:?}",
             runner.spec().arms
         )));
     }
+    let planner = ChunkPlanner::new(runner, &RunConfig::new("suite", instance.kind.instruction()))?;
+    let mut executor = ChunkExecutor::new(decay, 64);
     let mut scene = Scene::new(instance);
     let task = instance.kind.instruction();
+    let dt = openarm_tasks::DT_S;
     while scene.steps() < instance.kind.max_steps() {
+        let t = scene.steps() as f64 * dt;
         let stamp = scene.steps() * 100_000_000;
         let states = scene.arm_states(stamp);
         let observed = scene.scene_state(stamp);
         let (chunk, _) = runner.act(&[&states[0], &states[1]], Some(&observed), task)?;
+        let q_now: Vec<ArmJoints> = (0..2)
+            .map(|arm| {
+                let mut j = [0.0; 8];
+                j[..7].copy_from_slice(scene.joints_rad(arm).as_slice());
+                j[7] = scene.gripper_rad(arm);
+                j
+            })
+            .collect();
+        // A chunk whose first step cannot be planned is skipped: the ones in
+        // flight go on (the node does the same and reports it).
+        if let Ok((planned, _cut)) = planner.plan(&q_now, &chunk, t, dt) {
+            executor.push(planned);
+        }
+        let Some(target) = executor.target(t + dt) else {
+            return Ok(false);
+        };
+        let q: [JointVector; 2] = std::array::from_fn(|arm| JointVector::from_fn(|j, _| target[arm][j]));
+        scene.apply_joints(&q, [target[0][7], target[1][7]]);
+        if scene.success() {
+            return Ok(true);
+        }
+    }
+    Ok(false)
+}
+
+/// Who chooses the actions of a rollout. Every actor goes through the same
+/// loop and the same action interface (a tool delta in the base frame per
+/// arm, applied to the current tool pose through the suite's IK), so the
+/// expert's row is the ceiling of the harness, not of a different one.
+#[derive(Clone, Copy, Debug)]
+pub enum Actor<'a> {
+    /// A trained policy: a chunk predicted from what it observes.
+    Policy(&'a PolicyRunner),
+    /// The suite's scripted expert with the true state (the world pose of
+    /// the base and the true scene), replanning every step: the ceiling.
+    Expert,
+}
+
+impl Actor<'_> {
+    /// Its row label.
+    pub fn label(&self) -> &'static str {
+        match self {
+            Actor::Policy(_) => "policy",
+            Actor::Expert => "scripted expert (true state)",
+        }
+    }
+}
+
+/// An action of both arms: per arm the tool delta (translation m, rotation
+/// vector rad, base frame) and the gripper target, rad.
+pub type Action = [[f64; 7]; 2];
+
+/// The expert's command as an action: the delta from the current tool pose
+/// to its target (the inverse of what [`rollout`] applies).
+pub fn expert_action(scene: &Scene, commands: &[ArmCommand; 2]) -> Action {
+    std::array::from_fn(|arm| {
+        let d = pose_delta(
+            &scene.base_from_tool(arm),
+            &commands[arm].base_from_tool_target,
+            DeltaFrame::Base,
+        );
+        [
+            d.translation_m.x,
+            d.translation_m.y,
+            d.translation_m.z,
+            d.rotation_rad.x,
+            d.rotation_rad.y,
+            d.rotation_rad.z,
+            commands[arm].gripper_rad,
+        ]
+    })
+}
+
+/// How a policy's chunks are executed in a rollout.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Execution {
+    /// Execute the first `steps` tool deltas of each chunk open loop
+    /// (through the suite's IK), then observe again.
+    OpenLoop {
+        /// Actions executed per chunk.
+        steps: usize,
+    },
+    /// What `policy run` does: a chunk at every step, planned into joint
+    /// waypoints by the policy node's own planner and executed through its
+    /// temporal ensembling (ACT weights `exp(-decay i)`).
+    Ensembled {
+        /// ACT's weight decay (`policy run --ensemble-decay`).
+        decay: f64,
+    },
+}
+
+impl Execution {
+    /// As `policy run` executes (its default decay).
+    pub fn like_policy_run() -> Self {
+        Self::Ensembled {
+            decay: RunConfig::new("", "").ensemble_decay,
+        }
+    }
+
+    /// For a table header.
+    pub fn describe(&self, horizon: usize) -> String {
+        match self {
+            Self::OpenLoop { steps } => format!("open loop, {steps} of {horizon} predicted steps executed per chunk"),
+            Self::Ensembled { decay } => format!(
+                "as `policy run`: a chunk of {horizon} every step, planned into joint waypoints and temporally ensembled (decay {decay})"
+            ),
+        }
+    }
+}
+
+/// One closed-loop attempt of `actor` on `instance` under `execution`
+/// (the expert replans every step: its chunk is one action long).
+pub fn rollout(actor: Actor<'_>, instance: &TaskInstance, execution: Execution) -> Result<bool, PolicyError> {
+    if let (Actor::Policy(runner), Execution::Ensembled { decay }) = (actor, execution) {
+        return rollout_ensembled(runner, instance, decay);
+    }
+    let execute_steps = match execution {
+        Execution::OpenLoop { steps } => steps,
+        Execution::Ensembled { .. } => 1,
+    };
+    if let Actor::Policy(runner) = actor
+        && runner.spec().arms != ARM_NAMES
+    {
+        return Err(PolicyError::Checkpoint(format!(
+            "the suite drives {ARM_NAMES:?}; the checkpoint's arms are {:?}",
+            runner.spec().arms
+        )));
+    }
+    let mut scene = Scene::new(instance);
+    let mut expert = Expert::new(&scene);
+    let task = instance.kind.instruction();
+    while scene.steps() < instance.kind.max_steps() {
+        let chunk: Vec<Action> = match actor {
+            Actor::Policy(runner) => {
+                let stamp = scene.steps() * 100_000_000;
+                let states = scene.arm_states(stamp);
+                let observed = scene.scene_state(stamp);
+                let (chunk, _) = runner.act(&[&states[0], &states[1]], Some(&observed), task)?;
+                chunk
+                    .iter()
+                    .map(|a| std::array::from_fn(|arm| std::array::from_fn(|k| a[arm][k])))
+                    .collect()
+            }
+            Actor::Expert => match expert.act(&scene) {
+                Some(commands) => vec![expert_action(&scene, &commands)],
+                None => return Ok(scene.success()),
+            },
+        };
         for action in chunk.iter().take(execute_steps.max(1)) {
             let commands: [ArmCommand; 2] = std::array::from_fn(|arm| {
                 let a = action[arm];
@@ -139,8 +296,8 @@ pub struct SuiteConfig {
     pub heldout_per_task: usize,
     /// Rollouts per task and perturbation level.
     pub rollouts: usize,
-    /// Actions executed per predicted chunk.
-    pub execute_steps: usize,
+    /// How chunks are executed (a reported parameter).
+    pub execution: Execution,
     /// The rows.
     pub variants: Vec<Variant>,
     /// Training of every row (the head and seed are set per run).
@@ -190,14 +347,14 @@ pub fn cell_instance(kind: PerturbationKind, level: usize, task: TaskKind, rollo
     TaskInstance::sample(task, &mut rng, &kind.at(kind.levels()[level]), true)
 }
 
-/// Evaluate a checkpoint on every cell.
-pub fn evaluate(runner: &PolicyRunner, rollouts: usize, execute_steps: usize) -> Result<Vec<Trial>, PolicyError> {
+/// Evaluate `actor` on every cell.
+pub fn evaluate(actor: Actor<'_>, rollouts: usize, execution: Execution) -> Result<Vec<Trial>, PolicyError> {
     let mut out = Vec::new();
     for kind in PerturbationKind::ALL {
         for level in 0..kind.levels().len() {
             for task in TaskKind::ALL {
                 for r in 0..rollouts {
-                    let ok = rollout(runner, &cell_instance(kind, level, task, r), execute_steps)?;
+                    let ok = rollout(actor, &cell_instance(kind, level, task, r), execution)?;
                     out.push(Trial {
                         perturbation: kind,
                         level,
@@ -210,6 +367,43 @@ pub fn evaluate(runner: &PolicyRunner, rollouts: usize, execute_steps: usize) ->
         }
     }
     Ok(out)
+}
+
+/// Success per perturbation family and level of one actor's trials, as a
+/// Markdown table (Wilson 95 % intervals).
+pub fn level_table(label: &str, trials: &[Trial]) -> String {
+    let fmt_rate = |v: Vec<bool>| {
+        let r = stats::wilson(v.iter().filter(|x| **x).count(), v.len());
+        format!(
+            "{:.1} [{:.1}, {:.1}] of {}",
+            100.0 * r.rate,
+            100.0 * r.low,
+            100.0 * r.high,
+            r.trials
+        )
+    };
+    let mut s = format!("| {label} | level | tasks pooled | ");
+    s += &TaskKind::ALL.map(|t| t.as_str()).join(" | ");
+    s += " |\n|---|---|---|";
+    s += &"---|".repeat(TaskKind::ALL.len());
+    s += "\n";
+    for kind in PerturbationKind::ALL {
+        for (level, value) in kind.levels().iter().enumerate() {
+            let of = |task: Option<TaskKind>| -> Vec<bool> {
+                trials
+                    .iter()
+                    .filter(|t| t.perturbation == kind && t.level == level && task.is_none_or(|k| t.task == k))
+                    .map(|t| t.success)
+                    .collect()
+            };
+            s += &format!("| {} | {value} | {} |", kind.as_str(), fmt_rate(of(None)));
+            for task in TaskKind::ALL {
+                s += &format!(" {} |", fmt_rate(of(Some(task))));
+            }
+            s += "\n";
+        }
+    }
+    s
 }
 
 /// Train and evaluate every (variant, seed), `jobs` at a time.
@@ -254,7 +448,7 @@ pub fn run_suite(cfg: &SuiteConfig, out: &Path, progress: bool) -> Result<Vec<Ru
         let kin = crate::features::Kinematics::new(runner.spec())?;
         let set = data::SampleSet::build(&heldout, runner.spec(), &runner.meta().stats, &kin, tc.horizon)?;
         let offline = train::offline_error(runner.policy(), &set, &runner.meta().stats, spec.arms.len())?;
-        let trials = evaluate(&runner, cfg.rollouts, cfg.execute_steps)?;
+        let trials = evaluate(Actor::Policy(&runner), cfg.rollouts, cfg.execution)?;
         Ok(RunResult {
             variant,
             seed,
@@ -356,15 +550,14 @@ pub fn report(cfg: &SuiteConfig, results: &[RunResult], machine: &str, command: 
         seconds / 60.0
     );
     s += &format!(
-        "Training: {} demonstrations per task ({} tasks, scripted experts with the small training randomisation), {} steps at batch {}, seeds {:?}; evaluation: {} rollouts per task and level, chunk of {} executed of {} predicted.\n\n",
+        "Training: {} demonstrations per task ({} tasks, scripted experts with the small training randomisation), {} steps at batch {}, seeds {:?}; evaluation: {} rollouts per task and level, executed {}.\n\n",
         cfg.demos_per_task,
         TaskKind::ALL.len(),
         cfg.train.steps,
         cfg.train.batch_size,
         cfg.seeds,
         cfg.rollouts,
-        cfg.execute_steps,
-        cfg.train.horizon
+        cfg.execution.describe(cfg.train.horizon)
     );
     s += "### Success rate (%) with Wilson 95 % interval, pooled over tasks, levels and seeds\n\n";
     s += &perturbation_header("Head");

@@ -102,9 +102,13 @@ enum Command {
         /// Rollouts per task and level.
         #[arg(long, default_value_t = 10)]
         rollouts: usize,
-        /// Actions executed per predicted chunk.
-        #[arg(long, default_value_t = 8)]
-        execute: usize,
+        /// Execute this many actions of each chunk open loop instead of
+        /// executing as `policy run` does (temporal ensembling).
+        #[arg(long)]
+        execute: Option<usize>,
+        /// ACT's weight decay of the ensembled execution (`policy run`'s default).
+        #[arg(long, default_value_t = 0.01)]
+        ensemble_decay: f64,
     },
     /// Drive the followers: the policy node of the robot's autonomous mode.
     ///
@@ -170,15 +174,28 @@ enum BenchCommand {
         /// Rollouts per task and perturbation level.
         #[arg(long, default_value_t = 8)]
         rollouts: usize,
-        /// Actions executed per chunk.
-        #[arg(long, default_value_t = 8)]
-        execute: usize,
+        /// Execute this many actions of each chunk open loop instead of
+        /// executing as `policy run` does (temporal ensembling).
+        #[arg(long)]
+        execute: Option<usize>,
+        /// ACT's weight decay of the ensembled execution (`policy run`'s default).
+        #[arg(long, default_value_t = 0.01)]
+        ensemble_decay: f64,
         /// Parallel runs.
         #[arg(long, default_value_t = 2)]
         jobs: usize,
         /// Only these heads (default: every row, plus the full head with the stacked L_ortho).
         #[arg(long, value_delimiter = ',')]
         heads: Vec<HeadKind>,
+    },
+    /// The baseline rows: the scripted expert with the true state through
+    /// the benchmark's own rollout code and action interface, on the
+    /// benchmark's cells (the ceiling every head is measured against).
+    /// Prints a Markdown table per perturbation family and level.
+    Baselines {
+        /// Rollouts per task and perturbation level.
+        #[arg(long, default_value_t = 50)]
+        rollouts: usize,
     },
     /// One observation → one action chunk: latency of a checkpoint.
     Inference {
@@ -217,6 +234,26 @@ fn with_threads(threads: usize) -> Option<std::io::Error> {
             .env("RAYON_NUM_THREADS", &want)
             .exec(),
     )
+}
+
+/// `--execute N` (open loop) or, without it, as `policy run` executes.
+fn execution(execute: Option<usize>, ensemble_decay: f64) -> bench::Execution {
+    match execute {
+        Some(steps) => bench::Execution::OpenLoop { steps },
+        None => bench::Execution::Ensembled { decay: ensemble_decay },
+    }
+}
+
+/// The first line a program prints (`unknown` when it cannot run): the
+/// commit and the date in benchmark headers.
+fn first_line(program: &str, args: &[&str]) -> String {
+    std::process::Command::new(program)
+        .args(args)
+        .output()
+        .ok()
+        .and_then(|o| String::from_utf8_lossy(&o.stdout).lines().next().map(str::to_owned))
+        .filter(|l| !l.is_empty())
+        .unwrap_or_else(|| "unknown".into())
 }
 
 fn main() {
@@ -336,9 +373,14 @@ fn run(cli: Cli) -> Result<()> {
             checkpoint,
             rollouts,
             execute,
+            ensemble_decay,
         } => {
             let runner = PolicyRunner::load(&checkpoint)?;
-            let trials = bench::evaluate(&runner, rollouts, execute)?;
+            let trials = bench::evaluate(
+                bench::Actor::Policy(&runner),
+                rollouts,
+                execution(execute, ensemble_decay),
+            )?;
             for kind in openarm_tasks::PerturbationKind::ALL {
                 let v: Vec<bool> = trials
                     .iter()
@@ -393,6 +435,7 @@ fn bench_command(which: BenchCommand) -> Result<()> {
             steps,
             rollouts,
             execute,
+            ensemble_decay,
             jobs,
             heads,
         } => {
@@ -418,7 +461,7 @@ fn bench_command(which: BenchCommand) -> Result<()> {
                 demos_per_task: demos,
                 heldout_per_task: heldout,
                 rollouts,
-                execute_steps: execute,
+                execution: execution(execute, ensemble_decay),
                 variants,
                 train: TrainConfig {
                     steps,
@@ -444,6 +487,19 @@ fn bench_command(which: BenchCommand) -> Result<()> {
             std::fs::write(&md, &text)?;
             print!("{text}");
             println!("wrote {} and {}", md.display(), json.display());
+        }
+        BenchCommand::Baselines { rollouts } => {
+            let began = std::time::Instant::now();
+            let trials = bench::evaluate(bench::Actor::Expert, rollouts, bench::Execution::OpenLoop { steps: 1 })?;
+            println!(
+                "`policy bench baselines --rollouts {rollouts}`, commit {}, {}, {}, {:.0} s wall; \
+                 success % with Wilson 95 % interval of n rollouts:\n",
+                first_line("git", &["rev-parse", "--short", "HEAD"]),
+                bench::machine(),
+                first_line("date", &["-u", "+%Y-%m-%d %H:%M UTC"]),
+                began.elapsed().as_secs_f64()
+            );
+            print!("{}", bench::level_table(bench::Actor::Expert.label(), &trials));
         }
         BenchCommand::Inference { checkpoint, iterations } => {
             let runner = PolicyRunner::load(&checkpoint)?;

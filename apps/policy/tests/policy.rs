@@ -359,7 +359,7 @@ fn the_benchmark_pipeline_runs_end_to_end_and_is_deterministic() {
         demos_per_task: 3,
         heldout_per_task: 1,
         rollouts: 1,
-        execute_steps: 8,
+        execution: bench::Execution::like_policy_run(),
         variants: vec![
             Variant {
                 head: HeadKind::Mlp,
@@ -391,4 +391,47 @@ fn the_benchmark_pipeline_runs_end_to_end_and_is_deterministic() {
     assert!(text.contains("Wilson") && text.contains("Paired bootstrap") && text.contains("BC w/ MLP head"));
     let diag = bench::diagnostics(&cfg, &tmp.path().join("a")).unwrap();
     assert!(diag.contains("Covariance trace"));
+}
+
+/// The ceiling row: the scripted expert through the benchmark's own loop
+/// and action interface (its commands turned into the tool deltas a head
+/// predicts, applied back through the suite's IK) does what the expert
+/// does driving the scene directly, and does every nominal task.
+#[test]
+fn the_expert_through_the_benchmark_harness_is_the_expert() {
+    use openarm_tasks::{Expert, PerturbationKind};
+    let direct = |inst: &TaskInstance| -> bool {
+        let mut scene = Scene::new(inst);
+        let mut expert = Expert::new(&scene);
+        while scene.steps() < inst.kind.max_steps() {
+            match expert.act(&scene) {
+                Some(commands) => {
+                    scene.apply(&commands);
+                    if scene.success() {
+                        return true;
+                    }
+                }
+                None => return scene.success(),
+            }
+        }
+        false
+    };
+    for kind in [PerturbationKind::Nominal, PerturbationKind::BaseShift] {
+        for task in TaskKind::ALL {
+            for r in 0..3 {
+                let level = kind.levels().len() - 1;
+                let inst = bench::cell_instance(kind, level, task, r);
+                let harness =
+                    bench::rollout(bench::Actor::Expert, &inst, bench::Execution::OpenLoop { steps: 1 }).unwrap();
+                assert_eq!(harness, direct(&inst), "{kind:?} level {level} {task:?} rollout {r}");
+                if kind == PerturbationKind::Nominal {
+                    assert!(harness, "the expert does nominal {task:?} (rollout {r})");
+                }
+            }
+        }
+    }
+    let trials = bench::evaluate(bench::Actor::Expert, 1, bench::Execution::OpenLoop { steps: 1 }).unwrap();
+    assert_eq!(trials.len(), 13 * 3, "every level of every family, every task");
+    let table = bench::level_table("expert", &trials);
+    assert!(table.contains("| nominal | 0 | 100.0 ["), "{table}");
 }

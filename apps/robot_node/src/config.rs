@@ -33,7 +33,7 @@ impl Role {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TeleopKind {
-    /// Leader in torque mode, follower tracks (openarm.md §4.2).
+    /// Leader in torque mode, follower tracks (docs/hardware.md §4.2).
     Unilateral,
     /// Both sides track each other (§4.3).
     Bilateral,

@@ -17,7 +17,7 @@ use crate::safety::{Motion, Request, SafeCommands, SafetyLayer};
 /// Motors per arm (7 joints + gripper).
 pub const MOTORS: usize = 8;
 
-/// Friction model of Enactic's teleop (openarm.md §4.4), as coded:
+/// Friction model of Enactic's teleop (docs/hardware.md §4.4), as coded:
 /// `Fc·tanh(0.1·k·ω) + Fv·ω + Fo` (leader values; J1..J7, gripper).
 const FRICTION: [(f64, f64, f64, f64); MOTORS] = [
     (0.306, 28.417, 0.063, 0.088),
@@ -579,7 +579,7 @@ impl Controller {
                 }
             }
             // Teleop (and its ramp) and autonomous: the leader floats under
-            // gravity compensation + 0.3 × friction (openarm.md §4.2).
+            // gravity compensation + 0.3 × friction (docs/hardware.md §4.2).
             _ => {
                 let g = self.gravity(i, fb);
                 Request {

@@ -478,12 +478,25 @@ fn raw_can_frames_are_published_per_cycle() {
             assert_eq!(frames.seq, prev + 1, "one CanFrames per cycle, no gaps");
         }
         last_seq = Some(frames.seq);
-        cycles += 1;
         let tx: Vec<_> = frames
             .frames
             .iter()
             .filter(|f| f.direction == openarm_msgs::CanFrame::TX)
             .collect();
+        if frames.seq == 0 {
+            // Seq 0 is the start-up exchange (seen when the subscription is
+            // in place before the loop starts, as on a loaded machine):
+            // PMAX/VMAX/TMAX reads of the 8 motors, the 8 enables, the 8
+            // refreshes.
+            let ids: Vec<u32> = tx.iter().map(|f| f.id).collect();
+            let expected: Vec<u32> = std::iter::repeat_n(0x7FF, 24)
+                .chain(1..=8)
+                .chain(std::iter::repeat_n(0x7FF, 8))
+                .collect();
+            assert_eq!(ids, expected, "the start-up exchange");
+            continue;
+        }
+        cycles += 1;
         // 8 MIT commands out every cycle (ids 0x01..0x08, FD + BRS).
         assert_eq!(
             tx.iter().map(|f| f.id).collect::<Vec<_>>(),

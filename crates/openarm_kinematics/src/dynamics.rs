@@ -2,7 +2,7 @@
 //! gravity, joint-space mass matrix and forward dynamics.
 //!
 //! The arm base is fixed; gravity is `-z` of the robot base frame
-//! (openarm.md §5.1). Friction and motor rotor inertia are not part of the
+//! (docs/hardware.md §5.1). Friction and motor rotor inertia are not part of the
 //! rigid-body model (the simulator adds them).
 
 use nalgebra::{Matrix3, SMatrix, Vector3};

@@ -167,7 +167,7 @@ fn v20_test_vectors_in_the_root_frame() {
 
 #[test]
 fn wrist_centres_of_v10_and_v20_agree() {
-    // openarm.md §5.1: J1–J5 axes and all joint centres coincide between the
+    // docs/hardware.md §5.1: J1–J5 axes and all joint centres coincide between the
     // models; only the wrist axes differ. The v10 mount uses rpy 1.5708
     // instead of pi/2, which moves the wrist by up to ~2 µm.
     let v10 = RobotModel::v10();

@@ -13,7 +13,7 @@
 //!   current joints, limited to [`MAX_JOINT_SPEED_RAD_S`] and the joint
 //!   limits; the gripper moves at [`GRIPPER_SPEED_RAD_S`] between
 //!   [`GRIPPER_OPEN_RAD`] and [`GRIPPER_CLOSED_RAD`] (the v1.0 motor range,
-//!   `openarm.md` §4.5).
+//!   docs/hardware.md §4.5).
 //! * Kinematic grasp: a gripper that closes with its tool centre within
 //!   [`GRASP_RADIUS_M`] of the object holds it rigidly; opening releases it,
 //!   and a released object rests on the table at its x, y and yaw.

@@ -126,18 +126,28 @@ impl Scene {
         Isometry3::from_parts(t.translation, self.tool_rotation_world(arm, yaw_of(&t.rotation)))
     }
 
-    /// One step: both arms move toward their commands, then the grasp.
+    /// One step: both arms move toward their commands (tool poses, through
+    /// the suite's IK), then the grasp.
     pub fn apply(&mut self, commands: &[ArmCommand; 2]) {
+        let q_target: [JointVector; 2] = std::array::from_fn(|arm| {
+            let target = IkTarget::Pose(commands[arm].base_from_tool_target);
+            self.arms[arm].solve_ik(&target, &self.q[arm], &self.ik).q_rad
+        });
+        self.apply_joints(&q_target, [commands[0].gripper_rad, commands[1].gripper_rad]);
+    }
+
+    /// One step toward joint targets (what a robot node executes: the
+    /// policy's chunks planned into joint waypoints), with the same joint
+    /// and gripper speed limits as [`Scene::apply`], then the grasp.
+    pub fn apply_joints(&mut self, q_target_rad: &[JointVector; 2], gripper_rad: [f64; 2]) {
         self.q_prev = self.q;
         self.gripper_prev = self.gripper;
         let max_dq = MAX_JOINT_SPEED_RAD_S * DT_S;
         let max_dg = GRIPPER_SPEED_RAD_S * DT_S;
-        for (arm, cmd) in commands.iter().enumerate() {
-            let target = IkTarget::Pose(cmd.base_from_tool_target);
-            let solution = self.arms[arm].solve_ik(&target, &self.q[arm], &self.ik);
-            let dq = (solution.q_rad - self.q[arm]).map(|d| d.clamp(-max_dq, max_dq));
+        for arm in 0..2 {
+            let dq = (q_target_rad[arm] - self.q[arm]).map(|d| d.clamp(-max_dq, max_dq));
             self.q[arm] = self.arms[arm].clamp_to_limits(&(self.q[arm] + dq));
-            let g = cmd.gripper_rad.clamp(
+            let g = gripper_rad[arm].clamp(
                 GRIPPER_OPEN_RAD.min(GRIPPER_CLOSED_RAD),
                 GRIPPER_CLOSED_RAD.max(GRIPPER_OPEN_RAD),
             );

@@ -28,8 +28,8 @@ pub struct ArmConfig {
 }
 
 impl ArmConfig {
-    /// The OpenArm motor map on an FD bus, 2 ms reply deadline (openarm.md
-    /// §3.2 suggests 0.3–0.5 ms on hardware; 2 ms leaves room for a loaded
+    /// The OpenArm motor map on an FD bus, 2 ms reply deadline (docs/hardware.md
+    /// §3 suggests 0.3–0.5 ms on hardware; 2 ms leaves room for a loaded
     /// host), 20 ms config deadline, stale after 20 ms.
     pub fn openarm(fd: bool) -> Self {
         Self {

@@ -83,7 +83,7 @@ impl MotorType {
         MotorType::DMG6220,
     ];
 
-    /// Default mapping ranges (`MOTOR_LIMIT_PARAMS` after PR #146, openarm.md §2.6).
+    /// Default mapping ranges (`MOTOR_LIMIT_PARAMS` after PR #146, docs/hardware.md §2.6).
     pub const fn default_limits(self) -> MotorLimits {
         let (p, v, t) = match self {
             MotorType::DM3507 => (12.5, 50.0, 5.0),
@@ -437,7 +437,7 @@ pub fn decode_command(frame: &CanFrame, esc_id: u16, limits: &MotorLimits) -> Op
     None
 }
 
-/// The status nibble (D0 >> 4) of a feedback frame (openarm.md §2.4).
+/// The status nibble (D0 >> 4) of a feedback frame (docs/hardware.md §2.4).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum MotorStatus {
     /// 0x0: not in enable mode.

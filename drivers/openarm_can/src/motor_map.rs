@@ -1,4 +1,4 @@
-//! Which motor sits where: the OpenArm motor map (openarm.md §1.3),
+//! Which motor sits where: the OpenArm motor map (docs/hardware.md §1.3),
 //! identical for every arm, leader or follower.
 
 use crate::codec::MotorType;
@@ -42,7 +42,7 @@ pub fn openarm_motor_map() -> [MotorSpec; 8] {
 }
 
 /// Kp of Enactic's leader/follower teleop, J1..J7 and gripper
-/// (openarm_teleop `config/follower.yaml`, openarm.md §4.4).
+/// (openarm_teleop `config/follower.yaml`, docs/hardware.md §4.4).
 pub const TELEOP_KP: [f64; 8] = [240.0, 240.0, 240.0, 240.0, 24.0, 31.0, 25.0, 16.0];
 /// Kd of Enactic's leader/follower teleop, J1..J7 and gripper.
 pub const TELEOP_KD: [f64; 8] = [3.0, 3.0, 3.0, 3.0, 0.2, 0.2, 0.2, 0.2];

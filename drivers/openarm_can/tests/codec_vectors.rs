@@ -37,7 +37,7 @@ fn assert_frame(f: &CanFrame, id: u32, bytes: &str) {
 
 #[test]
 fn mit_examples() {
-    // Example 1, worked by hand in openarm.md: q 34078 = 0x851E, dq 0x7FF, kp 0x051, kd 0x333, t 0x7FF.
+    // Example 1, worked by hand in docs/hardware.md §2.8: q 34078 = 0x851E, dq 0x7FF, kp 0x051, kd 0x333, t 0x7FF.
     assert_frame(
         &frame(mit(0.5, 0.0, 10.0, 1.0, 0.0), MotorType::DM4340, 0x04),
         0x004,

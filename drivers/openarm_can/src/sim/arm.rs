@@ -14,7 +14,7 @@ use crate::frame::{CanFrame, FrameFormat};
 use crate::motor_map::openarm_motor_map;
 
 /// Joint friction `τ_f = Fc·tanh(0.1·k·ω) + Fv·ω` (the model identified by
-/// Enactic's teleop, openarm.md §4.4, as coded with the 0.1 factor).
+/// Enactic's teleop, docs/hardware.md §4.4, as coded with the 0.1 factor).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Friction {
     /// Coulomb level, N m.
@@ -203,7 +203,7 @@ pub struct SimArmConfig {
 }
 
 impl SimArmConfig {
-    /// An OpenArm with the motor map of openarm.md §1.3, answering in FD
+    /// An OpenArm with the motor map of docs/hardware.md §1.3, answering in FD
     /// with BRS when `fd`, physics at 1 kHz, starting at q = 0 (hanging).
     pub fn openarm(model: ArmModel, fd: bool) -> Self {
         let format = if fd {

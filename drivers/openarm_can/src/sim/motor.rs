@@ -1,5 +1,5 @@
 //! A simulated Damiao motor: answers every frame as the firmware does
-//! (openarm.md §2), runs the control law of its mode, heats up with torque,
+//! (docs/hardware.md §2), runs the control law of its mode, heats up with torque,
 //! and can be told to fail.
 
 use std::collections::BTreeMap;
@@ -61,7 +61,7 @@ pub struct SimMotorConfig {
     pub mst_id: u16,
     /// Mapping ranges in the PMAX/VMAX/TMAX registers (normally the model's table values).
     pub limits: MotorLimits,
-    /// TIMEOUT register. The unit is not documented (openarm.md §2.5); this
+    /// TIMEOUT register. The unit is not documented (docs/hardware.md §2.5); this
     /// simulation reads it as milliseconds. 0 disables comm-loss protection.
     pub comm_timeout_ms: u32,
     /// How the motor sends its answers: FD-configured motors answer in FD.

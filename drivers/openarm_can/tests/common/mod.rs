@@ -16,7 +16,7 @@ use openarm_can::{
 };
 use openarm_kinematics::{ArmModel, JOINT_COUNT, JointVector, RobotModel, Side};
 
-/// Teleop gains, openarm.md §4.4 (J1..J7, gripper).
+/// Teleop gains, docs/hardware.md §4.4 (J1..J7, gripper).
 pub use openarm_can::{TELEOP_KD as KD, TELEOP_KP as KP};
 
 /// A pose with the upper arm raised and the elbow bent, where gravity loads J2 and J4.
