@@ -217,17 +217,19 @@ impl Drop for KillOnDrop {
     }
 }
 
-fn live(dir: &Path, seconds: f64) -> Result<()> {
-    let exe = std::env::current_exe()?;
-    let node_bin = exe.with_file_name("openarm-node");
+/// `openarm-node --sim --robot bench` (the binary next to this one) on a
+/// Unix socket in `dir`; killed when the handle drops. `hint` is added to
+/// the error when the binary is missing.
+fn start_node(dir: &Path, hint: &str) -> Result<(KillOnDrop, String)> {
+    let node_bin = std::env::current_exe()?.with_file_name("openarm-node");
     if !node_bin.exists() {
         bail!(
-            "{} not found: build it first (cargo build --release -p robot_node), or run with --offline",
+            "{} not found: build it first (cargo build --release -p robot_node){hint}",
             node_bin.display()
         );
     }
     let node_ep = format!("unixsock-stream/{}", dir.join("node.sock").display());
-    let _node = KillOnDrop(
+    let node = KillOnDrop(
         Command::new(&node_bin)
             .args(["--sim", "--robot", "bench", "--listen", &node_ep])
             .stdout(Stdio::null())
@@ -235,6 +237,11 @@ fn live(dir: &Path, seconds: f64) -> Result<()> {
             .spawn()
             .context("cannot start openarm-node")?,
     );
+    Ok((node, node_ep))
+}
+
+fn live(dir: &Path, seconds: f64) -> Result<()> {
+    let (_node, node_ep) = start_node(dir, ", or run with --offline")?;
     let session = openarm_transport::Session::open(openarm_transport::client_config(&[&node_ep], None)?)?;
     let (recorder, _) = crate::recorder::spawn(
         session.clone(),
@@ -381,22 +388,7 @@ pub fn kills(kills: u32, hog_threads: usize, seed: u64) -> Result<()> {
     let dir = tempfile::tempdir()?;
     let dir = dir.path();
     let exe = std::env::current_exe()?;
-    let node_bin = exe.with_file_name("openarm-node");
-    if !node_bin.exists() {
-        bail!(
-            "{} not found: build it first (cargo build --release -p robot_node)",
-            node_bin.display()
-        );
-    }
-    let node_ep = format!("unixsock-stream/{}", dir.join("node.sock").display());
-    let _node = KillOnDrop(
-        Command::new(&node_bin)
-            .args(["--sim", "--robot", "bench", "--listen", &node_ep])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .context("cannot start openarm-node")?,
-    );
+    let (_node, node_ep) = start_node(dir, "")?;
     let session = openarm_transport::Session::open(openarm_transport::client_config(&[&node_ep], None)?)?;
     let client = ControlClient::new(&session, "bench")?;
     let _hog = Hog::start(hog_threads);

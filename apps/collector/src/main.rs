@@ -379,14 +379,15 @@ fn record(
             let s = recorder.stats();
             eprintln!(
                 "collector: {} received, {} written, queue {} (max {}), {} dropped (queue full), {} write errors, \
-                 a kill -9 now would lose {:.2} s",
+                 a kill -9 now would lose {:.2} s (beyond the bound at {} ticks so far)",
                 s.received.load(Ordering::Relaxed),
                 s.written.load(Ordering::Relaxed),
                 s.queued.load(Ordering::Relaxed),
                 s.max_queued.load(Ordering::Relaxed),
                 s.dropped_queue_full.load(Ordering::Relaxed),
                 s.write_errors.load(Ordering::Relaxed),
-                s.unsaved_ms.load(Ordering::Relaxed) as f64 * 1e-3
+                s.unsaved_ms.load(Ordering::Relaxed) as f64 * 1e-3,
+                s.bound_exceeded_ticks.load(Ordering::Relaxed)
             );
         }
     }

@@ -10,7 +10,7 @@ use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use mcf_proto::{AdamW, AdamWConfig, HeadConfig, HeadKind, ModelConfig, Observation, OrthoVariant, Policy};
 use openarm_episode::Dataset;
-use openarm_kinematics::{DeltaFrame, EeDelta, JointVector, apply_delta, pose_delta};
+use openarm_kinematics::{DeltaFrame, EeDelta, JointVector, apply_delta};
 use openarm_tasks::record::record_demo;
 use openarm_tasks::{ARM_NAMES, ArmCommand, Expert, Perturbation, PerturbationKind, Scene, TaskInstance, TaskKind};
 use rand::{Rng, SeedableRng, rngs::SmallRng};
@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 use crate::PolicyError;
 use crate::data;
 use crate::executor::{ArmJoints, ChunkExecutor};
+use crate::features::arm_action;
 use crate::node::{ChunkPlanner, RunConfig};
 use crate::runner::PolicyRunner;
 use crate::stats::{self, PairedComparison, Rate};
@@ -139,24 +140,16 @@ impl Actor<'_> {
 /// vector rad, base frame) and the gripper target, rad.
 pub type Action = [[f64; 7]; 2];
 
-/// The expert's command as an action: the delta from the current tool pose
-/// to its target (the inverse of what [`rollout`] applies).
+/// The expert's command as an action: the training label's own function
+/// (`features::arm_action`) from the current tool pose to its target, so
+/// the row checks the action interface the heads are trained on.
 pub fn expert_action(scene: &Scene, commands: &[ArmCommand; 2]) -> Action {
     std::array::from_fn(|arm| {
-        let d = pose_delta(
+        arm_action(
             &scene.base_from_tool(arm),
             &commands[arm].base_from_tool_target,
-            DeltaFrame::Base,
-        );
-        [
-            d.translation_m.x,
-            d.translation_m.y,
-            d.translation_m.z,
-            d.rotation_rad.x,
-            d.rotation_rad.y,
-            d.rotation_rad.z,
             commands[arm].gripper_rad,
-        ]
+        )
     })
 }
 

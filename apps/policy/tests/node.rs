@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use mcf_proto::HeadKind;
 use openarm_can::{MonotonicClock, SharedClock};
-use openarm_kinematics::{DeltaFrame, JointVector, RobotModel, Side, pose_delta};
+use openarm_kinematics::{JointVector, RobotModel, Side};
 use openarm_msgs::NodeInfo;
 use policy::node::{ChunkPlanner, RunConfig, check_fit, gains};
 use policy::runner::PolicyRunner;
@@ -123,20 +123,11 @@ fn a_chunk_becomes_joint_waypoints_that_reach_its_poses() {
                 .iter()
                 .map(|&side| {
                     let arm = model.arm(side);
-                    let d = pose_delta(
+                    policy::features::arm_action(
                         &arm.base_from_tcp(&path(side, h)),
                         &arm.base_from_tcp(&path(side, h + 1)),
-                        DeltaFrame::Base,
-                    );
-                    [
-                        d.translation_m.x,
-                        d.translation_m.y,
-                        d.translation_m.z,
-                        d.rotation_rad.x,
-                        d.rotation_rad.y,
-                        d.rotation_rad.z,
                         -0.2 - 0.01 * h as f64,
-                    ]
+                    )
                 })
                 .collect()
         })
