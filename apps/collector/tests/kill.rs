@@ -1,7 +1,8 @@
 //! kill -9 the collector process in the middle of episodes, at seeded
 //! random times: what it leaves recovers to a valid file missing at most
-//! the last second, the next collector offers (and with --recover does)
-//! the recovery, and earlier episodes stay byte-identical.
+//! the bound the collector states (1.25 s: the 1 s chunk + close slack),
+//! the next collector offers (and with --recover does) the recovery, and
+//! earlier episodes stay byte-identical.
 #![allow(clippy::unwrap_used, reason = "test: a panic is a test failure")]
 
 mod common;
