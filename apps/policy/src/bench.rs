@@ -71,12 +71,6 @@ pub fn generate_demos(
 /// next step's time. No chunk covering it (every plan failed): the attempt
 /// fails, as the node would stop commanding.
 fn rollout_ensembled(runner: &PolicyRunner, instance: &TaskInstance, decay: f64) -> Result<bool, PolicyError> {
-    if runner.spec().arms != ARM_NAMES {
-        return Err(PolicyError::Checkpoint(format!(
-            "the suite drives {ARM_NAMES:?}; the checkpoint's arms are {:?}",
-            runner.spec().arms
-        )));
-    }
     let planner = ChunkPlanner::new(runner, &RunConfig::new("suite", instance.kind.instruction()))?;
     let mut executor = ChunkExecutor::new(decay, 64);
     let mut scene = Scene::new(instance);
@@ -193,13 +187,6 @@ impl Execution {
 /// One closed-loop attempt of `actor` on `instance` under `execution`
 /// (the expert replans every step: its chunk is one action long).
 pub fn rollout(actor: Actor<'_>, instance: &TaskInstance, execution: Execution) -> Result<bool, PolicyError> {
-    if let (Actor::Policy(runner), Execution::Ensembled { decay }) = (actor, execution) {
-        return rollout_ensembled(runner, instance, decay);
-    }
-    let execute_steps = match execution {
-        Execution::OpenLoop { steps } => steps,
-        Execution::Ensembled { .. } => 1,
-    };
     if let Actor::Policy(runner) = actor
         && runner.spec().arms != ARM_NAMES
     {
@@ -208,6 +195,13 @@ pub fn rollout(actor: Actor<'_>, instance: &TaskInstance, execution: Execution) 
             runner.spec().arms
         )));
     }
+    if let (Actor::Policy(runner), Execution::Ensembled { decay }) = (actor, execution) {
+        return rollout_ensembled(runner, instance, decay);
+    }
+    let execute_steps = match execution {
+        Execution::OpenLoop { steps } => steps,
+        Execution::Ensembled { .. } => 1,
+    };
     let mut scene = Scene::new(instance);
     let mut expert = Expert::new(&scene);
     let task = instance.kind.instruction();
