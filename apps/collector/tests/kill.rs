@@ -83,8 +83,11 @@ fn kill_dash_nine_loses_at_most_the_last_second() {
             state.unsaved_s,
             state.max_unsaved_s
         );
+        // What it reported: now within the bound (0 right after a tick closed
+        // the chunk with nothing queued), and at least one chunk reached the OS
+        // after spanning its 1 s (the episode ran ≥ 1.2 s); fsync is on.
         assert!(
-            state.unsaved_s > 0.0 && state.unsaved_s < 1.25 && state.unsynced_s >= 0.0,
+            (0.0..1.25).contains(&state.unsaved_s) && state.max_unsaved_s >= 1.0 && state.unsynced_s >= 0.0,
             "run {run}: while recording the collector reports what is at risk: {state:?}"
         );
         // Every stream is contiguous up to where the file ends.
