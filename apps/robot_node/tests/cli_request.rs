@@ -85,7 +85,16 @@ fn request_prints_the_answer_and_sets_the_exit_code() {
 fn the_node_logs_every_change_of_mode_with_its_reason() {
     use std::io::BufRead;
     let endpoint = endpoint("cli-log");
-    let mut node = spawn_node("cli_log", &endpoint, &[], std::process::Stdio::piped());
+    // A motor is stale after 250 ms here, not the shipped 20: on a loaded
+    // machine a 20 ms scheduling gap is a real stale motor and sends the
+    // node to hold (logged as such) before teleop. This test is about the
+    // log of mode changes; stale detection has tests of its own.
+    let mut node = spawn_node(
+        "cli_log",
+        &endpoint,
+        &["--stale-motor-ms", "250"],
+        std::process::Stdio::piped(),
+    );
     let (tx, lines) = std::sync::mpsc::channel::<String>();
     let stderr = node.stderr.take().unwrap();
     std::thread::spawn(move || {
