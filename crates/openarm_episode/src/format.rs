@@ -458,8 +458,10 @@ mod tests {
             exposure: None,
         };
         assert_eq!(EpisodeEnd::from_map(&end.to_map()), Ok(end.clone()));
-        // The exposure round-trips, fsync off (None) included.
-        for unsynced in [None, Some(0.7)] {
+        // The exposure round-trips bit-exact, fsync off (None) included;
+        // 5.0302725090000004 read back one ULP off with serde_json's default
+        // float parser.
+        for unsynced in [None, Some(0.7), Some(5.030_272_509_000_000_4)] {
             let with = EpisodeEnd {
                 exposure: Some(Exposure {
                     unsaved_s: 0.1,
