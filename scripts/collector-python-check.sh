@@ -32,6 +32,12 @@ sleep 2.5 # the kill lands mid-chunk: the test's input, not a wait for an event
 kill -9 "$collector_pid"
 wait "$collector_pid" 2>/dev/null || true
 collector_pid=
+# The node's own count of the snapshots it could not publish (a starved
+# machine): the only sequence gaps the recorded streams may have.
+kill -TERM "$node"
+wait "$node" || { cat "$work/node.log"; exit 1; }
+dropped=$(sed -n 's/^openarm-node: in all: .* cycles, .* overruns, \([0-9]*\) snapshots dropped.*/\1/p' "$work/node.log")
+[ -n "$dropped" ] || { echo "no final counters in the node's log"; cat "$work/node.log"; exit 1; }
 python3 apps/collector/tests/check_episodes.py \
-    "$work/py/episode_000000.mcap" "$work/py/episode_000001.mcap.part" "$bin/collector" "$work"
+    "$work/py/episode_000000.mcap" "$work/py/episode_000001.mcap.part" "$bin/collector" "$work" "$dropped"
 "$bin/collector" validate "$work/py/episode_000000.mcap"

@@ -1,9 +1,12 @@
 #!/usr/bin/env bash
 # The console in a real window (Xvfb, OpenGL through Mesa llvmpipe) against
-# the simulated stack: the robot node on simulated arms in teleop, the
-# collector recording an episode, synthetic policy telemetry. Saves a PNG of
-# the Arms tab and one of the Policy tab, and checks that the console saw
-# every process and all four arms.
+# the simulated stack of scripts/run-sim.sh: the robot node on simulated
+# arms, the collector recording an episode, the tracker stand-in (`policy
+# scene --task reach`) and the shipped policy (`policy run
+# apps/policy/sim/reach`) in autonomous mode. Once the tracker says the
+# task is done it saves a PNG of the Arms tab and one of the Policy tab
+# (that policy's live frame axes and gates), and checks that the console
+# saw every process, all four arms and autonomous mode.
 #
 #   scripts/console-screenshot.sh [OUT_DIR]     (default docs/console)
 #
@@ -42,23 +45,42 @@ pids+=($!)
 "$bin/collector" record --dataset demo --datasets-dir "$tmp/datasets" --robot "$robot" --node "$node" \
   --no-fsync >"$tmp/collector.log" 2>&1 &
 pids+=($!)
-"$bin/openarm-console" --robot "$robot" --node "$node" synthetic-telemetry >"$tmp/telemetry.log" 2>&1 &
+"$bin/policy" scene --task reach --robot "$robot" --node "$node" >"$tmp/scene.log" 2>&1 &
 pids+=($!)
-# The node answers once its loop runs: teleop, so the followers move.
-"$bin/openarm-node" --robot "$robot" request teleop --node "$node" --timeout-secs 60
-"$bin/collector" start --task "hand the cube to the left arm" --operator demo --robot "$robot" --node "$node" >/dev/null
+RAYON_NUM_THREADS=1 "$bin/policy" run apps/policy/sim/reach --robot "$robot" --node "$node" >"$tmp/policy.log" 2>&1 &
+pids+=($!)
+for _ in $(seq 600); do grep -q "policy: driving" "$tmp/policy.log" && break; sleep 0.1; done
+grep -q "policy: driving" "$tmp/policy.log" || { echo "console-screenshot: the policy did not start:" >&2; cat "$tmp/policy.log" >&2; exit 1; }
+"$bin/collector" start --task "reach the two targets" --operator demo --robot "$robot" --node "$node" >/dev/null
+# Autonomous: the policy approaches its start posture, then reaches. A
+# starved policy process can trip the node's 50 ms command watchdog (the
+# node holds, and says so): hand over again, as an operator would.
+"$bin/openarm-node" --robot "$robot" request autonomous --node "$node" --timeout-secs 60 >/dev/null
+for _ in $(seq 900); do
+  grep -q "policy scene: task done" "$tmp/scene.log" && break
+  if grep "openarm-node: mode" "$tmp/node.log" | tail -n 1 | grep -q "older than"; then
+    echo "console-screenshot: the watchdog held the arms; handing over again" >&2
+    "$bin/openarm-node" --robot "$robot" request autonomous --node "$node" --timeout-secs 60 >/dev/null
+  fi
+  sleep 0.1
+done
+grep -q "policy scene: task done" "$tmp/scene.log" || {
+  echo "console-screenshot: the policy did not do the task in 90 s:" >&2
+  cat "$tmp/scene.log" "$tmp/policy.log" >&2
+  exit 1
+}
 status=0
 for tab in arms policy; do
   line=$("$bin/openarm-console" --robot "$robot" --node "$node" --fresh --tab "$tab" \
     --screenshot "$out/$tab.png" --screenshot-after-secs 6)
   echo "$line"
-  for want in "node alive" "collector alive" "policy alive" "arms live 4/4" "mode teleop"; do
+  for want in "node alive" "collector alive" "policy alive (a policy)" "arms live 4/4" "mode autonomous"; do
     [[ $line == *"$want"* ]] || { echo "console-screenshot: the $tab screenshot did not see: $want" >&2; status=1; }
   done
 done
-# The node logs every change of mode with its reason: say it if it left teleop.
-if grep "openarm-node: mode" "$tmp/node.log" | tail -n 1 | grep -qv "mode teleop"; then
-  echo "console-screenshot: warning: the node left teleop:" >&2
+# The node logs every change of mode with its reason: say it if it left autonomous.
+if grep "openarm-node: mode" "$tmp/node.log" | tail -n 1 | grep -qv "mode autonomous"; then
+  echo "console-screenshot: warning: the node left autonomous:" >&2
   grep "openarm-node: mode" "$tmp/node.log" >&2
 fi
 if ((status != 0)); then

@@ -1,19 +1,34 @@
 #!/usr/bin/env bash
 # The whole stack on one machine, simulated: the robot node on four
 # simulated arms (a scripted operator moves the leaders), the collector
-# recording into datasets/sim/, synthetic policy telemetry (until a policy
-# node runs), and the operator console. Close the console (or Ctrl-C) and
-# everything stops; the node disables the arms on the way out.
+# recording into datasets/sim/, a tracker stand-in publishing the task
+# suite's reach scene (`policy scene`), the shipped MCF-Proto policy
+# (apps/policy/sim/reach, `policy run`), and the operator console. Press
+# Teleop to follow the leaders; press Autonomous and the policy brings the
+# followers to its start posture, then reaches the two targets (the
+# `policy scene` line says "task done"); the Policy tab shows that
+# policy's live frame axes and prototype gates. Press Hold to take back.
+# Close the console (or Ctrl-C) and everything stops; the node disables
+# the arms on the way out.
 #
-#   scripts/run-sim.sh            # everything, on tcp/127.0.0.1:7447
+#   scripts/run-sim.sh                    # everything, on tcp/127.0.0.1:7447
+#   scripts/run-sim.sh --synthetic-policy # made-up policy telemetry instead
+#                                         # of a policy (marked SYNTHETIC)
 #
 # Without a display (no DISPLAY / WAYLAND_DISPLAY) the console cannot open:
-# the node and the collector run headless until Ctrl-C, and
-# scripts/console-screenshot.sh shows what the console would.
+# the rest runs headless until Ctrl-C, and scripts/console-screenshot.sh
+# shows what the console would.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-echo "run-sim: building the node, the collector and the console (the first build takes minutes)"
-cargo build -q -p robot_node -p collector -p operator_ui --bins
+synthetic=false
+case "${1:-}" in
+  "") ;;
+  --synthetic-policy) synthetic=true ;;
+  -h | --help) sed -n '2,22p' "$0"; exit 0 ;;
+  *) echo "run-sim: unknown option $1 (--synthetic-policy or nothing; --help)" >&2; exit 2 ;;
+esac
+echo "run-sim: building the node, the collector, the policy and the console (the first build takes minutes)"
+cargo build -q -p robot_node -p collector -p operator_ui -p policy --bins
 bin=target/debug
 pids=()
 cleanup() {
@@ -31,11 +46,18 @@ trap 'exit 130' INT TERM
 pids+=($!)
 "$bin/collector" record --dataset sim &
 pids+=($!)
-"$bin/openarm-console" synthetic-telemetry 2>/dev/null &
-pids+=($!)
+if $synthetic; then
+  "$bin/openarm-console" synthetic-telemetry 2>/dev/null &
+  pids+=($!)
+else
+  "$bin/policy" scene --task reach &
+  pids+=($!)
+  "$bin/policy" run apps/policy/sim/reach &
+  pids+=($!)
+fi
 if [[ -z ${DISPLAY:-} && -z ${WAYLAND_DISPLAY:-} ]]; then
-  echo "run-sim: no display (DISPLAY is not set): running the node and the collector without the console; Ctrl-C stops" >&2
-  echo "run-sim: from another terminal: cargo run -p robot_node --bin openarm-node -- request teleop" >&2
+  echo "run-sim: no display (DISPLAY is not set): running without the console; Ctrl-C stops" >&2
+  echo "run-sim: from another terminal: cargo run -p robot_node --bin openarm-node -- request autonomous" >&2
   wait "${pids[0]}"
 else
   "$bin/openarm-console"

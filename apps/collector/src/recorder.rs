@@ -86,6 +86,9 @@ pub struct RecorderStats {
     pub unsaved_ms: AtomicU64,
     /// Ticks at which that exceeded the loss bound.
     pub bound_exceeded_ticks: AtomicU64,
+    /// When [`Recorder::stop`] was called, ns since the UNIX epoch (0 until
+    /// then): the episode in progress ends with what arrived before it.
+    pub stop_at_ns: AtomicU64,
 }
 
 enum Event {
@@ -130,6 +133,9 @@ impl Recorder {
 
     /// Stop: finish the episode in progress and wait.
     pub fn stop(self) {
+        self.stats
+            .stop_at_ns
+            .store(openarm_episode::unix_now_ns(), Ordering::SeqCst);
         self.stop.store(true, Ordering::SeqCst);
         self.join();
     }
@@ -296,6 +302,21 @@ struct Worker {
     stats: Arc<RecorderStats>,
 }
 
+/// The samples queued in `rx` that arrived at or before `stop_at_ns`, in
+/// order, to `write`; returns at the first later one (samples are stamped
+/// as they are queued) or when the queue is empty, however fast it is
+/// refilled.
+fn drain_until(rx: &Receiver<Event>, stop_at_ns: u64, mut write: impl FnMut(&str, u64, &[u8])) {
+    while let Ok(event) = rx.try_recv() {
+        if let Event::Sample { key, at_ns, bytes } = event {
+            if at_ns > stop_at_ns {
+                return;
+            }
+            write(&key, at_ns, &bytes);
+        }
+    }
+}
+
 fn to_stream_stats(s: &openarm_episode::stats::StreamSummary) -> StreamStats {
     StreamStats {
         topic: s.topic.clone(),
@@ -337,12 +358,14 @@ impl Worker {
                 self.publish_state();
             }
         }
-        // Shutdown: what is queued still goes into the episode, then it ends.
-        while let Ok(event) = rx.try_recv() {
-            if let Event::Sample { key, at_ns, bytes } = event {
-                self.sample(&key, at_ns, &bytes);
-            }
-        }
+        // Shutdown: what arrived before the stop still goes into the episode,
+        // then it ends. The subscription is still delivering: draining "until
+        // empty" would not end while the writer is slower than the robot.
+        let stop_at_ns = match self.stats.stop_at_ns.load(Ordering::SeqCst) {
+            0 => openarm_episode::unix_now_ns(),
+            t => t,
+        };
+        drain_until(rx, stop_at_ns, |key, at_ns, bytes| self.sample(key, at_ns, bytes));
         if matches!(self.phase, Phase::Recording { .. }) {
             self.finish("shutdown").ok();
         }
@@ -735,5 +758,47 @@ impl ControlClient {
     /// The next state the collector publishes.
     pub fn next_state(&self, timeout: Duration) -> Option<CollectorState> {
         self.states.recv_timeout(timeout).ok()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(at_ns: u64) -> Event {
+        Event::Sample {
+            key: "k".into(),
+            at_ns,
+            bytes: vec![0; 8],
+        }
+    }
+
+    #[test]
+    fn the_shutdown_drain_ends_at_the_stop_while_samples_keep_coming() {
+        let (tx, rx) = channel::<Event>();
+        for at_ns in [10, 20, 30] {
+            tx.send(sample(at_ns)).unwrap();
+        }
+        tx.send(Event::Command(EpisodeCommand::default())).unwrap();
+        tx.send(sample(40)).unwrap();
+        // A robot that never stops publishing, faster than anything writes.
+        let done = Arc::new(AtomicBool::new(false));
+        let flood = std::thread::spawn({
+            let done = Arc::clone(&done);
+            move || {
+                let mut at_ns = 50;
+                while !done.load(Ordering::Relaxed) && tx.send(sample(at_ns)).is_ok() {
+                    at_ns += 1;
+                }
+            }
+        });
+        let mut written = Vec::new();
+        drain_until(&rx, 35, |_, at_ns, _| {
+            written.push(at_ns);
+            std::thread::sleep(Duration::from_millis(5)); // a slow disk
+        });
+        done.store(true, Ordering::Relaxed);
+        flood.join().unwrap();
+        assert_eq!(written, [10, 20, 30]);
     }
 }

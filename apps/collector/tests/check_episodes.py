@@ -2,11 +2,14 @@
 """Check episodes written by the collector with readers nobody here wrote:
 Python's `mcap` (seeking and non-seeking readers) and `mcap-ros2-support`.
 
-    check_episodes.py FINISHED.mcap KILLED.mcap.part COLLECTOR_BIN WORKDIR
+    check_episodes.py FINISHED.mcap KILLED.mcap.part COLLECTOR_BIN WORKDIR NODE_DROPPED
 
 1. The finished episode: the seeking reader reads the summary; every
    message of every channel decodes from its ros2msg schema; counts agree
-   with the summary; every arm stream's seq is contiguous; the metadata
+   with the summary; every arm stream's seq rises strictly, and what it
+   skips is no more than the snapshots the node says it dropped
+   (NODE_DROPPED, from its final counters: a starved machine) and exactly
+   what the episode's own cadence report says is missing; the metadata
    records are there.
 2. The file a kill -9 left: the non-seeking reader reads a prefix (every
    complete chunk) before it stops; `collector recover` turns it into a
@@ -17,6 +20,7 @@ Python's `mcap` (seeking and non-seeking readers) and `mcap-ros2-support`.
 """
 import collections
 import io
+import json
 import os
 import random
 import subprocess
@@ -25,7 +29,8 @@ import sys
 from mcap.reader import NonSeekingReader, make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-finished, killed, collector, workdir = sys.argv[1:5]
+finished, killed, collector, workdir, node_dropped = sys.argv[1:6]
+node_dropped = int(node_dropped)
 failures = []
 
 
@@ -71,9 +76,17 @@ for cid, ch in summary.channels.items():
 check(len(decoded) == summary.statistics.message_count, "finished: every message decoded")
 arm_topics = [t for t in counts if "/arm/" in t and t.endswith("/state")]
 check(len(arm_topics) == 4, f"four arm state streams ({arm_topics})")
+reported_missing = {s["topic"]: s["missing"]
+                    for s in json.loads(metadata.get("openarm.episode_end", {}).get("streams", "[]"))}
 for topic in arm_topics + [t for t in counts if t.endswith("/can")]:
     seqs = [ros.seq for (t, _s, _l, ros) in decoded if t == topic]
-    check(seqs == list(range(seqs[0], seqs[0] + len(seqs))), f"{topic}: seq contiguous ({len(seqs)} messages)")
+    check(all(b > a for a, b in zip(seqs, seqs[1:])), f"{topic}: seq rises strictly ({len(seqs)} messages)")
+    missing = seqs[-1] - seqs[0] + 1 - len(seqs)
+    check(missing <= node_dropped, f"{topic}: {missing} seqs missing, the node dropped {node_dropped} snapshots")
+    check(reported_missing.get(topic) == missing,
+          f"{topic}: the episode reports {reported_missing.get(topic)} missing, the reader counts {missing}")
+    if missing:
+        print(f"note {topic}: {missing} seqs missing, within the node's {node_dropped} dropped snapshots")
 for topic, _schema, _log, ros in decoded:
     if topic in arm_topics:
         check(len(ros.position) == 8 and len(ros.name) == 8, f"{topic}: 8 joints")

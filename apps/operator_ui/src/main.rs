@@ -148,13 +148,18 @@ impl App {
                         .count();
                     match result {
                         Ok(()) => println!(
-                            "screenshot {} ({}x{} px): node {}, collector {}, policy {}, arms live {live}/{}, mode {}",
+                            "screenshot {} ({}x{} px): node {}, collector {}, policy {}{}, arms live {live}/{}, mode {}",
                             path.display(),
                             image.size[0],
                             image.size[1],
                             alive(c.node_alive(now)),
                             alive(c.collector_alive(now)),
                             alive(c.policy_alive(now)),
+                            match &c.telemetry {
+                                Some(t) if operator_ui::synthetic::is_synthetic(&t.msg) => " (SYNTHETIC)",
+                                Some(_) => " (a policy)",
+                                None => "",
+                            },
                             c.arms.len(),
                             c.mode
                                 .as_ref()

@@ -30,6 +30,16 @@ fn rotation(yaw: f64, roll: f64) -> [f64; 9] {
     [cy, -sy * cr, sy * sr, sy, cy * cr, -cy * sr, 0.0, sr, cr]
 }
 
+/// Whether `t` is this module's stand-in telemetry (its task says so): the
+/// console then marks everything it draws from it SYNTHETIC, since no
+/// policy is driving anything.
+pub fn is_synthetic(t: &PolicyTelemetry) -> bool {
+    t.task == SYNTHETIC_TASK
+}
+
+/// What the console shows above synthetic telemetry.
+pub const SYNTHETIC_BANNER: &str = "SYNTHETIC: stand-in telemetry (openarm-console synthetic-telemetry); no policy is running, nothing here drives the arms";
+
 /// The telemetry of step `chunk_index` at `t_secs`.
 pub fn telemetry(t_secs: f64, chunk_index: u64) -> PolicyTelemetry {
     let arms = ARMS
@@ -65,6 +75,16 @@ pub fn telemetry(t_secs: f64, chunk_index: u64) -> PolicyTelemetry {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn synthetic_telemetry_says_so_and_a_policys_does_not() {
+        assert!(is_synthetic(&telemetry(0.0, 1)));
+        let real = PolicyTelemetry {
+            task: "reach the two targets".into(),
+            ..telemetry(0.0, 1)
+        };
+        assert!(!is_synthetic(&real));
+    }
 
     #[test]
     fn synthetic_telemetry_is_valid() {

@@ -322,6 +322,17 @@ fn the_policy_view_shows_the_telemetry_it_receives() {
         ui.console.telemetry.as_ref().is_some_and(|t| t.msg.chunk_index == 52)
     });
     h.get_by_label("policy stopped commanding: IK did not converge for left_follower");
+    // A real policy's telemetry is not marked; the stand-in's is.
+    assert!(h.query_by_label(operator_ui::synthetic::SYNTHETIC_BANNER).is_none());
+    let stand_in = PolicyTelemetry {
+        chunk_index: 53,
+        ..operator_ui::synthetic::telemetry(1.0, 53)
+    };
+    publisher.put(&stand_in).unwrap();
+    frames_until(&mut h, "the synthetic telemetry", |ui| {
+        ui.console.telemetry.as_ref().is_some_and(|t| t.msg.chunk_index == 53)
+    });
+    h.get_by_label(operator_ui::synthetic::SYNTHETIC_BANNER);
     node.running.stop();
 }
 

@@ -165,9 +165,14 @@ fn main() {
         std::thread::sleep(Duration::from_millis(50));
     }
 
-    let tracker = uses_scene.then(|| policy::bench::SceneTracker::start(&client, &keys).unwrap());
+    let tracker =
+        uses_scene.then(|| policy::tracker::LiveTracker::start(&client, &keys, &nominal_handover(), 100.0).unwrap());
 
-    let run = RunConfig::new(&config.robot, &task);
+    // The model from the first observation (no approach to a start posture).
+    let run = RunConfig {
+        approach_speed_rad_s: None,
+        ..RunConfig::new(&config.robot, &task)
+    };
     let (rate_hz, command_rate_hz) = (run.rate_hz, run.command_rate_hz);
     let running = policy::node::start(runner, &client, run).unwrap();
     let warm_up = Duration::from_secs(2);
@@ -216,4 +221,14 @@ fn main() {
             .unwrap_or_default()
     );
     println!("  machine: {}", policy::bench::machine());
+}
+
+/// The scene the suite's stand-in policy sees in these runs.
+fn nominal_handover() -> openarm_tasks::TaskInstance {
+    policy::bench::cell_instance(
+        openarm_tasks::PerturbationKind::Nominal,
+        0,
+        openarm_tasks::TaskKind::Handover,
+        0,
+    )
 }

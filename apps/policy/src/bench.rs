@@ -12,7 +12,10 @@ use mcf_proto::{AdamW, AdamWConfig, HeadConfig, HeadKind, ModelConfig, Observati
 use openarm_episode::Dataset;
 use openarm_kinematics::{DeltaFrame, EeDelta, JointVector, apply_delta};
 use openarm_tasks::record::record_demo;
-use openarm_tasks::{ARM_NAMES, ArmCommand, Expert, Perturbation, PerturbationKind, Scene, TaskInstance, TaskKind};
+use openarm_tasks::{
+    ARM_NAMES, ArmCommand, DemoNoise, Expert, FailureMode, Perturbation, PerturbationKind, Scene, TaskInstance,
+    TaskKind,
+};
 use rand::{Rng, SeedableRng, rngs::SmallRng};
 use serde::{Deserialize, Serialize};
 
@@ -27,28 +30,47 @@ use crate::train::{self, OfflineError, TrainConfig};
 
 /// Write `per_task` successful expert demonstrations of every task into
 /// the dataset `name` under `dir` (failed attempts are discarded, not
-/// deleted). Returns the number of attempts.
+/// deleted), with `noise` injected into what they execute. Returns the
+/// number of attempts.
 pub fn generate_demos(
     dir: &Path,
     name: &str,
     per_task: usize,
     seed: u64,
     perturbation: &Perturbation,
+    noise: &DemoNoise,
+) -> Result<usize, PolicyError> {
+    generate_task_demos(dir, name, &TaskKind::ALL, per_task, seed, perturbation, noise)
+}
+
+/// [`generate_demos`] of some tasks only (each task draws the instances it
+/// draws in the whole suite).
+pub fn generate_task_demos(
+    dir: &Path,
+    name: &str,
+    tasks: &[TaskKind],
+    per_task: usize,
+    seed: u64,
+    perturbation: &Perturbation,
+    noise: &DemoNoise,
 ) -> Result<usize, PolicyError> {
     let dataset = Dataset::open(dir, name)?;
     let mut attempts = 0;
     for (t, kind) in TaskKind::ALL.into_iter().enumerate() {
+        if !tasks.contains(&kind) {
+            continue;
+        }
         let mut rng = SmallRng::seed_from_u64(seed ^ ((t as u64 + 1) << 32));
         let mut ok = 0;
         while ok < per_task {
             attempts += 1;
-            if attempts > 10 * per_task * TaskKind::ALL.len() + 10 {
+            if attempts > 10 * per_task * tasks.len() + 10 {
                 return Err(PolicyError::Data(
                     "the scripted expert keeps failing; check the task suite".into(),
                 ));
             }
             let instance = TaskInstance::sample(kind, &mut rng, perturbation, false);
-            let (path, success, _) = record_demo(&dataset, &instance)?;
+            let (path, success, _) = record_demo(&dataset, &instance, noise, rng.random())?;
             if success {
                 ok += 1;
             } else if let Some(index) = openarm_episode::format::index_of_file_name(
@@ -70,7 +92,7 @@ pub fn generate_demos(
 /// node's [`ChunkExecutor`]; the step's joint target is the ensemble at the
 /// next step's time. No chunk covering it (every plan failed): the attempt
 /// fails, as the node would stop commanding.
-fn rollout_ensembled(runner: &PolicyRunner, instance: &TaskInstance, decay: f64) -> Result<bool, PolicyError> {
+fn rollout_ensembled(runner: &PolicyRunner, instance: &TaskInstance, decay: f64) -> Result<Outcome, PolicyError> {
     let planner = ChunkPlanner::new(runner, &RunConfig::new("suite", instance.kind.instruction()))?;
     let mut executor = ChunkExecutor::new(decay, 64);
     let mut scene = Scene::new(instance);
@@ -96,15 +118,41 @@ fn rollout_ensembled(runner: &PolicyRunner, instance: &TaskInstance, decay: f64)
             executor.push(planned);
         }
         let Some(target) = executor.target(t + dt) else {
-            return Ok(false);
+            return Ok(Outcome::of(&scene, Some(FailureMode::NoPlan)));
         };
         let q: [JointVector; 2] = std::array::from_fn(|arm| JointVector::from_fn(|j, _| target[arm][j]));
         scene.apply_joints(&q, [target[0][7], target[1][7]]);
         if scene.success() {
-            return Ok(true);
+            break;
         }
     }
-    Ok(false)
+    Ok(Outcome::of(&scene, None))
+}
+
+/// How a rollout ended.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Outcome {
+    /// The task is done.
+    pub success: bool,
+    /// Why not, when not.
+    pub failure: Option<FailureMode>,
+    /// Steps taken.
+    pub steps: u64,
+    /// The task error at the end, m (`Scene::task_error_m`).
+    pub final_error_m: f64,
+}
+
+impl Outcome {
+    /// The scene's state at the end (`forced`: a failure the loop saw).
+    fn of(scene: &Scene, forced: Option<FailureMode>) -> Self {
+        let failure = forced.or_else(|| scene.failure_mode());
+        Self {
+            success: failure.is_none(),
+            failure,
+            steps: scene.steps(),
+            final_error_m: scene.task_error_m(),
+        }
+    }
 }
 
 /// Who chooses the actions of a rollout. Every actor goes through the same
@@ -118,6 +166,11 @@ pub enum Actor<'a> {
     /// The suite's scripted expert with the true state (the world pose of
     /// the base and the true scene), replanning every step: the ceiling.
     Expert,
+    /// The recorded action labels of the expert's demonstration of the
+    /// same instance (recorded through the episode writer into this
+    /// folder, loaded as training loads it), executed open loop: the check
+    /// of the action interface (labels → commands → the same success).
+    Replay(&'a Path),
 }
 
 impl Actor<'_> {
@@ -126,8 +179,27 @@ impl Actor<'_> {
         match self {
             Actor::Policy(_) => "policy",
             Actor::Expert => "scripted expert (true state)",
+            Actor::Replay(_) => "replay of the recorded action labels",
         }
     }
+}
+
+/// The expert's demonstration of `instance` (no injected noise), written
+/// as an episode under `dir`, read back by [`data::load_episode`]: its
+/// recorded action labels, one per step (the first action of each
+/// step's chunk label). The episode is removed afterwards.
+pub fn recorded_labels(dir: &Path, instance: &TaskInstance) -> Result<Vec<Action>, PolicyError> {
+    let dataset = Dataset::open(dir, "replay")?;
+    let (path, _, _) = record_demo(&dataset, instance, &DemoNoise::none(), 0)?;
+    let loaded = data::load_episode(&path, openarm_tasks::RATE_HZ);
+    std::fs::remove_file(&path).ok();
+    let (episode, _) = loaded?;
+    let labels = episode.labels(data::ActionLabels::Recorded)?;
+    Ok(labels
+        .first
+        .iter()
+        .map(|step| std::array::from_fn(|arm| step[arm]))
+        .collect())
 }
 
 /// An action of both arms: per arm the tool delta (translation m, rotation
@@ -186,7 +258,7 @@ impl Execution {
 
 /// One closed-loop attempt of `actor` on `instance` under `execution`
 /// (the expert replans every step: its chunk is one action long).
-pub fn rollout(actor: Actor<'_>, instance: &TaskInstance, execution: Execution) -> Result<bool, PolicyError> {
+pub fn rollout(actor: Actor<'_>, instance: &TaskInstance, execution: Execution) -> Result<Outcome, PolicyError> {
     if let Actor::Policy(runner) = actor
         && runner.spec().arms != ARM_NAMES
     {
@@ -198,6 +270,10 @@ pub fn rollout(actor: Actor<'_>, instance: &TaskInstance, execution: Execution) 
     if let (Actor::Policy(runner), Execution::Ensembled { decay }) = (actor, execution) {
         return rollout_ensembled(runner, instance, decay);
     }
+    let replayed: Option<Vec<Action>> = match actor {
+        Actor::Replay(dir) => Some(recorded_labels(dir, instance)?),
+        _ => None,
+    };
     let execute_steps = match execution {
         Execution::OpenLoop { steps } => steps,
         Execution::Ensembled { .. } => 1,
@@ -219,7 +295,11 @@ pub fn rollout(actor: Actor<'_>, instance: &TaskInstance, execution: Execution) 
             }
             Actor::Expert => match expert.act(&scene) {
                 Some(commands) => vec![expert_action(&scene, &commands)],
-                None => return Ok(scene.success()),
+                None => return Ok(Outcome::of(&scene, None)),
+            },
+            Actor::Replay(_) => match replayed.as_ref().and_then(|r| r.get(scene.steps() as usize)) {
+                Some(action) => vec![*action],
+                None => return Ok(Outcome::of(&scene, None)),
             },
         };
         for action in chunk.iter().take(execute_steps.max(1)) {
@@ -236,14 +316,14 @@ pub fn rollout(actor: Actor<'_>, instance: &TaskInstance, execution: Execution) 
             });
             scene.apply(&commands);
             if scene.success() {
-                return Ok(true);
+                return Ok(Outcome::of(&scene, None));
             }
             if scene.steps() >= instance.kind.max_steps() {
                 break;
             }
         }
     }
-    Ok(false)
+    Ok(Outcome::of(&scene, None))
 }
 
 /// One row of the ablation.
@@ -285,6 +365,8 @@ pub struct SuiteConfig {
     pub rollouts: usize,
     /// How chunks are executed (a reported parameter).
     pub execution: Execution,
+    /// Noise injected into the training demonstrations.
+    pub demo_noise: DemoNoise,
     /// The rows.
     pub variants: Vec<Variant>,
     /// Training of every row (the head and seed are set per run).
@@ -306,6 +388,12 @@ pub struct Trial {
     pub rollout: usize,
     /// Whether it succeeded.
     pub success: bool,
+    /// Why not (results written before failure modes were counted: none).
+    #[serde(default)]
+    pub failure: Option<FailureMode>,
+    /// The task error at the end, m (older results: none).
+    #[serde(default)]
+    pub final_error_m: Option<f64>,
 }
 
 /// One trained model's results.
@@ -334,20 +422,49 @@ pub fn cell_instance(kind: PerturbationKind, level: usize, task: TaskKind, rollo
     TaskInstance::sample(task, &mut rng, &kind.at(kind.levels()[level]), true)
 }
 
-/// Evaluate `actor` on every cell.
+/// Evaluate `actor` on every cell (a policy: of the tasks it knows).
 pub fn evaluate(actor: Actor<'_>, rollouts: usize, execution: Execution) -> Result<Vec<Trial>, PolicyError> {
+    evaluate_on(actor, &PerturbationKind::ALL, rollouts, execution)
+}
+
+/// Evaluate `actor` on the cells of the perturbation families `kinds`.
+pub fn evaluate_on(
+    actor: Actor<'_>,
+    kinds: &[PerturbationKind],
+    rollouts: usize,
+    execution: Execution,
+) -> Result<Vec<Trial>, PolicyError> {
+    // A policy is evaluated on the tasks it was trained for.
+    let tasks: Vec<TaskKind> = match actor {
+        Actor::Policy(runner) => TaskKind::ALL
+            .into_iter()
+            .filter(|t| runner.spec().tasks.iter().any(|known| known == t.instruction()))
+            .collect(),
+        _ => TaskKind::ALL.to_vec(),
+    };
+    if tasks.is_empty() {
+        return Err(PolicyError::Checkpoint(format!(
+            "the checkpoint knows none of the task suite's tasks (it knows {:?}); evaluate a checkpoint trained on `policy demos`",
+            match actor {
+                Actor::Policy(runner) => runner.spec().tasks.clone(),
+                _ => Vec::new(),
+            }
+        )));
+    }
     let mut out = Vec::new();
-    for kind in PerturbationKind::ALL {
+    for &kind in kinds {
         for level in 0..kind.levels().len() {
-            for task in TaskKind::ALL {
+            for &task in &tasks {
                 for r in 0..rollouts {
-                    let ok = rollout(actor, &cell_instance(kind, level, task, r), execution)?;
+                    let outcome = rollout(actor, &cell_instance(kind, level, task, r), execution)?;
                     out.push(Trial {
                         perturbation: kind,
                         level,
                         task,
                         rollout: r,
-                        success: ok,
+                        success: outcome.success,
+                        failure: outcome.failure,
+                        final_error_m: Some(outcome.final_error_m),
                     });
                 }
             }
@@ -356,19 +473,59 @@ pub fn evaluate(actor: Actor<'_>, rollouts: usize, execution: Execution) -> Resu
     Ok(out)
 }
 
+/// The Wilson 95 % interval of `outcomes` (successes among attempts).
+fn rate_of(outcomes: &[bool]) -> Rate {
+    stats::wilson(outcomes.iter().filter(|x| **x).count(), outcomes.len())
+}
+
+/// `outcomes`' success as `rate{unit} [low, high]`, percent, one decimal:
+/// how every table and finding writes a rate.
+fn rate_text(outcomes: &[bool], unit: &str) -> String {
+    let r = rate_of(outcomes);
+    format!(
+        "{:.1}{unit} [{:.1}, {:.1}]",
+        100.0 * r.rate,
+        100.0 * r.low,
+        100.0 * r.high
+    )
+}
+
+/// Every trial of `variant`, over its seeds.
+fn trials_of(results: &[RunResult], variant: &Variant) -> Vec<Trial> {
+    results
+        .iter()
+        .filter(|r| r.variant == *variant)
+        .flat_map(|r| r.trials.iter().copied())
+        .collect()
+}
+
+/// Success of each task's nominal attempts among `trials`, percent.
+fn nominal_task_rates(trials: &[Trial]) -> [(TaskKind, f64); 3] {
+    TaskKind::ALL.map(|t| {
+        let v: Vec<bool> = trials
+            .iter()
+            .filter(|x| x.task == t && x.perturbation == PerturbationKind::Nominal)
+            .map(|x| x.success)
+            .collect();
+        (t, 100.0 * rate_of(&v).rate)
+    })
+}
+
+/// The training configuration of one row and seed of a benchmark.
+fn row_train_config(cfg: &SuiteConfig, variant: Variant, seed: u64) -> TrainConfig {
+    TrainConfig {
+        head: variant.head,
+        ortho_variant: variant.ortho,
+        seed,
+        validation_every_nth_episode: 0,
+        ..cfg.train.clone()
+    }
+}
+
 /// Success per perturbation family and level of one actor's trials, as a
 /// Markdown table (Wilson 95 % intervals).
 pub fn level_table(label: &str, trials: &[Trial]) -> String {
-    let fmt_rate = |v: Vec<bool>| {
-        let r = stats::wilson(v.iter().filter(|x| **x).count(), v.len());
-        format!(
-            "{:.1} [{:.1}, {:.1}] of {}",
-            100.0 * r.rate,
-            100.0 * r.low,
-            100.0 * r.high,
-            r.trials
-        )
-    };
+    let fmt_rate = |v: Vec<bool>| format!("{} of {}", rate_text(&v, ""), v.len());
     let mut s = format!("| {label} | level | tasks pooled | ");
     s += &TaskKind::ALL.map(|t| t.as_str()).join(" | ");
     s += " |\n|---|---|---|";
@@ -393,6 +550,183 @@ pub fn level_table(label: &str, trials: &[Trial]) -> String {
     s
 }
 
+/// The rows that are not trained, on every cell with `rollouts` per cell:
+/// the scripted expert with the true state and the replay of the recorded
+/// action labels (their demonstrations written under `replay_dir`), both
+/// through the open-loop harness, one action per step.
+pub fn baselines(rollouts: usize, replay_dir: &Path) -> Result<Vec<(String, Vec<Trial>)>, PolicyError> {
+    let open_loop = Execution::OpenLoop { steps: 1 };
+    let replay = Actor::Replay(replay_dir);
+    Ok(vec![
+        (
+            Actor::Expert.label().to_owned(),
+            evaluate(Actor::Expert, rollouts, open_loop)?,
+        ),
+        (replay.label().to_owned(), evaluate(replay, rollouts, open_loop)?),
+    ])
+}
+
+/// The failure modes among `trials`, most frequent first:
+/// `missed_grasp 3, misplaced 1` (empty: none failed).
+pub fn failure_counts(trials: &[Trial]) -> String {
+    let mut counts: Vec<(FailureMode, usize)> = FailureMode::ALL
+        .into_iter()
+        .map(|m| (m, trials.iter().filter(|t| t.failure == Some(m)).count()))
+        .filter(|(_, n)| *n > 0)
+        .collect();
+    counts.sort_by_key(|(_, n)| std::cmp::Reverse(*n));
+    counts
+        .iter()
+        .map(|(m, n)| format!("{} {n}", m.as_str()))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Run `work` on every job of `queue`, `threads` at a time, in queue
+/// order; `work` returns its result and a progress line (printed with
+/// `[done/total]` when `progress`). The first error is returned after every
+/// job has finished.
+fn run_jobs<J: Sync, R: Send>(
+    queue: Vec<J>,
+    threads: usize,
+    work: impl Fn(&J) -> (Result<R, PolicyError>, String) + Sync,
+    progress: bool,
+) -> Result<Vec<R>, PolicyError> {
+    let total = queue.len();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: Mutex<Vec<Result<R, PolicyError>>> = Mutex::new(Vec::new());
+    std::thread::scope(|s| {
+        for _ in 0..threads.max(1) {
+            s.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                    let Some(job) = queue.get(i) else { break };
+                    let (result, line) = work(job);
+                    if let Ok(mut r) = results.lock() {
+                        if progress {
+                            eprintln!("[{}/{total}] {line}", r.len() + 1);
+                        }
+                        r.push(result);
+                    }
+                }
+            });
+        }
+    });
+    results
+        .into_inner()
+        .map_err(|_| PolicyError::Data("a benchmark job panicked".into()))?
+        .into_iter()
+        .collect()
+}
+
+/// One point of the data-efficiency curve.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct CurvePoint {
+    /// The row.
+    pub variant: Variant,
+    /// Demonstrations per task it trained on.
+    pub demos_per_task: usize,
+    /// Seed.
+    pub seed: u64,
+    /// Its rollouts on every cell.
+    pub trials: Vec<Trial>,
+}
+
+/// The data-efficiency curve: every (variant, demonstrations per task,
+/// seed) trained as the suite trains (`cfg.train`, `cfg.demo_noise`) on the
+/// first `n` demonstrations of each task (nested sets: the same seed draws
+/// the same instances first) and evaluated on the suite's cells,
+/// `cfg.jobs` at a time.
+pub fn data_efficiency(
+    cfg: &SuiteConfig,
+    sizes: &[usize],
+    out: &Path,
+    progress: bool,
+) -> Result<Vec<CurvePoint>, PolicyError> {
+    let datasets = out.join("datasets");
+    for &n in sizes {
+        let name = format!("train_{n}");
+        if Dataset::open(&datasets, &name)?.finished_count() == 0 {
+            generate_demos(&datasets, &name, n, 1, &Perturbation::training(), &cfg.demo_noise)?;
+        }
+    }
+    let mut queue: Vec<(Variant, usize, u64)> = Vec::new();
+    for v in &cfg.variants {
+        for &n in sizes {
+            for &seed in &cfg.seeds {
+                queue.push((*v, n, seed));
+            }
+        }
+    }
+
+    let run_one = |variant: Variant, n: usize, seed: u64| -> Result<CurvePoint, PolicyError> {
+        let tc = row_train_config(cfg, variant, seed);
+        let dir = out
+            .join("checkpoints")
+            .join(format!("{}_n{n}_seed{seed}", variant.slug()));
+        train::train(
+            &tc,
+            &[datasets.join(format!("train_{n}"))],
+            &dir,
+            None,
+            train::RunOptions::default(),
+        )?;
+        let runner = PolicyRunner::load(&dir)?;
+        let trials = evaluate(Actor::Policy(&runner), cfg.rollouts, cfg.execution)?;
+        Ok(CurvePoint {
+            variant,
+            demos_per_task: n,
+            seed,
+            trials,
+        })
+    };
+    let mut points = run_jobs(
+        queue,
+        cfg.jobs,
+        |&(variant, n, seed)| {
+            let result = run_one(variant, n, seed);
+            (result, format!("{} with {n} per task, seed {seed}", variant.label()))
+        },
+        progress,
+    )?;
+    points.sort_by_key(|p| {
+        (
+            cfg.variants.iter().position(|v| *v == p.variant),
+            p.demos_per_task,
+            p.seed,
+        )
+    });
+    Ok(points)
+}
+
+/// The curve as Markdown: per row and size, nominal success and success
+/// over every condition (Wilson 95 %, pooled over seeds and tasks).
+pub fn curve_table(cfg: &SuiteConfig, sizes: &[usize], points: &[CurvePoint]) -> String {
+    let fmt = |v: Vec<bool>| rate_text(&v, "");
+    let mut s = String::from("| Head | demos per task | nominal | all conditions |\n|---|---|---|---|\n");
+    for v in &cfg.variants {
+        for &n in sizes {
+            let mine: Vec<&Trial> = points
+                .iter()
+                .filter(|p| p.variant == *v && p.demos_per_task == n)
+                .flat_map(|p| p.trials.iter())
+                .collect();
+            let nominal = mine
+                .iter()
+                .filter(|t| t.perturbation == PerturbationKind::Nominal)
+                .map(|t| t.success)
+                .collect();
+            s += &format!(
+                "| {} | {n} | {} | {} |\n",
+                v.label(),
+                fmt(nominal),
+                fmt(mine.iter().map(|t| t.success).collect())
+            );
+        }
+    }
+    s
+}
+
 /// Train and evaluate every (variant, seed), `jobs` at a time.
 pub fn run_suite(cfg: &SuiteConfig, out: &Path, progress: bool) -> Result<Vec<RunResult>, PolicyError> {
     let datasets = out.join("datasets");
@@ -402,7 +736,7 @@ pub fn run_suite(cfg: &SuiteConfig, out: &Path, progress: bool) -> Result<Vec<Ru
     ] {
         let existing = Dataset::open(&datasets, name)?.finished_count();
         if existing == 0 {
-            generate_demos(&datasets, name, n, seed, &Perturbation::training())?;
+            generate_demos(&datasets, name, n, seed, &Perturbation::training(), &cfg.demo_noise)?;
         } else if existing != (n * TaskKind::ALL.len()) as u64 {
             return Err(PolicyError::Data(format!(
                 "{}: holds {existing} episodes, this configuration makes {}; remove the folder or use another --out",
@@ -412,28 +746,22 @@ pub fn run_suite(cfg: &SuiteConfig, out: &Path, progress: bool) -> Result<Vec<Ru
         }
     }
     let heldout_files = data::episode_files(&[datasets.join("heldout")])?;
-    let jobs: Mutex<Vec<(Variant, u64)>> = Mutex::new(
-        cfg.variants
-            .iter()
-            .flat_map(|v| cfg.seeds.iter().map(move |s| (*v, *s)))
-            .rev()
-            .collect(),
-    );
-    let total = cfg.variants.len() * cfg.seeds.len();
-    let results: Mutex<Vec<Result<RunResult, PolicyError>>> = Mutex::new(Vec::new());
     let run_one = |variant: Variant, seed: u64| -> Result<RunResult, PolicyError> {
-        let mut tc = cfg.train.clone();
-        tc.head = variant.head;
-        tc.ortho_variant = variant.ortho;
-        tc.seed = seed;
-        tc.validation_every_nth_episode = 0;
+        let tc = row_train_config(cfg, variant, seed);
         let dir = out.join("checkpoints").join(format!("{}_seed{seed}", variant.slug()));
         let report = train::train(&tc, &[datasets.join("train")], &dir, None, train::RunOptions::default())?;
         let runner = PolicyRunner::load(&dir)?;
         let (heldout, spec, _) = data::load_episodes(&heldout_files, tc.policy_hz, false)?;
         runner.check_data(&spec)?;
         let kin = crate::features::Kinematics::new(runner.spec())?;
-        let set = data::SampleSet::build(&heldout, runner.spec(), &runner.meta().stats, &kin, tc.horizon)?;
+        let set = data::SampleSet::build(
+            &heldout,
+            runner.spec(),
+            &runner.meta().stats,
+            &kin,
+            tc.horizon,
+            tc.action_labels,
+        )?;
         let offline = train::offline_error(runner.policy(), &set, &runner.meta().stats, spec.arms.len())?;
         let trials = evaluate(Actor::Policy(&runner), cfg.rollouts, cfg.execution)?;
         Ok(RunResult {
@@ -445,44 +773,36 @@ pub fn run_suite(cfg: &SuiteConfig, out: &Path, progress: bool) -> Result<Vec<Ru
             final_loss: report.last.map_or(f32::NAN, |l| l.total),
         })
     };
-    std::thread::scope(|s| {
-        for _ in 0..cfg.jobs.max(1) {
-            s.spawn(|| {
-                loop {
-                    let job = jobs.lock().map(|mut j| j.pop()).unwrap_or(None);
-                    let Some((variant, seed)) = job else { break };
-                    let began = Instant::now();
-                    let result = run_one(variant, seed);
-                    if progress {
-                        let done = results.lock().map(|r| r.len() + 1).unwrap_or(0);
-                        eprintln!(
-                            "[{done}/{total}] {} seed {seed}: {} in {:.0} s",
-                            variant.label(),
-                            match &result {
-                                Ok(r) => format!(
-                                    "{}/{} successes",
-                                    r.trials.iter().filter(|t| t.success).count(),
-                                    r.trials.len()
-                                ),
-                                Err(e) => format!("failed: {e}"),
-                            },
-                            began.elapsed().as_secs_f64()
-                        );
-                    }
-                    if let Ok(mut r) = results.lock() {
-                        r.push(result);
-                    }
-                }
-            });
-        }
-    });
-    let mut out_results = Vec::new();
-    for r in results
-        .into_inner()
-        .map_err(|_| PolicyError::Data("a benchmark job panicked".into()))?
-    {
-        out_results.push(r?);
-    }
+    let queue: Vec<(Variant, u64)> = cfg
+        .variants
+        .iter()
+        .flat_map(|v| cfg.seeds.iter().map(move |s| (*v, *s)))
+        .collect();
+    let mut out_results = run_jobs(
+        queue,
+        cfg.jobs,
+        |&(variant, seed)| {
+            let began = Instant::now();
+            let result = run_one(variant, seed);
+            let what = match &result {
+                Ok(r) => format!(
+                    "{}/{} successes",
+                    r.trials.iter().filter(|t| t.success).count(),
+                    r.trials.len()
+                ),
+                Err(e) => format!("failed: {e}"),
+            };
+            (
+                result,
+                format!(
+                    "{} seed {seed}: {what} in {:.0} s",
+                    variant.label(),
+                    began.elapsed().as_secs_f64()
+                ),
+            )
+        },
+        progress,
+    )?;
     out_results.sort_by_key(|r| (cfg.variants.iter().position(|v| *v == r.variant), r.seed));
     Ok(out_results)
 }
@@ -529,33 +849,133 @@ fn perturbation_header(first: &str) -> String {
     s + "\n"
 }
 
-/// The benchmark's tables as Markdown.
-pub fn report(cfg: &SuiteConfig, results: &[RunResult], machine: &str, command: &str, seconds: f64) -> String {
-    let mut s = String::new();
+/// Where and how a benchmark ran: its document's header.
+#[derive(Clone, Debug, Default)]
+pub struct RunInfo {
+    /// The command line.
+    pub command: String,
+    /// The commit (`git rev-parse --short HEAD`).
+    pub commit: String,
+    /// When it ran (UTC).
+    pub date: String,
+    /// The machine ([`machine`]).
+    pub machine: String,
+    /// Wall time, s.
+    pub seconds: f64,
+}
+
+/// The benchmark's document (BENCHMARKS.md) as Markdown, whole: header,
+/// findings generated from the numbers, tables. `baselines`: rows of
+/// actors that are not trained (the expert, the replay of the labels) on
+/// the same cells, shown above the heads.
+pub fn report(cfg: &SuiteConfig, results: &[RunResult], baselines: &[(String, Vec<Trial>)], run: &RunInfo) -> String {
+    let mut s = String::from("# Benchmark: the MCF-Proto ablation on the kinematic bimanual suite\n\n");
     s += &format!(
-        "Machine: {machine}. Command: `{command}` ({:.0} min wall).\n\n",
-        seconds / 60.0
+        "Written whole by `{}` at commit {}, {}, on {} ({:.0} min wall). Every figure here is printed by that command; rerun it to refresh this file, do not edit it by hand.\n\n",
+        run.command,
+        run.commit,
+        run.date,
+        run.machine,
+        run.seconds / 60.0
     );
+    s += "The suite (`crates/openarm_tasks`): reach, pick-and-place and hand-over on two v1.0 arms, state observations (joints, the scene's poses and the robot base as a tracker sees them), test-time perturbations of the base (shift, yaw), the camera (yaw) and the start joints at three levels each: the smallest two inside the training randomisation, the largest beyond it.\n\n";
     s += &format!(
-        "Training: {} demonstrations per task ({} tasks, scripted experts with the small training randomisation), {} steps at batch {}, seeds {:?}; evaluation: {} rollouts per task and level, executed {}.\n\n",
+        "Training: {} demonstrations per task ({} tasks) by the scripted experts under the training randomisation, {}; {}; {} steps at batch {} {}, seeds {:?}. Evaluation: {} rollouts per task and level, executed {}.\n\n",
         cfg.demos_per_task,
         TaskKind::ALL.len(),
+        if cfg.demo_noise.is_none() {
+            "no noise injected".to_owned()
+        } else {
+            format!(
+                "with pushes injected into what they execute (DART-style; burst probability {} per step, up to {} steps of {} m/s) and the clean command recorded",
+                cfg.demo_noise.burst_probability, cfg.demo_noise.max_burst_steps, cfg.demo_noise.burst_speed_m_s
+            )
+        },
+        match cfg.train.action_labels {
+            data::ActionLabels::Auto =>
+                "labels from the recorded action stream where an episode has one (`action_labels = auto`)",
+            data::ActionLabels::Recorded => "labels from the recorded action stream",
+            data::ActionLabels::Achieved => "labels from the motion achieved",
+        },
         cfg.train.steps,
         cfg.train.batch_size,
+        match cfg.train.sampling {
+            train::Sampling::TaskBalanced => "drawn task-balanced (every task equally often)",
+            train::Sampling::Uniform => "drawn uniformly over every step (tasks by their episodes' lengths)",
+        },
         cfg.seeds,
         cfg.rollouts,
         cfg.execution.describe(cfg.train.horizon)
     );
+    s += &findings(cfg, results, baselines);
     s += "### Success rate (%) with Wilson 95 % interval, pooled over tasks, levels and seeds\n\n";
     s += &perturbation_header("Head");
-    let fmt_rate = |r: Rate| format!("{:.1} [{:.1}, {:.1}]", 100.0 * r.rate, 100.0 * r.low, 100.0 * r.high);
-    let rate_of = |v: &[bool]| stats::wilson(v.iter().filter(|x| **x).count(), v.len());
+    for (label, trials) in baselines {
+        s += &format!("| *{label}* |");
+        let of = |kind: Option<PerturbationKind>| -> Vec<bool> {
+            trials
+                .iter()
+                .filter(|t| kind.is_none_or(|k| t.perturbation == k))
+                .map(|t| t.success)
+                .collect()
+        };
+        for k in PerturbationKind::ALL {
+            s += &format!(" {} |", rate_text(&of(Some(k)), ""));
+        }
+        s += &format!(" {} |\n", rate_text(&of(None), ""));
+    }
     for v in &cfg.variants {
         s += &format!("| {} |", v.label());
         for k in PerturbationKind::ALL {
-            s += &format!(" {} |", fmt_rate(rate_of(&pooled(results, v, Some(k), None))));
+            s += &format!(" {} |", rate_text(&pooled(results, v, Some(k), None), ""));
         }
-        s += &format!(" {} |\n", fmt_rate(rate_of(&pooled(results, v, None, None))));
+        s += &format!(" {} |\n", rate_text(&pooled(results, v, None, None), ""));
+    }
+    if !baselines.is_empty() {
+        s += "\nRows in italics are not trained: the scripted expert with the true state and the replay of the recorded action labels, through the same rollout code (the ceiling and the check of the action interface).\n";
+    }
+    s += "\n### Nominal success per task (%, pooled over seeds) and the failure modes of every attempt\n\n| Head | reach | pick_place | handover | failures (all conditions) |\n|---|---|---|---|---|\n";
+    let nominal_row = |label: &str, trials: &[Trial]| -> String {
+        let mut row = format!("| {label} |");
+        for (_, pct) in nominal_task_rates(trials) {
+            row += &format!(" {pct:.1} |");
+        }
+        let failures = failure_counts(trials);
+        row += &format!(" {} |\n", if failures.is_empty() { "none" } else { &failures });
+        row
+    };
+    for (label, trials) in baselines {
+        s += &nominal_row(&format!("*{label}*"), trials);
+    }
+    let mut rows: Vec<(String, Vec<Trial>)> = baselines.iter().map(|(l, t)| (format!("*{l}*"), t.clone())).collect();
+    for v in &cfg.variants {
+        let trials = trials_of(results, v);
+        s += &nominal_row(&v.label(), &trials);
+        rows.push((v.label(), trials));
+    }
+    s += "\n### Final task error, nominal (mm: median / 90th percentile / worst; reach: the farther tool from its target, the others: the object from the goal, horizontally)\n\n| Head | reach | pick_place | handover |\n|---|---|---|---|\n";
+    for (label, trials) in &rows {
+        s += &format!("| {label} |");
+        for t in TaskKind::ALL {
+            let mut e: Vec<f64> = trials
+                .iter()
+                .filter(|x| x.task == t && x.perturbation == PerturbationKind::Nominal)
+                .filter_map(|x| x.final_error_m)
+                .map(|m| m * 1e3)
+                .collect();
+            e.sort_by(f64::total_cmp);
+            if e.is_empty() {
+                s += " – |";
+            } else {
+                s += &format!(
+                    " {:.0} / {:.0} / {:.0} |",
+                    percentile(&e, 0.5),
+                    percentile(&e, 0.9),
+                    e[e.len() - 1]
+                );
+            }
+        }
+        s += "\n";
     }
     s += "\n### Per level (success %, pooled over tasks and seeds)\n\n| Head |";
     let mut cols = Vec::new();
@@ -587,13 +1007,10 @@ pub fn report(cfg: &SuiteConfig, results: &[RunResult], machine: &str, command: 
     s += "\n|---|---|---|---|\n";
     for v in &cfg.variants {
         s += &format!("| {} |", v.label());
+        let trials = trials_of(results, v);
         for t in TaskKind::ALL {
-            let trials: Vec<bool> = results
-                .iter()
-                .filter(|r| r.variant == *v)
-                .flat_map(|r| r.trials.iter().filter(move |x| x.task == t).map(|x| x.success))
-                .collect();
-            s += &format!(" {:.1} |", 100.0 * rate_of(&trials).rate);
+            let of_task: Vec<bool> = trials.iter().filter(|x| x.task == t).map(|x| x.success).collect();
+            s += &format!(" {:.1} |", 100.0 * rate_of(&of_task).rate);
         }
         s += "\n";
     }
@@ -652,11 +1069,84 @@ pub fn report(cfg: &SuiteConfig, results: &[RunResult], machine: &str, command: 
     s
 }
 
+/// The findings paragraph, generated from the numbers: the ceiling, each
+/// row's nominal and overall success, and the full head against the MLP
+/// head (paired bootstrap).
+fn findings(cfg: &SuiteConfig, results: &[RunResult], baselines: &[(String, Vec<Trial>)]) -> String {
+    let pct = |v: &[bool]| rate_text(v, " %");
+    let mut s = String::from("## Findings (generated from the tables below)\n\n");
+    for (label, trials) in baselines {
+        let nominal: Vec<bool> = trials
+            .iter()
+            .filter(|t| t.perturbation == PerturbationKind::Nominal)
+            .map(|t| t.success)
+            .collect();
+        let all: Vec<bool> = trials.iter().map(|t| t.success).collect();
+        s += &format!(
+            "* *{label}*: nominal {}, all conditions {}.\n",
+            pct(&nominal),
+            pct(&all)
+        );
+    }
+    for v in &cfg.variants {
+        let nominal = pooled(results, v, Some(PerturbationKind::Nominal), None);
+        let worst_task = nominal_task_rates(&trials_of(results, v))
+            .into_iter()
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        s += &format!(
+            "* {}: nominal {}{}, all conditions {}.\n",
+            v.label(),
+            pct(&nominal),
+            worst_task.map_or_else(String::new, |(t, r)| format!(
+                " (weakest nominal task {} at {r:.1} %)",
+                t.as_str()
+            )),
+            pct(&pooled(results, v, None, None))
+        );
+    }
+    let mlp = cfg.variants.iter().find(|v| v.head == HeadKind::Mlp);
+    let full = cfg
+        .variants
+        .iter()
+        .find(|v| v.head == HeadKind::Full && v.ortho == OrthoVariant::PerPrototype);
+    if let (Some(mlp), Some(full)) = (mlp, full) {
+        let c = stats::paired_bootstrap(
+            &pooled(results, full, None, None),
+            &pooled(results, mlp, None, None),
+            10_000,
+            7,
+        );
+        let verdict = if c.low > 0.0 {
+            "above"
+        } else if c.high < 0.0 {
+            "below"
+        } else {
+            "not distinguishable from"
+        };
+        s += &format!(
+            "* {} is {verdict} {} over all conditions: {:+.1} pp [{:+.1}, {:+.1}] (paired bootstrap, same instances).\n",
+            full.label(),
+            mlp.label(),
+            100.0 * c.difference,
+            100.0 * c.low,
+            100.0 * c.high
+        );
+    }
+    s + "\n"
+}
+
 /// A checkpoint trained on the task suite under `dir` (`per_task`
 /// demonstrations of every task, `config` for the rest, seeded): the
 /// stand-in policy of the node's tests and benchmark. Returns its folder.
 pub fn suite_checkpoint(dir: &Path, per_task: usize, config: &TrainConfig) -> Result<PathBuf, PolicyError> {
-    generate_demos(dir, "demos", per_task, 7, &Perturbation::training())?;
+    generate_demos(
+        dir,
+        "demos",
+        per_task,
+        7,
+        &Perturbation::training(),
+        &DemoNoise::training(),
+    )?;
     let out = dir.join("ckpt");
     let options = train::RunOptions {
         progress: false,
@@ -664,59 +1154,6 @@ pub fn suite_checkpoint(dir: &Path, per_task: usize, config: &TrainConfig) -> Re
     };
     train::train(config, &[dir.join("demos")], &out, None, options)?;
     Ok(out)
-}
-
-/// Publishes the task suite's nominal `SceneState` every 10 ms on the
-/// scene key of `keys` (what a tracker does) until dropped: the suite's
-/// layout has a scene, and the policy node waits for one.
-pub struct SceneTracker {
-    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl SceneTracker {
-    /// Start publishing on `session`.
-    pub fn start(
-        session: &openarm_transport::Session,
-        keys: &openarm_msgs::keys::RobotKeys,
-    ) -> Result<Self, PolicyError> {
-        use std::sync::atomic::{AtomicBool, Ordering};
-        let publisher = session.publisher::<openarm_msgs::SceneState>(&keys.scene_state(), false)?;
-        let instance = cell_instance(PerturbationKind::Nominal, 0, TaskKind::Handover, 0);
-        let scene = Scene::new(&instance).scene_state(0);
-        let stop = std::sync::Arc::new(AtomicBool::new(false));
-        let thread = {
-            let stop = std::sync::Arc::clone(&stop);
-            std::thread::Builder::new()
-                .name("scene-tracker".into())
-                .spawn(move || {
-                    while !stop.load(Ordering::SeqCst) {
-                        publisher.put(&scene).ok();
-                        std::thread::sleep(std::time::Duration::from_millis(10));
-                    }
-                })
-                .map_err(|e| PolicyError::Robot(format!("cannot start the scene thread: {e}")))?
-        };
-        Ok(Self {
-            stop,
-            thread: Some(thread),
-        })
-    }
-}
-
-impl Drop for SceneTracker {
-    fn drop(&mut self) {
-        self.stop.store(true, std::sync::atomic::Ordering::SeqCst);
-        if let Some(t) = self.thread.take() {
-            t.join().ok();
-        }
-    }
-}
-
-impl std::fmt::Debug for SceneTracker {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SceneTracker").finish_non_exhaustive()
-    }
 }
 
 /// Latency figures.

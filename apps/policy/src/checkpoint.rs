@@ -115,8 +115,14 @@ pub fn load(dir: &Path) -> Result<Checkpoint, PolicyError> {
             source: e,
         },
     })?;
-    let meta: CheckpointMeta =
-        serde_json::from_str(&text).map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", meta_path.display())))?;
+    let bad = |e: serde_json::Error| PolicyError::Checkpoint(format!("{}: {e}", meta_path.display()));
+    let value: serde_json::Value = serde_json::from_str(&text).map_err(bad)?;
+    // Checkpoints from before the `sampling` key were trained uniform.
+    let uniform = value.get("train").is_some_and(|t| t.get("sampling").is_none());
+    let mut meta: CheckpointMeta = serde_json::from_value(value).map_err(bad)?;
+    if uniform {
+        meta.train.sampling = crate::train::Sampling::Uniform;
+    }
     if meta.format_version != FORMAT_VERSION {
         return Err(PolicyError::Checkpoint(format!(
             "{}: checkpoint format {} (this program reads {FORMAT_VERSION})",

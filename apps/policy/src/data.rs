@@ -6,16 +6,17 @@ use std::path::{Path, PathBuf};
 use nalgebra::Isometry3;
 use openarm_episode::{Dataset, Episode, Label};
 use openarm_msgs::keys::RobotKeys;
-use openarm_msgs::{ArmState, SceneState};
+use openarm_msgs::{ArmState, JointCommand, SceneState};
 use serde::{Deserialize, Serialize};
 
 use crate::PolicyError;
 use crate::features::{
-    ACTION_LAYOUT, ARM_ACTION_DIMS, ARM_JOINTS, ARM_STATE_DIMS, DataSpec, Kinematics, StepObservation, arm_action,
-    hold_action,
+    ACTION_LAYOUT, ARM_ACTION_DIMS, ARM_JOINTS, ARM_STATE_DIMS, DataSpec, FEATURE_LAYOUT, Kinematics, StepObservation,
+    arm_action, hold_action,
 };
 
-/// One episode, resampled to the policy rate.
+/// One episode, resampled to the policy rate. The state vectors and both
+/// kinds of action labels are computed once, when it is loaded.
 #[derive(Clone, Debug)]
 pub struct LoadedEpisode {
     /// The file.
@@ -26,27 +27,135 @@ pub struct LoadedEpisode {
     pub label: Label,
     /// The observation at each policy tick.
     pub steps: Vec<StepObservation>,
-    /// Tool poses (robot base frame) per step and arm.
-    pub tools: Vec<Vec<Isometry3<f64>>>,
+    /// The raw state vector of each step, in layout `layout`.
+    pub states: Vec<Vec<f32>>,
+    /// The feature layout of `states`.
+    pub layout: u32,
+    /// Labels from the motion achieved between consecutive steps.
+    pub achieved: EpisodeLabels,
+    /// Labels from the recorded action stream (the commanded targets);
+    /// `None` when the episode has none.
+    pub recorded: Option<EpisodeLabels>,
+}
+
+/// Where training labels come from (`action_labels` of the training
+/// configuration).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActionLabels {
+    /// The recorded action stream where an episode has one, the motion
+    /// achieved otherwise.
+    #[default]
+    Auto,
+    /// The recorded action stream (the commanded targets: a leader's in
+    /// teleop, the expert's clean command in the task suite); an episode
+    /// without one is refused.
+    Recorded,
+    /// The motion achieved between consecutive observations (what any
+    /// recording has; a demonstration with injected noise then teaches
+    /// the noise).
+    Achieved,
+}
+
+/// The per-step actions of one episode, per arm: the tool delta (base
+/// frame) and the gripper target. A chunk sampled at step `t` is
+/// `first[t], next[t+1], next[t+2], …`: its first action starts at the
+/// observed tool pose, every later one continues from where the one
+/// before it was meant to end (how `policy run` chains a chunk).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct EpisodeLabels {
+    /// `first[t][arm]`: the action of step `t` from the tool pose observed at `t`.
+    pub first: Vec<Vec<[f64; ARM_ACTION_DIMS]>>,
+    /// `next[t][arm]`: the action of step `t` from where step `t − 1`'s was meant to end.
+    pub next: Vec<Vec<[f64; ARM_ACTION_DIMS]>>,
+}
+
+impl EpisodeLabels {
+    /// Steps that have an action.
+    pub fn len(&self) -> usize {
+        self.first.len()
+    }
+    /// Whether no step has one.
+    pub fn is_empty(&self) -> bool {
+        self.first.is_empty()
+    }
 }
 
 impl LoadedEpisode {
-    /// Per-step actions (`steps − 1` of them) per arm.
-    pub fn actions(&self) -> Vec<Vec<[f64; ARM_ACTION_DIMS]>> {
-        (0..self.steps.len().saturating_sub(1))
+    /// Per-step actions (`steps − 1` of them) per arm: the motion achieved.
+    pub fn actions(&self) -> &[Vec<[f64; ARM_ACTION_DIMS]>] {
+        &self.achieved.first
+    }
+
+    /// The labels `source` asks for.
+    pub fn labels(&self, source: ActionLabels) -> Result<&EpisodeLabels, PolicyError> {
+        match (source, &self.recorded) {
+            (ActionLabels::Achieved, _) | (ActionLabels::Auto, None) => Ok(&self.achieved),
+            (ActionLabels::Recorded | ActionLabels::Auto, Some(r)) => Ok(r),
+            (ActionLabels::Recorded, None) => Err(PolicyError::Data(format!(
+                "{}: no recorded action stream (openarm/<robot>/arm/<arm>/action) for every follower; train with action_labels = \"achieved\" (or \"auto\"), or record with a node that publishes it",
+                self.path.display()
+            ))),
+        }
+    }
+
+    /// The state vectors in the layout of `kin`: the ones computed at load,
+    /// or computed again for a checkpoint of another layout.
+    pub fn states_in(&self, kin: &Kinematics) -> std::borrow::Cow<'_, [Vec<f32>]> {
+        if kin.layout() == self.layout {
+            std::borrow::Cow::Borrowed(&self.states)
+        } else {
+            std::borrow::Cow::Owned(self.steps.iter().map(|s| s.state_vector(kin)).collect())
+        }
+    }
+}
+
+/// The commanded tool pose (base frame) and gripper target of one arm.
+type Commanded = (Isometry3<f64>, f64);
+
+/// Both kinds of labels of a loaded episode. `commands[t][arm]`: the
+/// commanded tool pose (forward kinematics of the recorded joint targets)
+/// and gripper target in force at step `t`.
+fn episode_labels(
+    steps: &[StepObservation],
+    tools: &[Vec<Isometry3<f64>>],
+    commands: Option<&[Vec<Commanded>]>,
+) -> (EpisodeLabels, Option<EpisodeLabels>) {
+    let n = steps.len().saturating_sub(1);
+    let achieved: Vec<Vec<[f64; ARM_ACTION_DIMS]>> = (0..n)
+        .map(|s| {
+            (0..tools[s].len())
+                .map(|arm| arm_action(&tools[s][arm], &tools[s + 1][arm], steps[s + 1].positions[arm][7]))
+                .collect()
+        })
+        .collect();
+    let recorded = commands.map(|c| {
+        let first = (0..n)
             .map(|s| {
-                (0..self.tools[s].len())
-                    .map(|arm| {
-                        arm_action(
-                            &self.tools[s][arm],
-                            &self.tools[s + 1][arm],
-                            self.steps[s + 1].positions[arm][7],
-                        )
+                (0..tools[s].len())
+                    .map(|arm| arm_action(&tools[s][arm], &c[s][arm].0, c[s][arm].1))
+                    .collect()
+            })
+            .collect::<Vec<Vec<_>>>();
+        let next = (0..n)
+            .map(|s| {
+                (0..tools[s].len())
+                    .map(|arm| match s {
+                        0 => first[0][arm],
+                        _ => arm_action(&c[s - 1][arm].0, &c[s][arm].0, c[s][arm].1),
                     })
                     .collect()
             })
-            .collect()
-    }
+            .collect();
+        EpisodeLabels { first, next }
+    });
+    (
+        EpisodeLabels {
+            next: achieved.clone(),
+            first: achieved,
+        },
+        recorded,
+    )
 }
 
 /// Episode files from the arguments: a `.mcap` file, or a dataset folder
@@ -114,8 +223,10 @@ pub fn load_episode(path: &Path, policy_hz: f64) -> Result<(LoadedEpisode, DataS
     }
     let keys = RobotKeys::new(&robot.robot).map_err(|e| bad(e.to_string()))?;
     let topics: Vec<String> = followers.iter().map(|a| keys.arm_state(&a.name)).collect();
+    let action_topics: Vec<String> = followers.iter().map(|a| keys.action(&a.name)).collect();
     let scene_topic = keys.scene_state();
     let mut arms: Vec<Stream<ArmState>> = followers.iter().map(|_| Stream::new()).collect();
+    let mut actions: Vec<Stream<JointCommand>> = followers.iter().map(|_| Stream::new()).collect();
     let mut scene: Stream<SceneState> = Stream::new();
     for message in episode.messages() {
         let message = message?;
@@ -124,6 +235,16 @@ pub fn load_episode(path: &Path, policy_hz: f64) -> Result<(LoadedEpisode, DataS
             let state: ArmState = message.decode().map_err(|e| bad(format!("{topic}: {e}")))?;
             arms[i].stamps.push(state.header.stamp.as_nanos());
             arms[i].messages.push(state);
+        } else if let Some(i) = action_topics.iter().position(|t| t == topic) {
+            let command: JointCommand = message.decode().map_err(|e| bad(format!("{topic}: {e}")))?;
+            if command.position.len() != ARM_JOINTS {
+                return Err(bad(format!(
+                    "{topic}: an action of {} positions, expected {ARM_JOINTS} (j1..j7, gripper)",
+                    command.position.len()
+                )));
+            }
+            actions[i].stamps.push(command.header.stamp.as_nanos());
+            actions[i].messages.push(command);
         } else if topic == scene_topic {
             let s: SceneState = message.decode().map_err(|e| bad(format!("{topic}: {e}")))?;
             scene.stamps.push(s.header.stamp.as_nanos());
@@ -145,12 +266,23 @@ pub fn load_episode(path: &Path, policy_hz: f64) -> Result<(LoadedEpisode, DataS
         tasks: vec![start.task.clone()],
         policy_hz,
         action_layout: ACTION_LAYOUT.map(str::to_owned).to_vec(),
+        feature_layout: FEATURE_LAYOUT,
     };
     let kin = Kinematics::new(&spec)?;
+    // Actions count only where every follower has them (the newest command
+    // at or before each tick).
+    let has_actions = actions.iter().all(|a| !a.messages.is_empty());
+    let mut action_cursor: Vec<Option<usize>> = vec![None; actions.len()];
+    let mut commands: Vec<Vec<Commanded>> = Vec::new();
+    let mut commands_complete = has_actions;
+    // The first tick has every stream: states, scene, and the action
+    // streams when every follower has one (a recording that starts between
+    // a cycle's command and its feedback would otherwise lose its labels).
     let first = arms
         .iter()
         .map(|s| s.stamps[0])
         .chain(scene.stamps.first().copied())
+        .chain(actions.iter().filter(|_| has_actions).map(|a| a.stamps[0]))
         .max()
         .unwrap_or(0);
     let last = arms
@@ -176,6 +308,22 @@ pub fn load_episode(path: &Path, policy_hz: f64) -> Result<(LoadedEpisode, DataS
         let states: Vec<&ArmState> = arms.iter().zip(&cursor).map(|(s, &c)| &s.messages[c]).collect();
         let obs = StepObservation::from_messages(&spec, &states, scene.messages.get(scene_cursor))
             .map_err(|e| bad(e.to_string()))?;
+        if commands_complete {
+            let mut step = Vec::with_capacity(actions.len());
+            for (a, (stream, c)) in actions.iter().zip(action_cursor.iter_mut()).enumerate() {
+                while stream.stamps.get(c.map_or(0, |i| i + 1)).is_some_and(|&s| s <= tick) {
+                    *c = Some(c.map_or(0, |i| i + 1));
+                }
+                match c {
+                    Some(i) => {
+                        let p = &stream.messages[*i].position;
+                        step.push((kin.base_from_tool(a, p), p[7]));
+                    }
+                    None => commands_complete = false,
+                }
+            }
+            commands.push(step);
+        }
         tools.push(
             (0..spec.arms.len())
                 .map(|a| kin.base_from_tool(a, &obs.positions[a]))
@@ -187,13 +335,18 @@ pub fn load_episode(path: &Path, policy_hz: f64) -> Result<(LoadedEpisode, DataS
     if steps.len() < 2 {
         return Err(bad(format!("shorter than two steps at {policy_hz} Hz")));
     }
+    let states = steps.iter().map(|s| s.state_vector(&kin)).collect();
+    let (achieved, recorded) = episode_labels(&steps, &tools, commands_complete.then_some(&commands[..]));
     Ok((
         LoadedEpisode {
             path: path.to_owned(),
             task: start.task,
             label,
             steps,
-            tools,
+            states,
+            layout: spec.feature_layout,
+            achieved,
+            recorded,
         },
         spec,
     ))
@@ -262,6 +415,12 @@ pub struct NormStats {
     pub gripper_mean: Vec<f32>,
     /// Per arm, rad.
     pub gripper_std: Vec<f32>,
+    /// Per arm, the joints and the gripper (j1..j7, gripper; rad) of the
+    /// training episodes' first steps, averaged: where the demonstrations
+    /// started, and where `policy run` brings the followers before the
+    /// policy takes over. Empty in checkpoints written before it was kept.
+    #[serde(default)]
+    pub start_posture_rad: Vec<Vec<f32>>,
 }
 
 /// Smallest standard deviation / scale used (a constant input stays finite).
@@ -287,16 +446,32 @@ fn state_std_floor(i: usize, arms: usize) -> f32 {
 const SCALE_FLOOR: f32 = 1e-4;
 
 impl NormStats {
-    /// From training episodes.
-    pub fn compute(episodes: &[LoadedEpisode], kin: &Kinematics, arms: usize) -> Self {
+    /// From training episodes: their state vectors (in `kin`'s layout) and
+    /// the per-step actions of `labels`.
+    pub fn compute(
+        episodes: &[LoadedEpisode],
+        kin: &Kinematics,
+        arms: usize,
+        labels: ActionLabels,
+    ) -> Result<Self, PolicyError> {
         let mut sum: Vec<f64> = Vec::new();
         let mut sq: Vec<f64> = Vec::new();
         let mut n = 0f64;
         let (mut t2, mut r2, mut g, mut g2, mut m) =
             (vec![0.0; arms], vec![0.0; arms], vec![0.0; arms], vec![0.0; arms], 0.0);
+        let mut start_sum = vec![vec![0.0f64; ARM_JOINTS]; arms];
+        let mut starts = 0f64;
         for e in episodes {
-            for s in &e.steps {
-                let v = s.state_vector(kin);
+            let states = e.states_in(kin);
+            if let Some(first) = states.first() {
+                for (arm, sum) in start_sum.iter_mut().enumerate() {
+                    for (j, x) in sum.iter_mut().enumerate() {
+                        *x += first.get(arm * ARM_STATE_DIMS + j).copied().map_or(0.0, f64::from);
+                    }
+                }
+                starts += 1.0;
+            }
+            for v in states.iter() {
                 if sum.is_empty() {
                     sum = vec![0.0; v.len()];
                     sq = vec![0.0; v.len()];
@@ -307,7 +482,7 @@ impl NormStats {
                 }
                 n += 1.0;
             }
-            for step in e.actions() {
+            for step in &e.labels(labels)?.first {
                 for (arm, a) in step.iter().enumerate() {
                     t2[arm] += a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
                     r2[arm] += a[3] * a[3] + a[4] * a[4] + a[5] * a[5];
@@ -331,7 +506,7 @@ impl NormStats {
                 .map(|x| ((x / (3.0 * m)).sqrt() as f32).max(SCALE_FLOOR))
                 .collect()
         };
-        Self {
+        Ok(Self {
             state_mean,
             state_std,
             translation_scale: rms(&t2),
@@ -342,7 +517,15 @@ impl NormStats {
                 .zip(&g2)
                 .map(|(s, q)| ((((q / m) - (s / m).powi(2)).max(0.0).sqrt()) as f32).max(STD_FLOOR))
                 .collect(),
-        }
+            start_posture_rad: if starts > 0.0 {
+                start_sum
+                    .iter()
+                    .map(|arm| arm.iter().map(|x| (x / starts) as f32).collect())
+                    .collect()
+            } else {
+                Vec::new()
+            },
+        })
     }
 
     /// Normalise a raw state vector in place.
@@ -394,13 +577,15 @@ pub struct SampleSet {
 
 impl SampleSet {
     /// Every step of every episode becomes a sample; its chunk holds the
-    /// next `horizon` actions, padded past the episode's end by holding.
+    /// next `horizon` actions of `labels` (see [`EpisodeLabels`]), padded
+    /// past the episode's end by holding.
     pub fn build(
         episodes: &[LoadedEpisode],
         spec: &DataSpec,
         stats: &NormStats,
         kin: &Kinematics,
         horizon: usize,
+        labels: ActionLabels,
     ) -> Result<Self, PolicyError> {
         let arms = spec.arms.len();
         let state_dim = spec.state_dim();
@@ -415,10 +600,11 @@ impl SampleSet {
         };
         for e in episodes {
             let task = spec.task_index(&e.task)?;
-            let actions = e.actions();
+            let actions = e.labels(labels)?;
+            let states = e.states_in(kin);
             let last = e.steps.len() - 1;
-            for t in 0..e.steps.len() {
-                let mut v = e.steps[t].state_vector(kin);
+            for (t, state) in states.iter().enumerate() {
+                let mut v = state.clone();
                 if v.len() != state_dim {
                     return Err(PolicyError::Data(format!(
                         "{}: state vector of {} values, the layout has {state_dim}",
@@ -430,8 +616,9 @@ impl SampleSet {
                 let index = set.tasks.len() as u32;
                 set.states.extend(v);
                 for k in 0..horizon {
+                    let step = if k == 0 { &actions.first } else { &actions.next };
                     for arm in 0..arms {
-                        let a = actions
+                        let a = step
                             .get(t + k)
                             .map_or_else(|| hold_action(e.steps[last].positions[arm][7]), |step| step[arm]);
                         set.chunks.extend(stats.normalise_action(arm, &a));
@@ -472,6 +659,7 @@ mod tests {
             tasks: vec!["reach".into()],
             policy_hz: 10.0,
             action_layout: ACTION_LAYOUT.iter().map(|s| (*s).to_owned()).collect(),
+            feature_layout: FEATURE_LAYOUT,
         }
     }
 
@@ -491,18 +679,22 @@ mod tests {
                 }
             })
             .collect();
-        let tools = steps
+        let tools: Vec<Vec<Isometry3<f64>>> = steps
             .iter()
             .map(|s| vec![kin.base_from_tool(0, &s.positions[0])])
             .collect();
+        let (achieved, recorded) = episode_labels(&steps, &tools, None);
         let episode = LoadedEpisode {
             path: PathBuf::from("synthetic.mcap"),
             task: "reach".into(),
             label: Label::Unlabelled,
+            states: steps.iter().map(|s| s.state_vector(&kin)).collect(),
+            layout: FEATURE_LAYOUT,
             steps,
-            tools,
+            achieved,
+            recorded,
         };
-        let stats = NormStats::compute(&[episode], &kin, 1);
+        let stats = NormStats::compute(&[episode], &kin, 1, ActionLabels::Auto).unwrap();
         assert_eq!(stats.state_std.len(), ARM_STATE_DIMS);
         assert!((stats.state_std[2] - 0.2).abs() < 1e-4, "{}", stats.state_std[2]);
         for j in [0, 1, 3, 4, 5, 6, 7] {

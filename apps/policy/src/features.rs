@@ -13,8 +13,22 @@ use crate::PolicyError;
 pub const ARM_JOINTS: usize = 8;
 /// Values per arm in the state vector.
 pub const ARM_STATE_DIMS: usize = ARM_JOINTS + 9;
-/// Values per scene entry.
+/// Values per scene entry (its pose; layout 2 adds its offset from each
+/// tool, [`SCENE_RELATIVE_DIMS`] per arm).
 pub const SCENE_ENTRY_DIMS: usize = 9;
+/// Values per scene entry and arm in layout 2: the entry's position minus
+/// the tool's, base frame.
+pub const SCENE_RELATIVE_DIMS: usize = 3;
+/// The state layout new checkpoints use. 1: scene entries as the tracker
+/// reports them. 2: scene entries in the robot base frame (through the
+/// scene's [`openarm_msgs::SCENE_ROBOT_BASE`] entry, when it has one,
+/// which then is not an input itself), each followed by its offset from
+/// every tool.
+pub const FEATURE_LAYOUT: u32 = 2;
+
+fn layout_v1() -> u32 {
+    1
+}
 /// One arm's action per step.
 pub const ACTION_LAYOUT: [&str; 7] = ["dx_m", "dy_m", "dz_m", "rx_rad", "ry_rad", "rz_rad", "gripper_rad"];
 /// Values per arm and step.
@@ -40,12 +54,34 @@ pub struct DataSpec {
     pub policy_hz: f64,
     /// Per arm and step.
     pub action_layout: Vec<String>,
+    /// How the state vector is built from the messages
+    /// ([`FEATURE_LAYOUT`]; checkpoints without it are layout 1).
+    #[serde(default = "layout_v1")]
+    pub feature_layout: u32,
 }
 
 impl DataSpec {
     /// Length of the state vector.
     pub fn state_dim(&self) -> usize {
-        self.arms.len() * ARM_STATE_DIMS + self.scene_entries.len() * SCENE_ENTRY_DIMS
+        let arms = self.arms.len();
+        let entries = self.scene_entries.len();
+        match self.feature_layout {
+            1 => arms * ARM_STATE_DIMS + entries * SCENE_ENTRY_DIMS,
+            _ => {
+                let inputs = entries - usize::from(self.base_entry().is_some());
+                arms * ARM_STATE_DIMS + inputs * (SCENE_ENTRY_DIMS + arms * SCENE_RELATIVE_DIMS)
+            }
+        }
+    }
+
+    /// Index of the robot base among the scene entries (layout 2 only).
+    pub fn base_entry(&self) -> Option<usize> {
+        if self.feature_layout < 2 {
+            return None;
+        }
+        self.scene_entries
+            .iter()
+            .position(|e| e == openarm_msgs::SCENE_ROBOT_BASE)
     }
 
     /// Why `data` cannot be used with a checkpoint of `self`, one line per
@@ -104,10 +140,13 @@ impl DataSpec {
     }
 }
 
-/// Forward kinematics of the follower arms of a spec.
+/// Forward kinematics of the follower arms of a spec, and how its state
+/// vector reads the scene.
 #[derive(Clone, Debug)]
 pub struct Kinematics {
     arms: Vec<ArmModel>,
+    layout: u32,
+    base_entry: Option<usize>,
 }
 
 impl Kinematics {
@@ -127,7 +166,22 @@ impl Kinematics {
                     .map_err(|_| PolicyError::Data(format!("arm side `{s}` is neither left nor right")))
             })
             .collect::<Result<_, _>>()?;
-        Ok(Self { arms })
+        if !(1..=FEATURE_LAYOUT).contains(&spec.feature_layout) {
+            return Err(PolicyError::Checkpoint(format!(
+                "feature layout {} is newer than this build knows (1 to {FEATURE_LAYOUT}); use the policy build that trained it",
+                spec.feature_layout
+            )));
+        }
+        Ok(Self {
+            arms,
+            layout: spec.feature_layout,
+            base_entry: spec.base_entry(),
+        })
+    }
+
+    /// The feature layout it builds state vectors in.
+    pub fn layout(&self) -> u32 {
+        self.layout
     }
 
     /// Tool pose of arm `i` (robot base frame) from its 8 positions.
@@ -209,7 +263,9 @@ impl StepObservation {
 
     /// The raw (unnormalised) state vector: per arm the 8 positions, the
     /// tool position and the tool rotation's first two columns; then per
-    /// scene entry its position and rotation columns.
+    /// scene entry its position and rotation columns (layout 2: in the
+    /// robot base frame, followed by the entry's position minus each
+    /// tool's).
     ///
     /// Joint velocities are left out on purpose: with them the network
     /// learns to continue the current motion (on expert data the velocity
@@ -219,15 +275,36 @@ impl StepObservation {
     /// cloning with proprioceptive history (Wen et al., 2020).
     pub fn state_vector(&self, kin: &Kinematics) -> Vec<f32> {
         let mut out = Vec::new();
+        let mut tools = Vec::with_capacity(self.positions.len());
         for (arm, q) in self.positions.iter().enumerate() {
             out.extend(q.iter().map(|&v| v as f32));
             let tool = kin.base_from_tool(arm, q);
             out.extend(tool.translation.vector.iter().map(|&v| v as f32));
             push_rotation_6d(&mut out, &tool.rotation);
+            tools.push(tool.translation.vector);
         }
-        for pose in &self.scene {
-            out.extend(pose.translation.vector.iter().map(|&v| v as f32));
-            push_rotation_6d(&mut out, &pose.rotation);
+        if kin.layout == 1 {
+            for pose in &self.scene {
+                out.extend(pose.translation.vector.iter().map(|&v| v as f32));
+                push_rotation_6d(&mut out, &pose.rotation);
+            }
+            return out;
+        }
+        let base_from_tracker = kin
+            .base_entry
+            .and_then(|i| self.scene.get(i))
+            .map_or_else(Isometry3::identity, Isometry3::inverse);
+        for (i, pose) in self.scene.iter().enumerate() {
+            if Some(i) == kin.base_entry {
+                continue;
+            }
+            let base_from_entry = base_from_tracker * pose;
+            let p = base_from_entry.translation.vector;
+            out.extend(p.iter().map(|&v| v as f32));
+            push_rotation_6d(&mut out, &base_from_entry.rotation);
+            for tool in &tools {
+                out.extend((p - tool).iter().map(|&v| v as f32));
+            }
         }
         out
     }

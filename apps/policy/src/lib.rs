@@ -22,6 +22,7 @@ pub mod node;
 pub mod plot;
 pub mod runner;
 pub mod stats;
+pub mod tracker;
 pub mod train;
 
 use std::path::PathBuf;

@@ -2,6 +2,7 @@
 //! and benchmark it on the kinematic bimanual task suite.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
@@ -94,6 +95,14 @@ enum Command {
         /// Seed.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Record the expert's own path: no noise injected into what it
+        /// executes (by default pushes are injected and the clean command
+        /// recorded as the action, for recovery data).
+        #[arg(long)]
+        clean: bool,
+        /// Only these tasks (default: every task): reach, pick_place, handover.
+        #[arg(long, value_delimiter = ',')]
+        tasks: Vec<openarm_tasks::TaskKind>,
     },
     /// Run a checkpoint in the task suite on every perturbation and print success rates.
     Eval {
@@ -109,6 +118,10 @@ enum Command {
         /// ACT's weight decay of the ensembled execution (`policy run`'s default).
         #[arg(long, default_value_t = 0.01)]
         ensemble_decay: f64,
+        /// Only these perturbation families (default: all): nominal,
+        /// base_shift, base_yaw, observation_yaw, joint_noise.
+        #[arg(long, value_delimiter = ',')]
+        perturbations: Vec<openarm_tasks::PerturbationKind>,
     },
     /// Drive the followers: the policy node of the robot's autonomous mode.
     ///
@@ -144,6 +157,47 @@ enum Command {
         /// Stop after this long (default: until Ctrl-C).
         #[arg(long, value_parser = openarm_report::secs_arg)]
         duration_secs: Option<f64>,
+        /// The IK's redundant joint: `seed` (minimum motion, as the task
+        /// suite's demonstrations move) or `training-mean` (pulled toward
+        /// the training data's mean posture; for teleop demonstrations).
+        #[arg(long, default_value = "seed")]
+        rest_posture: policy::node::RestPosture,
+        /// At each hand-over, first bring the followers to where the
+        /// checkpoint's demonstrations started, at this joint speed (rad/s),
+        /// then let the policy drive.
+        #[arg(long, default_value_t = 0.5)]
+        approach_speed_rad_s: f64,
+        /// Let the policy drive from wherever the arms are at the hand-over.
+        #[arg(long)]
+        no_approach: bool,
+    },
+    /// A tracker stand-in: publish a task-suite scene kept true to the followers.
+    ///
+    /// Beside a simulated robot: publishes one task-suite instance's scene
+    /// (objects, goal, targets, the robot base) on the robot's scene key,
+    /// kept true to the follower states the node publishes (the object
+    /// follows a closed gripper), and says when the task is done. `policy
+    /// run` on a checkpoint trained on the suite reads it. Ctrl-C stops it.
+    Scene {
+        /// The task: reach, pick_place, handover.
+        #[arg(long)]
+        task: openarm_tasks::TaskKind,
+        /// Draw the instance from the training randomisation with this seed
+        /// (default: the benchmark's first nominal instance of the task).
+        #[arg(long)]
+        instance_seed: Option<u64>,
+        /// Robot name (Zenoh key prefix).
+        #[arg(long, default_value = "openarm")]
+        robot: String,
+        /// The robot node's Zenoh endpoint.
+        #[arg(long, default_value = openarm_transport::DEFAULT_NODE_ENDPOINT)]
+        node: String,
+        /// Scenes per second.
+        #[arg(long, default_value_t = 100.0)]
+        rate_hz: f64,
+        /// Stop after this long (default: until Ctrl-C).
+        #[arg(long, value_parser = openarm_report::secs_arg)]
+        duration_secs: Option<f64>,
     },
     /// Benchmarks: the ablation suite, inference latency, training throughput.
     Bench {
@@ -169,10 +223,10 @@ enum BenchCommand {
         #[arg(long, default_value_t = 30)]
         heldout: usize,
         /// Optimiser steps per run.
-        #[arg(long, default_value_t = 6000)]
+        #[arg(long, default_value_t = 12000)]
         steps: u64,
         /// Rollouts per task and perturbation level.
-        #[arg(long, default_value_t = 8)]
+        #[arg(long, default_value_t = 50)]
         rollouts: usize,
         /// Execute this many actions of each chunk open loop instead of
         /// executing as `policy run` does (temporal ensembling).
@@ -187,6 +241,19 @@ enum BenchCommand {
         /// Only these heads (default: every row, plus the full head with the stacked L_ortho).
         #[arg(long, value_delimiter = ',')]
         heads: Vec<HeadKind>,
+        /// Train on the experts' own paths: no noise injected into the
+        /// demonstrations (the control for the recovery data).
+        #[arg(long)]
+        clean_demos: bool,
+        /// The check profile: seed 0, 60 demonstrations per task, 3000
+        /// steps, 4 rollouts, the MLP and full heads (minutes, not the
+        /// hour of the full run; its figures are not the benchmark's).
+        #[arg(long)]
+        quick: bool,
+        /// Also write the document here (the repository's copy:
+        /// apps/policy/BENCHMARKS.md).
+        #[arg(long)]
+        write_benchmarks: Option<PathBuf>,
     },
     /// The baseline rows: the scripted expert with the true state through
     /// the benchmark's own rollout code and action interface, on the
@@ -196,6 +263,33 @@ enum BenchCommand {
         /// Rollouts per task and perturbation level.
         #[arg(long, default_value_t = 50)]
         rollouts: usize,
+    },
+    /// The data-efficiency curve: the heads trained as the suite trains
+    /// them on 10 to 300 demonstrations per task, evaluated on the suite's
+    /// cells. Prints a Markdown table with its command, commit, date and
+    /// machine.
+    Curve {
+        /// Output folder (datasets, checkpoints, curve.json).
+        #[arg(long, default_value = "bench_curve")]
+        out: PathBuf,
+        /// Demonstrations per task of each point.
+        #[arg(long, value_delimiter = ',', default_value = "10,30,100,300")]
+        demos: Vec<usize>,
+        /// The heads.
+        #[arg(long, value_delimiter = ',', default_value = "mlp,full")]
+        heads: Vec<HeadKind>,
+        /// Training seeds.
+        #[arg(long, value_delimiter = ',', default_value = "0")]
+        seeds: Vec<u64>,
+        /// Optimiser steps per run.
+        #[arg(long, default_value_t = 12000)]
+        steps: u64,
+        /// Rollouts per task and perturbation level.
+        #[arg(long, default_value_t = 20)]
+        rollouts: usize,
+        /// Parallel runs.
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
     },
     /// One observation → one action chunk: latency of a checkpoint.
     Inference {
@@ -234,6 +328,37 @@ fn with_threads(threads: usize) -> Option<std::io::Error> {
             .env("RAYON_NUM_THREADS", &want)
             .exec(),
     )
+}
+
+/// Training of a benchmark run: the defaults, `steps` long, warmup a
+/// tenth of it, one checkpoint at the end.
+fn bench_train_config(steps: u64) -> TrainConfig {
+    TrainConfig {
+        steps,
+        warmup_steps: steps / 10,
+        checkpoint_every: steps,
+        ..TrainConfig::default()
+    }
+}
+
+/// The command line as typed (the program's path shortened to its name).
+fn command_line() -> String {
+    let mut args: Vec<String> = std::env::args().collect();
+    if let Some(first) = args.first_mut()
+        && let Some(name) = std::path::Path::new(first.as_str()).file_name()
+    {
+        *first = name.to_string_lossy().into_owned();
+    }
+    args.join(" ")
+}
+
+/// The demonstrations' injected noise: none with `--clean`.
+fn demo_noise(clean: bool) -> openarm_tasks::DemoNoise {
+    if clean {
+        openarm_tasks::DemoNoise::none()
+    } else {
+        openarm_tasks::DemoNoise::training()
+    }
 }
 
 /// `--execute N` (open loop) or, without it, as `policy run` executes.
@@ -355,17 +480,26 @@ fn run(cli: Cli) -> Result<()> {
             name,
             per_task,
             seed,
+            clean,
+            tasks,
         } => {
-            let attempts = bench::generate_demos(
+            let tasks = if tasks.is_empty() {
+                openarm_tasks::TaskKind::ALL.to_vec()
+            } else {
+                tasks
+            };
+            let attempts = bench::generate_task_demos(
                 &datasets,
                 &name,
+                &tasks,
                 per_task,
                 seed,
                 &openarm_tasks::Perturbation::training(),
+                &demo_noise(clean),
             )?;
             println!(
                 "wrote {} demonstrations ({attempts} attempts) into {}",
-                per_task * openarm_tasks::TaskKind::ALL.len(),
+                per_task * tasks.len(),
                 datasets.join(&name).display()
             );
         }
@@ -374,14 +508,21 @@ fn run(cli: Cli) -> Result<()> {
             rollouts,
             execute,
             ensemble_decay,
+            perturbations,
         } => {
             let runner = PolicyRunner::load(&checkpoint)?;
-            let trials = bench::evaluate(
+            let kinds = if perturbations.is_empty() {
+                openarm_tasks::PerturbationKind::ALL.to_vec()
+            } else {
+                perturbations
+            };
+            let trials = bench::evaluate_on(
                 bench::Actor::Policy(&runner),
+                &kinds,
                 rollouts,
                 execution(execute, ensemble_decay),
             )?;
-            for kind in openarm_tasks::PerturbationKind::ALL {
+            for kind in kinds {
                 let v: Vec<bool> = trials
                     .iter()
                     .filter(|t| t.perturbation == kind)
@@ -398,9 +539,23 @@ fn run(cli: Cli) -> Result<()> {
                 );
             }
             for task in openarm_tasks::TaskKind::ALL {
-                let v: Vec<bool> = trials.iter().filter(|t| t.task == task).map(|t| t.success).collect();
-                let r = policy::stats::wilson(v.iter().filter(|x| **x).count(), v.len());
-                println!("task {:<11} {:5.1} % of {}", task.as_str(), 100.0 * r.rate, r.trials);
+                let mine: Vec<bench::Trial> = trials.iter().filter(|t| t.task == task).copied().collect();
+                if mine.is_empty() {
+                    continue; // a task the checkpoint does not know
+                }
+                let r = policy::stats::wilson(mine.iter().filter(|t| t.success).count(), mine.len());
+                let failures = bench::failure_counts(&mine);
+                println!(
+                    "task {:<11} {:5.1} % of {}{}",
+                    task.as_str(),
+                    100.0 * r.rate,
+                    r.trials,
+                    if failures.is_empty() {
+                        String::new()
+                    } else {
+                        format!("  (failed: {failures})")
+                    }
+                );
             }
         }
         Command::Run {
@@ -412,16 +567,108 @@ fn run(cli: Cli) -> Result<()> {
             command_rate_hz,
             ensemble_decay,
             duration_secs,
+            rest_posture,
+            approach_speed_rad_s,
+            no_approach,
         } => run_node(
             &checkpoint,
             task,
             &robot,
             &node,
-            (rate_hz, command_rate_hz, ensemble_decay),
+            (rate_hz, command_rate_hz, ensemble_decay, rest_posture),
+            (!no_approach).then_some(approach_speed_rad_s),
             duration_secs,
         )?,
+        Command::Scene {
+            task,
+            instance_seed,
+            robot,
+            node,
+            rate_hz,
+            duration_secs,
+        } => scene_command(task, instance_seed, &robot, &node, rate_hz, duration_secs)?,
         Command::Bench { which } => bench_command(which)?,
     }
+    Ok(())
+}
+
+fn scene_command(
+    task: openarm_tasks::TaskKind,
+    instance_seed: Option<u64>,
+    robot: &str,
+    endpoint: &str,
+    rate_hz: f64,
+    duration_secs: Option<f64>,
+) -> Result<()> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    if !(rate_hz > 0.0 && rate_hz.is_finite()) {
+        bail!("--rate-hz {rate_hz}: give a positive number of scenes per second (100 is usual)");
+    }
+    let instance = match instance_seed {
+        Some(seed) => openarm_tasks::TaskInstance::sample(
+            task,
+            &mut <rand::rngs::SmallRng as rand::SeedableRng>::seed_from_u64(seed),
+            &openarm_tasks::Perturbation::training(),
+            false,
+        ),
+        None => policy::bench::cell_instance(openarm_tasks::PerturbationKind::Nominal, 0, task, 0),
+    };
+    let keys = openarm_msgs::keys::RobotKeys::new(robot).map_err(|e| anyhow::anyhow!("--robot {robot:?}: {e}"))?;
+    let wait = std::time::Duration::from_secs(10);
+    let session = openarm_transport::Session::open(openarm_transport::client_config(&[endpoint], Some(wait))?)
+        .with_context(|| {
+            format!("cannot reach the robot node at {endpoint} within {wait:?}: is openarm-node running?")
+        })?;
+    let tracker = policy::tracker::LiveTracker::start(&session, &keys, &instance, rate_hz)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = Arc::clone(&stop);
+        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).context("cannot install the signal handler")?;
+    }
+    eprintln!(
+        "policy scene: publishing `{}` for robot `{robot}` on {} at {rate_hz} Hz, from the states of {:?}; Ctrl-C stops",
+        task.instruction(),
+        keys.scene_state(),
+        openarm_tasks::ARM_NAMES
+    );
+    let started = Instant::now();
+    let mut said = (false, None);
+    while !stop.load(Ordering::SeqCst) && duration_secs.is_none_or(|d| started.elapsed().as_secs_f64() < d) {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        let s = tracker.status();
+        if s.updates == 0 {
+            continue;
+        }
+        if said.0 != s.success || said.1 != s.held_by {
+            match (s.success, s.held_by) {
+                (true, _) => eprintln!("policy scene: task done (error {:.1} mm)", s.task_error_m * 1e3),
+                (false, Some(arm)) => eprintln!("policy scene: {} holds the object", openarm_tasks::ARM_NAMES[arm]),
+                (false, None) if said.0 => eprintln!(
+                    "policy scene: no longer done ({}, error {:.1} mm)",
+                    s.failure.map_or("?", |f| f.as_str()),
+                    s.task_error_m * 1e3
+                ),
+                (false, None) => {}
+            }
+            said = (s.success, s.held_by);
+        }
+    }
+    let s = tracker.status();
+    eprintln!(
+        "policy scene: stopped after {} updates; {}{}",
+        s.updates,
+        s.done_at_update
+            .map_or(String::new(), |u| format!("done first at update {u}; ")),
+        if s.success {
+            "the task is done".to_owned()
+        } else {
+            format!(
+                "the task is not done ({}, error {:.1} mm)",
+                s.failure.map_or("no follower states", |f| f.as_str()),
+                s.task_error_m * 1e3
+            )
+        }
+    );
     Ok(())
 }
 
@@ -438,7 +685,15 @@ fn bench_command(which: BenchCommand) -> Result<()> {
             ensemble_decay,
             jobs,
             heads,
+            clean_demos,
+            quick,
+            write_benchmarks,
         } => {
+            let (seeds, demos, heldout, steps, rollouts, heads) = if quick {
+                (vec![0], 60, 10, 3000, 4, vec![HeadKind::Mlp, HeadKind::Full])
+            } else {
+                (seeds, demos, heldout, steps, rollouts, heads)
+            };
             let mut variants: Vec<Variant> = if heads.is_empty() {
                 HeadKind::ALL.to_vec()
             } else {
@@ -462,35 +717,39 @@ fn bench_command(which: BenchCommand) -> Result<()> {
                 heldout_per_task: heldout,
                 rollouts,
                 execution: execution(execute, ensemble_decay),
+                demo_noise: demo_noise(clean_demos),
                 variants,
-                train: TrainConfig {
-                    steps,
-                    warmup_steps: steps / 10,
-                    checkpoint_every: steps,
-                    ..TrainConfig::default()
-                },
+                train: bench_train_config(steps),
                 jobs,
             };
             let began = Instant::now();
             let results = bench::run_suite(&cfg, &out, true)?;
-            let command: String = std::env::args().collect::<Vec<_>>().join(" ");
-            let mut text = bench::report(
-                &cfg,
-                &results,
-                &bench::machine(),
-                &command,
-                began.elapsed().as_secs_f64(),
-            );
+            let baselines = bench::baselines(cfg.rollouts, &out.join("replays"))?;
+            let run = bench::RunInfo {
+                command: command_line(),
+                commit: first_line("git", &["rev-parse", "--short", "HEAD"]),
+                date: first_line("date", &["-u", "+%Y-%m-%d %H:%M UTC"]),
+                machine: bench::machine(),
+                seconds: began.elapsed().as_secs_f64(),
+            };
+            let mut text = bench::report(&cfg, &results, &baselines, &run);
             text += &bench::diagnostics(&cfg, &out)?;
             let (json, md) = bench::suite_paths(&out);
             std::fs::write(&json, serde_json::to_string_pretty(&results)?)?;
             std::fs::write(&md, &text)?;
             print!("{text}");
             println!("wrote {} and {}", md.display(), json.display());
+            if let Some(path) = write_benchmarks {
+                std::fs::write(&path, &text).with_context(|| format!("cannot write {}", path.display()))?;
+                println!("wrote {}", path.display());
+            }
         }
         BenchCommand::Baselines { rollouts } => {
             let began = std::time::Instant::now();
-            let trials = bench::evaluate(bench::Actor::Expert, rollouts, bench::Execution::OpenLoop { steps: 1 })?;
+            let replays = std::env::temp_dir().join(format!("policy-replays-{}", std::process::id()));
+            let rows = bench::baselines(rollouts, &replays);
+            std::fs::remove_dir_all(&replays).ok();
+            let rows = rows?;
             println!(
                 "`policy bench baselines --rollouts {rollouts}`, commit {}, {}, {}, {:.0} s wall; \
                  success % with Wilson 95 % interval of n rollouts:\n",
@@ -499,7 +758,11 @@ fn bench_command(which: BenchCommand) -> Result<()> {
                 first_line("date", &["-u", "+%Y-%m-%d %H:%M UTC"]),
                 began.elapsed().as_secs_f64()
             );
-            print!("{}", bench::level_table(bench::Actor::Expert.label(), &trials));
+            let tables: Vec<String> = rows
+                .iter()
+                .map(|(label, trials)| bench::level_table(label, trials))
+                .collect();
+            print!("{}", tables.join("\n"));
         }
         BenchCommand::Inference { checkpoint, iterations } => {
             let runner = PolicyRunner::load(&checkpoint)?;
@@ -514,6 +777,46 @@ fn bench_command(which: BenchCommand) -> Result<()> {
                 l.iterations,
                 bench::machine()
             );
+        }
+        BenchCommand::Curve {
+            out,
+            demos,
+            heads,
+            seeds,
+            steps,
+            rollouts,
+            jobs,
+        } => {
+            let began = Instant::now();
+            let cfg = SuiteConfig {
+                seeds,
+                demos_per_task: demos.iter().copied().max().unwrap_or(0),
+                heldout_per_task: 0,
+                rollouts,
+                execution: bench::Execution::like_policy_run(),
+                demo_noise: demo_noise(false),
+                variants: heads
+                    .into_iter()
+                    .map(|head| Variant {
+                        head,
+                        ortho: OrthoVariant::PerPrototype,
+                    })
+                    .collect(),
+                train: bench_train_config(steps),
+                jobs,
+            };
+            let points = bench::data_efficiency(&cfg, &demos, &out, true)?;
+            std::fs::write(out.join("curve.json"), serde_json::to_string_pretty(&points)?)?;
+            println!(
+                "`{}`, commit {}, {}, {}, {:.0} min wall; {steps} steps per run, seeds {:?}, {rollouts} rollouts per task and level, executed as `policy run`; success % with Wilson 95 % interval, pooled over seeds and tasks:\n",
+                command_line(),
+                first_line("git", &["rev-parse", "--short", "HEAD"]),
+                bench::machine(),
+                first_line("date", &["-u", "+%Y-%m-%d %H:%M UTC"]),
+                began.elapsed().as_secs_f64() / 60.0,
+                cfg.seeds
+            );
+            print!("{}", bench::curve_table(&cfg, &demos, &points));
         }
         BenchCommand::Train { batch_size, steps } => {
             for head in [HeadKind::Mlp, HeadKind::Full] {
@@ -534,7 +837,8 @@ fn run_node(
     task: Option<String>,
     robot: &str,
     endpoint: &str,
-    (rate_hz, command_rate_hz, ensemble_decay): (f64, f64, f64),
+    (rate_hz, command_rate_hz, ensemble_decay, rest_posture): (f64, f64, f64, policy::node::RestPosture),
+    approach_speed_rad_s: Option<f64>,
     duration_secs: Option<f64>,
 ) -> Result<()> {
     use std::sync::atomic::Ordering;
@@ -553,11 +857,25 @@ fn run_node(
     config.rate_hz = rate_hz;
     config.command_rate_hz = command_rate_hz;
     config.ensemble_decay = ensemble_decay;
+    config.rest_posture = rest_posture;
+    config.approach_speed_rad_s = approach_speed_rad_s;
     let wait = config.node_info_timeout;
     let session = openarm_transport::Session::open(openarm_transport::client_config(&[endpoint], Some(wait))?)
         .with_context(|| {
             format!("cannot reach the robot node at {endpoint} within {wait:?}: is openarm-node running?")
         })?;
+    // The node may still be starting (scripts/run-sim.sh starts everything
+    // at once): ask until it answers, for a while.
+    let keys = openarm_msgs::keys::RobotKeys::new(robot).map_err(|e| anyhow::anyhow!("--robot {robot:?}: {e}"))?;
+    let deadline = Instant::now() + std::time::Duration::from_secs(120);
+    while let Err(e) = session.get::<openarm_msgs::NodeInfo>(&keys.node_info(), std::time::Duration::from_secs(5)) {
+        if Instant::now() > deadline {
+            return Err(e).context(format!(
+                "the robot node `{robot}` at {endpoint} did not answer for 2 minutes"
+            ));
+        }
+        eprintln!("policy: waiting for the robot node `{robot}` ({e})");
+    }
     let running = policy::node::start(runner, &session, config)?;
     let stop = running.stop_flag();
     {
@@ -577,8 +895,9 @@ fn run_node(
             let chunks = s.chunks.load(Ordering::Relaxed);
             let mean_ms = s.latency_sum_us.load(Ordering::Relaxed) as f64 / chunks.max(1) as f64 / 1e3;
             eprintln!(
-                "policy: {chunks} chunks (latency mean {mean_ms:.1} ms, max {:.1} ms), {} cut short by IK, {} commands, {} stale observations, {} failed steps{}",
+                "policy: {chunks} chunks (latency mean {mean_ms:.1} ms, max {:.1} ms), {} toward the start posture, {} cut short by IK, {} commands, {} stale observations, {} failed steps{}",
                 s.latency_max_us.load(Ordering::Relaxed) as f64 / 1e3,
+                s.approach_chunks.load(Ordering::Relaxed),
                 s.ik_truncated.load(Ordering::Relaxed),
                 s.commands.load(Ordering::Relaxed),
                 s.stale_observations.load(Ordering::Relaxed),

@@ -24,6 +24,16 @@
 //!   flight cover `H / policy_hz` seconds. When none covers the present it
 //!   publishes nothing, and the node holds.
 //!
+//! * **Approach**: a policy knows the postures its demonstrations started
+//!   from, not others. While the node is not autonomous, and at each
+//!   hand-over until they are there, the commands bring the followers from
+//!   the observed joints straight (joint space) to the checkpoint's start
+//!   posture (`NormStats::start_posture_rad`) at `approach_speed_rad_s`;
+//!   once every joint is within `approach_tolerance_rad` the policy drives,
+//!   its first chunk from the joints observed then. The next hand-over
+//!   (after a hold) approaches again. `None`, or a checkpoint without a
+//!   start posture: the policy drives from wherever the arms are.
+//!
 //! The node's aligning ramp applies when autonomous mode is entered, and the
 //! first chunk starts at the observed joints: start-up never commands a jump.
 
@@ -36,7 +46,9 @@ use openarm_kinematics::{
     DeltaFrame, EeDelta, IkOptions, IkSolution, IkTarget, JointVector, ModelVersion, RobotModel, Side, apply_delta,
 };
 use openarm_msgs::keys::RobotKeys;
-use openarm_msgs::{ArmState, ArmTelemetry, Header, JointCommand, NodeInfo, PolicyTask, PolicyTelemetry, SceneState};
+use openarm_msgs::{
+    ArmState, ArmTelemetry, Header, JointCommand, ModeState, NodeInfo, PolicyTask, PolicyTelemetry, SceneState,
+};
 use openarm_transport::{Publisher, Session, Subscription};
 
 use crate::PolicyError;
@@ -70,6 +82,51 @@ pub struct RunConfig {
     pub max_waypoint_step_rad: f64,
     /// How long to wait for the node's `NodeInfo`.
     pub node_info_timeout: Duration,
+    /// What the planner's IK does with the arm's redundant joint.
+    pub rest_posture: RestPosture,
+    /// At each hand-over, first bring the followers to the checkpoint's
+    /// start posture (where its demonstrations started) at this joint
+    /// speed, rad/s, then let the policy drive; `None`: the policy starts
+    /// wherever the arms are. Checkpoints without a start posture start
+    /// wherever the arms are.
+    pub approach_speed_rad_s: Option<f64>,
+    /// The start posture is reached when every joint and the gripper is
+    /// this close to it, rad.
+    pub approach_tolerance_rad: f64,
+}
+
+impl std::str::FromStr for RestPosture {
+    type Err = PolicyError;
+    fn from_str(s: &str) -> Result<Self, PolicyError> {
+        match s {
+            "seed" => Ok(Self::Seed),
+            "training-mean" => Ok(Self::TrainingMean),
+            other => Err(PolicyError::Config(format!(
+                "unknown rest posture `{other}`: seed or training-mean"
+            ))),
+        }
+    }
+}
+
+/// What the chunk planner's IK does with the redundant joint (the arm has
+/// one joint more than a pose needs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RestPosture {
+    /// Minimum joint motion from the observed joints: the tracking IK
+    /// (`IkOptions::tracking`) that the task suite's arms and
+    /// demonstrations move with, so a policy trained on the suite sees the
+    /// joint configurations it was trained on. Measured on the suite
+    /// (`policy eval`, MLP head, nominal): hand-over 20 of 20 with it, 0
+    /// of 20 with `training-mean`, whose pull moved the redundant joint to
+    /// configurations the demonstrations never had.
+    #[default]
+    Seed,
+    /// Pull the redundant joint toward the mean posture of the training
+    /// data: for demonstrations recorded in joint space (teleop), where
+    /// minimum motion would drift the redundant joint away from the
+    /// demonstrated postures chunk after chunk.
+    TrainingMean,
 }
 
 impl RunConfig {
@@ -89,6 +146,9 @@ impl RunConfig {
             ik_orientation_tolerance_rad: 0.2,
             max_waypoint_step_rad: 0.5,
             node_info_timeout: Duration::from_secs(30),
+            rest_posture: RestPosture::default(),
+            approach_speed_rad_s: Some(0.5),
+            approach_tolerance_rad: 0.03,
         }
     }
 
@@ -105,6 +165,17 @@ impl RunConfig {
         }
         if !(self.ensemble_decay.is_finite() && self.ensemble_decay >= 0.0) {
             return bad(format!("ensemble decay {}: give a number >= 0", self.ensemble_decay));
+        }
+        if let Some(v) = self.approach_speed_rad_s
+            && !(v.is_finite() && v > 0.0 && v <= 2.0)
+        {
+            return bad(format!("approach speed {v} rad/s: give more than 0 and at most 2"));
+        }
+        if !(self.approach_tolerance_rad.is_finite() && self.approach_tolerance_rad > 0.0) {
+            return bad(format!(
+                "approach tolerance {} rad: give a positive number",
+                self.approach_tolerance_rad
+            ));
         }
         Ok(())
     }
@@ -212,10 +283,6 @@ pub fn gains(info: &NodeInfo, arm: &str) -> Result<([f64; 8], [f64; 8]), PolicyE
     Ok((kp, kd))
 }
 
-/// The constant damping of the tracking IK (λ of (JᵀJ + λI)): directions
-/// whose singular value is below √λ ≈ 3 cm/rad are damped.
-const TRACKING_DAMPING: f64 = 1e-3;
-
 /// Turns chunks of tool deltas into joint waypoints.
 #[derive(Clone, Debug)]
 pub struct ChunkPlanner {
@@ -228,6 +295,7 @@ pub struct ChunkPlanner {
     max_step_rad: f64,
     /// Per arm, the mean joint posture of the training data.
     rest_rad: Vec<JointVector>,
+    rest_posture: RestPosture,
 }
 
 impl ChunkPlanner {
@@ -260,24 +328,8 @@ impl ChunkPlanner {
             model: RobotModel::builtin(version),
             arm_names: spec.arms.clone(),
             sides,
-            options: IkOptions {
-                max_iterations: 200,
-                // Restarts could land on another branch: a jump. Seeded only.
-                max_restarts: 0,
-                position_tolerance_m: 1e-4,
-                orientation_tolerance_rad: 1e-3,
-                // Tracking, not solving from afar: damping that bounds the
-                // step along near-singular directions (the wrist at J6 ≈ 0),
-                // which undamped Gauss-Newton amplifies into joint jumps, and
-                // small iterations so the solution stays near the seed.
-                min_damping: TRACKING_DAMPING,
-                max_step_rad: 0.1,
-                // Where a pose cannot be met exactly, give up orientation
-                // (tolerance 0.2 rad) before position (tolerance 2 cm):
-                // 0.1 rad counts as 1 cm.
-                orientation_weight_m: 0.1,
-                ..IkOptions::default()
-            },
+            options: IkOptions::tracking(),
+            rest_posture: config.rest_posture,
             position_tolerance_m: config.ik_position_tolerance_m,
             orientation_tolerance_rad: config.ik_orientation_tolerance_rad,
             max_step_rad: config.max_waypoint_step_rad,
@@ -312,12 +364,15 @@ impl ChunkPlanner {
             let model = self.model.arm(side);
             let mut q = JointVector::from_fn(|j, _| q_now[a][j]);
             let mut pose = model.base_from_tcp(&q);
-            // The demonstrated posture is the rest: the redundant joint stays
-            // near where the demonstrations had it instead of drifting, chunk
-            // after chunk, toward a limit (and the joint state the policy
-            // sees stays one it was trained on).
+            // With `TrainingMean` the demonstrated posture is the rest: the
+            // redundant joint stays near where the demonstrations had it
+            // instead of drifting, chunk after chunk, toward a limit.
+            let rest_rad = match self.rest_posture {
+                RestPosture::Seed => None,
+                RestPosture::TrainingMean => Some(self.rest_rad.get(a).map_or(q, |r| model.clamp_to_limits(r))),
+            };
             let options = IkOptions {
-                rest_rad: Some(self.rest_rad.get(a).map_or(q, |r| model.clamp_to_limits(r))),
+                rest_rad,
                 ..self.options
             };
             for (h, step) in chunk.iter().enumerate().take(reachable) {
@@ -428,6 +483,8 @@ pub struct NodeStats {
     pub failed_steps: AtomicU64,
     /// Inference steps skipped: states missing or too old.
     pub stale_observations: AtomicU64,
+    /// Chunks toward the start posture (before a hand-over's first policy step).
+    pub approach_chunks: AtomicU64,
     /// Sum of the inference latencies (observation read → chunk ready), µs.
     pub latency_sum_us: AtomicU64,
     /// Largest inference latency, µs.
@@ -537,6 +594,19 @@ fn header_now() -> Header {
     }
 }
 
+/// The start posture hand-overs approach: the checkpoint's, when `config`
+/// asks for an approach and the checkpoint kept one (8 values per arm).
+fn start_posture(runner: &PolicyRunner, config: &RunConfig) -> Option<Vec<ArmJoints>> {
+    config.approach_speed_rad_s?;
+    let posture = &runner.meta().stats.start_posture_rad;
+    (posture.len() == runner.spec().arms.len() && posture.iter().all(|a| a.len() == 8)).then(|| {
+        posture
+            .iter()
+            .map(|a| std::array::from_fn(|j| f64::from(a[j])))
+            .collect()
+    })
+}
+
 /// Ask the node what it runs, check the checkpoint fits, and start the
 /// inference and command threads.
 pub fn start(runner: PolicyRunner, session: &Session, config: RunConfig) -> Result<RunningPolicy, PolicyError> {
@@ -584,6 +654,16 @@ pub fn start(runner: PolicyRunner, session: &Session, config: RunConfig) -> Resu
             })?,
         );
     }
+    let mode: Latest<ModeState> = Arc::default();
+    {
+        let slot = Arc::clone(&mode);
+        subscriptions.push(session.subscribe::<ModeState, _>(&keys.mode_state(), move |_, m| {
+            if let (Ok(m), Ok(mut s)) = (m, slot.lock()) {
+                *s = Some((m, Instant::now()));
+            }
+        })?);
+    }
+    let start_posture = start_posture(&runner, &config);
     if uses_scene {
         let slot = Arc::clone(&scene);
         subscriptions.push(session.subscribe::<SceneState, _>(&keys.scene_state(), move |_, m| {
@@ -625,6 +705,8 @@ pub fn start(runner: PolicyRunner, session: &Session, config: RunConfig) -> Resu
             failing: Arc::clone(&failing),
             stop: Arc::clone(&stop),
             origin,
+            start_posture,
+            mode,
         };
         std::thread::Builder::new()
             .name("policy-inference".into())
@@ -665,6 +747,57 @@ pub fn start(runner: PolicyRunner, session: &Session, config: RunConfig) -> Resu
     })
 }
 
+/// Waypoints of an approach chunk (each `dt_secs` apart: with the policy's
+/// 10 Hz, 0.8 s ahead, more than any inference step takes).
+const APPROACH_WAYPOINTS: usize = 8;
+
+/// The chunk that moves every arm from `q_now` straight toward `target`
+/// (joint space, every joint and the gripper arriving together) with no
+/// joint faster than `speed_rad_s`: [`APPROACH_WAYPOINTS`] waypoints
+/// `dt_secs` apart from `start_secs`, ending at the target once there.
+pub fn approach_chunk(
+    q_now: &[ArmJoints],
+    target: &[ArmJoints],
+    speed_rad_s: f64,
+    start_secs: f64,
+    dt_secs: f64,
+) -> JointChunk {
+    let waypoints = q_now
+        .iter()
+        .zip(target)
+        .map(|(q, goal)| {
+            let farthest = q.iter().zip(goal).map(|(a, b)| (b - a).abs()).fold(0.0, f64::max);
+            let duration_secs = farthest / speed_rad_s;
+            (1..=APPROACH_WAYPOINTS)
+                .map(|h| {
+                    let f = if duration_secs > 0.0 {
+                        (h as f64 * dt_secs / duration_secs).min(1.0)
+                    } else {
+                        1.0
+                    };
+                    std::array::from_fn(|j| q[j] + (goal[j] - q[j]) * f)
+                })
+                .collect()
+        })
+        .collect();
+    JointChunk {
+        start_secs,
+        dt_secs,
+        start: q_now.to_vec(),
+        waypoints,
+    }
+}
+
+/// Whether every joint and gripper of every arm is within `tolerance_rad`
+/// of `target`.
+pub fn at_posture(q_now: &[ArmJoints], target: &[ArmJoints], tolerance_rad: f64) -> bool {
+    q_now.len() == target.len()
+        && q_now
+            .iter()
+            .zip(target)
+            .all(|(q, t)| q.iter().zip(t).all(|(a, b)| (a - b).abs() <= tolerance_rad))
+}
+
 struct Inference {
     runner: PolicyRunner,
     planner: ChunkPlanner,
@@ -682,6 +815,10 @@ struct Inference {
     failing: Arc<AtomicBool>,
     stop: Arc<AtomicBool>,
     origin: Instant,
+    /// The checkpoint's start posture per arm, when hand-overs approach it.
+    start_posture: Option<Vec<ArmJoints>>,
+    /// The node's latest mode.
+    mode: Latest<ModeState>,
 }
 
 impl Inference {
@@ -690,6 +827,8 @@ impl Inference {
         let dt_secs = 1.0 / self.runner.spec().policy_hz;
         let mut next = Instant::now();
         let mut chunk_index = 0u64;
+        // Whether this hand-over has reached the start posture.
+        let mut arrived = false;
         while !self.stop.load(Ordering::SeqCst) {
             std::thread::sleep(next.saturating_duration_since(Instant::now()));
             next += period;
@@ -701,6 +840,69 @@ impl Inference {
                 self.stats.stale_observations.fetch_add(1, Ordering::Relaxed);
                 continue;
             };
+            if let Some(target) = &self.start_posture {
+                let autonomous = self
+                    .mode
+                    .lock()
+                    .ok()
+                    .and_then(|m| {
+                        m.as_ref()
+                            .map(|(m, _)| m.mode == ModeState::AUTONOMOUS || m.target_mode == ModeState::AUTONOMOUS)
+                    })
+                    .unwrap_or(false);
+                // Each hand-over starts the task from the start posture; the
+                // policy's chunks in flight end when the node leaves autonomous.
+                if arrived && !autonomous {
+                    arrived = false;
+                    if let Ok(mut ex) = self.executor.lock() {
+                        ex.clear();
+                    }
+                }
+                let q_now: Vec<ArmJoints> = states
+                    .iter()
+                    .map(|s| std::array::from_fn(|j| s.position.get(j).copied().unwrap_or(f64::NAN)))
+                    .collect();
+                if !arrived && autonomous && at_posture(&q_now, target, self.config.approach_tolerance_rad) {
+                    arrived = true;
+                    // The approach's chunks end: the policy's first one starts
+                    // from the joints observed now.
+                    if let Ok(mut ex) = self.executor.lock() {
+                        ex.clear();
+                    }
+                    eprintln!("policy: at the start posture; the policy drives");
+                }
+                if !arrived {
+                    if q_now.iter().flatten().any(|q| !q.is_finite()) {
+                        self.stats.stale_observations.fetch_add(1, Ordering::Relaxed);
+                        continue;
+                    }
+                    let speed = self.config.approach_speed_rad_s.unwrap_or(0.5);
+                    let start_secs = read_at.duration_since(self.origin).as_secs_f64();
+                    let chunk = approach_chunk(&q_now, target, speed, start_secs, dt_secs);
+                    if let Ok(mut ex) = self.executor.lock() {
+                        ex.push(chunk);
+                        if let Ok(mut o) = self.newest_observation.lock() {
+                            *o = Some(observed_at);
+                        }
+                    }
+                    self.stats.approach_chunks.fetch_add(1, Ordering::Relaxed);
+                    // A failed policy step stopped the commands; the approach
+                    // is a plan from the observed joints: commanding again.
+                    if self.failing.swap(false, Ordering::SeqCst) {
+                        eprintln!(
+                            "policy: commanding again (the approach to the start posture), from the observed joints"
+                        );
+                    }
+                    let msg = PolicyTelemetry {
+                        header: header_now(),
+                        chunk_index,
+                        ..self.telemetry_base(self.choice())
+                    };
+                    self.telemetry_pub.put(&msg).ok();
+                    chunk_index += 1;
+                    continue;
+                }
+            }
             let scene = if self.uses_scene {
                 match self.scene.lock().ok().and_then(|s| s.as_ref().map(|(m, _)| m.clone())) {
                     Some(s) => Some(s),

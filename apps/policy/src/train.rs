@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::PolicyError;
 use crate::checkpoint::{self, CheckpointMeta, LossRecord};
-use crate::data::{self, LoadedEpisode, NormStats, SampleSet};
+use crate::data::{self, ActionLabels, LoadedEpisode, NormStats, SampleSet};
 use crate::features::{ARM_ACTION_DIMS, DataSpec, Kinematics};
 
 /// Everything about a training run (`policy train --config FILE`, TOML;
@@ -68,6 +68,55 @@ pub struct TrainConfig {
     pub validation_every_nth_episode: usize,
     /// Train on episodes labelled failure too.
     pub include_failures: bool,
+    /// Where the action labels come from: "auto" (the recorded action
+    /// stream where an episode has one, else the motion achieved),
+    /// "recorded", "achieved".
+    pub action_labels: ActionLabels,
+    /// How a batch draws its samples: "task_balanced" (every task equally
+    /// often, whatever its episodes' lengths) or "uniform" (every step of
+    /// every episode equally often: a task with short episodes is seen
+    /// less). A checkpoint written before this key was trained uniform
+    /// (`checkpoint::load` says so).
+    pub sampling: Sampling,
+}
+
+/// How training batches draw their samples (`sampling` of the training
+/// configuration).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Sampling {
+    /// A task uniformly, then one of its samples uniformly.
+    #[default]
+    TaskBalanced,
+    /// One sample uniformly among all.
+    Uniform,
+}
+
+/// Draws the sample pairs of a batch by a [`Sampling`].
+struct PairSampler {
+    /// The pairs of each task present (task-balanced), or every pair in one group.
+    groups: Vec<Vec<(u32, u32)>>,
+}
+
+impl PairSampler {
+    fn new(set: &SampleSet, sampling: Sampling) -> Self {
+        let groups = match sampling {
+            Sampling::Uniform => vec![set.pairs.clone()],
+            Sampling::TaskBalanced => {
+                let mut by_task: std::collections::BTreeMap<u32, Vec<(u32, u32)>> = Default::default();
+                for &pair in &set.pairs {
+                    by_task.entry(set.tasks[pair.1 as usize]).or_default().push(pair);
+                }
+                by_task.into_values().collect()
+            }
+        };
+        Self { groups }
+    }
+
+    fn draw(&self, rng: &mut SmallRng) -> (u32, u32) {
+        let group = &self.groups[rng.random_range(0..self.groups.len())];
+        group[rng.random_range(0..group.len())]
+    }
 }
 
 impl Default for TrainConfig {
@@ -95,6 +144,8 @@ impl Default for TrainConfig {
             log_every: 10,
             validation_every_nth_episode: 10,
             include_failures: false,
+            action_labels: ActionLabels::Auto,
+            sampling: Sampling::TaskBalanced,
         }
     }
 }
@@ -351,10 +402,10 @@ pub fn train(
     let (train_eps, val_eps) = split(episodes, config.validation_every_nth_episode);
     let stats = match &resumed {
         Some(c) => c.meta.stats.clone(),
-        None => NormStats::compute(&train_eps, &kin, arms),
+        None => NormStats::compute(&train_eps, &kin, arms, config.action_labels)?,
     };
-    let set = SampleSet::build(&train_eps, &spec, &stats, &kin, config.horizon)?;
-    let val = SampleSet::build(&val_eps, &spec, &stats, &kin, config.horizon)?;
+    let set = SampleSet::build(&train_eps, &spec, &stats, &kin, config.horizon, config.action_labels)?;
+    let val = SampleSet::build(&val_eps, &spec, &stats, &kin, config.horizon, config.action_labels)?;
     if set.pairs.is_empty() {
         return Err(PolicyError::Data(
             "no training pairs (episodes of at least two steps are needed)".into(),
@@ -422,6 +473,7 @@ pub fn train(
         checkpoint::save(out, &meta, &weights_of(&varmap)?, &optimizer.state_tensors()?)
     };
     let pairs_per_batch = config.batch_size / 2;
+    let sampler = PairSampler::new(&set, config.sampling);
     let began = Instant::now();
     let end = options
         .stop_after
@@ -429,9 +481,7 @@ pub fn train(
     for step in start..end {
         // One generator per step: a resumed run draws the same batches.
         let mut rng = SmallRng::seed_from_u64(config.seed ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15));
-        let chosen: Vec<(u32, u32)> = (0..pairs_per_batch)
-            .map(|_| set.pairs[rng.random_range(0..set.pairs.len())])
-            .collect();
+        let chosen: Vec<(u32, u32)> = (0..pairs_per_batch).map(|_| sampler.draw(&mut rng)).collect();
         let (obs, targets) = batch(&set, &chosen, config.horizon, arms)?;
         let terms = policy.loss(&obs, &targets)?;
         if !terms.action.is_finite() {
@@ -501,4 +551,57 @@ pub fn write_curves(dir: &Path, history: &[LossRecord]) -> Result<(), PolicyErro
         all.push(("L_smooth", series(|r| r.smooth)));
     }
     crate::plot::lines(&dir.join("loss.png"), "training loss", "step", &all)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Task 0 has nine pairs for each one of task 1.
+    fn lopsided() -> SampleSet {
+        let tasks: Vec<u32> = (0..100).map(|i| u32::from(i >= 90)).collect();
+        SampleSet {
+            state_dim: 0,
+            chunk_dim: 0,
+            states: Vec::new(),
+            chunks: Vec::new(),
+            pairs: (1..100).filter(|&i| i != 90).map(|i| (i - 1, i)).collect(),
+            tasks,
+        }
+    }
+
+    fn share_of_task_1(sampling: Sampling) -> f64 {
+        let set = lopsided();
+        let sampler = PairSampler::new(&set, sampling);
+        let mut rng = SmallRng::seed_from_u64(7);
+        let n = 20_000;
+        let hits = (0..n)
+            .filter(|_| {
+                let (a, b) = sampler.draw(&mut rng);
+                assert_eq!(
+                    set.tasks[a as usize], set.tasks[b as usize],
+                    "a pair stays in its episode"
+                );
+                set.tasks[b as usize] == 1
+            })
+            .count();
+        hits as f64 / f64::from(n)
+    }
+
+    #[test]
+    fn task_balanced_batches_see_every_task_equally_and_uniform_ones_by_length() {
+        assert!((share_of_task_1(Sampling::TaskBalanced) - 0.5).abs() < 0.02);
+        assert!((share_of_task_1(Sampling::Uniform) - 9.0 / 98.0).abs() < 0.02);
+    }
+
+    #[test]
+    fn the_sampling_key_parses_by_name() {
+        assert_eq!(
+            TrainConfig::from_toml("steps = 10").unwrap().sampling,
+            Sampling::TaskBalanced
+        );
+        let uniform = TrainConfig::from_toml("sampling = \"uniform\"").unwrap();
+        assert_eq!(uniform.sampling, Sampling::Uniform);
+        assert!(TrainConfig::from_toml("sampling = \"by_mood\"").is_err());
+    }
 }

@@ -234,10 +234,16 @@ fn a_policy_whose_chunks_ik_cannot_reach_commands_nothing_and_says_why() {
         })
         .unwrap();
     // The layout has a scene: a tracker publishes it.
-    let tracker = policy::bench::SceneTracker::start(&observer, &keys).unwrap();
+    let tracker = policy::tracker::LiveTracker::start(&observer, &keys, &nominal_handover(), 100.0).unwrap();
 
     let policy_session = client();
-    let running = policy::node::start(runner, &policy_session, RunConfig::new(&config.robot, &task)).unwrap();
+    // No approach: the policy acts from the first observation (the node is
+    // not autonomous here; with an approach it would not run the model).
+    let run_config = RunConfig {
+        approach_speed_rad_s: None,
+        ..RunConfig::new(&config.robot, &task)
+    };
+    let running = policy::node::start(runner, &policy_session, run_config).unwrap();
     // Five failed steps in a row, each published with its reason.
     for _ in 0..5 {
         let t = telemetry
@@ -258,4 +264,84 @@ fn a_policy_whose_chunks_ik_cannot_reach_commands_nothing_and_says_why() {
     running.stop();
     drop(tracker);
     node.stop();
+}
+
+/// The scene the suite's stand-in policy sees in these runs.
+fn nominal_handover() -> openarm_tasks::TaskInstance {
+    policy::bench::cell_instance(
+        openarm_tasks::PerturbationKind::Nominal,
+        0,
+        openarm_tasks::TaskKind::Handover,
+        0,
+    )
+}
+
+#[test]
+fn the_checkpoint_keeps_where_its_demonstrations_started() {
+    let dir = tempfile::tempdir().unwrap();
+    let runner = runner(dir.path());
+    let posture = &runner.meta().stats.start_posture_rad;
+    assert_eq!(posture.len(), 2, "one per arm");
+    for arm in posture {
+        assert_eq!(arm.len(), 8, "j1..j7 and the gripper");
+        // The suite's demonstrations start at its home posture, with the
+        // training randomisation's few hundredths of a radian.
+        for (j, home) in openarm_tasks::HOME_Q_RAD.iter().enumerate() {
+            assert!(
+                (f64::from(arm[j]) - home).abs() < 0.1,
+                "j{}: {} vs {home}",
+                j + 1,
+                arm[j]
+            );
+        }
+        assert!(
+            (f64::from(arm[7]) - openarm_tasks::GRIPPER_OPEN_RAD).abs() < 0.1,
+            "gripper {}",
+            arm[7]
+        );
+    }
+}
+
+#[test]
+fn the_approach_moves_straight_to_the_start_posture_no_faster_than_asked() {
+    use policy::node::{approach_chunk, at_posture};
+    let from = [[0.0; 8], [0.2, -0.1, 0.0, 0.5, 0.0, 0.0, 0.0, -0.4]];
+    let to = [
+        [0.0, 0.0, 0.0, 1.2, 0.0, 0.0, 0.0, -0.8],
+        [0.2, -0.1, 0.0, 0.5, 0.0, 0.0, 0.0, -0.4],
+    ];
+    let (speed, dt) = (0.5, 0.1);
+    let chunk = approach_chunk(&from, &to, speed, 3.0, dt);
+    assert_eq!(chunk.start_secs, 3.0);
+    assert_eq!(chunk.start, from.to_vec());
+    for (arm, waypoints) in chunk.waypoints.iter().enumerate() {
+        let mut before = from[arm];
+        for w in waypoints {
+            for j in 0..8 {
+                assert!(
+                    (w[j] - before[j]).abs() <= speed * dt + 1e-12,
+                    "arm {arm} j{j}: too fast"
+                );
+                // On the straight line: the same fraction of the way for every joint.
+                let span = to[arm][j] - from[arm][j];
+                if span.abs() > 0.0 {
+                    let f = (w[j] - from[arm][j]) / span;
+                    let f4 = (w[3] - from[arm][3]) / (to[arm][3] - from[arm][3]);
+                    assert!((f - f4).abs() < 1e-12);
+                }
+            }
+            before = *w;
+        }
+    }
+    // Arm 0 travels 1.2 rad at 0.5 rad/s: 0.4 rad in the chunk's 0.8 s.
+    assert!((chunk.waypoints[0].last().unwrap()[3] - 0.4).abs() < 1e-12);
+    // Arm 1 is there already and stays.
+    assert!(chunk.waypoints[1].iter().all(|w| *w == to[1]));
+    assert!(!at_posture(&from, &to, 0.03));
+    assert!(at_posture(&to, &to, 0.03));
+    let near = [[0.0, 0.0, 0.0, 1.18, 0.0, 0.0, 0.0, -0.79], to[1]];
+    assert!(at_posture(&near, &to, 0.03));
+    // Close to the end the chunk ends at the target and holds it.
+    let last = approach_chunk(&near, &to, speed, 0.0, dt);
+    assert_eq!(*last.waypoints[0].last().unwrap(), to[0]);
 }

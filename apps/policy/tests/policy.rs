@@ -13,7 +13,7 @@ use openarm_tasks::{Perturbation, Scene, TaskInstance, TaskKind};
 use policy::bench::{self, SuiteConfig, Variant};
 use policy::checkpoint;
 use policy::runner::PolicyRunner;
-use policy::train::{self, TrainConfig};
+use policy::train::{self, Sampling, TrainConfig};
 use policy::{analyze, data, stats};
 use rand::{SeedableRng, rngs::SmallRng};
 
@@ -33,8 +33,49 @@ fn small_config(head: HeadKind, seed: u64, steps: u64) -> TrainConfig {
 }
 
 fn demos(dir: &Path, name: &str, per_task: usize, seed: u64) -> PathBuf {
-    bench::generate_demos(dir, name, per_task, seed, &Perturbation::training()).unwrap();
+    bench::generate_demos(
+        dir,
+        name,
+        per_task,
+        seed,
+        &Perturbation::training(),
+        &openarm_tasks::DemoNoise::training(),
+    )
+    .unwrap();
     dir.join(name)
+}
+
+/// A writer for episode 0 of a fresh dataset `name` of the simulated
+/// robot (through the collector's writer), its keys, and a nominal reach
+/// scene to take messages from.
+fn sim_episode_writer(dir: &Path, name: &str) -> (EpisodeWriter, RobotKeys, Scene) {
+    let dataset = Dataset::open(dir, name).unwrap();
+    let robot = openarm_tasks::record::sim_robot_info();
+    dataset.check_or_adopt("sim", &robot.compat()).unwrap();
+    let start = EpisodeStart {
+        dataset: name.into(),
+        episode_index: 0,
+        task: TaskKind::Reach.instruction().into(),
+        operator: "test".into(),
+        robot: "sim".into(),
+        start_time_unix_ns: 1_000_000_000,
+        recorder_version: "test".into(),
+    };
+    let writer = EpisodeWriter::create(
+        &dataset.part_path(0),
+        &dataset.episode_path(0),
+        &start,
+        &robot,
+        WriterOptions::default(),
+    )
+    .unwrap();
+    let inst = TaskInstance::sample(
+        TaskKind::Reach,
+        &mut SmallRng::seed_from_u64(1),
+        &Perturbation::default(),
+        true,
+    );
+    (writer, RobotKeys::new("sim").unwrap(), Scene::new(&inst))
 }
 
 /// Bit-equality of two weight sets, without printing them on failure.
@@ -111,6 +152,37 @@ fn same_seed_same_weights_and_a_resumed_run_ends_where_a_straight_one_does() {
     }
     let png = std::fs::read(a.join("loss.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+
+    // The batches follow `sampling`: uniform draws other batches than the
+    // task-balanced default, and the checkpoint records which.
+    assert_eq!(
+        checkpoint::load(&a).unwrap().meta.train.sampling,
+        Sampling::TaskBalanced
+    );
+    let uniform = tmp.path().join("uniform");
+    let cfg = TrainConfig {
+        sampling: Sampling::Uniform,
+        ..small_config(HeadKind::Full, 7, 24)
+    };
+    train::train(
+        &cfg,
+        std::slice::from_ref(&ds),
+        &uniform,
+        None,
+        train::RunOptions::default(),
+    )
+    .unwrap();
+    assert!(!same(&weights(&a), &weights(&uniform)));
+    assert_eq!(
+        checkpoint::load(&uniform).unwrap().meta.train.sampling,
+        Sampling::Uniform
+    );
+    // A checkpoint written before the key existed was trained uniform.
+    let meta_path = a.join("checkpoint.json");
+    let mut meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&meta_path).unwrap()).unwrap();
+    meta["train"].as_object_mut().unwrap().remove("sampling").unwrap();
+    std::fs::write(&meta_path, serde_json::to_string(&meta).unwrap()).unwrap();
+    assert_eq!(checkpoint::load(&a).unwrap().meta.train.sampling, Sampling::Uniform);
 }
 
 #[test]
@@ -203,34 +275,7 @@ fn recordings_at_the_node_rate_are_resampled_to_the_policy_rate() {
     // 1 kHz follower states for 0.5 s, like a robot node's, through the
     // collector's writer.
     let tmp = tempfile::tempdir().unwrap();
-    let dataset = Dataset::open(tmp.path(), "khz").unwrap();
-    let robot = openarm_tasks::record::sim_robot_info();
-    dataset.check_or_adopt("sim", &robot.compat()).unwrap();
-    let start = EpisodeStart {
-        dataset: "khz".into(),
-        episode_index: 0,
-        task: TaskKind::Reach.instruction().into(),
-        operator: "test".into(),
-        robot: "sim".into(),
-        start_time_unix_ns: 1_000_000_000,
-        recorder_version: "test".into(),
-    };
-    let mut writer = EpisodeWriter::create(
-        &dataset.part_path(0),
-        &dataset.episode_path(0),
-        &start,
-        &robot,
-        WriterOptions::default(),
-    )
-    .unwrap();
-    let keys = RobotKeys::new("sim").unwrap();
-    let inst = TaskInstance::sample(
-        TaskKind::Reach,
-        &mut SmallRng::seed_from_u64(1),
-        &Perturbation::default(),
-        true,
-    );
-    let scene = Scene::new(&inst);
+    let (mut writer, keys, scene) = sim_episode_writer(tmp.path(), "khz");
     for ms in 0..=500u64 {
         let stamp = 1_000_000_000 + ms * 1_000_000;
         for (arm, mut state) in scene.arm_states(stamp).into_iter().enumerate() {
@@ -360,6 +405,7 @@ fn the_benchmark_pipeline_runs_end_to_end_and_is_deterministic() {
         heldout_per_task: 1,
         rollouts: 1,
         execution: bench::Execution::like_policy_run(),
+        demo_noise: openarm_tasks::DemoNoise::training(),
         variants: vec![
             Variant {
                 head: HeadKind::Mlp,
@@ -387,8 +433,17 @@ fn the_benchmark_pipeline_runs_end_to_end_and_is_deterministic() {
             .collect()
     };
     assert_eq!(key(&a), key(&b), "same configuration, same results");
-    let text = bench::report(&cfg, &a, "test machine", "test", 1.0);
+    let expert = bench::evaluate(bench::Actor::Expert, 1, bench::Execution::OpenLoop { steps: 1 }).unwrap();
+    let run = bench::RunInfo {
+        command: "test".into(),
+        machine: "test machine".into(),
+        ..bench::RunInfo::default()
+    };
+    let text = bench::report(&cfg, &a, &[("the expert".into(), expert)], &run);
     assert!(text.contains("Wilson") && text.contains("Paired bootstrap") && text.contains("BC w/ MLP head"));
+    assert!(text.contains("| *the expert* |"), "the baseline row is in the table");
+    assert!(text.contains("failures (all conditions)"));
+    assert!(text.starts_with("# Benchmark") && text.contains("## Findings") && text.contains("test machine"));
     let diag = bench::diagnostics(&cfg, &tmp.path().join("a")).unwrap();
     assert!(diag.contains("Covariance trace"));
 }
@@ -421,8 +476,9 @@ fn the_expert_through_the_benchmark_harness_is_the_expert() {
             for r in 0..3 {
                 let level = kind.levels().len() - 1;
                 let inst = bench::cell_instance(kind, level, task, r);
-                let harness =
-                    bench::rollout(bench::Actor::Expert, &inst, bench::Execution::OpenLoop { steps: 1 }).unwrap();
+                let harness = bench::rollout(bench::Actor::Expert, &inst, bench::Execution::OpenLoop { steps: 1 })
+                    .unwrap()
+                    .success;
                 assert_eq!(harness, direct(&inst), "{kind:?} level {level} {task:?} rollout {r}");
                 if kind == PerturbationKind::Nominal {
                     assert!(harness, "the expert does nominal {task:?} (rollout {r})");
@@ -434,4 +490,208 @@ fn the_expert_through_the_benchmark_harness_is_the_expert() {
     assert_eq!(trials.len(), 13 * 3, "every level of every family, every task");
     let table = bench::level_table("expert", &trials);
     assert!(table.contains("| nominal | 0 | 100.0 ["), "{table}");
+}
+
+/// The replay row: the expert's demonstration of an instance, recorded
+/// through the episode writer and read back as training reads it, its
+/// recorded action labels executed through the same action interface,
+/// does the task; and a label stream cut short does not.
+#[test]
+fn the_recorded_action_labels_replayed_do_the_task() {
+    use openarm_tasks::PerturbationKind;
+    let tmp = tempfile::tempdir().unwrap();
+    let open_loop = bench::Execution::OpenLoop { steps: 1 };
+    for task in TaskKind::ALL {
+        for r in 0..3 {
+            let inst = bench::cell_instance(PerturbationKind::Nominal, 0, task, r);
+            let outcome = bench::rollout(bench::Actor::Replay(tmp.path()), &inst, open_loop).unwrap();
+            assert!(outcome.success, "{task:?} rollout {r}: {outcome:?}");
+            let labels = bench::recorded_labels(tmp.path(), &inst).unwrap();
+            // The demonstration ran on until its expert's last stage; the
+            // replay stops at success, never later than the labels run out.
+            assert!(
+                outcome.steps <= labels.len() as u64,
+                "{} steps of {} labels",
+                outcome.steps,
+                labels.len()
+            );
+            // Half the labels: the task is not done.
+            let mut scene = Scene::new(&inst);
+            for a in &labels[..labels.len() / 2] {
+                let commands: [openarm_tasks::ArmCommand; 2] = std::array::from_fn(|arm| {
+                    let delta = openarm_kinematics::EeDelta {
+                        translation_m: nalgebra::Vector3::new(a[arm][0], a[arm][1], a[arm][2]),
+                        rotation_rad: nalgebra::Vector3::new(a[arm][3], a[arm][4], a[arm][5]),
+                    };
+                    openarm_tasks::ArmCommand {
+                        base_from_tool_target: openarm_kinematics::apply_delta(
+                            &scene.base_from_tool(arm),
+                            &delta,
+                            openarm_kinematics::DeltaFrame::Base,
+                        ),
+                        gripper_rad: a[arm][6],
+                    }
+                });
+                scene.apply(&commands);
+            }
+            assert!(!scene.success(), "{task:?}: half the labels must not do the task");
+        }
+    }
+}
+
+/// With the robot base in the scene (layout 2) the state a policy sees
+/// does not change when only the camera turns, and the scene entries come
+/// out in the base frame when the base moves.
+#[test]
+fn the_state_vector_sees_through_the_camera_and_into_the_base_frame() {
+    use openarm_tasks::PerturbationKind;
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = demos(tmp.path(), "d", 1, 3);
+    let files = data::episode_files(&[dir]).unwrap();
+    let (_, spec) = data::load_episode(&files[0], 10.0).unwrap();
+    assert_eq!(spec.feature_layout, policy::features::FEATURE_LAYOUT);
+    assert!(spec.base_entry().is_some());
+    let kin = policy::features::Kinematics::new(&spec).unwrap();
+    let state = |inst: &TaskInstance| {
+        let scene = Scene::new(inst);
+        let states = scene.arm_states(0);
+        let seen = scene.scene_state(0);
+        let step =
+            policy::features::StepObservation::from_messages(&spec, &[&states[0], &states[1]], Some(&seen)).unwrap();
+        step.state_vector(&kin)
+    };
+    let draw = |p: &Perturbation| TaskInstance::sample(TaskKind::PickPlace, &mut SmallRng::seed_from_u64(11), p, true);
+    let nominal = state(&draw(&Perturbation::default()));
+    assert_eq!(nominal.len(), spec.state_dim());
+    let camera = state(&draw(&PerturbationKind::ObservationYaw.at(0.3)));
+    let largest = nominal
+        .iter()
+        .zip(&camera)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f32::max);
+    assert!(largest < 1e-5, "a turned camera changed the state by {largest}");
+    // A shifted base: the object, first scene input after the two arms,
+    // is where the base sees it.
+    let shifted = draw(&PerturbationKind::BaseShift.at(0.05));
+    let moved = state(&shifted);
+    let at = 2 * policy::features::ARM_STATE_DIMS;
+    let want = (shifted.world_from_base.inverse() * shifted.object_world)
+        .translation
+        .vector;
+    for i in 0..3 {
+        assert!((f64::from(moved[at + i]) - want[i]).abs() < 1e-5, "object axis {i}");
+    }
+    assert!((moved[at] - nominal[at]).abs() + (moved[at + 1] - nominal[at + 1]).abs() > 0.02);
+}
+
+/// The data-efficiency curve: one point per size, trained on nested
+/// demonstration sets (the smaller set's demonstrations are the larger
+/// one's first), each evaluated on every cell.
+#[test]
+fn the_data_efficiency_curve_trains_one_point_per_size_on_nested_sets() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = SuiteConfig {
+        seeds: vec![0],
+        demos_per_task: 2,
+        heldout_per_task: 0,
+        rollouts: 1,
+        execution: bench::Execution::like_policy_run(),
+        demo_noise: openarm_tasks::DemoNoise::training(),
+        variants: vec![Variant {
+            head: HeadKind::Mlp,
+            ortho: OrthoVariant::PerPrototype,
+        }],
+        train: small_config(HeadKind::Mlp, 0, 8),
+        jobs: 2,
+    };
+    let points = bench::data_efficiency(&cfg, &[1, 2], tmp.path(), false).unwrap();
+    assert_eq!(points.iter().map(|p| p.demos_per_task).collect::<Vec<_>>(), [1, 2]);
+    for p in &points {
+        assert_eq!(p.trials.len(), 13 * 3, "every cell");
+    }
+    let first = |n: usize| {
+        let files = data::episode_files(&[tmp.path().join("datasets").join(format!("train_{n}"))]).unwrap();
+        assert_eq!(files.len(), 3 * n);
+        std::fs::read(&files[0]).unwrap().len()
+    };
+    assert_eq!(first(1), first(2), "the first demonstration is the same draw");
+    let table = bench::curve_table(&cfg, &[1, 2], &points);
+    assert!(
+        table.contains("| BC w/ MLP head | 1 |") && table.contains("| BC w/ MLP head | 2 |"),
+        "{table}"
+    );
+}
+
+/// A recording whose action streams start a little after its states (the
+/// collector opened the episode between a cycle's feedback and its next
+/// command) still takes its labels from them, from the first tick that has
+/// every stream; the labels lead the motion by the commanded offset.
+#[test]
+fn labels_come_from_the_action_stream_even_when_it_starts_after_the_states() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (mut writer, keys, scene) = sim_episode_writer(tmp.path(), "late");
+    for ms in 0..=300u64 {
+        let stamp = 1_000_000_000 + ms * 1_000_000;
+        for (arm, mut state) in scene.arm_states(stamp).into_iter().enumerate() {
+            state.position[0] = ms as f64 * 1e-3;
+            let name = openarm_tasks::ARM_NAMES[arm];
+            if ms >= 3 {
+                // Commanded 0.05 rad ahead of where j1 is.
+                let mut position = state.position.clone();
+                position[0] += 0.05;
+                let action = openarm_msgs::JointCommand {
+                    header: state.header.clone(),
+                    seq: ms,
+                    name: state.name.clone(),
+                    position,
+                    ..Default::default()
+                };
+                writer
+                    .write(&keys.action(name), stamp, &openarm_msgs::encode(&action))
+                    .unwrap();
+            }
+            writer
+                .write(&keys.arm_state(name), stamp, &openarm_msgs::encode(&state))
+                .unwrap();
+        }
+        let s = scene.scene_state(stamp);
+        writer
+            .write(&keys.scene_state(), stamp, &openarm_msgs::encode(&s))
+            .unwrap();
+    }
+    let end: EpisodeEnd = writer.end_now(Label::Success, "stopped");
+    let path = writer.finish(&end).unwrap();
+    let (episode, _) = data::load_episode(&path, 10.0).unwrap();
+    assert_eq!(episode.steps.len(), 3, "ticks at 3, 103, 203 ms");
+    assert!((episode.steps[0].positions[0][0] - 0.003).abs() < 1e-12);
+    let recorded = episode.labels(data::ActionLabels::Recorded).unwrap();
+    let achieved = episode.labels(data::ActionLabels::Achieved).unwrap();
+    assert_eq!(episode.labels(data::ActionLabels::Auto).unwrap(), recorded);
+    // The commanded step from the observed pose is 0.05 rad of j1; the
+    // achieved one 0.1 rad (100 ms of the sweep): they differ.
+    let kin = policy::features::Kinematics::new(&data::load_episode(&path, 10.0).unwrap().1).unwrap();
+    let mut ahead = episode.steps[0].positions[0].clone();
+    ahead[0] += 0.05;
+    let want = policy::features::arm_action(
+        &kin.base_from_tool(0, &episode.steps[0].positions[0]),
+        &kin.base_from_tool(0, &ahead),
+        ahead[7],
+    );
+    for (k, w) in want.iter().enumerate().take(6) {
+        assert!((recorded.first[0][0][k] - w).abs() < 1e-9, "dim {k}");
+    }
+    assert!((recorded.first[0][0][0] - achieved.first[0][0][0]).abs() > 1e-4);
+}
+
+#[test]
+fn the_rest_posture_parses_as_the_command_line_writes_it() {
+    use policy::node::RestPosture;
+    assert_eq!("seed".parse::<RestPosture>().unwrap(), RestPosture::Seed);
+    assert_eq!(
+        "training-mean".parse::<RestPosture>().unwrap(),
+        RestPosture::TrainingMean
+    );
+    assert_eq!(RestPosture::default(), RestPosture::Seed, "policy run's default");
+    let err = "mean".parse::<RestPosture>().unwrap_err().to_string();
+    assert!(err.contains("seed or training-mean"), "{err}");
 }

@@ -10,24 +10,25 @@
 //! demonstrations ended (the mean final tool position over the demos).
 #![allow(clippy::unwrap_used, reason = "tests")]
 
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc::Receiver;
-use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+mod common;
 
+use std::process::Stdio;
+use std::sync::Arc;
+use std::sync::mpsc::Receiver;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use common::*;
 use openarm_can::sim::ScriptedOperator;
 use openarm_can::{MonotonicClock, SharedClock};
 use openarm_episode::{Dataset, WriterOptions};
-use openarm_kinematics::{JointVector, RobotModel, Side};
+use openarm_kinematics::RobotModel;
 use openarm_msgs::keys::RobotKeys;
 use openarm_msgs::{ArmState, CollectorState, EpisodeCommand, JointCommand, ModeRequest, ModeState};
 use openarm_transport::Session;
-use operator_ui::link::Link;
-use operator_ui::model::{Answer, Console};
+use operator_ui::model::Answer;
 use robot_node::config::RobotConfig;
 use robot_node::node::{Backend, RobotNode};
 
-const PATIENCE: Duration = Duration::from_secs(90);
 /// The demonstrated motion: every joint with motion at one frequency, from
 /// `home` to `home + amplitude` and back; a demo is one rise.
 const FREQUENCY_HZ: f64 = 0.2;
@@ -38,121 +39,9 @@ const AMPLITUDE_RAD: [f64; 8] = [0.0, 0.0, 0.4, -0.4, 0.0, 0.3, 0.0, 0.0];
 const DEMOS: usize = 5;
 const GOAL_TOLERANCE_M: f64 = 0.03;
 
-fn socket(name: &str) -> String {
-    let path = std::env::temp_dir().join(format!("openarm-policy-{}-{name}.sock", std::process::id()));
-    std::fs::remove_file(&path).ok();
-    format!("unixsock-stream/{}", path.display())
-}
-
-fn client(endpoint: &str) -> Session {
-    Session::open(openarm_transport::client_config(&[endpoint], None).unwrap()).unwrap()
-}
-
-/// The latest state of every arm, kept by a subscriber.
-type States = Arc<Mutex<std::collections::HashMap<String, ArmState>>>;
-
-fn latest(states: &States, arm: &str) -> ArmState {
-    let deadline = Instant::now() + PATIENCE;
-    loop {
-        if let Some(s) = states.lock().unwrap().get(arm) {
-            return s.clone();
-        }
-        assert!(Instant::now() < deadline, "no state of {arm}");
-        std::thread::sleep(Duration::from_millis(5));
-    }
-}
-
-fn tool_position(model: &RobotModel, arm: &str, s: &ArmState) -> nalgebra::Vector3<f64> {
-    let side = if arm.starts_with("left") {
-        Side::Left
-    } else {
-        Side::Right
-    };
-    let q = JointVector::from_fn(|j, _| s.position[j]);
-    model.arm(side).base_from_tcp(&q).translation.vector
-}
-
-/// The console's logic (its real model and Zenoh link), driven without a window.
-struct ConsoleLogic {
-    console: Console,
-    link: Link,
-}
-
-impl ConsoleLogic {
-    fn new(endpoint: &str, robot: &str) -> Self {
-        let config = openarm_transport::client_config(&[endpoint], None).unwrap();
-        let link = Link::start(config, robot, Arc::new(|| {})).unwrap();
-        let mut c = Self {
-            console: Console::new(robot, endpoint, Instant::now()),
-            link,
-        };
-        c.until("the node", |c| c.node_alive(Instant::now()));
-        c
-    }
-
-    fn until(&mut self, what: &str, pred: impl Fn(&Console) -> bool) {
-        let deadline = Instant::now() + PATIENCE;
-        loop {
-            self.link.poll(&mut self.console);
-            self.console.tick(Instant::now());
-            if pred(&self.console) {
-                return;
-            }
-            assert!(Instant::now() < deadline, "console: timed out waiting for {what}");
-            std::thread::sleep(Duration::from_millis(2));
-        }
-    }
-
-    /// Wait for `pred` (on the observer's data), the console kept live meanwhile.
-    fn wait_for(&mut self, what: &str, mut pred: impl FnMut() -> bool) {
-        let deadline = Instant::now() + PATIENCE;
-        while !pred() {
-            assert!(
-                Instant::now() < deadline,
-                "timed out waiting for {what}; the node's mode: {:?}",
-                self.console.mode.as_ref().map(|m| &m.msg)
-            );
-            self.link.poll(&mut self.console);
-            self.console.tick(Instant::now());
-            std::thread::sleep(Duration::from_millis(2));
-        }
-    }
-
-    /// Request `mode` and wait for the node's answer.
-    fn request(&mut self, mode: u8) -> Answer {
-        self.link.poll(&mut self.console);
-        self.console.request_mode(mode, Instant::now());
-        self.link.poll(&mut self.console);
-        self.until("the answer", |c| c.mode_request.as_ref().is_some_and(|r| !r.pending()));
-        self.console.mode_request.as_ref().unwrap().answer.clone().unwrap()
-    }
-
-    fn mode(&self) -> Option<(u8, u8)> {
-        self.console.mode.as_ref().map(|m| (m.msg.mode, m.msg.target_mode))
-    }
-}
-
-/// The policy binary on one compute thread, under `nice -n N` if given.
-fn policy_command(nice: Option<u8>) -> Command {
-    let bin = env!("CARGO_BIN_EXE_policy");
-    let mut c = match nice {
-        Some(n) => {
-            let mut c = Command::new("nice");
-            c.args(["-n", &n.to_string(), bin]);
-            c
-        }
-        None => Command::new(bin),
-    };
-    c.env("RAYON_NUM_THREADS", "1");
-    c
-}
-
-struct Kill(Child);
-impl Drop for Kill {
-    fn drop(&mut self) {
-        self.0.kill().ok();
-        self.0.wait().ok();
-    }
+/// Now, in the node's stamp clock (nanoseconds since the UNIX epoch).
+fn unix_nanos_now() -> u64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).unwrap().as_nanos() as u64
 }
 
 #[test]
@@ -166,6 +55,10 @@ fn demonstrate_train_hand_over_and_take_back() {
     // stale only after 250 ms (the bus watchdog has tests of its own).
     config.publish_divisor = 2;
     config.safety.stale_motor_ms = 250.0;
+    // The policy learns from teleop recordings: in autonomous mode the
+    // followers get the feed-forward they had in teleop (none, as in
+    // Enactic's teleop), or the arm the policy drives is not the arm it saw.
+    config.autonomous_gravity_compensation = config.follower_gravity_compensation;
     let robot = config.robot.clone();
     let keys = RobotKeys::new(&robot).unwrap();
     let operator = ScriptedOperator {
@@ -202,22 +95,12 @@ fn demonstrate_train_hand_over_and_take_back() {
     };
     let (recorder, _) = collector::recorder::spawn(client(&endpoint), recorder_config, false).unwrap();
     let observer = client(&endpoint);
-    let states: States = Arc::default();
-    let _states_sub = {
-        let states = Arc::clone(&states);
-        observer
-            .subscribe::<ArmState, _>(&keys.all_arm_states(), move |_, m| {
-                if let Ok(m) = m {
-                    states.lock().unwrap().insert(m.header.frame_id.clone(), m);
-                }
-            })
-            .unwrap()
-    };
-    let (modes_tx, modes): (_, Receiver<(ModeState, Instant)>) = std::sync::mpsc::channel();
+    let (states, _states_sub) = arm_states(&observer, &keys);
+    let (modes_tx, modes): (_, Receiver<ModeState>) = std::sync::mpsc::channel();
     let _modes_sub = observer
         .subscribe::<ModeState, _>(&keys.mode_state(), move |_, m| {
             if let Ok(m) = m {
-                modes_tx.send((m, Instant::now())).ok();
+                modes_tx.send(m).ok();
             }
         })
         .unwrap();
@@ -367,15 +250,11 @@ fn demonstrate_train_hand_over_and_take_back() {
     );
     assert_eq!(console.console.telemetry.as_ref().unwrap().msg.tasks, [task]);
 
-    // Hand over.
-    assert_eq!(console.request(ModeRequest::AUTONOMOUS), Answer::Accepted);
-    console.until("autonomous", |c| {
-        c.mode
-            .as_ref()
-            .is_some_and(|m| m.msg.mode == ModeState::AUTONOMOUS && m.msg.target_mode == ModeState::AUTONOMOUS)
-    });
-    let deadline = Instant::now() + Duration::from_secs(30);
+    // Hand over (the policy approaches its start posture, then drives).
+    console.hand_over();
+    let deadline = Instant::now() + Duration::from_secs(45);
     let mut best = [f64::INFINITY; 2];
+    let mut watchdog_holds = 0;
     loop {
         console.link.poll(&mut console.console);
         let now: Vec<_> = followers
@@ -388,12 +267,7 @@ fn demonstrate_train_hand_over_and_take_back() {
         if (0..2).all(|k| (now[k] - goals[k]).norm() < GOAL_TOLERANCE_M) {
             break;
         }
-        assert_eq!(
-            console.mode(),
-            Some((ModeState::AUTONOMOUS, ModeState::AUTONOMOUS)),
-            "left autonomous: {:?}",
-            console.console.mode.as_ref().map(|m| m.msg.last_request_reason.clone())
-        );
+        console.keep_autonomous(&mut watchdog_holds);
         assert!(
             Instant::now() < deadline,
             "the followers did not reach the demonstrated goal: closest {:.1} / {:.1} mm",
@@ -403,55 +277,33 @@ fn demonstrate_train_hand_over_and_take_back() {
         std::thread::sleep(Duration::from_millis(10));
     }
     // The console sees the policy's frames and gates.
-    let t = console.console.telemetry.as_ref().unwrap().msg.clone();
-    assert!(t.error.is_empty(), "{}", t.error);
-    assert_eq!(t.arms.iter().map(|a| a.arm.as_str()).collect::<Vec<_>>(), followers);
-    for a in &t.arms {
-        let r = a.frame_rotation;
-        let col = |j: usize| nalgebra::Vector3::new(r[j], r[3 + j], r[6 + j]);
-        assert!((col(0).norm() - 1.0).abs() < 1e-6 && col(0).dot(&col(1)).abs() < 1e-6);
-        assert!((a.translation_gates.iter().sum::<f64>() - 1.0).abs() < 1e-6);
-        assert!((a.rotation_gates.iter().sum::<f64>() - 1.0).abs() < 1e-6);
-    }
-
+    console.assert_live_frames(&followers);
     // Hold takes the robot back where it is: no jump.
-    let before = latest(&states, "right_follower").position;
-    assert_eq!(console.request(ModeRequest::HOLD), Answer::Accepted);
-    let accepted_at = Instant::now();
-    let mut worst: f64 = 0.0;
-    while accepted_at.elapsed() < Duration::from_millis(300) {
-        let q = latest(&states, "right_follower").position;
-        for j in 0..7 {
-            worst = worst.max((q[j] - before[j]).abs());
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    assert!(worst < 0.05, "the arm moved {worst:.3} rad after hold");
+    console.hold_without_a_jump(&states, "right_follower");
 
     // Autonomous again, then the policy process dies: the node holds within its watchdog.
-    assert_eq!(console.request(ModeRequest::AUTONOMOUS), Answer::Accepted);
-    console.until("autonomous", |c| {
-        c.mode
-            .as_ref()
-            .is_some_and(|m| m.msg.mode == ModeState::AUTONOMOUS && m.msg.target_mode == ModeState::AUTONOMOUS)
-    });
+    console.hand_over();
     while modes.try_recv().is_ok() {}
     let mut policy = policy;
-    let killed_at = Instant::now();
+    // The node's own stamp of the transition (the moment its loop held the
+    // arms) is what the watchdog bounds; when this observer hears of it is
+    // Zenoh delivery to a bystander, which a loaded machine can delay.
+    let killed_at_unix_nanos = unix_nanos_now();
     policy.0.kill().unwrap();
-    let (held, at) = loop {
-        let (m, at) = modes
+    let held = loop {
+        let m = modes
             .recv_timeout(PATIENCE)
             .expect("the node did not react to the silent policy");
-        if m.mode == ModeState::HOLD {
-            break (m, at);
+        // Held, not a late state of the hand-over's alignment (hold, aiming at autonomous).
+        if m.mode == ModeState::HOLD && m.target_mode == ModeState::HOLD {
+            break m;
         }
     };
-    let reaction = at.duration_since(killed_at);
+    let reaction = Duration::from_nanos(held.header.stamp.as_nanos().saturating_sub(killed_at_unix_nanos));
     let watchdog = Duration::from_secs_f64(config.safety.command_timeout_ms / 1e3);
     assert!(
         reaction < watchdog + Duration::from_millis(250),
-        "held after {reaction:?} (watchdog {watchdog:?})"
+        "held {reaction:?} after the kill by the node's clock (watchdog {watchdog:?})"
     );
     assert!(
         held.last_request_reason.contains("older than"),

@@ -247,6 +247,13 @@ pub struct RobotConfig {
     pub teleop: TeleopKind,
     /// Gravity feed-forward on followers.
     pub follower_gravity_compensation: bool,
+    /// In autonomous mode, add the node's gravity feed-forward (at the
+    /// measured joints) to the effort a policy commands: a policy commands
+    /// positions, the node knows the arm's dynamics. A file without the key
+    /// means false (what the node did before the key existed, so recorded
+    /// sessions replay as they ran); the shipped file sets true.
+    #[serde(default)]
+    pub autonomous_gravity_compensation: bool,
     /// Mode after start-up.
     pub initial_mode: InitialMode,
     /// Zenoh.

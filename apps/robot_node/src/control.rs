@@ -617,6 +617,13 @@ impl Controller {
                 })
             }
             Mode::Autonomous => match self.arms[i].command {
+                Some(c) if self.config.autonomous_gravity_compensation => {
+                    let g = self.gravity(i, fb);
+                    std::array::from_fn(|j| MitCommand {
+                        torque_ff_nm: c.motors[j].torque_ff_nm + g[j],
+                        ..c.motors[j]
+                    })
+                }
                 Some(c) => c.motors,
                 None => return (self.hold_request(i, fb), 0.0),
             },

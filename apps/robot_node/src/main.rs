@@ -225,25 +225,28 @@ fn run(args: Args) -> Result<ExitCode> {
             stop.store(true, Ordering::SeqCst);
         });
     }
-    // A status line every 5 s, until the loop stops.
+    // A status line every 5 s, until the loop stops, and the totals at the end.
+    let status = |s: &robot_node::runtime::RuntimeStats, when: &str| {
+        eprintln!(
+            "openarm-node: {when}{} cycles, {} overruns, {} snapshots dropped, {} mode requests, {} commands refused, {} publish errors",
+            s.cycles.load(Ordering::Relaxed),
+            s.overruns.load(Ordering::Relaxed),
+            s.snapshots_dropped.load(Ordering::Relaxed),
+            s.mode_requests.load(Ordering::Relaxed),
+            s.commands_refused.load(Ordering::Relaxed),
+            s.publish_errors.load(Ordering::Relaxed)
+        );
+    };
     let mut last = Instant::now();
     while !stop.load(Ordering::SeqCst) {
         std::thread::sleep(Duration::from_millis(100));
         if last.elapsed() >= Duration::from_secs(5) {
             last = Instant::now();
-            let s = running.stats();
-            eprintln!(
-                "openarm-node: {} cycles, {} overruns, {} snapshots dropped, {} mode requests, {} commands refused, {} publish errors",
-                s.cycles.load(Ordering::Relaxed),
-                s.overruns.load(Ordering::Relaxed),
-                s.snapshots_dropped.load(Ordering::Relaxed),
-                s.mode_requests.load(Ordering::Relaxed),
-                s.commands_refused.load(Ordering::Relaxed),
-                s.publish_errors.load(Ordering::Relaxed)
-            );
+            status(running.stats(), "");
         }
     }
-    running.join();
+    let stats = running.join();
+    status(&stats, "in all: ");
     eprintln!("openarm-node: arms in a safe state and disabled; bye");
     Ok(ExitCode::SUCCESS)
 }

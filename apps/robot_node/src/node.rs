@@ -54,6 +54,9 @@ pub struct ArmSnapshot {
     pub frames: [Option<LoggedFrame>; MAX_FRAMES_PER_CYCLE],
     /// Frames that did not fit in `frames`.
     pub frames_dropped: u32,
+    /// The commands sent to the arm this cycle, after the safety layer
+    /// (`None`: nothing sent).
+    pub commanded: Option<[MitCommand; MOTORS]>,
 }
 
 /// One control cycle of the whole robot.
@@ -511,6 +514,7 @@ impl RobotNode {
             fault: self.feedback[i].fault,
             frames,
             frames_dropped: log.len().saturating_sub(MAX_FRAMES_PER_CYCLE) as u32,
+            commanded: self.commands[i].map(|c| *c.motors()),
         }
     }
 

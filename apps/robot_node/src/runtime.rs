@@ -75,20 +75,22 @@ impl Running {
         &self.stats
     }
 
-    /// Wait until the loop has stopped (safe state reached, motors disabled).
-    pub fn join(mut self) {
+    /// Wait until the loop has stopped (safe state reached, motors
+    /// disabled); returns the final counters.
+    pub fn join(mut self) -> Arc<RuntimeStats> {
         if let Some(t) = self.control.take() {
             t.join().ok();
         }
         if let Some(t) = self.publisher.take() {
             t.join().ok();
         }
+        Arc::clone(&self.stats)
     }
 
     /// Request a safe shutdown and wait for it.
     pub fn stop(self) {
         self.stop.store(true, Ordering::SeqCst);
-        self.join();
+        let _final_counters = self.join();
     }
 }
 
@@ -295,6 +297,15 @@ pub fn prepare(node: RobotNode, session: Session, clock: SharedClock) -> Result<
         .iter()
         .map(|b| session.publisher::<ArmState>(&keys.arm_state(&b.name), true))
         .collect::<Result<_, _>>()?;
+    let actions: Vec<Option<Publisher<JointCommand>>> = config
+        .bus
+        .iter()
+        .map(|b| {
+            (b.role == Role::Follower)
+                .then(|| session.publisher::<JointCommand>(&keys.action(&b.name), true))
+                .transpose()
+        })
+        .collect::<Result<_, _>>()?;
     let frames: Vec<Publisher<CanFrames>> = config
         .bus
         .iter()
@@ -318,6 +329,7 @@ pub fn prepare(node: RobotNode, session: Session, clock: SharedClock) -> Result<
         },
         outputs: Publishers {
             states,
+            actions,
             frames,
             health,
             mode: mode_pub,

@@ -142,6 +142,26 @@ pub(crate) fn mode_state(info: &ModeInfo, stamp: Time) -> ModeState {
     }
 }
 
+/// A follower's action of one published cycle (what LeRobot calls the
+/// action): the MIT targets the node sent it, after the safety layer, in
+/// teleop its leader's joints, in autonomous the policy's accepted
+/// command. Stamped at the cycle's start, before the motors answered it.
+pub(crate) fn action(name: &str, seq: u64, commanded: &[MitCommand; MOTORS], stamp: Time) -> JointCommand {
+    JointCommand {
+        header: Header {
+            stamp,
+            frame_id: name.to_owned(),
+        },
+        seq,
+        name: MOTOR_NAMES.iter().map(|s| (*s).to_owned()).collect(),
+        position: commanded.iter().map(|c| c.position_rad).collect(),
+        velocity: commanded.iter().map(|c| c.velocity_rad_s).collect(),
+        kp: commanded.iter().map(|c| c.kp).collect(),
+        kd: commanded.iter().map(|c| c.kd).collect(),
+        effort: commanded.iter().map(|c| c.torque_ff_nm).collect(),
+    }
+}
+
 pub(crate) fn arm_state(name: &str, seq: u64, arm: &ArmSnapshot, wall: &WallClock) -> ArmState {
     let newest = arm
         .states
@@ -305,6 +325,8 @@ pub(crate) fn health_msg(
 /// Every publisher of the node's streams, owned by the publisher thread.
 pub(crate) struct Publishers {
     pub(crate) states: Vec<Publisher<ArmState>>,
+    /// Per bus: the action stream of a follower (`None` for leaders).
+    pub(crate) actions: Vec<Option<Publisher<JointCommand>>>,
     pub(crate) frames: Vec<Publisher<CanFrames>>,
     pub(crate) health: Publisher<Health>,
     pub(crate) mode: Publisher<ModeState>,
@@ -347,6 +369,10 @@ impl Publishers {
             };
             if publish_states {
                 report(self.states[i].put(&arm_state(&bus.name, snapshot.cycle / divisor, &arm, &self.wall)));
+                if let (Some(publisher), Some(commanded)) = (&self.actions[i], &arm.commanded) {
+                    let stamp = self.wall.stamp(snapshot.started_at);
+                    report(publisher.put(&action(&bus.name, snapshot.cycle / divisor, commanded, stamp)));
+                }
             }
             let log = arm.frames.iter().flatten();
             report(self.frames[i].put(&can_frames(
@@ -408,7 +434,33 @@ mod tests {
             fault: None,
             frames,
             frames_dropped: 0,
+            commanded: None,
         }
+    }
+
+    #[test]
+    fn an_action_carries_every_target_of_the_commands_sent() {
+        let commands: [MitCommand; MOTORS] = std::array::from_fn(|m| MitCommand {
+            position_rad: 0.1 * m as f64,
+            velocity_rad_s: -0.2 * m as f64,
+            kp: 10.0 + m as f64,
+            kd: 0.5 + m as f64,
+            torque_ff_nm: 0.01 * m as f64,
+        });
+        let a = action("left_follower", 4, &commands, Time::from_nanos(7));
+        assert_eq!(
+            (a.seq, a.header.frame_id.as_str(), a.header.stamp.as_nanos()),
+            (4, "left_follower", 7)
+        );
+        assert_eq!(a.name, MOTOR_NAMES);
+        for (m, c) in commands.iter().enumerate() {
+            assert_eq!(a.position[m], c.position_rad);
+            assert_eq!(a.velocity[m], c.velocity_rad_s);
+            assert_eq!(a.kp[m], c.kp);
+            assert_eq!(a.kd[m], c.kd);
+            assert_eq!(a.effort[m], c.torque_ff_nm);
+        }
+        assert!(command_fits(&a), "an action is a valid command of the contract");
     }
 
     #[test]

@@ -416,3 +416,53 @@ fn shutdown_damps_then_disables_every_motor() {
         );
     }
 }
+
+/// Where a follower settles in autonomous mode under a command that holds
+/// the elbow bent and the upper arm raised (gravity pulls on it), with the
+/// node's gravity feed-forward in autonomous mode on or off.
+fn settled_under_gravity(compensate: bool) -> (JointVector, [f64; MOTORS]) {
+    let mut config = RobotConfig::default_config();
+    config.autonomous_gravity_compensation = compensate;
+    let (mut node, clock) = common::sim_robot(config, None);
+    run(&mut node, &clock, 20);
+    let goal = [0.0, 0.4, 0.0, 1.2, 0.0, 0.0, 0.0, 0.0];
+    let feed = |node: &mut RobotNode, clock: &ManualClock| {
+        for &f in &FOLLOWERS {
+            let c = command_at(node, f, &goal, openarm_can::Clock::now(clock));
+            node.controller().set_command(f, c);
+        }
+    };
+    feed(&mut node, &clock);
+    node.request_mode(ModeRequest::AUTONOMOUS, 3).unwrap();
+    for _ in 0..5000 {
+        feed(&mut node, &clock);
+        run(&mut node, &clock, 1);
+        if node.controller().mode() == Mode::Autonomous {
+            break;
+        }
+    }
+    assert_eq!(node.controller().mode(), Mode::Autonomous);
+    for _ in 0..2000 {
+        feed(&mut node, &clock);
+        run(&mut node, &clock, 1);
+    }
+    (truth(&node, FOLLOWERS[0]), goal)
+}
+
+#[test]
+fn autonomous_gravity_feed_forward_holds_the_commanded_pose_and_without_it_the_arm_sags() {
+    let (with, goal) = settled_under_gravity(true);
+    let (without, _) = settled_under_gravity(false);
+    let error = |q: &JointVector| (0..7).map(|j| (q[j] - goal[j]).abs()).fold(0.0, f64::max);
+    // The sag is the gravity torque over the PD stiffness; the feed-forward
+    // cancels it (what is left is friction against the gains).
+    assert!(error(&with) < 0.01, "with feed-forward: {with:?}");
+    assert!(
+        error(&without) > 3.0 * error(&with).max(0.003),
+        "without: {without:?}, with: {with:?}"
+    );
+    assert!(
+        RobotConfig::default_config().autonomous_gravity_compensation,
+        "the shipped file turns it on"
+    );
+}

@@ -193,6 +193,7 @@ proptest! {
     fn every_frame_the_controller_sends_is_bounded(
         bilateral in any::<bool>(),
         gravity in any::<bool>(),
+        autonomous_gravity in any::<bool>(),
         events in proptest::collection::vec(
             (
                 prop_oneof![
@@ -214,6 +215,7 @@ proptest! {
         let mut config = RobotConfig::default_config();
         config.teleop = if bilateral { TeleopKind::Bilateral } else { TeleopKind::Unilateral };
         config.follower_gravity_compensation = gravity;
+        config.autonomous_gravity_compensation = autonomous_gravity;
         let mut controller = Controller::new(config.clone());
         let arm_limits: Vec<Limits> = (0..4).map(|i| limits(&config, i)).collect();
         let mut now = Duration::ZERO;

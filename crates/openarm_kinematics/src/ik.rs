@@ -68,6 +68,31 @@ impl Default for IkOptions {
     }
 }
 
+impl IkOptions {
+    /// Tracking: following a tool target that moves a little each step,
+    /// from the current joints. Seeded only (a restart could land on
+    /// another branch: a jump); damping that bounds the step along
+    /// near-singular directions (the wrist at J6 ≈ 0), which undamped
+    /// Gauss-Newton amplifies into joint jumps; small iterations so the
+    /// solution stays near the seed; where a pose cannot be met exactly,
+    /// orientation gives way before position (0.1 rad counts as 1 cm).
+    /// The policy node plans its chunks with it and the task suite moves
+    /// its arms with it, so demonstrations and rollouts visit the same
+    /// joint configurations for the same tool motions.
+    pub fn tracking() -> Self {
+        Self {
+            max_iterations: 200,
+            max_restarts: 0,
+            position_tolerance_m: 1e-4,
+            orientation_tolerance_rad: 1e-3,
+            min_damping: 1e-3,
+            max_step_rad: 0.1,
+            orientation_weight_m: 0.1,
+            ..Self::default()
+        }
+    }
+}
+
 /// The answer of the solver: always the best configuration found, with how
 /// far off it is. Check `converged` before commanding it.
 #[derive(Clone, Copy, Debug, PartialEq)]

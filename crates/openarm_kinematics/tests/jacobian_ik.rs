@@ -178,15 +178,11 @@ fn a_rest_posture_keeps_a_tracked_path_near_it_without_losing_the_pose() {
     // rest it comes back. As many poses are reached either way (a random
     // walk leaves the workspace now and then).
     let mut rng = SmallRng::seed_from_u64(77);
-    // Tracking settings (as the policy node plans a chunk).
+    // Tracking settings (as the policy node plans a chunk), with the
+    // orientation weighted fully.
     let free = IkOptions {
-        max_iterations: 200,
-        max_restarts: 0,
-        position_tolerance_m: 1e-4,
-        orientation_tolerance_rad: 1e-3,
-        min_damping: 1e-3,
-        max_step_rad: 0.1,
-        ..IkOptions::default()
+        orientation_weight_m: 1.0,
+        ..IkOptions::tracking()
     };
     for arm in arms() {
         let (lo, hi) = arm.position_limits_rad();

@@ -69,6 +69,14 @@ impl RobotKeys {
     pub fn command(&self, arm: &str) -> String {
         format!("{ROOT}/{}/arm/{arm}/command", self.robot)
     }
+    /// `openarm/<robot>/arm/<arm>/action`: the targets the arm was commanded
+    /// at each published step (a [`crate::JointCommand`]; what LeRobot
+    /// calls the action and training labels come from): in teleop the
+    /// follower's targets from its leader, in the task suite the expert's
+    /// clean command (before any injected noise).
+    pub fn action(&self, arm: &str) -> String {
+        format!("{ROOT}/{}/arm/{arm}/action", self.robot)
+    }
     /// `openarm/<robot>/arm/<arm>/can`
     pub fn can_frames(&self, arm: &str) -> String {
         format!("{ROOT}/{}/arm/{arm}/can", self.robot)
@@ -137,6 +145,7 @@ pub fn topic_type(key: &str) -> Option<(&'static str, &'static str)> {
         ["arm", _, "state"] => of::<ArmState>(),
         ["arm", _, "joint_state"] => of::<JointState>(),
         ["arm", _, "command"] => of::<JointCommand>(),
+        ["arm", _, "action"] => of::<JointCommand>(),
         ["arm", _, "can"] => of::<CanFrames>(),
         ["mode", "request"] => of::<ModeRequest>(),
         ["mode", "state"] => of::<ModeState>(),

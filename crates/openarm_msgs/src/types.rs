@@ -459,10 +459,17 @@ impl Message for PolicyTask {
     const SCHEMA: &'static str = concat!(include_str!("../msg/PolicyTask.msg"), dep_header!());
 }
 
+/// The [`SceneState`] entry that is the robot's base as the tracker sees
+/// it (a fiducial on the base, or the calibrated extrinsic). With it a
+/// client can express every other entry in the robot's base frame, where
+/// the joint states and tool poses are.
+pub const SCENE_ROBOT_BASE: &str = "robot_base";
+
 /// `openarm_msgs/msg/SceneState`: poses of a scene's objects and goals.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct SceneState {
-    /// Stamp: when the poses were valid; frame_id: the world frame.
+    /// Stamp: when the poses were valid; frame_id: the frame the poses
+    /// are in (the tracker's).
     pub header: Header,
     /// +1 per message of this source.
     pub seq: u64,

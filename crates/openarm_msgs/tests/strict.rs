@@ -131,6 +131,7 @@ fn every_key_of_the_contract_has_its_type() {
         (k.arm_state("left_leader"), ArmState::TYPE_NAME),
         (k.joint_state("left_leader"), JointState::TYPE_NAME),
         (k.command("right_follower"), JointCommand::TYPE_NAME),
+        (k.action("right_follower"), JointCommand::TYPE_NAME),
         (k.can_frames("left_follower"), CanFrames::TYPE_NAME),
         (k.mode_request(), ModeRequest::TYPE_NAME),
         (k.mode_state(), ModeState::TYPE_NAME),

@@ -107,10 +107,15 @@ impl Expert {
                 s
             }
             TaskKind::Handover => {
-                let meet = Vector3::new(0.34, 0.0, TABLE_OBJECT_Z_M + 0.10);
+                // The hands meet in front of the robot, on its midline: a
+                // point fixed to the base, not to the world (a shifted or
+                // turned base would otherwise ask one arm across the
+                // midline, beyond its joint limits).
+                let base = inst.world_from_base;
+                let base_yaw = yaw_of(&base.rotation);
                 let meet_at = |dy: f64| Where::At {
-                    position: meet + Vector3::new(0.0, dy, 0.0),
-                    yaw_rad: 0.0,
+                    position: (base * nalgebra::Point3::new(0.34, dy, TABLE_OBJECT_Z_M + 0.10)).coords,
+                    yaw_rad: base_yaw,
                 };
                 let mut s = pick(hold);
                 s.extend([
@@ -119,7 +124,7 @@ impl Expert {
                         (
                             Where::Object {
                                 dz: 0.0,
-                                yaw_rad: Some(0.0),
+                                yaw_rad: Some(base_yaw),
                             },
                             open,
                         ),
@@ -130,7 +135,7 @@ impl Expert {
                         (
                             Where::Object {
                                 dz: 0.0,
-                                yaw_rad: Some(0.0),
+                                yaw_rad: Some(base_yaw),
                             },
                             closed,
                         ),

@@ -21,7 +21,14 @@
 //!   (`world_from_base`); joint states and tool poses are in the base frame
 //!   (proprioception), the scene's poses in the observation frame
 //!   (`obs_from_world`, a camera's), both the identity without perturbation.
-//!   Actions are tool deltas in the base frame.
+//!   The scene includes the robot base as the tracker sees it
+//!   (`robot_base`), so a policy can express everything in the base frame
+//!   and every perturbation is observable. Actions are tool deltas in the
+//!   base frame.
+//! * Demonstrations record the expert's command as its own stream (the
+//!   `action` key, joint targets) besides the states it achieved, and can
+//!   inject noise into what is executed while recording the clean command
+//!   ([`DemoNoise`], DART-style recovery data).
 
 mod expert;
 pub mod record;
@@ -29,7 +36,8 @@ mod scene;
 mod task;
 
 pub use expert::Expert;
-pub use scene::{ArmCommand, Scene};
+pub use record::DemoNoise;
+pub use scene::{ArmCommand, FailureMode, Scene};
 pub use task::{Perturbation, PerturbationKind, TaskInstance, TaskKind};
 
 /// Simulation and demonstration rate.
@@ -38,8 +46,17 @@ pub const RATE_HZ: f64 = 10.0;
 pub const DT_S: f64 = 1.0 / RATE_HZ;
 /// The two simulated arms, in action order.
 pub const ARM_NAMES: [&str; 2] = ["left_follower", "right_follower"];
-/// The scene's entries, in [`openarm_msgs::SceneState`] order.
-pub const SCENE_ENTRIES: [&str; 4] = ["object", "place_goal", "left_target", "right_target"];
+/// The scene's entries, in [`openarm_msgs::SceneState`] order. The last is
+/// the robot base as the tracker sees it
+/// ([`openarm_msgs::SCENE_ROBOT_BASE`]): with it every perturbation of the
+/// suite acts on something a policy observes.
+pub const SCENE_ENTRIES: [&str; 5] = [
+    "object",
+    "place_goal",
+    "left_target",
+    "right_target",
+    openarm_msgs::SCENE_ROBOT_BASE,
+];
 /// Gripper motor angle when open (v1.0: 0 … −1.05 rad).
 pub const GRIPPER_OPEN_RAD: f64 = -0.8;
 /// Gripper motor angle when closed.
@@ -77,4 +94,7 @@ pub enum TaskError {
     /// A name that is not a task.
     #[error("unknown task `{0}`: use reach, pick_place or handover")]
     UnknownTask(String),
+    /// A name that is not a perturbation family.
+    #[error("unknown perturbation `{0}`: use nominal, base_shift, base_yaw, observation_yaw or joint_noise")]
+    UnknownPerturbation(String),
 }

@@ -20,6 +20,49 @@ pub struct ArmCommand {
     pub gripper_rad: f64,
 }
 
+/// Why an attempt did not do its task.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureMode {
+    /// Reach: a tool is not within the tolerance of its target.
+    ReachMissed,
+    /// The right hand never held the object.
+    MissedGrasp,
+    /// Hand-over: the left hand never held the object.
+    MissedHandover,
+    /// The object is still held when the attempt ends (out of time).
+    StillHolding,
+    /// Released, but not on the goal (placed wrong or dropped).
+    Misplaced,
+    /// The policy's chunks could not be planned (no joint target: the node
+    /// would stop commanding).
+    NoPlan,
+}
+
+impl FailureMode {
+    /// Every mode, in report order.
+    pub const ALL: [FailureMode; 6] = [
+        FailureMode::ReachMissed,
+        FailureMode::MissedGrasp,
+        FailureMode::MissedHandover,
+        FailureMode::StillHolding,
+        FailureMode::Misplaced,
+        FailureMode::NoPlan,
+    ];
+
+    /// Short name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::ReachMissed => "reach_missed",
+            Self::MissedGrasp => "missed_grasp",
+            Self::MissedHandover => "missed_handover",
+            Self::StillHolding => "still_holding",
+            Self::Misplaced => "misplaced",
+            Self::NoPlan => "no_plan",
+        }
+    }
+}
+
 /// Both arms, the object and the goals.
 #[derive(Clone, Debug)]
 pub struct Scene {
@@ -71,11 +114,7 @@ impl Scene {
             ever_held: [false; 2],
             steps: 0,
             home_rotation_world,
-            ik: IkOptions {
-                max_iterations: 30,
-                max_restarts: 0,
-                ..IkOptions::default()
-            },
+            ik: IkOptions::tracking(),
         }
     }
 
@@ -129,11 +168,15 @@ impl Scene {
     /// One step: both arms move toward their commands (tool poses, through
     /// the suite's IK), then the grasp.
     pub fn apply(&mut self, commands: &[ArmCommand; 2]) {
-        let q_target: [JointVector; 2] = std::array::from_fn(|arm| {
-            let target = IkTarget::Pose(commands[arm].base_from_tool_target);
-            self.arms[arm].solve_ik(&target, &self.q[arm], &self.ik).q_rad
-        });
+        let q_target: [JointVector; 2] = std::array::from_fn(|arm| self.joint_target(arm, &commands[arm]));
         self.apply_joints(&q_target, [commands[0].gripper_rad, commands[1].gripper_rad]);
+    }
+
+    /// The joint target a command becomes (the suite's IK from the current
+    /// joints): what [`Scene::apply`] steps toward.
+    pub fn joint_target(&self, arm: usize, command: &ArmCommand) -> JointVector {
+        let target = IkTarget::Pose(command.base_from_tool_target);
+        self.arms[arm].solve_ik(&target, &self.q[arm], &self.ik).q_rad
     }
 
     /// One step toward joint targets (what a robot node executes: the
@@ -152,6 +195,20 @@ impl Scene {
                 GRIPPER_CLOSED_RAD.max(GRIPPER_OPEN_RAD),
             );
             self.gripper[arm] += (g - self.gripper[arm]).clamp(-max_dg, max_dg);
+        }
+        self.update_grasp();
+        self.steps += 1;
+    }
+
+    /// The joints a robot measured (a tracker beside a real or simulated
+    /// robot): the arms are where they are, within the joint limits, with
+    /// no speed limit of the suite's own; then the grasp, as after a step.
+    pub fn track_joints(&mut self, q_rad: &[JointVector; 2], gripper_rad: [f64; 2]) {
+        self.q_prev = self.q;
+        self.gripper_prev = self.gripper;
+        for arm in 0..2 {
+            self.q[arm] = self.arms[arm].clamp_to_limits(&q_rad[arm]);
+            self.gripper[arm] = gripper_rad[arm];
         }
         self.update_grasp();
         self.steps += 1;
@@ -183,6 +240,52 @@ impl Scene {
         if let Some(arm) = self.held_by {
             self.object_world = self.world_from_tool(arm) * self.tool_from_object;
         }
+    }
+
+    /// How far from done, m: reach, the larger distance of a tool from its
+    /// target; pick-and-place and hand-over, the object's horizontal
+    /// distance from the goal. The final-error distribution of many
+    /// attempts shows what a single tolerance hides.
+    pub fn task_error_m(&self) -> f64 {
+        match self.instance.kind {
+            TaskKind::Reach => (0..2)
+                .map(|arm| {
+                    (self.world_from_tool(arm).translation.vector - self.reach_target_world(arm).translation.vector)
+                        .norm()
+                })
+                .fold(0.0, f64::max),
+            TaskKind::PickPlace | TaskKind::Handover => (self.object_world.translation.vector
+                - self.instance.place_goal_world.translation.vector)
+                .xy()
+                .norm(),
+        }
+    }
+
+    /// Whether an arm has held the object at some step.
+    pub fn ever_held(&self, arm: usize) -> bool {
+        self.ever_held[arm]
+    }
+
+    /// Why the task is not done (yet), `None` once it is: the failure mode
+    /// of an attempt that ends here.
+    pub fn failure_mode(&self) -> Option<FailureMode> {
+        if self.success() {
+            return None;
+        }
+        Some(match self.instance.kind {
+            TaskKind::Reach => FailureMode::ReachMissed,
+            kind => {
+                if !self.ever_held[1] {
+                    FailureMode::MissedGrasp
+                } else if kind == TaskKind::Handover && !self.ever_held[0] {
+                    FailureMode::MissedHandover
+                } else if self.held_by.is_some() {
+                    FailureMode::StillHolding
+                } else {
+                    FailureMode::Misplaced
+                }
+            }
+        })
     }
 
     /// Whether the task is done (checked after every step).
@@ -235,7 +338,8 @@ impl Scene {
         })
     }
 
-    /// The scene's poses as a tracker in the observation frame sees them.
+    /// The scene's poses as a tracker in the observation frame sees them,
+    /// the robot base among them.
     pub fn scene_state(&self, stamp_ns: u64) -> SceneState {
         let obs = self.instance.obs_from_world;
         let entries = [
@@ -243,11 +347,12 @@ impl Scene {
             self.instance.place_goal_world,
             self.reach_target_world(0),
             self.reach_target_world(1),
+            self.instance.world_from_base,
         ];
         let mut msg = SceneState {
             header: Header {
                 stamp: Time::from_nanos(stamp_ns),
-                frame_id: "world".into(),
+                frame_id: "tracker".into(),
             },
             seq: self.steps,
             task: self.instance.kind.instruction().to_owned(),

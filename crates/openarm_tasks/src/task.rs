@@ -129,6 +129,16 @@ impl PerturbationKind {
     }
 }
 
+impl std::str::FromStr for PerturbationKind {
+    type Err = TaskError;
+    fn from_str(s: &str) -> Result<Self, TaskError> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.as_str() == s)
+            .ok_or_else(|| TaskError::UnknownPerturbation(s.to_owned()))
+    }
+}
+
 /// Magnitudes of every perturbation (0 = none).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Perturbation {
@@ -143,15 +153,18 @@ pub struct Perturbation {
 }
 
 impl Perturbation {
-    /// The small randomisation of the training demonstrations: every
-    /// kind at a fifth of its smallest test level, and magnitudes drawn
-    /// uniformly up to it.
+    /// The randomisation of the training demonstrations: every kind up to
+    /// its middle test level (magnitudes drawn uniformly up to it), so the
+    /// smallest and middle test levels lie inside the training range and
+    /// the largest beyond it. Every kind is observable (the scene holds the
+    /// robot base as the tracker sees it), so this is coverage, not label
+    /// noise.
     pub fn training() -> Self {
         Self {
-            base_shift_m: 0.004,
-            base_yaw_rad: 0.01,
-            obs_yaw_rad: 0.01,
-            joint_noise_rad: 0.004,
+            base_shift_m: PerturbationKind::BaseShift.levels()[1],
+            base_yaw_rad: PerturbationKind::BaseYaw.levels()[1],
+            obs_yaw_rad: PerturbationKind::ObservationYaw.levels()[1],
+            joint_noise_rad: PerturbationKind::JointNoise.levels()[1],
         }
     }
 }

@@ -41,6 +41,12 @@ pub(super) fn show(ui: &mut egui::Ui, console: &mut Console, settings: &mut Sett
         return;
     };
     let fresh = t.is_fresh(now);
+    if crate::synthetic::is_synthetic(&t.msg) {
+        ui.colored_label(
+            colors::WARN,
+            RichText::new(crate::synthetic::SYNTHETIC_BANNER).strong().size(16.0),
+        );
+    }
     ui.horizontal(|ui| {
         let (color, state) = if fresh {
             (colors::OK, "live".to_owned())
