@@ -6,6 +6,8 @@
 use std::sync::Arc;
 use std::time::Duration;
 
+mod common;
+
 use mcf_proto::HeadKind;
 use openarm_can::{MonotonicClock, SharedClock};
 use openarm_kinematics::{JointVector, RobotModel, Side};
@@ -344,4 +346,112 @@ fn the_approach_moves_straight_to_the_start_posture_no_faster_than_asked() {
     // Close to the end the chunk ends at the target and holds it.
     let last = approach_chunk(&near, &to, speed, 0.0, dt);
     assert_eq!(*last.waypoints[0].last().unwrap(), to[0]);
+}
+
+#[test]
+fn after_a_failed_step_the_next_hand_over_approaches_and_commands_again() {
+    use common::ConsoleLogic;
+    use openarm_msgs::keys::RobotKeys;
+    use openarm_msgs::{JointCommand, ModeRequest, ModeState};
+    use openarm_transport::Session;
+    use operator_ui::model::Answer;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    use std::time::Instant;
+
+    let dir = tempfile::tempdir().unwrap();
+    runner(dir.path());
+    // A policy every step of which fails (its tool deltas in kilometres),
+    // with the approach to its start posture (the default).
+    let mut ckpt = policy::checkpoint::load(&dir.path().join("ckpt")).unwrap();
+    for s in &mut ckpt.meta.stats.translation_scale {
+        *s *= 1e4;
+    }
+    let runner = PolicyRunner::from_checkpoint(ckpt).unwrap();
+    let task = runner.spec().tasks[0].clone();
+    assert!(
+        !runner.meta().stats.start_posture_rad.is_empty(),
+        "the checkpoint keeps a start posture"
+    );
+
+    let endpoint = common::socket("resume");
+    let mut config = RobotConfig::default_config();
+    config.robot = "resume".into();
+    // The arms hold the start posture against gravity, as in teleop.
+    config.autonomous_gravity_compensation = config.follower_gravity_compensation;
+    let keys = RobotKeys::new(&config.robot).unwrap();
+    let session = Session::open(openarm_transport::router_config(&[&endpoint], &[]).unwrap()).unwrap();
+    let clock: SharedClock = Arc::new(MonotonicClock::new());
+    let node = RobotNode::open(
+        config.clone(),
+        Backend::Sim { operator: None },
+        clock.clone(),
+        Duration::from_millis(5),
+    )
+    .unwrap();
+    let node = robot_node::runtime::spawn(node, session, clock).unwrap();
+    let observer = common::client(&endpoint);
+    let commands = Arc::new(AtomicU64::new(0));
+    let _commands = ["left_follower", "right_follower"].map(|arm| {
+        let commands = Arc::clone(&commands);
+        observer
+            .subscribe::<JointCommand, _>(&keys.command(arm), move |_, _| {
+                commands.fetch_add(1, Ordering::SeqCst);
+            })
+            .unwrap()
+    });
+    let tracker = policy::tracker::LiveTracker::start(&observer, &keys, &nominal_handover(), 100.0).unwrap();
+    let mut console = ConsoleLogic::new(&endpoint, &config.robot);
+    let policy_session = common::client(&endpoint);
+    let running = policy::node::start(runner, &policy_session, RunConfig::new(&config.robot, &task)).unwrap();
+
+    // Ask for autonomous until the node takes it (the approach's stream
+    // must be live first), then the approach reaches the start posture, the
+    // policy's first step fails, its commands stop and the watchdog holds.
+    let hand_over = |console: &mut ConsoleLogic, what: &str| {
+        let deadline = Instant::now() + common::PATIENCE;
+        loop {
+            match console.request(ModeRequest::AUTONOMOUS) {
+                Answer::Accepted => break,
+                Answer::Refused(r) if r.contains("live command stream") && Instant::now() < deadline => {
+                    console.wait_for("a moment", {
+                        let again = Instant::now() + Duration::from_millis(100);
+                        move || Instant::now() >= again
+                    });
+                }
+                other => panic!("{what}: autonomous refused: {other:?}"),
+            }
+        }
+    };
+    hand_over(&mut console, "the first hand-over");
+    console.wait_for("the first failed step", || {
+        running.stats().failed_steps.load(Ordering::SeqCst) > 0
+    });
+    console.until("the watchdog's hold", |c| {
+        c.mode.as_ref().is_some_and(|m| {
+            m.msg.mode == ModeState::HOLD
+                && m.msg.target_mode == ModeState::HOLD
+                && m.msg.last_request_reason.contains("older than")
+        })
+    });
+    assert_eq!(running.stats().chunks.load(Ordering::SeqCst), 0, "no step succeeded");
+
+    // Out of autonomous, the policy node approaches again: its failure is
+    // cleared and commands flow from the observed joints, so the operator's
+    // next request finds a live stream (before the fix it stayed failing,
+    // sent nothing, and every later hand-over was refused).
+    let approach_chunks = running.stats().approach_chunks.load(Ordering::SeqCst);
+    let sent = commands.load(Ordering::SeqCst);
+    console.wait_for("the approach to resume", || {
+        running.stats().approach_chunks.load(Ordering::SeqCst) > approach_chunks
+            && !running.failing()
+            && commands.load(Ordering::SeqCst) > sent + 10
+    });
+    let failed = running.stats().failed_steps.load(Ordering::SeqCst);
+    hand_over(&mut console, "the second hand-over");
+    console.wait_for("the second hand-over's policy step", || {
+        running.stats().failed_steps.load(Ordering::SeqCst) > failed
+    });
+    running.stop();
+    drop(tracker);
+    node.stop();
 }
