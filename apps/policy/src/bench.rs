@@ -56,31 +56,47 @@ pub fn generate_task_demos(
 ) -> Result<usize, PolicyError> {
     let dataset = Dataset::open(dir, name)?;
     let mut attempts = 0;
-    for (t, kind) in TaskKind::ALL.into_iter().enumerate() {
+    for (t, kind) in TaskKind::EVERY.into_iter().enumerate() {
         if !tasks.contains(&kind) {
             continue;
         }
         let mut rng = SmallRng::seed_from_u64(seed ^ ((t as u64 + 1) << 32));
-        let mut ok = 0;
-        while ok < per_task {
-            attempts += 1;
-            if attempts > 10 * per_task * tasks.len() + 10 {
-                return Err(PolicyError::Data(
-                    "the scripted expert keeps failing; check the task suite".into(),
-                ));
-            }
-            let instance = TaskInstance::sample(kind, &mut rng, perturbation, false);
-            let (path, success, _) = record_demo(&dataset, &instance, noise, rng.random())?;
-            if success {
-                ok += 1;
-            } else if let Some(index) = openarm_episode::format::index_of_file_name(
-                &path
-                    .file_name()
-                    .map(|f| f.to_string_lossy().into_owned())
-                    .unwrap_or_default(),
-            ) {
-                dataset.discard(index)?;
-            }
+        attempts += record_successes(&dataset, per_task, &mut rng, noise, |rng| {
+            TaskInstance::sample(kind, rng, perturbation, false)
+        })?;
+    }
+    Ok(attempts)
+}
+
+/// Record `count` successful expert demonstrations of the instances
+/// `sample` draws into `dataset` (a failed attempt is discarded, not
+/// deleted); returns the attempts.
+pub(crate) fn record_successes(
+    dataset: &Dataset,
+    count: usize,
+    rng: &mut SmallRng,
+    noise: &DemoNoise,
+    mut sample: impl FnMut(&mut SmallRng) -> TaskInstance,
+) -> Result<usize, PolicyError> {
+    let (mut attempts, mut ok) = (0, 0);
+    while ok < count {
+        attempts += 1;
+        if attempts > 10 * count + 10 {
+            return Err(PolicyError::Data(
+                "the scripted expert keeps failing; check the task suite".into(),
+            ));
+        }
+        let instance = sample(rng);
+        let (path, success, _) = record_demo(dataset, &instance, noise, rng.random())?;
+        if success {
+            ok += 1;
+        } else if let Some(index) = openarm_episode::format::index_of_file_name(
+            &path
+                .file_name()
+                .map(|f| f.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+        ) {
+            dataset.discard(index)?;
         }
     }
     Ok(attempts)
@@ -586,7 +602,7 @@ pub fn failure_counts(trials: &[Trial]) -> String {
 /// order; `work` returns its result and a progress line (printed with
 /// `[done/total]` when `progress`). The first error is returned after every
 /// job has finished.
-fn run_jobs<J: Sync, R: Send>(
+pub(crate) fn run_jobs<J: Sync, R: Send>(
     queue: Vec<J>,
     threads: usize,
     work: impl Fn(&J) -> (Result<R, PolicyError>, String) + Sync,

@@ -10,6 +10,7 @@
 //! * [`runner`]: one observation → one action chunk (+ telemetry).
 //! * [`analyze`]: the paper's diagnostics (Tables 3 and 4, appendices C, D).
 //! * [`bench`]: the kinematic bimanual benchmark and the speed figures.
+//! * [`frames`]: the motion-frame suite (an insertion along a turned socket's axis).
 //! * [`stats`]: Wilson intervals and the paired bootstrap.
 
 pub mod analyze;
@@ -18,6 +19,7 @@ pub mod checkpoint;
 pub mod data;
 pub mod executor;
 pub mod features;
+pub mod frames;
 pub mod node;
 pub mod plot;
 pub mod runner;

@@ -100,7 +100,9 @@ enum Command {
         /// recorded as the action, for recovery data).
         #[arg(long)]
         clean: bool,
-        /// Only these tasks (default: every task): reach, pick_place, handover.
+        /// Only these tasks (default: the ablation suite's three): reach,
+        /// pick_place, handover, or insert (the motion-frame suite's task,
+        /// its socket turned within ±45°).
         #[arg(long, value_delimiter = ',')]
         tasks: Vec<openarm_tasks::TaskKind>,
     },
@@ -263,6 +265,45 @@ enum BenchCommand {
         /// Rollouts per task and perturbation level.
         #[arg(long, default_value_t = 50)]
         rollouts: usize,
+    },
+    /// The motion-frame suite: an insertion along a socket's own axis, the
+    /// socket turned about the vertical (so the direction of motion varies
+    /// relative to the world). Each head trains on demonstrations with the
+    /// socket turned within ±45° ("turned") and, as the control where no
+    /// gain is expected, along the world's x axis ("aligned"), at each
+    /// demonstration count and seed; it is tested inside and beyond the
+    /// training range, beside the scripted expert on the same instances.
+    /// Writes FRAMES.md and frames.json under --out.
+    Frames {
+        /// Output folder (datasets, checkpoints, results).
+        #[arg(long, default_value = "bench_frames")]
+        out: PathBuf,
+        /// Training seeds.
+        #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
+        seeds: Vec<u64>,
+        /// Demonstration counts (the data-efficiency axis).
+        #[arg(long, value_delimiter = ',', default_value = "30,150")]
+        demos: Vec<usize>,
+        /// Optimiser steps per run.
+        #[arg(long, default_value_t = 6000)]
+        steps: u64,
+        /// Rollouts per split and seed.
+        #[arg(long, default_value_t = 50)]
+        rollouts: usize,
+        /// The heads.
+        #[arg(long, value_delimiter = ',', default_value = "mlp,full")]
+        heads: Vec<HeadKind>,
+        /// Parallel runs.
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// The check profile: seed 0, 20 and 60 demonstrations, 1500
+        /// steps, 10 rollouts (minutes; its figures are not the benchmark's).
+        #[arg(long)]
+        quick: bool,
+        /// Also write the document here (the repository's copy:
+        /// apps/policy/FRAMES.md).
+        #[arg(long)]
+        write_benchmarks: Option<PathBuf>,
     },
     /// The data-efficiency curve: the heads trained as the suite trains
     /// them on 10 to 300 demonstrations per task, evaluated on the suite's
@@ -737,6 +778,59 @@ fn bench_command(which: BenchCommand) -> Result<()> {
             let (json, md) = bench::suite_paths(&out);
             std::fs::write(&json, serde_json::to_string_pretty(&results)?)?;
             std::fs::write(&md, &text)?;
+            print!("{text}");
+            println!("wrote {} and {}", md.display(), json.display());
+            if let Some(path) = write_benchmarks {
+                std::fs::write(&path, &text).with_context(|| format!("cannot write {}", path.display()))?;
+                println!("wrote {}", path.display());
+            }
+        }
+        BenchCommand::Frames {
+            out,
+            seeds,
+            demos,
+            steps,
+            rollouts,
+            heads,
+            jobs,
+            quick,
+            write_benchmarks,
+        } => {
+            let (seeds, demos, steps, rollouts) = if quick {
+                (vec![0], vec![20, 60], 1500, 10)
+            } else {
+                (seeds, demos, steps, rollouts)
+            };
+            let cfg = policy::frames::FramesConfig {
+                seeds,
+                demos,
+                rollouts,
+                execution: bench::Execution::like_policy_run(),
+                demo_noise: openarm_tasks::DemoNoise::training(),
+                variants: heads
+                    .into_iter()
+                    .map(|head| Variant {
+                        head,
+                        ortho: OrthoVariant::PerPrototype,
+                    })
+                    .collect(),
+                train: bench_train_config(steps),
+                jobs,
+            };
+            let began = Instant::now();
+            let runs = policy::frames::run(&cfg, &out, true)?;
+            let run = bench::RunInfo {
+                command: command_line(),
+                commit: first_line("git", &["rev-parse", "--short", "HEAD"]),
+                date: first_line("date", &["-u", "+%Y-%m-%d %H:%M UTC"]),
+                machine: bench::machine(),
+                seconds: began.elapsed().as_secs_f64(),
+            };
+            let text = policy::frames::report(&cfg, &runs, &run);
+            let (json, md) = (out.join("frames.json"), out.join("FRAMES.md"));
+            std::fs::write(&json, serde_json::to_string_pretty(&runs)?)
+                .with_context(|| format!("cannot write {}", json.display()))?;
+            std::fs::write(&md, &text).with_context(|| format!("cannot write {}", md.display()))?;
             print!("{text}");
             println!("wrote {} and {}", md.display(), json.display());
             if let Some(path) = write_benchmarks {

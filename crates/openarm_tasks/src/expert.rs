@@ -5,7 +5,12 @@ use nalgebra::{Isometry3, Translation3, Vector3};
 
 use crate::scene::{ArmCommand, Scene, yaw_of};
 use crate::task::TaskKind;
-use crate::{GRIPPER_CLOSED_RAD, GRIPPER_OPEN_RAD, TABLE_OBJECT_Z_M};
+use crate::{GRIPPER_CLOSED_RAD, GRIPPER_OPEN_RAD, SOCKET_DEPTH_M, TABLE_OBJECT_Z_M};
+
+/// Insertion: the tool lines up this far in front of the socket's mouth.
+const INSERT_STANDOFF_M: f64 = 0.04;
+/// Insertion: and comes down to that point from this far above it.
+const INSERT_ABOVE_M: f64 = 0.06;
 
 /// Tool speed of the expert.
 const SPEED_M_S: f64 = 0.10;
@@ -105,6 +110,25 @@ impl Expert {
                     stage(hold, (up(goal, 0.08), open), 0),
                 ]);
                 s
+            }
+            TaskKind::Insert => {
+                // Up, over to above the line-up point, down to it, then straight along
+                // the socket's axis to the bottom of the bore; the gripper
+                // holds the peg closed throughout, the left arm stays.
+                let socket = inst.place_goal_world;
+                let axis = socket.rotation * Vector3::x();
+                let bottom = socket.translation.vector;
+                let line_up = bottom - axis * (SOCKET_DEPTH_M + INSERT_STANDOFF_M);
+                let at = |position: Vector3<f64>| Where::At { position, yaw_rad: 0.0 };
+                // First straight up to that height, clear of the socket's body.
+                let tool = scene.world_from_tool(1).translation.vector;
+                let above = bottom.z + INSERT_ABOVE_M;
+                vec![
+                    stage(hold, (at(Vector3::new(tool.x, tool.y, tool.z.max(above))), closed), 0),
+                    stage(hold, (at(line_up + Vector3::z() * INSERT_ABOVE_M), closed), 0),
+                    stage(hold, (at(line_up), closed), 0),
+                    stage(hold, (at(bottom), closed), 1),
+                ]
             }
             TaskKind::Handover => {
                 // The hands meet in front of the robot, on its midline: a

@@ -2,7 +2,9 @@
 //!
 //! A kinematic bimanual OpenArm task suite on [`openarm_kinematics`], for
 //! training and benchmarking policies where no lab demonstrations can be
-//! reached: three tasks ([`TaskKind`]), scripted experts ([`Expert`]),
+//! reached: three tasks ([`TaskKind::ALL`]) and the motion-frame suite's
+//! insertion along a socket's own axis ([`TaskKind::Insert`]), scripted
+//! experts ([`Expert`]),
 //! test-time geometric perturbations ([`Perturbation`]) and demonstrations
 //! written through the collector's episode writer ([`record`]), so a policy
 //! trains on them exactly as it trains on recorded episodes.
@@ -38,7 +40,7 @@ mod task;
 pub use expert::Expert;
 pub use record::DemoNoise;
 pub use scene::{ArmCommand, FailureMode, Scene};
-pub use task::{Perturbation, PerturbationKind, TaskInstance, TaskKind};
+pub use task::{Perturbation, PerturbationKind, SOCKET_YAW_TRAINING_RAD, TaskInstance, TaskKind};
 
 /// Simulation and demonstration rate.
 pub const RATE_HZ: f64 = 10.0;
@@ -79,6 +81,20 @@ pub const PLACE_TOLERANCE_M: f64 = 0.03;
 pub const REACH_TOLERANCE_M: f64 = 0.02;
 /// Reach orientation tolerance.
 pub const REACH_TOLERANCE_RAD: f64 = 0.2;
+/// Insertion: the socket's bore is this deep (its mouth this far before
+/// the bottom point, along the socket's axis).
+pub const SOCKET_DEPTH_M: f64 = 0.04;
+/// Insertion: the bore's radius; the tool centre must stay within it
+/// from the mouth to the bottom.
+pub const SOCKET_CLEARANCE_M: f64 = 0.008;
+/// Insertion: the socket's body, a cylinder of this radius about the axis
+/// from the mouth to [`SOCKET_BACK_M`] behind the bottom; a tool centre
+/// inside it, outside the bore, has jammed.
+pub const SOCKET_BODY_RADIUS_M: f64 = 0.05;
+/// Insertion: how far the socket's body reaches behind the bottom.
+pub const SOCKET_BACK_M: f64 = 0.03;
+/// Insertion: done with the tool centre in the bore this close to the bottom.
+pub const INSERT_TOLERANCE_M: f64 = 0.006;
 /// The start joints of both arms (elbow bent, the forearm forward).
 pub const HOME_Q_RAD: [f64; 7] = [0.0, 0.0, 0.0, 1.2, 0.0, 0.0, 0.0];
 
@@ -92,7 +108,7 @@ pub enum TaskError {
     #[error(transparent)]
     RobotName(#[from] openarm_msgs::keys::InvalidRobotName),
     /// A name that is not a task.
-    #[error("unknown task `{0}`: use reach, pick_place or handover")]
+    #[error("unknown task `{0}`: use reach, pick_place, handover or insert")]
     UnknownTask(String),
     /// A name that is not a perturbation family.
     #[error("unknown perturbation `{0}`: use nominal, base_shift, base_yaw, observation_yaw or joint_noise")]

@@ -10,6 +10,7 @@ use crate::{
     GRIPPER_OPEN_RAD, GRIPPER_SPEED_RAD_S, HOME_Q_RAD, MAX_JOINT_SPEED_RAD_S, PLACE_TOLERANCE_M, REACH_TOLERANCE_M,
     REACH_TOLERANCE_RAD, SCENE_ENTRIES, TABLE_OBJECT_Z_M,
 };
+use crate::{INSERT_TOLERANCE_M, SOCKET_BACK_M, SOCKET_BODY_RADIUS_M, SOCKET_CLEARANCE_M, SOCKET_DEPTH_M};
 
 /// What one arm is told for one step.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -37,17 +38,24 @@ pub enum FailureMode {
     /// The policy's chunks could not be planned (no joint target: the node
     /// would stop commanding).
     NoPlan,
+    /// Insertion: the tool hit the socket's body (missed the bore's mouth,
+    /// or scraped the bore off its axis).
+    Jammed,
+    /// Insertion: the tool never reached the bottom of the bore.
+    NotInserted,
 }
 
 impl FailureMode {
     /// Every mode, in report order.
-    pub const ALL: [FailureMode; 6] = [
+    pub const ALL: [FailureMode; 8] = [
         FailureMode::ReachMissed,
         FailureMode::MissedGrasp,
         FailureMode::MissedHandover,
         FailureMode::StillHolding,
         FailureMode::Misplaced,
         FailureMode::NoPlan,
+        FailureMode::Jammed,
+        FailureMode::NotInserted,
     ];
 
     /// Short name.
@@ -59,6 +67,8 @@ impl FailureMode {
             Self::StillHolding => "still_holding",
             Self::Misplaced => "misplaced",
             Self::NoPlan => "no_plan",
+            Self::Jammed => "jammed",
+            Self::NotInserted => "not_inserted",
         }
     }
 }
@@ -76,6 +86,7 @@ pub struct Scene {
     held_by: Option<usize>,
     tool_from_object: Isometry3<f64>,
     ever_held: [bool; 2],
+    jammed: bool,
     steps: u64,
     home_rotation_world: [UnitQuaternion<f64>; 2],
     ik: IkOptions,
@@ -112,6 +123,7 @@ impl Scene {
             held_by: None,
             tool_from_object: Isometry3::identity(),
             ever_held: [false; 2],
+            jammed: false,
             steps: 0,
             home_rotation_world,
             ik: IkOptions::tracking(),
@@ -240,6 +252,46 @@ impl Scene {
         if let Some(arm) = self.held_by {
             self.object_world = self.world_from_tool(arm) * self.tool_from_object;
         }
+        if self.instance.kind == TaskKind::Insert && !self.jammed {
+            let before = self.instance.world_from_base * self.arms[1].base_from_tcp(&self.q_prev[1]);
+            let now = self.world_from_tool(1);
+            self.jammed = self.socket_hit(&before.translation.vector, &now.translation.vector);
+        }
+    }
+
+    /// A point in the socket's frame: how far along its axis from the
+    /// bottom (negative: in front of it) and how far off the axis.
+    pub fn socket_coordinates(&self, p_world: &Vector3<f64>) -> (f64, f64) {
+        let socket = &self.instance.place_goal_world;
+        let axis = socket.rotation * Vector3::x();
+        let d = p_world - socket.translation.vector;
+        let along = axis.dot(&d);
+        (along, (d - axis * along).norm())
+    }
+
+    /// Whether the tool centre moving from `from` to `to` (one step, world
+    /// frame) ends in the socket's body or crosses the mouth's rim.
+    fn socket_hit(&self, from: &Vector3<f64>, to: &Vector3<f64>) -> bool {
+        let in_body = |(along, off): (f64, f64)| {
+            (-SOCKET_DEPTH_M..=SOCKET_BACK_M).contains(&along)
+                && off < SOCKET_BODY_RADIUS_M
+                && !(along <= 0.0 && off < SOCKET_CLEARANCE_M)
+        };
+        let (a0, a1) = (self.socket_coordinates(from), self.socket_coordinates(to));
+        // A long step can jump the body's depth: where it crosses the
+        // mouth's plane counts too.
+        let mouth = -SOCKET_DEPTH_M;
+        let crosses_rim = (a0.0 - mouth) * (a1.0 - mouth) < 0.0 && {
+            let f = (mouth - a0.0) / (a1.0 - a0.0);
+            let (_, off) = self.socket_coordinates(&(from + (to - from) * f));
+            (SOCKET_CLEARANCE_M..SOCKET_BODY_RADIUS_M).contains(&off)
+        };
+        in_body(a1) || crosses_rim
+    }
+
+    /// Insertion: whether the tool has hit the socket's body.
+    pub fn jammed(&self) -> bool {
+        self.jammed
     }
 
     /// How far from done, m: reach, the larger distance of a tool from its
@@ -258,6 +310,9 @@ impl Scene {
                 - self.instance.place_goal_world.translation.vector)
                 .xy()
                 .norm(),
+            TaskKind::Insert => {
+                (self.world_from_tool(1).translation.vector - self.instance.place_goal_world.translation.vector).norm()
+            }
         }
     }
 
@@ -274,6 +329,8 @@ impl Scene {
         }
         Some(match self.instance.kind {
             TaskKind::Reach => FailureMode::ReachMissed,
+            TaskKind::Insert if self.jammed => FailureMode::Jammed,
+            TaskKind::Insert => FailureMode::NotInserted,
             kind => {
                 if !self.ever_held[1] {
                     FailureMode::MissedGrasp
@@ -305,6 +362,10 @@ impl Scene {
                     _ => self.ever_held[1],
                 };
                 placed && handled
+            }
+            TaskKind::Insert => {
+                let (along, off) = self.socket_coordinates(&self.world_from_tool(1).translation.vector);
+                !self.jammed && off < SOCKET_CLEARANCE_M && along >= -INSERT_TOLERANCE_M
             }
         }
     }

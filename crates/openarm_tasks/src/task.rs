@@ -7,6 +7,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::{HOME_Q_RAD, TABLE_OBJECT_Z_M, TaskError};
 
+/// The training range of an insertion's socket yaw (magnitude, rad: ±45°);
+/// the motion-frame suite tests inside it and beyond it (up to ±90°).
+pub const SOCKET_YAW_TRAINING_RAD: f64 = std::f64::consts::FRAC_PI_4;
+
 /// The suite.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -18,11 +22,18 @@ pub enum TaskKind {
     /// The right hand picks the object and hands it to the left, which
     /// places it on the goal.
     Handover,
+    /// The right tool goes into a socket along the socket's own axis,
+    /// which points anywhere in the horizontal plane: the direction of the
+    /// final motion varies relative to the world (the motion-frame suite's
+    /// task; not in [`TaskKind::ALL`], the ablation suite's three).
+    Insert,
 }
 
 impl TaskKind {
-    /// Every task.
+    /// The ablation suite's tasks.
     pub const ALL: [TaskKind; 3] = [TaskKind::Reach, TaskKind::PickPlace, TaskKind::Handover];
+    /// Every task, the motion-frame suite's [`TaskKind::Insert`] last.
+    pub const EVERY: [TaskKind; 4] = [TaskKind::Reach, TaskKind::PickPlace, TaskKind::Handover, TaskKind::Insert];
 
     /// Short name.
     pub fn as_str(self) -> &'static str {
@@ -30,6 +41,7 @@ impl TaskKind {
             Self::Reach => "reach",
             Self::PickPlace => "pick_place",
             Self::Handover => "handover",
+            Self::Insert => "insert",
         }
     }
 
@@ -39,12 +51,13 @@ impl TaskKind {
             Self::Reach => "reach the two targets",
             Self::PickPlace => "pick up the cube with the right hand and place it on the goal",
             Self::Handover => "hand the cube from the right hand to the left and place it on the goal",
+            Self::Insert => "insert the right tool into the socket along its axis",
         }
     }
 
     /// The task of an instruction.
     pub fn from_instruction(text: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|k| k.instruction() == text)
+        Self::EVERY.into_iter().find(|k| k.instruction() == text)
     }
 
     /// Step budget of one attempt (about twice the expert's).
@@ -53,6 +66,7 @@ impl TaskKind {
             Self::Reach => 60,
             Self::PickPlace => 140,
             Self::Handover => 220,
+            Self::Insert => 100,
         }
     }
 }
@@ -60,7 +74,7 @@ impl TaskKind {
 impl std::str::FromStr for TaskKind {
     type Err = TaskError;
     fn from_str(s: &str) -> Result<Self, TaskError> {
-        Self::ALL
+        Self::EVERY
             .into_iter()
             .find(|k| k.as_str() == s)
             .ok_or_else(|| TaskError::UnknownTask(s.to_owned()))
@@ -176,7 +190,8 @@ pub struct TaskInstance {
     pub kind: TaskKind,
     /// The object's start pose, world frame.
     pub object_world: Isometry3<f64>,
-    /// Where the object must end, world frame.
+    /// Where the object must end, world frame; an insertion's socket: the
+    /// bottom of its bore, its x axis the direction of insertion.
     pub place_goal_world: Isometry3<f64>,
     /// Reach targets of the tool frames (left, right), world frame.
     pub targets_world: [Isometry3<f64>; 2],
@@ -198,8 +213,33 @@ fn on_table(x: f64, y: f64, yaw_rad: f64) -> Isometry3<f64> {
 
 impl TaskInstance {
     /// Draw an instance. `perturbation` magnitudes are exact when
-    /// `exact` (test time), upper bounds drawn uniformly otherwise (training).
+    /// `exact` (test time), upper bounds drawn uniformly otherwise
+    /// (training). An insertion's socket turns within
+    /// [`SOCKET_YAW_TRAINING_RAD`] (see [`TaskInstance::sample_insert`]).
     pub fn sample(kind: TaskKind, rng: &mut impl Rng, perturbation: &Perturbation, exact: bool) -> Self {
+        Self::sample_with(kind, rng, perturbation, exact, (0.0, SOCKET_YAW_TRAINING_RAD))
+    }
+
+    /// An insertion whose socket axis is turned from the world's x axis
+    /// (away from the robot) by `min_yaw_rad ..= max_yaw_rad` in
+    /// magnitude, sign drawn: `(0, 0)` is the axis-aligned control,
+    /// `(0, θ)` a training range, `(θ, 2θ)` a split beyond it.
+    pub fn sample_insert(
+        rng: &mut impl Rng,
+        (min_yaw_rad, max_yaw_rad): (f64, f64),
+        perturbation: &Perturbation,
+        exact: bool,
+    ) -> Self {
+        Self::sample_with(TaskKind::Insert, rng, perturbation, exact, (min_yaw_rad, max_yaw_rad))
+    }
+
+    fn sample_with(
+        kind: TaskKind,
+        rng: &mut impl Rng,
+        perturbation: &Perturbation,
+        exact: bool,
+        (min_yaw_rad, max_yaw_rad): (f64, f64),
+    ) -> Self {
         let mut magnitude = |m: f64| if exact { m } else { rng.random_range(0.0..=1.0) * m };
         let (shift, base_yaw, obs_yaw, noise) = (
             magnitude(perturbation.base_shift_m),
@@ -238,6 +278,25 @@ impl TaskInstance {
                 *v += noise * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
             }
         }
+        // The socket: its bottom point and the yaw of its axis. Drawn after
+        // every other draw, so the other tasks' instances do not change.
+        let place_goal_world = if kind == TaskKind::Insert {
+            let (x, y, z) = (
+                rng.random_range(0.30..0.38),
+                // Beyond the reach of the body from the home tool (y −0.15).
+                rng.random_range(-0.34..-0.24),
+                rng.random_range(0.34..0.40),
+            );
+            let magnitude = if max_yaw_rad > min_yaw_rad {
+                rng.random_range(min_yaw_rad..=max_yaw_rad)
+            } else {
+                min_yaw_rad
+            };
+            let sign = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+            Isometry3::from_parts(Translation3::new(x, y, z), yaw(sign * magnitude))
+        } else {
+            place_goal_world
+        };
         Self {
             kind,
             object_world,

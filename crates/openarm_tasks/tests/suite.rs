@@ -291,3 +291,63 @@ fn a_tracker_fed_only_the_measured_joints_sees_what_the_scene_did() {
         );
     }
 }
+
+#[test]
+fn insertion_experts_succeed_at_every_socket_yaw_and_straight_paths_through_the_body_jam() {
+    use openarm_tasks::{ArmCommand, FailureMode};
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
+    // Inside the training range, beyond it, and the axis-aligned control.
+    for (lo, hi) in [(0.0, FRAC_PI_4), (FRAC_PI_4, FRAC_PI_2), (0.0, 0.0)] {
+        let mut rng = SmallRng::seed_from_u64(7);
+        for i in 0..40 {
+            let inst = TaskInstance::sample_insert(&mut rng, (lo, hi), &Perturbation::default(), true);
+            let yaw = inst.place_goal_world.rotation.euler_angles().2.abs();
+            assert!((lo - 1e-12..=hi + 1e-12).contains(&yaw), "{yaw}");
+            let (ok, steps) = run_expert(&inst);
+            assert!(ok, "range ({lo}, {hi}) instance {i} (yaw {yaw:.2}): failed after {steps} steps");
+        }
+    }
+    // The tool driven straight at the socket's bottom from where it
+    // starts, not along the axis: it hits the body (or the rim) on the way.
+    let mut rng = SmallRng::seed_from_u64(3);
+    let mut jams = 0;
+    for _ in 0..20 {
+        let inst = TaskInstance::sample_insert(&mut rng, (FRAC_PI_4, FRAC_PI_2), &Perturbation::default(), true);
+        let mut scene = Scene::new(&inst);
+        let world_from_base = inst.world_from_base;
+        let base_from_socket = world_from_base.inverse() * inst.place_goal_world;
+        for _ in 0..inst.kind.max_steps() {
+            let tool = scene.base_from_tool(1);
+            let to = base_from_socket.translation.vector - tool.translation.vector;
+            let step = to * (0.01 / to.norm().max(0.01));
+            let hold = ArmCommand {
+                base_from_tool_target: scene.base_from_tool(0),
+                gripper_rad: openarm_tasks::GRIPPER_OPEN_RAD,
+            };
+            let push = ArmCommand {
+                base_from_tool_target: nalgebra::Isometry3::from_parts(
+                    (tool.translation.vector + step).into(),
+                    tool.rotation,
+                ),
+                gripper_rad: openarm_tasks::GRIPPER_CLOSED_RAD,
+            };
+            scene.apply(&[hold, push]);
+            if scene.jammed() || scene.success() {
+                break;
+            }
+        }
+        if scene.jammed() {
+            assert_eq!(scene.failure_mode(), Some(FailureMode::Jammed));
+            assert!(!scene.success());
+            jams += 1;
+        }
+    }
+    assert!(jams >= 15, "a straight line at a turned socket jams: {jams} of 20");
+    // Doing nothing: not inserted.
+    let inst = TaskInstance::sample_insert(&mut rng, (0.0, 0.0), &Perturbation::default(), true);
+    let scene = Scene::new(&inst);
+    assert!(!scene.jammed(), "the start pose is clear of the socket");
+    assert_eq!(scene.failure_mode(), Some(FailureMode::NotInserted));
+    assert!(TaskKind::Insert.as_str().parse::<TaskKind>().unwrap() == TaskKind::Insert);
+    assert_eq!(TaskKind::from_instruction(TaskKind::Insert.instruction()), Some(TaskKind::Insert));
+}
