@@ -376,6 +376,11 @@ fn after_a_failed_step_the_next_hand_over_approaches_and_commands_again() {
     let endpoint = common::socket("resume");
     let mut config = RobotConfig::default_config();
     config.robot = "resume".into();
+    // A motor is stale after 250 ms, not the shipped 20: on a loaded
+    // machine a 20 ms scheduling gap of the simulated motors' threads is a
+    // real stale motor and holds the node (the load test saw it hold a
+    // replay here); stale detection has tests of its own (robot_node).
+    config.safety.stale_motor_ms = 250.0;
     // The arms hold the start posture against gravity, as in teleop.
     config.autonomous_gravity_compensation = config.follower_gravity_compensation;
     let keys = RobotKeys::new(&config.robot).unwrap();

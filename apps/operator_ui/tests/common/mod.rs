@@ -37,6 +37,11 @@ pub fn start_node(name: &str) -> Node {
     let endpoint = socket(&format!("{name}-node"));
     let mut config = RobotConfig::default_config();
     config.robot = format!("console_{name}");
+    // A motor is stale after 250 ms, not the shipped 20: on a loaded
+    // machine a 20 ms scheduling gap of the simulated motors' threads is a
+    // real stale motor and holds the node (the load test saw it hold a
+    // replay here); stale detection has tests of its own (robot_node).
+    config.safety.stale_motor_ms = 250.0;
     let session = Session::open(openarm_transport::router_config(&[&endpoint], &[]).unwrap()).unwrap();
     let clock: SharedClock = Arc::new(MonotonicClock::new());
     let operator = Some(Box::new(ScriptedOperator::gentle_motion()) as Box<_>);
