@@ -695,3 +695,66 @@ fn the_rest_posture_parses_as_the_command_line_writes_it() {
     let err = "mean".parse::<RestPosture>().unwrap_err().to_string();
     assert!(err.contains("seed or training-mean"), "{err}");
 }
+
+#[test]
+fn the_motion_frame_suite_runs_end_to_end_with_its_ceiling_and_is_deterministic() {
+    use policy::frames::{self, Condition, FramesConfig, Split};
+    // Each split draws the socket yaw it says, the same instances for all.
+    for split in Split::ALL {
+        let (lo, hi) = split.yaw_rad();
+        for r in 0..20 {
+            let inst = frames::split_instance(split, r);
+            assert_eq!(inst.kind, TaskKind::Insert);
+            let yaw = inst.place_goal_world.rotation.euler_angles().2.abs();
+            assert!((lo - 1e-9..=hi + 1e-9).contains(&yaw), "{split:?}: {yaw}");
+            assert_eq!(inst, frames::split_instance(split, r));
+        }
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = FramesConfig {
+        seeds: vec![0],
+        demos: vec![3],
+        rollouts: 2,
+        execution: bench::Execution::like_policy_run(),
+        demo_noise: openarm_tasks::DemoNoise::training(),
+        variants: vec![Variant {
+            head: HeadKind::Mlp,
+            ortho: OrthoVariant::PerPrototype,
+        }],
+        train: small_config(HeadKind::Mlp, 0, 8),
+        jobs: 2,
+    };
+    let run = |dir: &Path| frames::run(&cfg, dir, false).unwrap();
+    let (a, b) = (run(&tmp.path().join("a")), run(&tmp.path().join("b")));
+    // The expert's row per condition, then one trained run per condition.
+    assert_eq!(a.len(), 4);
+    for r in &a {
+        let splits: Vec<Split> = r.condition.splits().to_vec();
+        assert_eq!(r.trials.len(), 2 * splits.len(), "{:?}", r.condition);
+        assert!(r.trials.iter().all(|t| splits.contains(&t.split)));
+        if r.variant.is_none() {
+            // The ceiling: the scripted expert through the same rollout
+            // code inserts on every instance, beyond the range as well.
+            assert!(r.trials.iter().all(|t| t.success), "{:?}", r.trials);
+        }
+    }
+    let key = |rs: &[frames::FramesRun]| -> Vec<_> {
+        rs.iter()
+            .map(|r| (r.variant, r.condition, r.trials.clone()))
+            .collect()
+    };
+    assert_eq!(key(&a), key(&b), "same configuration, same results");
+    assert!(a.iter().any(|r| r.condition == Condition::Aligned && r.variant.is_some()));
+    let text = frames::report(
+        &cfg,
+        &a,
+        &bench::RunInfo {
+            command: "test".into(),
+            machine: "test machine".into(),
+            ..bench::RunInfo::default()
+        },
+    );
+    assert!(text.starts_with("# Benchmark: the motion-frame suite") && text.contains("## Findings"));
+    assert!(text.contains("| turned | beyond | 3 | 100.0 [") && text.contains("| aligned | aligned | 3 |"));
+    assert!(text.contains("*scripted expert*") && text.contains("BC w/ MLP head") && text.contains("test machine"));
+}

@@ -275,7 +275,7 @@ impl Scene {
         let in_body = |(along, off): (f64, f64)| {
             (-SOCKET_DEPTH_M..=SOCKET_BACK_M).contains(&along)
                 && off < SOCKET_BODY_RADIUS_M
-                && !(along <= 0.0 && off < SOCKET_CLEARANCE_M)
+                && !Self::in_bore(along, off)
         };
         let (a0, a1) = (self.socket_coordinates(from), self.socket_coordinates(to));
         // A long step can jump the body's depth: where it crosses the
@@ -287,6 +287,12 @@ impl Scene {
             (SOCKET_CLEARANCE_M..SOCKET_BODY_RADIUS_M).contains(&off)
         };
         in_body(a1) || crosses_rim
+    }
+
+    /// Whether socket coordinates lie in the bore (from the mouth to the
+    /// bottom, with a hair's slack for a tool that stops on it).
+    fn in_bore(along: f64, off: f64) -> bool {
+        (-SOCKET_DEPTH_M..=1e-3).contains(&along) && off < SOCKET_CLEARANCE_M
     }
 
     /// Insertion: whether the tool has hit the socket's body.
@@ -364,8 +370,10 @@ impl Scene {
                 placed && handled
             }
             TaskKind::Insert => {
+                // In the bore near its bottom (a tool on the axis line
+                // behind the socket is not inserted).
                 let (along, off) = self.socket_coordinates(&self.world_from_tool(1).translation.vector);
-                !self.jammed && off < SOCKET_CLEARANCE_M && along >= -INSERT_TOLERANCE_M
+                !self.jammed && Self::in_bore(along, off) && along >= -INSERT_TOLERANCE_M
             }
         }
     }

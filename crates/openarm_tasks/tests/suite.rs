@@ -303,6 +303,8 @@ fn insertion_experts_succeed_at_every_socket_yaw_and_straight_paths_through_the_
             let inst = TaskInstance::sample_insert(&mut rng, (lo, hi), &Perturbation::default(), true);
             let yaw = inst.place_goal_world.rotation.euler_angles().2.abs();
             assert!((lo - 1e-12..=hi + 1e-12).contains(&yaw), "{yaw}");
+            let start = openarm_tasks::Scene::new(&inst);
+            assert!(!start.success() && !start.jammed(), "instance {i} is done or jammed at its start");
             let (ok, steps) = run_expert(&inst);
             assert!(ok, "range ({lo}, {hi}) instance {i} (yaw {yaw:.2}): failed after {steps} steps");
         }
