@@ -110,7 +110,11 @@ impl Split {
         let (lo, hi) = self.yaw_rad();
         match self {
             Self::Aligned => "socket along the world's x axis".to_owned(),
-            _ => format!("socket yaw {:.0}° to {:.0}°, either sign", lo.to_degrees(), hi.to_degrees()),
+            _ => format!(
+                "socket yaw {:.0}° to {:.0}°, either sign",
+                lo.to_degrees(),
+                hi.to_degrees()
+            ),
         }
     }
 }
@@ -268,11 +272,9 @@ pub fn run(cfg: &FramesConfig, out: &Path, progress: bool) -> Result<Vec<FramesR
             validation_every_nth_episode: 0,
             ..cfg.train.clone()
         };
-        let dir = out.join("checkpoints").join(format!(
-            "{}_{}_n{n}_seed{seed}",
-            condition.as_str(),
-            variant.slug()
-        ));
+        let dir = out
+            .join("checkpoints")
+            .join(format!("{}_{}_n{n}_seed{seed}", condition.as_str(), variant.slug()));
         train::train(
             &tc,
             &[datasets.join(dataset_name(condition, n))],
@@ -304,7 +306,11 @@ pub fn run(cfg: &FramesConfig, out: &Path, progress: bool) -> Result<Vec<FramesR
             };
             (
                 result,
-                format!("{} {} {n} demos seed {seed}: {what}", condition.as_str(), variant.label()),
+                format!(
+                    "{} {} {n} demos seed {seed}: {what}",
+                    condition.as_str(),
+                    variant.label()
+                ),
             )
         },
         progress,
@@ -320,13 +326,13 @@ fn dataset_name(condition: Condition, n: usize) -> String {
 /// The rollouts of `variant` (`None`: the expert) in `condition` with `n`
 /// demonstrations (ignored for the expert) on `split`, pooled over seeds,
 /// in (seed, rollout) order.
-fn trials<'a>(
-    runs: &'a [FramesRun],
+fn trials(
+    runs: &[FramesRun],
     variant: Option<Variant>,
     condition: Condition,
     n: usize,
     split: Split,
-) -> Vec<&'a FramesTrial> {
+) -> Vec<&FramesTrial> {
     let mut mine: Vec<(&FramesRun, &FramesTrial)> = runs
         .iter()
         .filter(|r| r.variant == variant && r.condition == condition && (variant.is_none() || r.demos == n))
@@ -359,7 +365,11 @@ pub fn report(cfg: &FramesConfig, runs: &[FramesRun], run: &RunInfo) -> String {
     );
     s += &format!(
         "Training: demonstrations by the scripted expert with noise injected into what it executes ({}), {} steps at batch {}, seeds {:?}. Conditions: *turned* ({}), *aligned* (socket along the world's x axis). Evaluation: {} rollouts per split and seed, executed {}; the same instances for every head.\n\n",
-        if cfg.demo_noise.is_none() { "none" } else { "DART-style, the clean command recorded" },
+        if cfg.demo_noise.is_none() {
+            "none"
+        } else {
+            "DART-style, the clean command recorded"
+        },
         cfg.train.steps,
         cfg.train.batch_size,
         cfg.seeds,
@@ -407,7 +417,11 @@ pub fn report(cfg: &FramesConfig, runs: &[FramesRun], run: &RunInfo) -> String {
                 let ts = trials(runs, *v, condition, n, split);
                 let mut e: Vec<f64> = ts.iter().map(|t| t.final_error_m * 1e3).collect();
                 e.sort_by(f64::total_cmp);
-                let q = |p: f64| e.get(((e.len() as f64 - 1.0) * p).round() as usize).copied().unwrap_or(f64::NAN);
+                let q = |p: f64| {
+                    e.get(((e.len() as f64 - 1.0) * p).round() as usize)
+                        .copied()
+                        .unwrap_or(f64::NAN)
+                };
                 let mut counts: Vec<(FailureMode, usize)> = FailureMode::ALL
                     .into_iter()
                     .map(|m| (m, ts.iter().filter(|t| t.failure == Some(m)).count()))
@@ -452,11 +466,7 @@ fn findings(cfg: &FramesConfig, runs: &[FramesRun]) -> String {
                 rate(&trials(runs, None, condition, n, split))
             );
             for v in &cfg.variants {
-                s += &format!(
-                    "; {} {}",
-                    v.label(),
-                    rate(&trials(runs, Some(*v), condition, n, split))
-                );
+                s += &format!("; {} {}", v.label(), rate(&trials(runs, Some(*v), condition, n, split)));
             }
             s += &format!(" ({n} demonstrations).\n");
         }

@@ -739,12 +739,13 @@ fn the_motion_frame_suite_runs_end_to_end_with_its_ceiling_and_is_deterministic(
         }
     }
     let key = |rs: &[frames::FramesRun]| -> Vec<_> {
-        rs.iter()
-            .map(|r| (r.variant, r.condition, r.trials.clone()))
-            .collect()
+        rs.iter().map(|r| (r.variant, r.condition, r.trials.clone())).collect()
     };
     assert_eq!(key(&a), key(&b), "same configuration, same results");
-    assert!(a.iter().any(|r| r.condition == Condition::Aligned && r.variant.is_some()));
+    assert!(
+        a.iter()
+            .any(|r| r.condition == Condition::Aligned && r.variant.is_some())
+    );
     let text = frames::report(
         &cfg,
         &a,

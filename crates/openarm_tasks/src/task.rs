@@ -33,7 +33,12 @@ impl TaskKind {
     /// The ablation suite's tasks.
     pub const ALL: [TaskKind; 3] = [TaskKind::Reach, TaskKind::PickPlace, TaskKind::Handover];
     /// Every task, the motion-frame suite's [`TaskKind::Insert`] last.
-    pub const EVERY: [TaskKind; 4] = [TaskKind::Reach, TaskKind::PickPlace, TaskKind::Handover, TaskKind::Insert];
+    pub const EVERY: [TaskKind; 4] = [
+        TaskKind::Reach,
+        TaskKind::PickPlace,
+        TaskKind::Handover,
+        TaskKind::Insert,
+    ];
 
     /// Short name.
     pub fn as_str(self) -> &'static str {

@@ -304,9 +304,15 @@ fn insertion_experts_succeed_at_every_socket_yaw_and_straight_paths_through_the_
             let yaw = inst.place_goal_world.rotation.euler_angles().2.abs();
             assert!((lo - 1e-12..=hi + 1e-12).contains(&yaw), "{yaw}");
             let start = openarm_tasks::Scene::new(&inst);
-            assert!(!start.success() && !start.jammed(), "instance {i} is done or jammed at its start");
+            assert!(
+                !start.success() && !start.jammed(),
+                "instance {i} is done or jammed at its start"
+            );
             let (ok, steps) = run_expert(&inst);
-            assert!(ok, "range ({lo}, {hi}) instance {i} (yaw {yaw:.2}): failed after {steps} steps");
+            assert!(
+                ok,
+                "range ({lo}, {hi}) instance {i} (yaw {yaw:.2}): failed after {steps} steps"
+            );
         }
     }
     // The tool driven straight at the socket's bottom from where it
@@ -351,5 +357,8 @@ fn insertion_experts_succeed_at_every_socket_yaw_and_straight_paths_through_the_
     assert!(!scene.jammed(), "the start pose is clear of the socket");
     assert_eq!(scene.failure_mode(), Some(FailureMode::NotInserted));
     assert!(TaskKind::Insert.as_str().parse::<TaskKind>().unwrap() == TaskKind::Insert);
-    assert_eq!(TaskKind::from_instruction(TaskKind::Insert.instruction()), Some(TaskKind::Insert));
+    assert_eq!(
+        TaskKind::from_instruction(TaskKind::Insert.instruction()),
+        Some(TaskKind::Insert)
+    );
 }
