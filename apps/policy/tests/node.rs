@@ -410,34 +410,48 @@ fn after_a_failed_step_the_next_hand_over_approaches_and_commands_again() {
     let running = policy::node::start(runner, &policy_session, RunConfig::new(&config.robot, &task)).unwrap();
 
     // Ask for autonomous until the node takes it (the approach's stream
-    // must be live first), then the approach reaches the start posture, the
-    // policy's first step fails, its commands stop and the watchdog holds.
-    let hand_over = |console: &mut ConsoleLogic, what: &str| {
-        let deadline = Instant::now() + common::PATIENCE;
-        loop {
-            match console.request(ModeRequest::AUTONOMOUS) {
-                Answer::Accepted => break,
-                Answer::Refused(r) if r.contains("live command stream") && Instant::now() < deadline => {
-                    console.wait_for("a moment", {
-                        let again = Instant::now() + Duration::from_millis(100);
-                        move || Instant::now() >= again
-                    });
-                }
-                other => panic!("{what}: autonomous refused: {other:?}"),
-            }
-        }
-    };
-    hand_over(&mut console, "the first hand-over");
-    console.wait_for("the first failed step", || {
-        running.stats().failed_steps.load(Ordering::SeqCst) > 0
-    });
-    console.until("the watchdog's hold", |c| {
+    // must be live first); the approach reaches the start posture and the
+    // policy steps, and every step fails. On a loaded machine the node's
+    // watchdog may hold first, while a starved approach is late: that is
+    // the safety layer working, and the operator asks again.
+    let hold_of_the_watchdog = |c: &operator_ui::model::Console| {
         c.mode.as_ref().is_some_and(|m| {
             m.msg.mode == ModeState::HOLD
                 && m.msg.target_mode == ModeState::HOLD
                 && m.msg.last_request_reason.contains("older than")
         })
-    });
+    };
+    let hand_over_until_a_failed_step = |console: &mut ConsoleLogic, what: &str| {
+        let failed = running.stats().failed_steps.load(Ordering::SeqCst);
+        let deadline = Instant::now() + common::PATIENCE;
+        loop {
+            match console.request(ModeRequest::AUTONOMOUS) {
+                Answer::Accepted => {}
+                Answer::Refused(r) if r.contains("live command stream") && Instant::now() < deadline => {
+                    console.wait_for("a moment", {
+                        let again = Instant::now() + Duration::from_millis(100);
+                        move || Instant::now() >= again
+                    });
+                    continue;
+                }
+                other => panic!("{what}: autonomous refused: {other:?}"),
+            }
+            console.until(what, |c| {
+                running.stats().failed_steps.load(Ordering::SeqCst) > failed || hold_of_the_watchdog(c)
+            });
+            if running.stats().failed_steps.load(Ordering::SeqCst) > failed {
+                return;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "{what}: the watchdog kept holding the approach"
+            );
+            eprintln!("{what}: the watchdog held the approach; asking again");
+        }
+    };
+    hand_over_until_a_failed_step(&mut console, "the first hand-over's failed step");
+    // The failed step stopped the commands: the watchdog holds.
+    console.until("the watchdog's hold", hold_of_the_watchdog);
     assert_eq!(running.stats().chunks.load(Ordering::SeqCst), 0, "no step succeeded");
 
     // Out of autonomous, the policy node approaches again: its failure is
@@ -451,11 +465,7 @@ fn after_a_failed_step_the_next_hand_over_approaches_and_commands_again() {
             && !running.failing()
             && commands.load(Ordering::SeqCst) > sent + 10
     });
-    let failed = running.stats().failed_steps.load(Ordering::SeqCst);
-    hand_over(&mut console, "the second hand-over");
-    console.wait_for("the second hand-over's policy step", || {
-        running.stats().failed_steps.load(Ordering::SeqCst) > failed
-    });
+    hand_over_until_a_failed_step(&mut console, "the second hand-over's policy step");
     running.stop();
     drop(tracker);
     node.stop();
