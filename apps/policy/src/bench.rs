@@ -460,7 +460,7 @@ pub fn evaluate_on(
     };
     if tasks.is_empty() {
         return Err(PolicyError::Checkpoint(format!(
-            "the checkpoint knows none of the task suite's tasks (it knows {:?}); evaluate a checkpoint trained on `policy demos`",
+            "the checkpoint knows none of the ablation suite's tasks (it knows {:?}); evaluate a checkpoint trained on `policy demos` (an insertion checkpoint: `policy bench frames` evaluates the motion-frame suite)",
             match actor {
                 Actor::Policy(runner) => runner.spec().tasks.clone(),
                 _ => Vec::new(),

@@ -758,4 +758,9 @@ fn the_motion_frame_suite_runs_end_to_end_with_its_ceiling_and_is_deterministic(
     assert!(text.starts_with("# Benchmark: the motion-frame suite") && text.contains("## Findings"));
     assert!(text.contains("| turned | beyond | 3 | 100.0 [") && text.contains("| aligned | aligned | 3 |"));
     assert!(text.contains("*scripted expert*") && text.contains("BC w/ MLP head") && text.contains("test machine"));
+    // An insertion checkpoint in the ablation suite's evaluation: refused,
+    // with where it is evaluated instead.
+    let insertion = PolicyRunner::load(&tmp.path().join("a/checkpoints/turned_mlp_n3_seed0")).unwrap();
+    let e = bench::evaluate(bench::Actor::Policy(&insertion), 1, bench::Execution::like_policy_run()).unwrap_err();
+    assert!(e.to_string().contains("policy bench frames"), "{e}");
 }
