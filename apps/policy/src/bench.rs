@@ -635,6 +635,14 @@ pub(crate) fn run_jobs<J: Sync, R: Send>(
         .collect()
 }
 
+/// A benchmark job's progress text: its successes, or why it failed.
+pub(crate) fn tally(result: Result<(usize, usize), &PolicyError>) -> String {
+    match result {
+        Ok((successes, attempts)) => format!("{successes}/{attempts} successes"),
+        Err(e) => format!("failed: {e}"),
+    }
+}
+
 /// One point of the data-efficiency curve.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct CurvePoint {
@@ -800,14 +808,11 @@ pub fn run_suite(cfg: &SuiteConfig, out: &Path, progress: bool) -> Result<Vec<Ru
         |&(variant, seed)| {
             let began = Instant::now();
             let result = run_one(variant, seed);
-            let what = match &result {
-                Ok(r) => format!(
-                    "{}/{} successes",
-                    r.trials.iter().filter(|t| t.success).count(),
-                    r.trials.len()
-                ),
-                Err(e) => format!("failed: {e}"),
-            };
+            let what = tally(
+                result
+                    .as_ref()
+                    .map(|r| (r.trials.iter().filter(|t| t.success).count(), r.trials.len())),
+            );
             (
                 result,
                 format!(

@@ -296,14 +296,11 @@ pub fn run(cfg: &FramesConfig, out: &Path, progress: bool) -> Result<Vec<FramesR
         cfg.jobs,
         |&(condition, n, variant, seed)| {
             let result = run_one(condition, n, variant, seed);
-            let what = match &result {
-                Ok(r) => format!(
-                    "{}/{} successes",
-                    r.trials.iter().filter(|t| t.success).count(),
-                    r.trials.len()
-                ),
-                Err(e) => format!("failed: {e}"),
-            };
+            let what = bench::tally(
+                result
+                    .as_ref()
+                    .map(|r| (r.trials.iter().filter(|t| t.success).count(), r.trials.len())),
+            );
             (
                 result,
                 format!(

@@ -382,6 +382,28 @@ fn bench_train_config(steps: u64) -> TrainConfig {
     }
 }
 
+/// Each head with the per-prototype L_ortho (the paper's).
+fn per_prototype(heads: Vec<HeadKind>) -> Vec<Variant> {
+    heads
+        .into_iter()
+        .map(|head| Variant {
+            head,
+            ortho: OrthoVariant::PerPrototype,
+        })
+        .collect()
+}
+
+/// What a benchmark document's header says of the run that began at `began`.
+fn run_info(began: Instant) -> bench::RunInfo {
+    bench::RunInfo {
+        command: command_line(),
+        commit: first_line("git", &["rev-parse", "--short", "HEAD"]),
+        date: first_line("date", &["-u", "+%Y-%m-%d %H:%M UTC"]),
+        machine: bench::machine(),
+        seconds: began.elapsed().as_secs_f64(),
+    }
+}
+
 /// The command line as typed (the program's path shortened to its name).
 fn command_line() -> String {
     let mut args: Vec<String> = std::env::args().collect();
@@ -766,13 +788,7 @@ fn bench_command(which: BenchCommand) -> Result<()> {
             let began = Instant::now();
             let results = bench::run_suite(&cfg, &out, true)?;
             let baselines = bench::baselines(cfg.rollouts, &out.join("replays"))?;
-            let run = bench::RunInfo {
-                command: command_line(),
-                commit: first_line("git", &["rev-parse", "--short", "HEAD"]),
-                date: first_line("date", &["-u", "+%Y-%m-%d %H:%M UTC"]),
-                machine: bench::machine(),
-                seconds: began.elapsed().as_secs_f64(),
-            };
+            let run = run_info(began);
             let mut text = bench::report(&cfg, &results, &baselines, &run);
             text += &bench::diagnostics(&cfg, &out)?;
             let (json, md) = bench::suite_paths(&out);
@@ -807,25 +823,13 @@ fn bench_command(which: BenchCommand) -> Result<()> {
                 rollouts,
                 execution: bench::Execution::like_policy_run(),
                 demo_noise: openarm_tasks::DemoNoise::training(),
-                variants: heads
-                    .into_iter()
-                    .map(|head| Variant {
-                        head,
-                        ortho: OrthoVariant::PerPrototype,
-                    })
-                    .collect(),
+                variants: per_prototype(heads),
                 train: bench_train_config(steps),
                 jobs,
             };
             let began = Instant::now();
             let runs = policy::frames::run(&cfg, &out, true)?;
-            let run = bench::RunInfo {
-                command: command_line(),
-                commit: first_line("git", &["rev-parse", "--short", "HEAD"]),
-                date: first_line("date", &["-u", "+%Y-%m-%d %H:%M UTC"]),
-                machine: bench::machine(),
-                seconds: began.elapsed().as_secs_f64(),
-            };
+            let run = run_info(began);
             let text = policy::frames::report(&cfg, &runs, &run);
             let (json, md) = (out.join("frames.json"), out.join("FRAMES.md"));
             std::fs::write(&json, serde_json::to_string_pretty(&runs)?)
@@ -889,13 +893,7 @@ fn bench_command(which: BenchCommand) -> Result<()> {
                 rollouts,
                 execution: bench::Execution::like_policy_run(),
                 demo_noise: demo_noise(false),
-                variants: heads
-                    .into_iter()
-                    .map(|head| Variant {
-                        head,
-                        ortho: OrthoVariant::PerPrototype,
-                    })
-                    .collect(),
+                variants: per_prototype(heads),
                 train: bench_train_config(steps),
                 jobs,
             };
