@@ -77,6 +77,12 @@ fn record_session(dir: &Path) -> PathBuf {
     let endpoint = socket("node");
     let mut config = RobotConfig::default_config();
     config.robot = "session".into();
+    // A motor is stale after 250 ms, not the shipped 20: on a loaded
+    // machine a 20 ms scheduling gap of the simulated motors' threads is a
+    // real stale motor, and it held this node before the injected fault did
+    // (the load test saw it); stale detection has tests of its own
+    // (robot_node). The replay runs the recorded configuration.
+    config.safety.stale_motor_ms = 250.0;
     let keys = RobotKeys::new(&config.robot).unwrap();
     // Zenoh first (the node's router session, the collector, the console),
     // so that nothing waits on declarations between the node's start-up and
