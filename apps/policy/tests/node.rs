@@ -40,6 +40,49 @@ fn node_info(config: RobotConfig) -> NodeInfo {
     node.info()
 }
 
+/// The tiny checkpoint with its tool deltas scaled to kilometres: every
+/// first chunk step is out of reach, so every step fails.
+fn unreachable_runner(dir: &std::path::Path) -> PolicyRunner {
+    runner(dir);
+    let mut ckpt = policy::checkpoint::load(&dir.join("ckpt")).unwrap();
+    for s in &mut ckpt.meta.stats.translation_scale {
+        *s *= 1e4;
+    }
+    PolicyRunner::from_checkpoint(ckpt).unwrap()
+}
+
+/// The robot node on simulated arms (no operator), serving Zenoh at `endpoint`.
+fn spawn_sim_node(config: &RobotConfig, endpoint: &str) -> robot_node::runtime::Running {
+    let session =
+        openarm_transport::Session::open(openarm_transport::router_config(&[endpoint], &[]).unwrap()).unwrap();
+    let clock: SharedClock = Arc::new(MonotonicClock::new());
+    let node = RobotNode::open(
+        config.clone(),
+        Backend::Sim { operator: None },
+        clock.clone(),
+        Duration::from_millis(5),
+    )
+    .unwrap();
+    robot_node::runtime::spawn(node, session, clock).unwrap()
+}
+
+/// Counts the joint commands `session` sees for both followers.
+fn count_commands(
+    session: &openarm_transport::Session,
+    keys: &openarm_msgs::keys::RobotKeys,
+) -> (Arc<std::sync::atomic::AtomicU64>, [openarm_transport::Subscription; 2]) {
+    let commands = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let subs = ["left_follower", "right_follower"].map(|arm| {
+        let commands = Arc::clone(&commands);
+        session
+            .subscribe::<openarm_msgs::JointCommand, _>(&keys.command(arm), move |_, _| {
+                commands.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+            })
+            .unwrap()
+    });
+    (commands, subs)
+}
+
 #[test]
 fn a_checkpoint_that_does_not_fit_the_robot_is_refused_with_every_difference() {
     let dir = tempfile::tempdir().unwrap();
@@ -183,21 +226,14 @@ fn a_chunk_becomes_joint_waypoints_that_reach_its_poses() {
 
 #[test]
 fn a_policy_whose_chunks_ik_cannot_reach_commands_nothing_and_says_why() {
+    use openarm_msgs::PolicyTelemetry;
     use openarm_msgs::keys::RobotKeys;
-    use openarm_msgs::{JointCommand, PolicyTelemetry};
     use openarm_transport::Session;
-    use std::sync::atomic::{AtomicU64, Ordering};
+    use std::sync::atomic::Ordering;
     use std::sync::mpsc::channel;
 
     let dir = tempfile::tempdir().unwrap();
-    runner(dir.path());
-    // The same network with its tool deltas scaled to kilometres: every
-    // first chunk step is out of reach.
-    let mut ckpt = policy::checkpoint::load(&dir.path().join("ckpt")).unwrap();
-    for s in &mut ckpt.meta.stats.translation_scale {
-        *s *= 1e4;
-    }
-    let runner = PolicyRunner::from_checkpoint(ckpt).unwrap();
+    let runner = unreachable_runner(dir.path());
     let (task, tasks) = (runner.spec().tasks[0].clone(), runner.spec().tasks.clone());
 
     let socket = std::env::temp_dir().join(format!("openarm-policy-ik-{}.sock", std::process::id()));
@@ -206,27 +242,10 @@ fn a_policy_whose_chunks_ik_cannot_reach_commands_nothing_and_says_why() {
     let mut config = RobotConfig::default_config();
     config.robot = "unreachable".into();
     let keys = RobotKeys::new(&config.robot).unwrap();
-    let session = Session::open(openarm_transport::router_config(&[&endpoint], &[]).unwrap()).unwrap();
-    let clock: SharedClock = Arc::new(MonotonicClock::new());
-    let node = RobotNode::open(
-        config.clone(),
-        Backend::Sim { operator: None },
-        clock.clone(),
-        Duration::from_millis(5),
-    )
-    .unwrap();
-    let node = robot_node::runtime::spawn(node, session, clock).unwrap();
+    let node = spawn_sim_node(&config, &endpoint);
     let client = || Session::open(openarm_transport::client_config(&[&endpoint], None).unwrap()).unwrap();
     let observer = client();
-    let commands = Arc::new(AtomicU64::new(0));
-    let _commands = ["left_follower", "right_follower"].map(|arm| {
-        let commands = Arc::clone(&commands);
-        observer
-            .subscribe::<JointCommand, _>(&keys.command(arm), move |_, _| {
-                commands.fetch_add(1, Ordering::SeqCst);
-            })
-            .unwrap()
-    });
+    let (commands, _commands) = count_commands(&observer, &keys);
     let (tx, telemetry) = channel::<PolicyTelemetry>();
     let _telemetry = observer
         .subscribe::<PolicyTelemetry, _>(&keys.policy_telemetry(), move |_, m| {
@@ -352,21 +371,15 @@ fn the_approach_moves_straight_to_the_start_posture_no_faster_than_asked() {
 fn after_a_failed_step_the_next_hand_over_approaches_and_commands_again() {
     use common::ConsoleLogic;
     use openarm_msgs::keys::RobotKeys;
-    use openarm_msgs::{JointCommand, ModeRequest, ModeState};
-    use openarm_transport::Session;
+    use openarm_msgs::{ModeRequest, ModeState};
     use operator_ui::model::Answer;
-    use std::sync::atomic::{AtomicU64, Ordering};
+    use std::sync::atomic::Ordering;
     use std::time::Instant;
 
     let dir = tempfile::tempdir().unwrap();
-    runner(dir.path());
-    // A policy every step of which fails (its tool deltas in kilometres),
-    // with the approach to its start posture (the default).
-    let mut ckpt = policy::checkpoint::load(&dir.path().join("ckpt")).unwrap();
-    for s in &mut ckpt.meta.stats.translation_scale {
-        *s *= 1e4;
-    }
-    let runner = PolicyRunner::from_checkpoint(ckpt).unwrap();
+    // A policy every step of which fails, with the approach to its start
+    // posture (the default).
+    let runner = unreachable_runner(dir.path());
     let task = runner.spec().tasks[0].clone();
     assert!(
         !runner.meta().stats.start_posture_rad.is_empty(),
@@ -378,32 +391,16 @@ fn after_a_failed_step_the_next_hand_over_approaches_and_commands_again() {
     config.robot = "resume".into();
     // A motor is stale after 250 ms, not the shipped 20: on a loaded
     // machine a 20 ms scheduling gap of the simulated motors' threads is a
-    // real stale motor and holds the node (the load test saw it hold a
-    // replay here); stale detection has tests of its own (robot_node).
+    // real stale motor and holds the node (the load test saw it hold the
+    // collector's replay test); stale detection has tests of its own
+    // (robot_node).
     config.safety.stale_motor_ms = 250.0;
     // The arms hold the start posture against gravity, as in teleop.
     config.autonomous_gravity_compensation = config.follower_gravity_compensation;
     let keys = RobotKeys::new(&config.robot).unwrap();
-    let session = Session::open(openarm_transport::router_config(&[&endpoint], &[]).unwrap()).unwrap();
-    let clock: SharedClock = Arc::new(MonotonicClock::new());
-    let node = RobotNode::open(
-        config.clone(),
-        Backend::Sim { operator: None },
-        clock.clone(),
-        Duration::from_millis(5),
-    )
-    .unwrap();
-    let node = robot_node::runtime::spawn(node, session, clock).unwrap();
+    let node = spawn_sim_node(&config, &endpoint);
     let observer = common::client(&endpoint);
-    let commands = Arc::new(AtomicU64::new(0));
-    let _commands = ["left_follower", "right_follower"].map(|arm| {
-        let commands = Arc::clone(&commands);
-        observer
-            .subscribe::<JointCommand, _>(&keys.command(arm), move |_, _| {
-                commands.fetch_add(1, Ordering::SeqCst);
-            })
-            .unwrap()
-    });
+    let (commands, _commands) = count_commands(&observer, &keys);
     let tracker = policy::tracker::LiveTracker::start(&observer, &keys, &nominal_handover(), 100.0).unwrap();
     let mut console = ConsoleLogic::new(&endpoint, &config.robot);
     let policy_session = common::client(&endpoint);
