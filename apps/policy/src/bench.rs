@@ -496,7 +496,7 @@ fn rate_of(outcomes: &[bool]) -> Rate {
 
 /// `outcomes`' success as `rate{unit} [low, high]`, percent, one decimal:
 /// how every table and finding writes a rate.
-fn rate_text(outcomes: &[bool], unit: &str) -> String {
+pub(crate) fn rate_text(outcomes: &[bool], unit: &str) -> String {
     let r = rate_of(outcomes);
     format!(
         "{:.1}{unit} [{:.1}, {:.1}]",
@@ -585,9 +585,15 @@ pub fn baselines(rollouts: usize, replay_dir: &Path) -> Result<Vec<(String, Vec<
 /// The failure modes among `trials`, most frequent first:
 /// `missed_grasp 3, misplaced 1` (empty: none failed).
 pub fn failure_counts(trials: &[Trial]) -> String {
+    failure_text(&trials.iter().map(|t| t.failure).collect::<Vec<_>>())
+}
+
+/// The failure modes among `failures`, most frequent first, as
+/// `mode count, …` (empty: none failed).
+pub(crate) fn failure_text(failures: &[Option<FailureMode>]) -> String {
     let mut counts: Vec<(FailureMode, usize)> = FailureMode::ALL
         .into_iter()
-        .map(|m| (m, trials.iter().filter(|t| t.failure == Some(m)).count()))
+        .map(|m| (m, failures.iter().filter(|f| **f == Some(m)).count()))
         .filter(|(_, n)| *n > 0)
         .collect();
     counts.sort_by_key(|(_, n)| std::cmp::Reverse(*n));
@@ -1137,13 +1143,7 @@ fn findings(cfg: &SuiteConfig, results: &[RunResult], baselines: &[(String, Vec<
             10_000,
             7,
         );
-        let verdict = if c.low > 0.0 {
-            "above"
-        } else if c.high < 0.0 {
-            "below"
-        } else {
-            "not distinguishable from"
-        };
+        let verdict = c.verdict();
         s += &format!(
             "* {} is {verdict} {} over all conditions: {:+.1} pp [{:+.1}, {:+.1}] (paired bootstrap, same instances).\n",
             full.label(),
@@ -1190,7 +1190,7 @@ pub struct Latency {
     pub iterations: usize,
 }
 
-fn percentile(sorted: &[f64], q: f64) -> f64 {
+pub(crate) fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 

@@ -312,6 +312,16 @@ pub fn run(cfg: &FramesConfig, out: &Path, progress: bool) -> Result<Vec<FramesR
         },
         progress,
     )?;
+    // The jobs finish in any order: the results come in the queue's.
+    let mut trained = trained;
+    trained.sort_by_key(|r| {
+        (
+            Condition::ALL.iter().position(|c| *c == r.condition),
+            r.demos,
+            r.variant.and_then(|v| cfg.variants.iter().position(|w| *w == v)),
+            r.seed,
+        )
+    });
     runs.extend(trained);
     Ok(runs)
 }
@@ -340,8 +350,7 @@ fn trials(
 }
 
 fn rate(ts: &[&FramesTrial]) -> String {
-    let r = stats::wilson(ts.iter().filter(|t| t.success).count(), ts.len());
-    format!("{:.1} [{:.1}, {:.1}]", 100.0 * r.rate, 100.0 * r.low, 100.0 * r.high)
+    bench::rate_text(&ts.iter().map(|t| t.success).collect::<Vec<_>>(), "")
 }
 
 /// The suite's report as Markdown: header, generated findings, the tables.
@@ -415,24 +424,17 @@ pub fn report(cfg: &FramesConfig, runs: &[FramesRun], run: &RunInfo) -> String {
                 let mut e: Vec<f64> = ts.iter().map(|t| t.final_error_m * 1e3).collect();
                 e.sort_by(f64::total_cmp);
                 let q = |p: f64| {
-                    e.get(((e.len() as f64 - 1.0) * p).round() as usize)
-                        .copied()
-                        .unwrap_or(f64::NAN)
+                    if e.is_empty() {
+                        f64::NAN
+                    } else {
+                        bench::percentile(&e, p)
+                    }
                 };
-                let mut counts: Vec<(FailureMode, usize)> = FailureMode::ALL
-                    .into_iter()
-                    .map(|m| (m, ts.iter().filter(|t| t.failure == Some(m)).count()))
-                    .filter(|(_, c)| *c > 0)
-                    .collect();
-                counts.sort_by_key(|(_, c)| std::cmp::Reverse(*c));
-                let failures = if counts.is_empty() {
+                let failures = bench::failure_text(&ts.iter().map(|t| t.failure).collect::<Vec<_>>());
+                let failures = if failures.is_empty() {
                     "none".to_owned()
                 } else {
-                    counts
-                        .iter()
-                        .map(|(m, c)| format!("{} {c}", m.as_str()))
-                        .collect::<Vec<_>>()
-                        .join(", ")
+                    failures
                 };
                 s += &format!(
                     "| {label} | {} | {} | {:.0} / {:.0} / {:.0} | {failures} |\n",
@@ -485,13 +487,7 @@ fn findings(cfg: &FramesConfig, runs: &[FramesRun]) -> String {
                             continue;
                         }
                         let c = stats::paired_bootstrap(&a, &b, 10_000, 7);
-                        let verdict = if c.low > 0.0 {
-                            "above"
-                        } else if c.high < 0.0 {
-                            "below"
-                        } else {
-                            "not distinguishable from"
-                        };
+                        let verdict = c.verdict();
                         s += &format!(
                             "* {} is {verdict} {} on {} / {} with {k} demonstrations: {:+.1} pp [{:+.1}, {:+.1}] (paired bootstrap, {} pairs).\n",
                             v.label(),

@@ -63,6 +63,20 @@ pub struct PairedComparison {
     pub pairs: usize,
 }
 
+impl PairedComparison {
+    /// How A compares with B, as a finding says it: "above" or "below"
+    /// when the 95 % interval excludes zero, else "not distinguishable from".
+    pub fn verdict(&self) -> &'static str {
+        if self.low > 0.0 {
+            "above"
+        } else if self.high < 0.0 {
+            "below"
+        } else {
+            "not distinguishable from"
+        }
+    }
+}
+
 /// Paired bootstrap over trial pairs `(a_i, b_i)`, seeded.
 pub fn paired_bootstrap(a: &[bool], b: &[bool], resamples: usize, seed: u64) -> PairedComparison {
     let n = a.len().min(b.len());
