@@ -13,6 +13,10 @@
 //! * Appendix C: mean gates per task (heatmaps).
 //! * Appendix D: the dominant MCF axis of the predicted translation over
 //!   one episode.
+//!
+//! "World frame" is the frame the checkpoint's deltas are in: the robot
+//! base, or the tool frame for a checkpoint trained with
+//! `action_frame = "tool"`.
 
 use std::path::Path;
 
@@ -164,7 +168,11 @@ pub fn analyze(runner: &PolicyRunner, episodes: &[LoadedEpisode]) -> Result<Anal
         let (mut gx, mut gr, mut gates_n) = (Vec::<f64>::new(), Vec::<f64>::new(), 0usize);
         let mine: Vec<&LoadedEpisode> = episodes.iter().filter(|e| &e.task == task).collect();
         for e in &mine {
-            let actions = e.actions();
+            // The motion achieved, in the frame the head predicts in (the
+            // base frame, or the tool frame for a tool-frame checkpoint):
+            // the learned frame R_t is expressed in it.
+            let labels = e.labels_in(crate::data::ActionLabels::Achieved, spec.action_frame)?;
+            let actions = &labels.first;
             let t_len = actions.len();
             if t_len == 0 {
                 continue;

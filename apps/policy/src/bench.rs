@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use crate::PolicyError;
 use crate::data;
 use crate::executor::{ArmJoints, ChunkExecutor};
-use crate::features::arm_action;
+use crate::features::{ActionFrame, arm_action};
 use crate::node::{ChunkPlanner, RunConfig};
 use crate::runner::PolicyRunner;
 use crate::stats::{self, PairedComparison, Rate};
@@ -294,6 +294,11 @@ pub fn rollout(actor: Actor<'_>, instance: &TaskInstance, execution: Execution) 
         Execution::OpenLoop { steps } => steps,
         Execution::Ensembled { .. } => 1,
     };
+    // The expert's and the replayed actions are base-frame deltas.
+    let frame = match actor {
+        Actor::Policy(runner) => runner.spec().action_frame.delta_frame(),
+        _ => DeltaFrame::Base,
+    };
     let mut scene = Scene::new(instance);
     let mut expert = Expert::new(&scene);
     let task = instance.kind.instruction();
@@ -326,7 +331,7 @@ pub fn rollout(actor: Actor<'_>, instance: &TaskInstance, execution: Execution) 
                     rotation_rad: nalgebra::Vector3::new(a[3], a[4], a[5]),
                 };
                 ArmCommand {
-                    base_from_tool_target: apply_delta(&scene.base_from_tool(arm), &delta, DeltaFrame::Base),
+                    base_from_tool_target: apply_delta(&scene.base_from_tool(arm), &delta, frame),
                     gripper_rad: a[6],
                 }
             });
@@ -349,22 +354,43 @@ pub struct Variant {
     pub head: HeadKind,
     /// Its L_ortho.
     pub ortho: OrthoVariant,
+    /// The frame of its tool deltas (results written before this field
+    /// were base-frame).
+    #[serde(default)]
+    pub action_frame: ActionFrame,
 }
 
 impl Variant {
+    /// `head` with the paper's per-prototype L_ortho, base-frame deltas.
+    pub fn new(head: HeadKind) -> Self {
+        Self {
+            head,
+            ortho: OrthoVariant::PerPrototype,
+            action_frame: ActionFrame::Base,
+        }
+    }
+
     /// Table label.
     pub fn label(&self) -> String {
-        match (self.head.uses_ortho(), self.ortho) {
+        let mut label = match (self.head.uses_ortho(), self.ortho) {
             (true, OrthoVariant::Stacked) => format!("{} [stacked L_ortho]", self.head.label()),
             _ => self.head.label().to_owned(),
+        };
+        if self.action_frame == ActionFrame::Tool {
+            label += " [tool-frame deltas]";
         }
+        label
     }
     /// Folder-safe name.
     pub fn slug(&self) -> String {
-        match (self.head.uses_ortho(), self.ortho) {
+        let mut slug = match (self.head.uses_ortho(), self.ortho) {
             (true, OrthoVariant::Stacked) => format!("{}_stacked", self.head.as_str()),
             _ => self.head.as_str().to_owned(),
+        };
+        if self.action_frame == ActionFrame::Tool {
+            slug += "_tool";
         }
+        slug
     }
 }
 
@@ -532,6 +558,7 @@ fn row_train_config(cfg: &SuiteConfig, variant: Variant, seed: u64) -> TrainConf
     TrainConfig {
         head: variant.head,
         ortho_variant: variant.ortho,
+        action_frame: variant.action_frame,
         seed,
         validation_every_nth_episode: 0,
         ..cfg.train.clone()
@@ -929,6 +956,7 @@ pub fn report(cfg: &SuiteConfig, results: &[RunResult], baselines: &[(String, Ve
         match cfg.train.sampling {
             train::Sampling::TaskBalanced => "drawn task-balanced (every task equally often)",
             train::Sampling::Uniform => "drawn uniformly over every step (tasks by their episodes' lengths)",
+            train::Sampling::Sqrt => "drawn by task in proportion to the square root of its samples",
         },
         cfg.seeds,
         cfg.rollouts,

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, UnitQuaternion};
 use openarm_episode::{Dataset, Episode, Label};
 use openarm_msgs::keys::RobotKeys;
 use openarm_msgs::{ArmState, JointCommand, SceneState};
@@ -11,8 +11,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::PolicyError;
 use crate::features::{
-    ACTION_LAYOUT, ARM_ACTION_DIMS, ARM_JOINTS, ARM_STATE_DIMS, DataSpec, FEATURE_LAYOUT, Kinematics, StepObservation,
-    arm_action, hold_action,
+    ACTION_LAYOUT, ARM_ACTION_DIMS, ARM_JOINTS, ARM_STATE_DIMS, ActionFrame, DataSpec, FEATURE_LAYOUT, Kinematics,
+    StepObservation, arm_action, hold_action,
 };
 
 /// One episode, resampled to the policy rate. The state vectors and both
@@ -36,6 +36,9 @@ pub struct LoadedEpisode {
     /// Labels from the recorded action stream (the commanded targets);
     /// `None` when the episode has none.
     pub recorded: Option<EpisodeLabels>,
+    /// The tool's rotation at each step, per arm (base frame): where a
+    /// label's delta starts, for labels in the tool frame.
+    pub tool_rotations: Vec<Vec<UnitQuaternion<f64>>>,
 }
 
 /// Where training labels come from (`action_labels` of the training
@@ -81,10 +84,52 @@ impl EpisodeLabels {
     }
 }
 
+impl EpisodeLabels {
+    /// These base-frame labels in `frame`; `base_from_tool[t][arm]` is the
+    /// tool's rotation observed at step `t`. A `first` delta starts at the
+    /// observed tool, a `next` one where the one before it was meant to
+    /// end (the observed rotation at `t − 1` turned by that action).
+    pub fn in_frame(&self, frame: ActionFrame, base_from_tool: &[Vec<UnitQuaternion<f64>>]) -> EpisodeLabels {
+        if frame == ActionFrame::Base {
+            return self.clone();
+        }
+        let rotate = |r: &UnitQuaternion<f64>, a: &[f64; ARM_ACTION_DIMS]| frame.from_base(r, a);
+        let first: Vec<Vec<_>> = self
+            .first
+            .iter()
+            .zip(base_from_tool)
+            .map(|(step, rs)| step.iter().zip(rs).map(|(a, r)| rotate(r, a)).collect())
+            .collect();
+        let next = (0..self.next.len())
+            .map(|t| match t {
+                0 => first[0].clone(),
+                _ => (0..self.next[t].len())
+                    .map(|arm| {
+                        let before = &self.first[t - 1][arm];
+                        let turned =
+                            UnitQuaternion::from_scaled_axis(nalgebra::Vector3::new(before[3], before[4], before[5]))
+                                * base_from_tool[t - 1][arm];
+                        rotate(&turned, &self.next[t][arm])
+                    })
+                    .collect(),
+            })
+            .collect();
+        EpisodeLabels { first, next }
+    }
+}
+
 impl LoadedEpisode {
-    /// Per-step actions (`steps − 1` of them) per arm: the motion achieved.
-    pub fn actions(&self) -> &[Vec<[f64; ARM_ACTION_DIMS]>] {
-        &self.achieved.first
+    /// The labels `source` asks for, in `frame`.
+    pub fn labels_in(
+        &self,
+        source: ActionLabels,
+        frame: ActionFrame,
+    ) -> Result<std::borrow::Cow<'_, EpisodeLabels>, PolicyError> {
+        let labels = self.labels(source)?;
+        Ok(match frame {
+            ActionFrame::Base => std::borrow::Cow::Borrowed(labels),
+            _ => std::borrow::Cow::Owned(labels.in_frame(frame, &self.tool_rotations)),
+        })
     }
 
     /// The labels `source` asks for.
@@ -267,6 +312,7 @@ pub fn load_episode(path: &Path, policy_hz: f64) -> Result<(LoadedEpisode, DataS
         policy_hz,
         action_layout: ACTION_LAYOUT.map(str::to_owned).to_vec(),
         feature_layout: FEATURE_LAYOUT,
+        action_frame: ActionFrame::Base,
     };
     let kin = Kinematics::new(&spec)?;
     // Actions count only where every follower has them (the newest command
@@ -347,6 +393,10 @@ pub fn load_episode(path: &Path, policy_hz: f64) -> Result<(LoadedEpisode, DataS
             layout: spec.feature_layout,
             achieved,
             recorded,
+            tool_rotations: tools
+                .iter()
+                .map(|t: &Vec<Isometry3<f64>>| t.iter().map(|p| p.rotation).collect())
+                .collect(),
         },
         spec,
     ))
@@ -600,7 +650,7 @@ impl SampleSet {
         };
         for e in episodes {
             let task = spec.task_index(&e.task)?;
-            let actions = e.labels(labels)?;
+            let actions = e.labels_in(labels, spec.action_frame)?;
             let states = e.states_in(kin);
             let last = e.steps.len() - 1;
             for (t, state) in states.iter().enumerate() {
@@ -660,6 +710,74 @@ mod tests {
             policy_hz: 10.0,
             action_layout: ACTION_LAYOUT.iter().map(|s| (*s).to_owned()).collect(),
             feature_layout: FEATURE_LAYOUT,
+            action_frame: ActionFrame::Base,
+        }
+    }
+
+    /// Recorded labels in the tool frame, chained as `policy run` chains a
+    /// chunk (each delta applied in the frame of the pose it starts from),
+    /// reach the same commanded poses as the base-frame labels chained in
+    /// the base frame; and they differ from them (the tool is turned).
+    #[test]
+    fn tool_frame_labels_chain_to_the_same_commanded_poses() {
+        use openarm_kinematics::{EeDelta, apply_delta};
+        let spec = spec();
+        let kin = Kinematics::new(&spec).unwrap();
+        let steps: Vec<StepObservation> = (0..12)
+            .map(|t| StepObservation {
+                positions: vec![vec![
+                    0.1 * t as f64,
+                    0.2,
+                    -0.1,
+                    1.0 + 0.03 * t as f64,
+                    0.4,
+                    0.2,
+                    0.6 - 0.05 * t as f64,
+                    0.0,
+                ]],
+                scene: Vec::new(),
+            })
+            .collect();
+        let tools: Vec<Vec<Isometry3<f64>>> = steps
+            .iter()
+            .map(|s| vec![kin.base_from_tool(0, &s.positions[0])])
+            .collect();
+        // Commands that lead the observed motion and turn a little further.
+        let commands: Vec<Vec<Commanded>> = tools
+            .iter()
+            .enumerate()
+            .map(|(t, p)| {
+                let turn = UnitQuaternion::from_euler_angles(0.02 * t as f64, -0.01, 0.03);
+                let shifted = Isometry3::from_parts(
+                    (p[0].translation.vector + nalgebra::Vector3::new(0.004, -0.002, 0.003 * t as f64)).into(),
+                    turn * p[0].rotation,
+                );
+                vec![(shifted, 0.1)]
+            })
+            .collect();
+        let (_, recorded) = episode_labels(&steps, &tools, Some(&commands));
+        let base = recorded.unwrap();
+        let rotations: Vec<Vec<UnitQuaternion<f64>>> = tools.iter().map(|t| vec![t[0].rotation]).collect();
+        let tool = base.in_frame(ActionFrame::Tool, &rotations);
+        let delta = |a: &[f64; ARM_ACTION_DIMS]| EeDelta {
+            translation_m: nalgebra::Vector3::new(a[0], a[1], a[2]),
+            rotation_rad: nalgebra::Vector3::new(a[3], a[4], a[5]),
+        };
+        for t0 in [0, 3, 7] {
+            let (mut via_base, mut via_tool) = (tools[t0][0], tools[t0][0]);
+            for (t, command) in commands.iter().enumerate().skip(t0).take(4) {
+                let (b, k) = if t == t0 {
+                    (&base.first[t][0], &tool.first[t][0])
+                } else {
+                    (&base.next[t][0], &tool.next[t][0])
+                };
+                via_base = apply_delta(&via_base, &delta(b), ActionFrame::Base.delta_frame());
+                via_tool = apply_delta(&via_tool, &delta(k), ActionFrame::Tool.delta_frame());
+                assert!((via_base.translation.vector - via_tool.translation.vector).norm() < 1e-9);
+                assert!(via_base.rotation.angle_to(&via_tool.rotation) < 1e-9);
+                assert!((via_base.translation.vector - command[0].0.translation.vector).norm() < 1e-9);
+                assert!((b[0] - k[0]).abs() + (b[1] - k[1]).abs() > 1e-4, "the frames differ");
+            }
         }
     }
 
@@ -690,6 +808,7 @@ mod tests {
             label: Label::Unlabelled,
             states: steps.iter().map(|s| s.state_vector(&kin)).collect(),
             layout: FEATURE_LAYOUT,
+            tool_rotations: tools.iter().map(|t| vec![t[0].rotation]).collect(),
             steps,
             achieved,
             recorded,

@@ -34,6 +34,69 @@ pub const ACTION_LAYOUT: [&str; 7] = ["dx_m", "dy_m", "dz_m", "rx_rad", "ry_rad"
 /// Values per arm and step.
 pub const ARM_ACTION_DIMS: usize = ACTION_LAYOUT.len();
 
+/// The frame a tool delta's components are expressed in (`action_frame`
+/// of the training configuration and of a checkpoint).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActionFrame {
+    /// The robot base frame (every checkpoint before this key).
+    #[default]
+    Base,
+    /// The tool frame at the delta's start (the body frame): a motion
+    /// along the tool's own axis is the same action however the tool is
+    /// turned.
+    Tool,
+}
+
+impl ActionFrame {
+    /// Both, in `--action-frame` order.
+    pub const ALL: [ActionFrame; 2] = [ActionFrame::Base, ActionFrame::Tool];
+
+    /// The configuration's name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Base => "base",
+            Self::Tool => "tool",
+        }
+    }
+
+    /// The kinematics' delta frame.
+    pub fn delta_frame(self) -> DeltaFrame {
+        match self {
+            Self::Base => DeltaFrame::Base,
+            Self::Tool => DeltaFrame::Tool,
+        }
+    }
+
+    /// A base-frame action of a delta starting at rotation
+    /// `base_from_start`, in this frame.
+    pub fn from_base(
+        self,
+        base_from_start: &UnitQuaternion<f64>,
+        a: &[f64; ARM_ACTION_DIMS],
+    ) -> [f64; ARM_ACTION_DIMS] {
+        match self {
+            Self::Base => *a,
+            Self::Tool => {
+                let inv = base_from_start.inverse();
+                let t = inv * Vector3::new(a[0], a[1], a[2]);
+                let r = inv * Vector3::new(a[3], a[4], a[5]);
+                [t.x, t.y, t.z, r.x, r.y, r.z, a[6]]
+            }
+        }
+    }
+}
+
+impl std::str::FromStr for ActionFrame {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL.into_iter().find(|k| k.as_str() == s).ok_or_else(|| {
+            let names: Vec<&str> = Self::ALL.iter().map(|k| k.as_str()).collect();
+            format!("unknown action frame `{s}`: use one of {}", names.join(", "))
+        })
+    }
+}
+
 /// What a checkpoint was trained on; data that does not match is refused.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -58,6 +121,10 @@ pub struct DataSpec {
     /// ([`FEATURE_LAYOUT`]; checkpoints without it are layout 1).
     #[serde(default = "layout_v1")]
     pub feature_layout: u32,
+    /// The frame of the tool deltas (a training choice, not a property of
+    /// the data: not compared by [`DataSpec::incompatibilities`]).
+    #[serde(default)]
+    pub action_frame: ActionFrame,
 }
 
 impl DataSpec {
@@ -312,7 +379,8 @@ impl StepObservation {
 
 /// The action of one arm between two consecutive steps: the tool delta in
 /// the robot base frame (`openarm_kinematics::pose_delta`, `Base`) and the
-/// gripper position at the later step.
+/// gripper position at the later step ([`ActionFrame::from_base`] turns it
+/// into another frame).
 pub fn arm_action(before: &Isometry3<f64>, after: &Isometry3<f64>, gripper_after_rad: f64) -> [f64; ARM_ACTION_DIMS] {
     let d = pose_delta(before, after, DeltaFrame::Base);
     let (t, r) = (d.translation_m, d.rotation_rad);

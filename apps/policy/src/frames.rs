@@ -268,6 +268,7 @@ pub fn run(cfg: &FramesConfig, out: &Path, progress: bool) -> Result<Vec<FramesR
         let tc = TrainConfig {
             head: variant.head,
             ortho_variant: variant.ortho,
+            action_frame: variant.action_frame,
             seed,
             validation_every_nth_episode: 0,
             ..cfg.train.clone()
@@ -353,7 +354,8 @@ fn rate(ts: &[&FramesTrial]) -> String {
     bench::rate_text(&ts.iter().map(|t| t.success).collect::<Vec<_>>(), "")
 }
 
-/// The suite's report as Markdown: header, generated findings, the tables.
+/// The suite's report as a Markdown document of its own (`policy bench
+/// frames`): title, the run's header, then [`section`].
 pub fn report(cfg: &FramesConfig, runs: &[FramesRun], run: &RunInfo) -> String {
     let mut s = String::from("# Benchmark: the motion-frame suite (insertion along a turned socket's axis)\n\n");
     s += &format!(
@@ -364,6 +366,14 @@ pub fn report(cfg: &FramesConfig, runs: &[FramesRun], run: &RunInfo) -> String {
         run.machine,
         run.seconds / 60.0
     );
+    s + &section(cfg, runs, "##")
+}
+
+/// The suite's description, generated findings and tables, its headings
+/// at level `heading` ("##" in its own document, "###" inside the
+/// ablation suite's).
+pub fn section(cfg: &FramesConfig, runs: &[FramesRun], heading: &str) -> String {
+    let mut s = String::new();
     s += &format!(
         "The task (`openarm_tasks`, `TaskKind::Insert`): the right tool lines up in front of a socket, comes down to the line-up point and goes along the socket's own axis to the bottom of its bore ({:.0} mm deep, {:.0} mm clearance); touching the socket's body outside the bore jams the attempt. The socket turns about the vertical, so the direction of the final motion varies relative to the world, where a motion-centric action frame can help; the *aligned* condition is the control where it cannot.\n\n",
         openarm_tasks::SOCKET_DEPTH_M * 1e3,
@@ -383,9 +393,9 @@ pub fn report(cfg: &FramesConfig, runs: &[FramesRun], run: &RunInfo) -> String {
         cfg.rollouts,
         cfg.execution.describe(cfg.train.horizon),
     );
-    s += "## Findings (generated from the tables below)\n\n";
+    s += &format!("{heading} Findings (generated from the tables below)\n\n");
     s += &findings(cfg, runs);
-    s += "\n## Success (%, Wilson 95 % interval, pooled over seeds)\n\n";
+    s += &format!("\n{heading} Success (%, Wilson 95 % interval, pooled over seeds)\n\n");
     s += "| condition | split | demos | ";
     let heads: Vec<String> = cfg.variants.iter().map(Variant::label).collect();
     s += &format!("*scripted expert* | {} |\n", heads.join(" | "));
@@ -411,7 +421,9 @@ pub fn report(cfg: &FramesConfig, runs: &[FramesRun], run: &RunInfo) -> String {
         .map(|x| format!("*{}*: {}", x.as_str(), x.describe()))
         .join("; ");
     s += ".\n";
-    s += "\n## Final distance from the bottom of the bore (mm: median / 90th percentile / worst) and failure modes, largest demonstration count\n\n";
+    s += &format!(
+        "\n{heading} Final distance from the bottom of the bore (mm: median / 90th percentile / worst) and failure modes, largest demonstration count\n\n"
+    );
     let n = cfg.demos.iter().copied().max().unwrap_or(0);
     s += "| row | condition | split | distance | failures |\n|---|---|---|---|---|\n";
     let rows: Vec<(String, Option<Variant>)> = std::iter::once(("*scripted expert*".to_owned(), None))

@@ -9,8 +9,9 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use mcf_proto::{HeadKind, OrthoVariant};
 use policy::bench::{self, SuiteConfig, Variant};
+use policy::features::ActionFrame;
 use policy::runner::PolicyRunner;
-use policy::train::{self, TrainConfig};
+use policy::train::{self, Sampling, TrainConfig};
 use policy::{analyze, data};
 
 #[derive(Parser, Debug)]
@@ -247,9 +248,34 @@ enum BenchCommand {
         /// demonstrations (the control for the recovery data).
         #[arg(long)]
         clean_demos: bool,
+        /// How training batches draw their samples: sqrt (a task in
+        /// proportion to the square root of its samples), task_balanced
+        /// (every task equally often) or uniform (every step equally
+        /// often, so tasks with longer episodes are seen more).
+        #[arg(long, default_value = "sqrt")]
+        sampling: Sampling,
+        /// Demonstration counts of the motion-frame suite (`policy bench
+        /// frames`), which runs after the ablation with the same seeds,
+        /// rollouts and jobs and is a section of the same document.
+        #[arg(long, value_delimiter = ',', default_value = "30,150")]
+        frames_demos: Vec<usize>,
+        /// Optimiser steps per run of the motion-frame suite.
+        #[arg(long, default_value_t = 6000)]
+        frames_steps: u64,
+        /// The motion-frame suite's heads.
+        #[arg(long, value_delimiter = ',', default_value = "mlp,full")]
+        frames_heads: Vec<HeadKind>,
+        /// The motion-frame suite's heads also trained with tool-frame
+        /// deltas (`none`, the default: see `policy bench frames --help`).
+        #[arg(long, value_delimiter = ',', default_value = "none", value_parser = head_or_none)]
+        frames_tool_frame_heads: Vec<Option<HeadKind>>,
+        /// Leave the motion-frame suite out (the document then says so).
+        #[arg(long)]
+        no_frames: bool,
         /// The check profile: seed 0, 60 demonstrations per task, 3000
-        /// steps, 4 rollouts, the MLP and full heads (minutes, not the
-        /// hour of the full run; its figures are not the benchmark's).
+        /// steps, 4 rollouts, the MLP and full heads, and the motion-frame
+        /// suite's check profile (minutes, not the hour and a half of the
+        /// full run; its figures are not the benchmark's).
         #[arg(long)]
         quick: bool,
         /// Also write the document here (the repository's copy:
@@ -293,6 +319,12 @@ enum BenchCommand {
         /// The heads.
         #[arg(long, value_delimiter = ',', default_value = "mlp,full")]
         heads: Vec<HeadKind>,
+        /// Heads also trained with tool-frame deltas, e.g. `mlp` (`none`:
+        /// none, the default: the suite's expert keeps the tool at its home
+        /// orientation, so here the tool frame is the base frame turned by
+        /// a constant and the row would repeat the base-frame one).
+        #[arg(long, value_delimiter = ',', default_value = "none", value_parser = head_or_none)]
+        tool_frame_heads: Vec<Option<HeadKind>>,
         /// Parallel runs.
         #[arg(long, default_value_t = 2)]
         jobs: usize,
@@ -382,14 +414,59 @@ fn bench_train_config(steps: u64) -> TrainConfig {
     }
 }
 
-/// Each head with the per-prototype L_ortho (the paper's).
-fn per_prototype(heads: Vec<HeadKind>) -> Vec<Variant> {
+/// A head's name, or `none` (no head).
+fn head_or_none(s: &str) -> Result<Option<HeadKind>, String> {
+    match s {
+        "none" => Ok(None),
+        _ => s.parse().map(Some),
+    }
+}
+
+/// The motion-frame suite's options, as `policy bench frames` and
+/// `policy bench suite` take them.
+struct FramesArgs {
+    seeds: Vec<u64>,
+    demos: Vec<usize>,
+    steps: u64,
+    rollouts: usize,
+    heads: Vec<HeadKind>,
+    tool_frame_heads: Vec<HeadKind>,
+    jobs: usize,
+    quick: bool,
+    execution: bench::Execution,
+    demo_noise: openarm_tasks::DemoNoise,
+}
+
+/// The motion-frame suite's configuration; `quick` is its check profile
+/// (seed 0, 20 and 60 demonstrations, 1500 steps, 10 rollouts).
+fn frames_config(a: FramesArgs) -> policy::frames::FramesConfig {
+    let (seeds, demos, steps, rollouts) = if a.quick {
+        (vec![0], vec![20, 60], 1500, 10)
+    } else {
+        (a.seeds, a.demos, a.steps, a.rollouts)
+    };
+    policy::frames::FramesConfig {
+        seeds,
+        demos,
+        rollouts,
+        execution: a.execution,
+        demo_noise: a.demo_noise,
+        variants: per_prototype(a.heads, &a.tool_frame_heads),
+        train: bench_train_config(steps),
+        jobs: a.jobs,
+    }
+}
+
+/// Each head with the per-prototype L_ortho (the paper's), base-frame
+/// deltas; then each of `tool_frame` with tool-frame deltas.
+fn per_prototype(heads: Vec<HeadKind>, tool_frame: &[HeadKind]) -> Vec<Variant> {
     heads
         .into_iter()
-        .map(|head| Variant {
-            head,
-            ortho: OrthoVariant::PerPrototype,
-        })
+        .map(Variant::new)
+        .chain(tool_frame.iter().map(|&head| Variant {
+            action_frame: ActionFrame::Tool,
+            ..Variant::new(head)
+        }))
         .collect()
 }
 
@@ -749,9 +826,29 @@ fn bench_command(which: BenchCommand) -> Result<()> {
             jobs,
             heads,
             clean_demos,
+            sampling,
+            frames_demos,
+            frames_steps,
+            frames_heads,
+            frames_tool_frame_heads,
+            no_frames,
             quick,
             write_benchmarks,
         } => {
+            let frames_cfg = (!no_frames).then(|| {
+                frames_config(FramesArgs {
+                    seeds: seeds.clone(),
+                    demos: frames_demos,
+                    steps: frames_steps,
+                    rollouts,
+                    heads: frames_heads,
+                    tool_frame_heads: frames_tool_frame_heads.iter().flatten().copied().collect(),
+                    jobs,
+                    quick,
+                    execution: execution(execute, ensemble_decay),
+                    demo_noise: demo_noise(clean_demos),
+                })
+            });
             let (seeds, demos, heldout, steps, rollouts, heads) = if quick {
                 (vec![0], 60, 10, 3000, 4, vec![HeadKind::Mlp, HeadKind::Full])
             } else {
@@ -763,15 +860,12 @@ fn bench_command(which: BenchCommand) -> Result<()> {
                 heads.clone()
             }
             .into_iter()
-            .map(|head| Variant {
-                head,
-                ortho: OrthoVariant::PerPrototype,
-            })
+            .map(Variant::new)
             .collect();
             if heads.is_empty() || heads.contains(&HeadKind::Full) {
                 variants.push(Variant {
-                    head: HeadKind::Full,
                     ortho: OrthoVariant::Stacked,
+                    ..Variant::new(HeadKind::Full)
                 });
             }
             let cfg = SuiteConfig {
@@ -782,15 +876,33 @@ fn bench_command(which: BenchCommand) -> Result<()> {
                 execution: execution(execute, ensemble_decay),
                 demo_noise: demo_noise(clean_demos),
                 variants,
-                train: bench_train_config(steps),
+                train: TrainConfig {
+                    sampling,
+                    ..bench_train_config(steps)
+                },
                 jobs,
             };
             let began = Instant::now();
             let results = bench::run_suite(&cfg, &out, true)?;
             let baselines = bench::baselines(cfg.rollouts, &out.join("replays"))?;
+            let frames = match &frames_cfg {
+                Some(fc) => {
+                    let runs = policy::frames::run(fc, &out.join("frames"), true)?;
+                    let json = out.join("frames").join("frames.json");
+                    std::fs::write(&json, serde_json::to_string_pretty(&runs)?)
+                        .with_context(|| format!("cannot write {}", json.display()))?;
+                    Some((fc, runs))
+                }
+                None => None,
+            };
             let run = run_info(began);
             let mut text = bench::report(&cfg, &results, &baselines, &run);
             text += &bench::diagnostics(&cfg, &out)?;
+            text += "\n## The motion-frame suite: insertion along a turned socket's axis\n\n";
+            match &frames {
+                Some((fc, runs)) => text += &policy::frames::section(fc, runs, "###"),
+                None => text += "Left out of this run (`--no-frames`).\n",
+            }
             let (json, md) = bench::suite_paths(&out);
             std::fs::write(&json, serde_json::to_string_pretty(&results)?)?;
             std::fs::write(&md, &text)?;
@@ -808,25 +920,23 @@ fn bench_command(which: BenchCommand) -> Result<()> {
             steps,
             rollouts,
             heads,
+            tool_frame_heads,
             jobs,
             quick,
             write_benchmarks,
         } => {
-            let (seeds, demos, steps, rollouts) = if quick {
-                (vec![0], vec![20, 60], 1500, 10)
-            } else {
-                (seeds, demos, steps, rollouts)
-            };
-            let cfg = policy::frames::FramesConfig {
+            let cfg = frames_config(FramesArgs {
                 seeds,
                 demos,
+                steps,
                 rollouts,
+                heads,
+                tool_frame_heads: tool_frame_heads.iter().flatten().copied().collect(),
+                jobs,
+                quick,
                 execution: bench::Execution::like_policy_run(),
                 demo_noise: openarm_tasks::DemoNoise::training(),
-                variants: per_prototype(heads),
-                train: bench_train_config(steps),
-                jobs,
-            };
+            });
             let began = Instant::now();
             let runs = policy::frames::run(&cfg, &out, true)?;
             let run = run_info(began);
@@ -893,7 +1003,7 @@ fn bench_command(which: BenchCommand) -> Result<()> {
                 rollouts,
                 execution: bench::Execution::like_policy_run(),
                 demo_noise: demo_noise(false),
-                variants: per_prototype(heads),
+                variants: per_prototype(heads, &[]),
                 train: bench_train_config(steps),
                 jobs,
             };

@@ -296,6 +296,8 @@ pub struct ChunkPlanner {
     /// Per arm, the mean joint posture of the training data.
     rest_rad: Vec<JointVector>,
     rest_posture: RestPosture,
+    /// The frame of the checkpoint's tool deltas.
+    action_frame: DeltaFrame,
 }
 
 impl ChunkPlanner {
@@ -333,6 +335,7 @@ impl ChunkPlanner {
             position_tolerance_m: config.ik_position_tolerance_m,
             orientation_tolerance_rad: config.ik_orientation_tolerance_rad,
             max_step_rad: config.max_waypoint_step_rad,
+            action_frame: spec.action_frame.delta_frame(),
         })
     }
 
@@ -381,7 +384,7 @@ impl ChunkPlanner {
                     translation_m: nalgebra::Vector3::new(d[0], d[1], d[2]),
                     rotation_rad: nalgebra::Vector3::new(d[3], d[4], d[5]),
                 };
-                pose = apply_delta(&pose, &delta, DeltaFrame::Base);
+                pose = apply_delta(&pose, &delta, self.action_frame);
                 let solution = model.solve_ik(&IkTarget::Pose(pose), &q, &options);
                 if let Some(why) = self.unreachable(a, h, &solution, &q) {
                     if h == 0 {

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use crate::PolicyError;
 use crate::checkpoint::{self, CheckpointMeta, LossRecord};
 use crate::data::{self, ActionLabels, LoadedEpisode, NormStats, SampleSet};
-use crate::features::{ARM_ACTION_DIMS, DataSpec, Kinematics};
+use crate::features::{ARM_ACTION_DIMS, ActionFrame, DataSpec, Kinematics};
 
 /// Everything about a training run (`policy train --config FILE`, TOML;
 /// unknown keys are refused; missing keys take these defaults).
@@ -72,12 +72,16 @@ pub struct TrainConfig {
     /// stream where an episode has one, else the motion achieved),
     /// "recorded", "achieved".
     pub action_labels: ActionLabels,
-    /// How a batch draws its samples: "task_balanced" (every task equally
-    /// often, whatever its episodes' lengths) or "uniform" (every step of
-    /// every episode equally often: a task with short episodes is seen
-    /// less). A checkpoint written before this key was trained uniform
+    /// How a batch draws its samples: "sqrt" (the default: a task in
+    /// proportion to the square root of its samples), "task_balanced"
+    /// (every task equally often, whatever its episodes' lengths) or
+    /// "uniform" (every step of every episode equally often: a task with
+    /// short episodes is seen less). A checkpoint written before this key was trained uniform
     /// (`checkpoint::load` says so).
     pub sampling: Sampling,
+    /// The frame of the tool deltas the head predicts: "base" (the robot
+    /// base) or "tool" (the tool frame where each delta starts).
+    pub action_frame: ActionFrame,
 }
 
 /// How training batches draw their samples (`sampling` of the training
@@ -86,35 +90,98 @@ pub struct TrainConfig {
 #[serde(rename_all = "snake_case")]
 pub enum Sampling {
     /// A task uniformly, then one of its samples uniformly.
-    #[default]
     TaskBalanced,
     /// One sample uniformly among all.
     Uniform,
+    /// A task in proportion to the square root of its sample count, then
+    /// one of its samples uniformly: between the two above (the
+    /// temperature-scaled mixing of multi-task training, temperature 2).
+    /// The default: on the task suite the MLP head drawn task-balanced
+    /// fell short on pick-and-place, drawn uniformly on reach
+    /// (`apps/policy/README.md`, "Training").
+    #[default]
+    Sqrt,
+}
+
+impl Sampling {
+    /// Both, in `--sampling` order.
+    pub const ALL: [Sampling; 3] = [Sampling::TaskBalanced, Sampling::Uniform, Sampling::Sqrt];
+
+    /// The configuration's and the command line's name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::TaskBalanced => "task_balanced",
+            Self::Uniform => "uniform",
+            Self::Sqrt => "sqrt",
+        }
+    }
+}
+
+impl std::str::FromStr for Sampling {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL.into_iter().find(|k| k.as_str() == s).ok_or_else(|| {
+            let names: Vec<&str> = Self::ALL.iter().map(|k| k.as_str()).collect();
+            format!("unknown sampling `{s}`: use one of {}", names.join(", "))
+        })
+    }
 }
 
 /// Draws the sample pairs of a batch by a [`Sampling`].
 struct PairSampler {
-    /// The pairs of each task present (task-balanced), or every pair in one group.
+    /// The pairs of each task present, or every pair in one group (uniform).
     groups: Vec<Vec<(u32, u32)>>,
+    /// Cumulative weights of the groups, the last 1 (`None`: equal weights).
+    cumulative: Option<Vec<f64>>,
 }
 
 impl PairSampler {
     fn new(set: &SampleSet, sampling: Sampling) -> Self {
-        let groups = match sampling {
-            Sampling::Uniform => vec![set.pairs.clone()],
-            Sampling::TaskBalanced => {
-                let mut by_task: std::collections::BTreeMap<u32, Vec<(u32, u32)>> = Default::default();
-                for &pair in &set.pairs {
-                    by_task.entry(set.tasks[pair.1 as usize]).or_default().push(pair);
-                }
-                by_task.into_values().collect()
+        let by_task = || {
+            let mut by_task: std::collections::BTreeMap<u32, Vec<(u32, u32)>> = Default::default();
+            for &pair in &set.pairs {
+                by_task.entry(set.tasks[pair.1 as usize]).or_default().push(pair);
             }
+            by_task.into_values().collect::<Vec<_>>()
         };
-        Self { groups }
+        match sampling {
+            Sampling::Uniform => Self {
+                groups: vec![set.pairs.clone()],
+                cumulative: None,
+            },
+            Sampling::TaskBalanced => Self {
+                groups: by_task(),
+                cumulative: None,
+            },
+            Sampling::Sqrt => {
+                let groups = by_task();
+                let weights: Vec<f64> = groups.iter().map(|g| (g.len() as f64).sqrt()).collect();
+                let total: f64 = weights.iter().sum();
+                let mut sum = 0.0;
+                let cumulative = weights
+                    .iter()
+                    .map(|w| {
+                        sum += w / total;
+                        sum
+                    })
+                    .collect();
+                Self {
+                    groups,
+                    cumulative: Some(cumulative),
+                }
+            }
+        }
     }
 
     fn draw(&self, rng: &mut SmallRng) -> (u32, u32) {
-        let group = &self.groups[rng.random_range(0..self.groups.len())];
+        let g = match &self.cumulative {
+            None => rng.random_range(0..self.groups.len()),
+            Some(c) => {
+                let u: f64 = rng.random();
+                c.iter().position(|&x| u < x).unwrap_or(c.len() - 1)
+            }
+        };
+        let group = &self.groups[g];
         group[rng.random_range(0..group.len())]
     }
 }
@@ -145,7 +212,8 @@ impl Default for TrainConfig {
             validation_every_nth_episode: 10,
             include_failures: false,
             action_labels: ActionLabels::Auto,
-            sampling: Sampling::TaskBalanced,
+            sampling: Sampling::Sqrt,
+            action_frame: ActionFrame::Base,
         }
     }
 }
@@ -396,6 +464,8 @@ pub fn train(
             )));
         }
         spec = c.meta.data.clone();
+    } else {
+        spec.action_frame = config.action_frame;
     }
     let kin = Kinematics::new(&spec)?;
     let arms = spec.arms.len();
@@ -592,16 +662,28 @@ mod tests {
     fn task_balanced_batches_see_every_task_equally_and_uniform_ones_by_length() {
         assert!((share_of_task_1(Sampling::TaskBalanced) - 0.5).abs() < 0.02);
         assert!((share_of_task_1(Sampling::Uniform) - 9.0 / 98.0).abs() < 0.02);
+        // 89 pairs of task 0 and 9 of task 1: weights √89 and √9.
+        let sqrt = 3.0 / (3.0 + 89f64.sqrt());
+        assert!((share_of_task_1(Sampling::Sqrt) - sqrt).abs() < 0.02);
     }
 
     #[test]
     fn the_sampling_key_parses_by_name() {
-        assert_eq!(
-            TrainConfig::from_toml("steps = 10").unwrap().sampling,
-            Sampling::TaskBalanced
-        );
+        assert_eq!(TrainConfig::from_toml("steps = 10").unwrap().sampling, Sampling::Sqrt);
         let uniform = TrainConfig::from_toml("sampling = \"uniform\"").unwrap();
         assert_eq!(uniform.sampling, Sampling::Uniform);
         assert!(TrainConfig::from_toml("sampling = \"by_mood\"").is_err());
+        // The command line's names are the configuration's.
+        for sampling in Sampling::ALL {
+            let toml = format!("sampling = \"{}\"", sampling.as_str());
+            assert_eq!(TrainConfig::from_toml(&toml).unwrap().sampling, sampling);
+            assert_eq!(sampling.as_str().parse::<Sampling>(), Ok(sampling));
+        }
+        assert!(
+            "by_mood"
+                .parse::<Sampling>()
+                .unwrap_err()
+                .contains("task_balanced, uniform, sqrt")
+        );
     }
 }

@@ -6,12 +6,13 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use candle_core::Tensor;
-use mcf_proto::{HeadKind, OrthoVariant};
+use mcf_proto::HeadKind;
 use openarm_episode::{Dataset, EpisodeEnd, EpisodeStart, EpisodeWriter, Label, WriterOptions};
 use openarm_msgs::keys::RobotKeys;
 use openarm_tasks::{Perturbation, Scene, TaskInstance, TaskKind};
 use policy::bench::{self, SuiteConfig, Variant};
 use policy::checkpoint;
+use policy::features::ActionFrame;
 use policy::runner::PolicyRunner;
 use policy::train::{self, Sampling, TrainConfig};
 use policy::{analyze, data, stats};
@@ -154,11 +155,8 @@ fn same_seed_same_weights_and_a_resumed_run_ends_where_a_straight_one_does() {
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
 
     // The batches follow `sampling`: uniform draws other batches than the
-    // task-balanced default, and the checkpoint records which.
-    assert_eq!(
-        checkpoint::load(&a).unwrap().meta.train.sampling,
-        Sampling::TaskBalanced
-    );
+    // square-root default, and the checkpoint records which.
+    assert_eq!(checkpoint::load(&a).unwrap().meta.train.sampling, Sampling::Sqrt);
     let uniform = tmp.path().join("uniform");
     let cfg = TrainConfig {
         sampling: Sampling::Uniform,
@@ -406,16 +404,7 @@ fn the_benchmark_pipeline_runs_end_to_end_and_is_deterministic() {
         rollouts: 1,
         execution: bench::Execution::like_policy_run(),
         demo_noise: openarm_tasks::DemoNoise::training(),
-        variants: vec![
-            Variant {
-                head: HeadKind::Mlp,
-                ortho: OrthoVariant::PerPrototype,
-            },
-            Variant {
-                head: HeadKind::Full,
-                ortho: OrthoVariant::PerPrototype,
-            },
-        ],
+        variants: vec![Variant::new(HeadKind::Mlp), Variant::new(HeadKind::Full)],
         train: small_config(HeadKind::Full, 0, 8),
         jobs: 2,
     };
@@ -597,10 +586,7 @@ fn the_data_efficiency_curve_trains_one_point_per_size_on_nested_sets() {
         rollouts: 1,
         execution: bench::Execution::like_policy_run(),
         demo_noise: openarm_tasks::DemoNoise::training(),
-        variants: vec![Variant {
-            head: HeadKind::Mlp,
-            ortho: OrthoVariant::PerPrototype,
-        }],
+        variants: vec![Variant::new(HeadKind::Mlp)],
         train: small_config(HeadKind::Mlp, 0, 8),
         jobs: 2,
     };
@@ -717,17 +703,21 @@ fn the_motion_frame_suite_runs_end_to_end_with_its_ceiling_and_is_deterministic(
         rollouts: 2,
         execution: bench::Execution::like_policy_run(),
         demo_noise: openarm_tasks::DemoNoise::training(),
-        variants: vec![Variant {
-            head: HeadKind::Mlp,
-            ortho: OrthoVariant::PerPrototype,
-        }],
+        variants: vec![
+            Variant::new(HeadKind::Mlp),
+            Variant {
+                action_frame: ActionFrame::Tool,
+                ..Variant::new(HeadKind::Mlp)
+            },
+        ],
         train: small_config(HeadKind::Mlp, 0, 8),
         jobs: 2,
     };
     let run = |dir: &Path| frames::run(&cfg, dir, false).unwrap();
     let (a, b) = (run(&tmp.path().join("a")), run(&tmp.path().join("b")));
-    // The expert's row per condition, then one trained run per condition.
-    assert_eq!(a.len(), 4);
+    // The expert's row per condition, then per condition a trained run of
+    // each head (base-frame and tool-frame deltas).
+    assert_eq!(a.len(), 6);
     for r in &a {
         let splits: Vec<Split> = r.condition.splits().to_vec();
         assert_eq!(r.trials.len(), 2 * splits.len(), "{:?}", r.condition);
@@ -758,6 +748,16 @@ fn the_motion_frame_suite_runs_end_to_end_with_its_ceiling_and_is_deterministic(
     assert!(text.starts_with("# Benchmark: the motion-frame suite") && text.contains("## Findings"));
     assert!(text.contains("| turned | beyond | 3 | 100.0 [") && text.contains("| aligned | aligned | 3 |"));
     assert!(text.contains("*scripted expert*") && text.contains("BC w/ MLP head") && text.contains("test machine"));
+    assert!(text.contains("| BC w/ MLP head [tool-frame deltas] |"), "{text}");
+    // Inside the ablation suite's document: the same tables a level down.
+    let section = frames::section(&cfg, &a, "###");
+    assert!(section.contains("### Findings") && !section.contains("\n## ") && !section.contains("# Benchmark"));
+    // The tool-frame head's checkpoint says which frame its deltas are in
+    // (what `policy run` and the rollouts apply them in).
+    let base = PolicyRunner::load(&tmp.path().join("a/checkpoints/turned_mlp_n3_seed0")).unwrap();
+    let tool = PolicyRunner::load(&tmp.path().join("a/checkpoints/turned_mlp_tool_n3_seed0")).unwrap();
+    assert_eq!(base.spec().action_frame, ActionFrame::Base);
+    assert_eq!(tool.spec().action_frame, ActionFrame::Tool);
     // An insertion checkpoint in the ablation suite's evaluation: refused,
     // with where it is evaluated instead.
     let insertion = PolicyRunner::load(&tmp.path().join("a/checkpoints/turned_mlp_n3_seed0")).unwrap();
