@@ -714,6 +714,14 @@ mod tests {
         }
     }
 
+    /// The one arm's tool pose at each step.
+    fn tool_poses(kin: &Kinematics, steps: &[StepObservation]) -> Vec<Vec<Isometry3<f64>>> {
+        steps
+            .iter()
+            .map(|s| vec![kin.base_from_tool(0, &s.positions[0])])
+            .collect()
+    }
+
     /// Recorded labels in the tool frame, chained as `policy run` chains a
     /// chunk (each delta applied in the frame of the pose it starts from),
     /// reach the same commanded poses as the base-frame labels chained in
@@ -738,10 +746,7 @@ mod tests {
                 scene: Vec::new(),
             })
             .collect();
-        let tools: Vec<Vec<Isometry3<f64>>> = steps
-            .iter()
-            .map(|s| vec![kin.base_from_tool(0, &s.positions[0])])
-            .collect();
+        let tools = tool_poses(&kin, &steps);
         // Commands that lead the observed motion and turn a little further.
         let commands: Vec<Vec<Commanded>> = tools
             .iter()
@@ -797,10 +802,7 @@ mod tests {
                 }
             })
             .collect();
-        let tools: Vec<Vec<Isometry3<f64>>> = steps
-            .iter()
-            .map(|s| vec![kin.base_from_tool(0, &s.positions[0])])
-            .collect();
+        let tools = tool_poses(&kin, &steps);
         let (achieved, recorded) = episode_labels(&steps, &tools, None);
         let episode = LoadedEpisode {
             path: PathBuf::from("synthetic.mcap"),

@@ -90,10 +90,7 @@ impl ActionFrame {
 impl std::str::FromStr for ActionFrame {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL.into_iter().find(|k| k.as_str() == s).ok_or_else(|| {
-            let names: Vec<&str> = Self::ALL.iter().map(|k| k.as_str()).collect();
-            format!("unknown action frame `{s}`: use one of {}", names.join(", "))
-        })
+        crate::parse_by_name(s, &Self::ALL, Self::as_str, "action frame")
     }
 }
 

@@ -21,6 +21,7 @@ pub mod executor;
 pub mod features;
 pub mod frames;
 pub mod node;
+pub mod planner;
 pub mod plot;
 pub mod runner;
 pub mod stats;
@@ -73,4 +74,13 @@ pub enum PolicyError {
         /// Why.
         source: std::io::Error,
     },
+}
+
+/// The one of `all` whose `name` is `s`, or an error naming `what` and
+/// every accepted name (the `FromStr` of the configuration's enums).
+pub(crate) fn parse_by_name<T: Copy>(s: &str, all: &[T], name: fn(T) -> &'static str, what: &str) -> Result<T, String> {
+    all.iter().copied().find(|k| name(*k) == s).ok_or_else(|| {
+        let names: Vec<&str> = all.iter().map(|k| name(*k)).collect();
+        format!("unknown {what} `{s}`: use one of {}", names.join(", "))
+    })
 }

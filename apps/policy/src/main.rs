@@ -211,7 +211,7 @@ enum Command {
 
 #[derive(Subcommand, Debug)]
 enum BenchCommand {
-    /// Train every ablation row on the same demonstrations with several seeds and evaluate them on the same perturbed instances; writes BENCHMARKS.md and results.json.
+    /// Train every ablation row on the same demonstrations with several seeds and evaluate them on the same perturbed instances, then run the motion-frame suite (`policy bench frames`); writes BENCHMARKS.md (both suites), results.json and frames/frames.json.
     Suite {
         /// Output folder (datasets, checkpoints, results).
         #[arg(long, default_value = "bench_suite")]
@@ -332,8 +332,9 @@ enum BenchCommand {
         /// steps, 10 rollouts (minutes; its figures are not the benchmark's).
         #[arg(long)]
         quick: bool,
-        /// Also write the document here (the repository's copy:
-        /// apps/policy/FRAMES.md).
+        /// Also write the document here (the repository keeps this
+        /// suite as a section of apps/policy/BENCHMARKS.md, written by
+        /// `policy bench suite`).
         #[arg(long)]
         write_benchmarks: Option<PathBuf>,
     },

@@ -120,10 +120,7 @@ impl Sampling {
 impl std::str::FromStr for Sampling {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL.into_iter().find(|k| k.as_str() == s).ok_or_else(|| {
-            let names: Vec<&str> = Self::ALL.iter().map(|k| k.as_str()).collect();
-            format!("unknown sampling `{s}`: use one of {}", names.join(", "))
-        })
+        crate::parse_by_name(s, &Self::ALL, Self::as_str, "sampling")
     }
 }
 
@@ -685,5 +682,17 @@ mod tests {
                 .unwrap_err()
                 .contains("task_balanced, uniform, sqrt")
         );
+    }
+
+    #[test]
+    fn the_action_frame_key_parses_by_name_and_defaults_to_the_base() {
+        assert_eq!(TrainConfig::default().action_frame, ActionFrame::Base);
+        let tool = TrainConfig::from_toml("action_frame = \"tool\"").unwrap();
+        assert_eq!(tool.action_frame, ActionFrame::Tool);
+        assert!(TrainConfig::from_toml("action_frame = \"wrist\"").is_err());
+        for frame in ActionFrame::ALL {
+            assert_eq!(frame.as_str().parse::<ActionFrame>(), Ok(frame));
+        }
+        assert!("wrist".parse::<ActionFrame>().unwrap_err().contains("base, tool"));
     }
 }

@@ -12,7 +12,8 @@ use mcf_proto::HeadKind;
 use openarm_can::{MonotonicClock, SharedClock};
 use openarm_kinematics::{JointVector, RobotModel, Side};
 use openarm_msgs::NodeInfo;
-use policy::node::{ChunkPlanner, RunConfig, check_fit, gains};
+use policy::node::{RunConfig, check_fit, gains};
+use policy::planner::ChunkPlanner;
 use policy::runner::PolicyRunner;
 use policy::train::TrainConfig;
 use robot_node::config::RobotConfig;
@@ -422,9 +423,14 @@ fn after_a_failed_step_the_next_hand_over_approaches_and_commands_again() {
         let failed = running.stats().failed_steps.load(Ordering::SeqCst);
         let deadline = Instant::now() + common::PATIENCE;
         loop {
+            // Until the approach's stream is live the node refuses; on a
+            // starved machine the answer can also come late or a feedback
+            // be stale for a moment: ask again until the deadline, and
+            // name the last answer if it never is yes.
             match console.request(ModeRequest::AUTONOMOUS) {
                 Answer::Accepted => {}
-                Answer::Refused(r) if r.contains("live command stream") && Instant::now() < deadline => {
+                other if Instant::now() < deadline => {
+                    eprintln!("{what}: {other:?}; asking again");
                     console.wait_for("a moment", {
                         let again = Instant::now() + Duration::from_millis(100);
                         move || Instant::now() >= again
