@@ -431,7 +431,7 @@ struct FramesArgs {
     steps: u64,
     rollouts: usize,
     heads: Vec<HeadKind>,
-    tool_frame_heads: Vec<HeadKind>,
+    tool_frame_heads: Vec<Option<HeadKind>>,
     jobs: usize,
     quick: bool,
     execution: bench::Execution,
@@ -452,19 +452,20 @@ fn frames_config(a: FramesArgs) -> policy::frames::FramesConfig {
         rollouts,
         execution: a.execution,
         demo_noise: a.demo_noise,
-        variants: per_prototype(a.heads, &a.tool_frame_heads),
+        variants: head_variants(a.heads, &a.tool_frame_heads),
         train: bench_train_config(steps),
         jobs: a.jobs,
     }
 }
 
 /// Each head with the per-prototype L_ortho (the paper's), base-frame
-/// deltas; then each of `tool_frame` with tool-frame deltas.
-fn per_prototype(heads: Vec<HeadKind>, tool_frame: &[HeadKind]) -> Vec<Variant> {
+/// deltas; then each of `tool_frame` (the command line's list, `none`
+/// entries dropped) with tool-frame deltas.
+fn head_variants(heads: Vec<HeadKind>, tool_frame: &[Option<HeadKind>]) -> Vec<Variant> {
     heads
         .into_iter()
         .map(Variant::new)
-        .chain(tool_frame.iter().map(|&head| Variant {
+        .chain(tool_frame.iter().flatten().map(|&head| Variant {
             action_frame: ActionFrame::Tool,
             ..Variant::new(head)
         }))
@@ -843,7 +844,7 @@ fn bench_command(which: BenchCommand) -> Result<()> {
                     steps: frames_steps,
                     rollouts,
                     heads: frames_heads,
-                    tool_frame_heads: frames_tool_frame_heads.iter().flatten().copied().collect(),
+                    tool_frame_heads: frames_tool_frame_heads,
                     jobs,
                     quick,
                     execution: execution(execute, ensemble_decay),
@@ -932,7 +933,7 @@ fn bench_command(which: BenchCommand) -> Result<()> {
                 steps,
                 rollouts,
                 heads,
-                tool_frame_heads: tool_frame_heads.iter().flatten().copied().collect(),
+                tool_frame_heads,
                 jobs,
                 quick,
                 execution: bench::Execution::like_policy_run(),
@@ -1004,7 +1005,7 @@ fn bench_command(which: BenchCommand) -> Result<()> {
                 rollouts,
                 execution: bench::Execution::like_policy_run(),
                 demo_noise: demo_noise(false),
-                variants: per_prototype(heads, &[]),
+                variants: head_variants(heads, &[]),
                 train: bench_train_config(steps),
                 jobs,
             };
