@@ -419,7 +419,7 @@ fn bench_train_config(steps: u64) -> TrainConfig {
 fn head_or_none(s: &str) -> Result<Option<HeadKind>, String> {
     match s {
         "none" => Ok(None),
-        _ => s.parse().map(Some),
+        _ => s.parse().map(Some).map_err(|e: String| format!("{e}, or none")),
     }
 }
 
