@@ -3,10 +3,12 @@
 # the simulated stack of scripts/run-sim.sh: the robot node on simulated
 # arms, the collector recording an episode, the tracker stand-in (`policy
 # scene --task reach`) and the shipped policy (`policy run
-# apps/policy/sim/reach`) in autonomous mode. Once the tracker says the
-# task is done it saves a PNG of the Arms tab and one of the Policy tab
-# (that policy's live frame axes and gates), and checks that the console
-# saw every process, all four arms and autonomous mode.
+# apps/policy/sim/reach`) in autonomous mode, and the simulated cameras
+# (`openarm-camera --sim`, at 5 fps here: a software renderer shares the
+# two cores). Once the tracker says the task is done it saves a PNG of the
+# Arms tab, the Cameras tab and the Policy tab (that policy's live frame
+# axes and gates), and checks that the console saw every process, all four
+# arms and autonomous mode, and on the Cameras tab all three cameras live.
 #
 #   scripts/console-screenshot.sh [OUT_DIR]     (default docs/console)
 #
@@ -49,6 +51,10 @@ pids+=($!)
 pids+=($!)
 RAYON_NUM_THREADS=1 "$bin/policy" run apps/policy/sim/reach --robot "$robot" --node "$node" >"$tmp/policy.log" 2>&1 &
 pids+=($!)
+# Niced: on two cores the cameras yield to the node and the policy (a
+# late frame is counted as dropped; a late command holds the arms).
+nice -n 10 "$bin/openarm-camera" --sim --rate-hz 5 --robot "$robot" --node "$node" >"$tmp/camera.log" 2>&1 &
+pids+=($!)
 for _ in $(seq 600); do grep -q "policy: driving" "$tmp/policy.log" && break; sleep 0.1; done
 grep -q "policy: driving" "$tmp/policy.log" || { echo "console-screenshot: the policy did not start:" >&2; cat "$tmp/policy.log" >&2; exit 1; }
 "$bin/collector" start --task "reach the two targets" --operator demo --robot "$robot" --node "$node" >/dev/null
@@ -70,11 +76,19 @@ grep -q "policy scene: task done" "$tmp/scene.log" || {
   exit 1
 }
 status=0
-for tab in arms policy; do
+for tab in arms cameras policy; do
+  # The policy holds the reached targets; a starved moment of it can still
+  # trip the watchdog: hand over again before the shot, as an operator would.
+  if grep "openarm-node: mode" "$tmp/node.log" | tail -n 1 | grep -q "older than"; then
+    echo "console-screenshot: the watchdog held the arms; handing over again" >&2
+    "$bin/openarm-node" --robot "$robot" request autonomous --node "$node" --timeout-secs 60 >/dev/null
+  fi
   line=$("$bin/openarm-console" --robot "$robot" --node "$node" --fresh --tab "$tab" \
     --screenshot "$out/$tab.png" --screenshot-after-secs 6)
   echo "$line"
-  for want in "node alive" "collector alive" "policy alive (a policy)" "arms live 4/4" "mode autonomous"; do
+  wants=("node alive" "collector alive" "policy alive (a policy)" "arms live 4/4" "mode autonomous")
+  [[ $tab == cameras ]] && wants+=("cameras live 3/3")
+  for want in "${wants[@]}"; do
     [[ $line == *"$want"* ]] || { echo "console-screenshot: the $tab screenshot did not see: $want" >&2; status=1; }
   done
 done
@@ -86,9 +100,11 @@ fi
 if ((status != 0)); then
   echo "console-screenshot: the node's log (last 20 lines):" >&2
   tail -n 20 "$tmp/node.log" >&2
+  echo "console-screenshot: the cameras' log:" >&2
+  tail -n 20 "$tmp/camera.log" >&2
 fi
 # Independent check of the files: PNG signature and size from the header.
-python3 - "$out/arms.png" "$out/policy.png" <<'PY'
+python3 - "$out/arms.png" "$out/cameras.png" "$out/policy.png" <<'PY'
 import struct, sys, zlib
 for path in sys.argv[1:]:
     data = open(path, "rb").read()

@@ -3,7 +3,10 @@
 # simulated arms (a scripted operator moves the leaders), the collector
 # recording into datasets/sim/, a tracker stand-in publishing the task
 # suite's reach scene (`policy scene`), the shipped MCF-Proto policy
-# (apps/policy/sim/reach, `policy run`), and the operator console. Press
+# (apps/policy/sim/reach, `policy run`), the simulated cameras (a scene
+# camera and a wrist camera per follower, `openarm-camera --sim`, at 15 fps
+# so the two-core machines this runs on keep up; the collector records
+# them, the console's Cameras tab shows them), and the operator console. Press
 # Teleop to follow the leaders; press Autonomous and the policy brings the
 # followers to its start posture, then reaches the two targets (the
 # `policy scene` line says "task done"); the Policy tab shows that
@@ -24,11 +27,11 @@ synthetic=false
 case "${1:-}" in
   "") ;;
   --synthetic-policy) synthetic=true ;;
-  -h | --help) sed -n '2,22p' "$0"; exit 0 ;;
+  -h | --help) sed -n '2,/^set -euo/p' "$0" | sed '$d'; exit 0 ;;
   *) echo "run-sim: unknown option $1 (--synthetic-policy or nothing; --help)" >&2; exit 2 ;;
 esac
-echo "run-sim: building the node, the collector, the policy and the console (the first build takes minutes)"
-cargo build -q -p robot_node -p collector -p operator_ui -p policy --bins
+echo "run-sim: building the node, the collector, the cameras, the policy and the console (the first build takes minutes)"
+cargo build -q -p robot_node -p collector -p camera -p operator_ui -p policy --bins
 bin=target/debug
 pids=()
 cleanup() {
@@ -45,6 +48,8 @@ trap 'exit 130' INT TERM
 "$bin/openarm-node" --sim --stale-motor-ms 250 &
 pids+=($!)
 "$bin/collector" record --dataset sim &
+pids+=($!)
+"$bin/openarm-camera" --sim --rate-hz 15 &
 pids+=($!)
 if $synthetic; then
   "$bin/openarm-console" synthetic-telemetry 2>/dev/null &

@@ -5,7 +5,8 @@
 # - the console's window under Xvfb (tests, screenshots): xvfb, Mesa's
 #   OpenGL (libgl1-mesa-dri, libegl-mesa0), libxkbcommon-x11-0 for winit
 # - stress-ng: the CPU hog that scripts/load-test.sh runs beside the suite
-# - python3 with mcap-ros2-support, to decode the wire format independently
+# - python3 with mcap-ros2-support, to decode the wire format independently,
+#   and Pillow, to decode recorded camera images
 #   (the kernel .deb is downloaded, never installed, by tests/vcan_vm/vcan-vm.sh)
 set -euo pipefail
 sudo=""
@@ -26,8 +27,9 @@ fi
 # The independent decoder check of the wire contract (Python mcap-ros2-support).
 # Python tools that check the wire format independently: mcap-ros2-support
 # (ROS 2 CDR decoder) and eclipse-zenoh (in lockstep with the Rust zenoh 1.10.2).
-if ! python3 -c 'import mcap_ros2, zenoh' 2>/dev/null; then
-  echo "setup: installing mcap-ros2-support and eclipse-zenoh (pip)"
-  python3 -m pip install -q --disable-pip-version-check mcap-ros2-support==0.6.0 eclipse-zenoh==1.10.2
+# Pillow decodes the recorded camera images (JPEG) independently.
+if ! python3 -c 'import mcap_ros2, zenoh, PIL' 2>/dev/null; then
+  echo "setup: installing mcap-ros2-support, eclipse-zenoh and pillow (pip)"
+  python3 -m pip install -q --disable-pip-version-check mcap-ros2-support==0.6.0 eclipse-zenoh==1.10.2 pillow==13.0.0
 fi
 command -v cargo >/dev/null || { echo "setup: cargo is missing: install Rust 1.95 (rustup)" >&2; exit 1; }

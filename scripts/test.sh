@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # All tests: the workspace on this machine, the message encoding checked
-# by Python's mcap-ros2-support decoder, recorded episodes checked by
-# Python's mcap reader, the console in a real window under Xvfb against the
+# by Python's mcap-ros2-support decoder, recorded episodes (with and without
+# cameras) checked by Python's mcap reader and Pillow, the console in a real window under Xvfb against the
 # simulated stack, then the SocketCAN suite inside
 # a QEMU guest with a real Linux CAN stack (tests/vcan_vm). Run
 # scripts/setup.sh once first.
@@ -39,6 +39,9 @@ cargo run -q -p openarm_msgs --example dump_samples | python3 crates/openarm_msg
 scripts/python-zenoh-check.sh
 # Episodes recorded (and one killed) with the real binaries, read by Python's mcap.
 scripts/collector-python-check.sh
+# A session with three simulated cameras recorded with the real binaries:
+# every image decoded by Pillow, every frame accounted for.
+scripts/camera-python-check.sh
 # The console's real window (eframe, OpenGL on Mesa llvmpipe) under Xvfb,
 # against the node, the collector and synthetic telemetry: screenshots checked.
 shots=$(mktemp -d)

@@ -141,7 +141,9 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Show one episode: task, label, streams, rates, gaps.
+    /// Show one episode: task, label, streams, rates, gaps, and for an
+    /// episode with cameras their sync report (capture stamps against the
+    /// follower joint states, frame-time jitter, capture-to-recorder latency).
     Info {
         /// Episode file.
         episode: PathBuf,
@@ -489,6 +491,41 @@ fn info(path: &Path) -> Result<ExitCode> {
             println!(
                 "  {:<48} {:>8} {:>10.2} {:>10.4} {:>5} {:>7}",
                 s.topic, s.messages, s.rate_hz, s.largest_interval_s, s.gaps, s.missing
+            );
+        }
+    }
+    let sync = openarm_episode::camera_sync(&ep, openarm_episode::sync::DEFAULT_TOLERANCE_NS)?;
+    if !sync.is_empty() {
+        println!(
+            "cameras   capture stamps against the follower joint states (nearest state, tolerance {:.0} ms):",
+            openarm_episode::sync::DEFAULT_TOLERANCE_NS as f64 / 1e6
+        );
+        println!(
+            "  {:<40} {:>6} {:>7} {:>17} {:>9} {:>20} {:>9} {:>17}",
+            "image stream",
+            "frames",
+            "Hz",
+            "interval ms",
+            "jitter ms",
+            "|offset| ms p50/p99/max",
+            "unmatched",
+            "latency ms p50/p99"
+        );
+        for c in &sync {
+            println!(
+                "  {:<40} {:>6} {:>7.2} {:>8.1} (max {:>5.1}) {:>9.2} {:>6.2}/{:>6.2}/{:>6.2} {:>9} {:>8.1}/{:<8.1}",
+                c.topic,
+                c.frames,
+                c.rate_hz,
+                c.interval_mean_s * 1e3,
+                c.interval_max_s * 1e3,
+                c.interval_std_s * 1e3,
+                c.offset_abs_p50_s * 1e3,
+                c.offset_abs_p99_s * 1e3,
+                c.offset_abs_max_s * 1e3,
+                c.unmatched_frames,
+                c.latency_p50_s * 1e3,
+                c.latency_p99_s * 1e3
             );
         }
     }

@@ -7,6 +7,11 @@
 //! decimate the 1 kHz arm states to [`ARM_STATE_FORWARD_HZ`] and `try_send`
 //! into a bounded queue: they never block, and a full queue is counted, not
 //! waited for. The UI drains the queue once per frame ([`Link::poll`]).
+//!
+//! Camera images are decimated to [`CAMERA_PREVIEW_HZ`] per camera in the
+//! callback and handed (`try_send`, never waiting) to a decoder thread that
+//! decodes the JPEG and scales it to at most [`CAMERA_PREVIEW_WIDTH_PX`]
+//! wide: the UI thread only uploads a texture.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, Sender, SyncSender, TryRecvError, TrySendError};
@@ -15,15 +20,20 @@ use std::time::{Duration, Instant};
 
 use openarm_msgs::keys::{ARMS, RobotKeys};
 use openarm_msgs::{
-    ArmState, CollectorState, EpisodeCommand, Health, ModeRequest, ModeState, PolicyTask, PolicyTelemetry,
+    ArmState, CameraStatus, CollectorState, CompressedImage, EpisodeCommand, Health, ModeRequest, ModeState,
+    PolicyTask, PolicyTelemetry,
 };
 use openarm_transport::{Session, Subscription, TransportError};
 
-use crate::model::{Console, Incoming, Outgoing};
+use crate::model::{CameraFrame, Console, Incoming, Outgoing};
 
 /// Arm states handed to the UI per arm and second (the node publishes at up
 /// to 1 kHz; the plots keep 50 Hz).
 pub const ARM_STATE_FORWARD_HZ: f64 = 100.0;
+/// Camera previews handed to the UI per camera and second.
+pub const CAMERA_PREVIEW_HZ: f64 = 10.0;
+/// Previews are scaled down (by whole factors) to at most this width.
+pub const CAMERA_PREVIEW_WIDTH_PX: u32 = 400;
 /// Incoming messages queued for the UI at most.
 const QUEUE: usize = 8192;
 /// At most this many messages are applied per frame, so a backlog never freezes a frame.
@@ -242,6 +252,11 @@ fn declare(session: &Session, keys: &RobotKeys, inbox: &Inbox) -> Result<Declare
     subs.push(
         session.subscribe::<ModeState, _>(&keys.mode_state(), forward(inbox, |m| Incoming::ModeState(Box::new(m))))?,
     );
+    subs.push(session.subscribe::<CameraStatus, _>(
+        &keys.camera_status("*"),
+        forward(inbox, |m| Incoming::CameraStatus(Box::new(m))),
+    )?);
+    subs.push(camera_previews(session, keys, inbox)?);
     subs.push(session.subscribe::<Health, _>(&keys.health(), forward(inbox, |m| Incoming::Health(Box::new(m))))?);
     subs.push(session.subscribe::<CollectorState, _>(
         &keys.collector_state(),
@@ -273,4 +288,163 @@ fn ask_node_info(session: &Session, key: &str, inbox: &Inbox, stop: &AtomicBool)
         }
         std::thread::sleep(Duration::from_millis(100));
     }
+}
+
+/// The latest undecoded image of each camera, waiting for the decoder.
+type Pending = Arc<(
+    Mutex<std::collections::BTreeMap<String, (Vec<u8>, u64)>>,
+    std::sync::Condvar,
+)>;
+
+/// The cameras' images: decimated here, decoded on a thread of their own.
+/// Each camera has one slot that a newer image overwrites, and the decoder
+/// takes the cameras in turn: a busy decoder shows older previews less
+/// often, never one camera's at the expense of another's.
+fn camera_previews(session: &Session, keys: &RobotKeys, inbox: &Inbox) -> Result<Subscription, TransportError> {
+    let pending: Pending = Arc::default();
+    {
+        let inbox = inbox.clone();
+        let pending = Arc::clone(&pending);
+        std::thread::Builder::new()
+            .name("console-jpeg".into())
+            .spawn(move || {
+                let mut last_served = String::new();
+                loop {
+                    let next = {
+                        let Ok(mut slots) = pending.0.lock() else { return };
+                        while slots.is_empty() {
+                            slots = match pending.1.wait(slots) {
+                                Ok(s) => s,
+                                Err(_) => return,
+                            };
+                        }
+                        // The first camera after the one served last (round robin).
+                        let name = slots
+                            .range::<String, _>((std::ops::Bound::Excluded(&last_served), std::ops::Bound::Unbounded))
+                            .next()
+                            .or_else(|| slots.iter().next())
+                            .map(|(k, _)| k.clone());
+                        name.and_then(|n| slots.remove(&n).map(|v| (n, v)))
+                    };
+                    let Some((camera, (bytes, received_unix_ns))) = next else {
+                        continue;
+                    };
+                    last_served = camera.clone();
+                    // A decoder bug on a hostile image must not end the previews.
+                    let name = camera.clone();
+                    let decoded =
+                        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| decode_preview(camera, &bytes)));
+                    let mut preview = decoded.unwrap_or_else(|_| Incoming::CameraUndecodable {
+                        camera: name,
+                        error: "the JPEG decoder failed on this image".into(),
+                    });
+                    if let Incoming::CameraFrame(frame) = &mut preview {
+                        frame.received_unix_ns = received_unix_ns;
+                    }
+                    inbox.put(preview);
+                }
+            })
+            .ok();
+    }
+    let last: Mutex<std::collections::BTreeMap<String, Instant>> = Mutex::default();
+    let period = Duration::from_secs_f64(1.0 / CAMERA_PREVIEW_HZ);
+    session.subscribe_raw(&keys.all_camera_images(), move |key, bytes| {
+        let camera = key.split('/').nth(3).unwrap_or_default().to_owned();
+        let now = Instant::now();
+        let due = {
+            let Ok(mut last) = last.lock() else { return };
+            let due = last
+                .get(&camera)
+                .is_none_or(|t| now.saturating_duration_since(*t) >= period);
+            if due {
+                last.insert(camera.clone(), now);
+            }
+            due
+        };
+        if due {
+            let received_unix_ns = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos() as u64);
+            if let Ok(mut slots) = pending.0.lock() {
+                slots.insert(camera, (bytes.to_vec(), received_unix_ns));
+                pending.1.notify_one();
+            }
+        }
+    })
+}
+
+/// Decode a `CompressedImage` payload's JPEG and scale it for display.
+pub fn decode_preview(camera: String, bytes: &[u8]) -> Incoming {
+    let fail = |camera: String, error: String| Incoming::CameraUndecodable { camera, error };
+    let image = match openarm_msgs::decode::<CompressedImage>(bytes) {
+        Ok(m) => m,
+        Err(e) => return fail(camera, e.to_string()),
+    };
+    if image.format != "jpeg" {
+        return fail(
+            camera,
+            format!("format `{}`: the console shows JPEG only", image.format),
+        );
+    }
+    let mut decoder = jpeg_decoder::Decoder::new(image.data.as_slice());
+    if let Err(e) = decoder.read_info() {
+        return fail(camera, e.to_string());
+    }
+    let Some(info) = decoder.info() else {
+        return fail(camera, "no image header".into());
+    };
+    let (source_w, source_h) = (u32::from(info.width), u32::from(info.height));
+    // Decode at a reduced size straight away (the DCT scaled by 1/2, 1/4 or
+    // 1/8): a quarter of the work for a 640-px image.
+    let factor = source_w.div_ceil(CAMERA_PREVIEW_WIDTH_PX).max(1);
+    if factor > 1
+        && let Err(e) = decoder.scale((source_w / factor) as u16, (source_h / factor) as u16)
+    {
+        return fail(camera, e.to_string());
+    }
+    let pixels = match decoder.decode() {
+        Ok(p) => p,
+        Err(e) => return fail(camera, e.to_string()),
+    };
+    let Some(info) = decoder.info() else {
+        return fail(camera, "no image header".into());
+    };
+    let (w, h) = (u32::from(info.width), u32::from(info.height));
+    let rgb: Vec<u8> = match info.pixel_format {
+        jpeg_decoder::PixelFormat::RGB24 => pixels,
+        jpeg_decoder::PixelFormat::L8 => pixels.iter().flat_map(|&l| [l, l, l]).collect(),
+        other => return fail(camera, format!("pixel format {other:?} is not shown")),
+    };
+    if rgb.len() != (w * h * 3) as usize {
+        return fail(camera, format!("{} bytes for {w}×{h} RGB", rgb.len()));
+    }
+    // Whole-factor box filter down to the preview width.
+    let factor = w.div_ceil(CAMERA_PREVIEW_WIDTH_PX).max(1);
+    let (pw, ph) = (w / factor, h / factor);
+    let mut out = Vec::with_capacity((pw * ph * 3) as usize);
+    for y in 0..ph {
+        for x in 0..pw {
+            let mut sum = [0u32; 3];
+            for dy in 0..factor {
+                let row = ((y * factor + dy) * w + x * factor) as usize * 3;
+                for dx in 0..factor as usize {
+                    for c in 0..3 {
+                        sum[c] += u32::from(rgb[row + dx * 3 + c]);
+                    }
+                }
+            }
+            let n = factor * factor;
+            out.extend(sum.map(|v| (v / n) as u8));
+        }
+    }
+    Incoming::CameraFrame(Box::new(CameraFrame {
+        camera,
+        width_px: pw,
+        height_px: ph,
+        rgb: out,
+        source_width_px: source_w,
+        source_height_px: source_h,
+        stamp: image.header.stamp,
+        received_unix_ns: 0,
+    }))
 }

@@ -42,7 +42,7 @@ struct Args {
     /// Print the default keymap and exit.
     #[arg(long)]
     print_keymap: bool,
-    /// Start on this tab: arms, policy or health.
+    /// Start on this tab: arms, cameras, policy or health.
     #[arg(long, value_parser = parse_tab)]
     tab: Option<Tab>,
     /// Theme for this run: dark or light.
@@ -82,9 +82,10 @@ enum Command {
 fn parse_tab(s: &str) -> Result<Tab, String> {
     match s {
         "arms" => Ok(Tab::Arms),
+        "cameras" => Ok(Tab::Cameras),
         "policy" => Ok(Tab::Policy),
         "health" => Ok(Tab::Health),
-        other => Err(format!("unknown tab `{other}`: arms, policy or health")),
+        other => Err(format!("unknown tab `{other}`: arms, cameras, policy or health")),
     }
 }
 
@@ -146,9 +147,15 @@ impl App {
                         .iter()
                         .filter(|a| a.latest.as_ref().is_some_and(|s| s.is_fresh(now)))
                         .count();
+                    let cameras_live = c
+                        .cameras
+                        .values()
+                        .filter(|f| f.frame.as_ref().is_some_and(|s| s.is_fresh(now)))
+                        .count();
+                    let cameras = c.cameras.len();
                     match result {
                         Ok(()) => println!(
-                            "screenshot {} ({}x{} px): node {}, collector {}, policy {}{}, arms live {live}/{}, mode {}",
+                            "screenshot {} ({}x{} px): node {}, collector {}, policy {}{}, arms live {live}/{}, cameras live {cameras_live}/{cameras}, mode {}",
                             path.display(),
                             image.size[0],
                             image.size[1],

@@ -6,15 +6,15 @@
 //! or the collector did not report: a request is only "sent" until the
 //! answer with its id arrives.
 
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 use std::time::{Duration, Instant};
 
 use openarm_kinematics::{JointVector, ModelVersion, RobotModel, Side};
 use openarm_msgs::keys::ARMS;
 use openarm_msgs::motor_status;
 use openarm_msgs::{
-    ArmState, CollectorState, EpisodeCommand, Header, Health, ModeRequest, ModeState, NodeInfo, PolicyTask,
-    PolicyTelemetry,
+    ArmState, CameraStatus, CollectorState, EpisodeCommand, Header, Health, ModeRequest, ModeState, NodeInfo,
+    PolicyTask, PolicyTelemetry, Time,
 };
 
 /// A process counts as alive while its last message is younger than this
@@ -84,6 +84,56 @@ pub enum Incoming {
     },
     /// A publish failed.
     SendFailed(String),
+    /// A camera's preview frame, decoded (and scaled down) off the UI thread.
+    CameraFrame(Box<CameraFrame>),
+    /// A camera's counters.
+    CameraStatus(Box<CameraStatus>),
+    /// A camera image that did not decode as JPEG.
+    CameraUndecodable {
+        /// The camera.
+        camera: String,
+        /// What was wrong.
+        error: String,
+    },
+}
+
+/// A camera's preview: its latest image, decoded and scaled for display.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraFrame {
+    /// The camera (its key level).
+    pub camera: String,
+    /// The preview's size, px.
+    pub width_px: u32,
+    /// px
+    pub height_px: u32,
+    /// R G B per pixel, rows top to bottom.
+    pub rgb: Vec<u8>,
+    /// The image's size as the camera sent it, px.
+    pub source_width_px: u32,
+    /// px
+    pub source_height_px: u32,
+    /// The capture stamp.
+    pub stamp: Time,
+    /// When the console received it (UNIX ns): the age at receipt is the
+    /// camera-to-console latency, whatever the UI's frame rate.
+    pub received_unix_ns: u64,
+}
+
+/// What the console knows of one camera.
+#[derive(Debug, Clone, Default)]
+pub struct CameraFeed {
+    /// The latest preview.
+    pub frame: Option<Stamped<CameraFrame>>,
+    /// Previews received (+1 each: the view uploads a texture when it changes).
+    pub previews: u64,
+    /// The camera's latest counters.
+    pub status: Option<Stamped<CameraStatus>>,
+    /// Images that did not decode, and the last reason.
+    pub undecodable: u64,
+    /// The last decode error.
+    pub last_error: String,
+    /// Whether its last counts showed over 5 % of its frames dropped.
+    pub overloaded: bool,
 }
 
 /// What the console sends.
@@ -285,6 +335,8 @@ pub struct Console {
     pub inputs_dropped: u64,
     /// Payloads that did not decode.
     pub undecodable: u64,
+    /// The cameras seen, by name.
+    pub cameras: BTreeMap<String, CameraFeed>,
     model: RobotModel,
     outbox: Vec<Outgoing>,
     next_id: u64,
@@ -336,6 +388,7 @@ impl Console {
             events: VecDeque::new(),
             inputs_dropped: 0,
             undecodable: 0,
+            cameras: BTreeMap::new(),
             model,
             outbox: Vec::new(),
             next_id,
@@ -569,6 +622,55 @@ impl Console {
                 }
             }
             Incoming::SendFailed(reason) => self.log(now, Severity::Error, format!("send failed: {reason}")),
+            Incoming::CameraFrame(frame) => {
+                let feed = self.cameras.entry(frame.camera.clone()).or_default();
+                feed.previews += 1;
+                feed.frame = Some(Stamped { msg: *frame, at: now });
+            }
+            Incoming::CameraStatus(status) => {
+                let feed = self.cameras.entry(status.camera.clone()).or_default();
+                let (dropped_before, seq_before) = feed
+                    .status
+                    .as_ref()
+                    .map_or((0, 0), |s| (s.msg.frames_dropped, s.msg.last_frame_seq));
+                let newly = status.frames_dropped.saturating_sub(dropped_before);
+                let frame_times = status.last_frame_seq.saturating_sub(seq_before).max(1);
+                let camera = status.camera.clone();
+                feed.status = Some(Stamped { msg: *status, at: now });
+                // Over 5 % of the frames since the last count: an
+                // overloaded camera, not a transient (LeRobot's rule of
+                // thumb). Logged when it starts and when it ends (under
+                // 1 % again), so a camera near the line does not flood the log.
+                let overloaded = if feed.overloaded {
+                    newly * 100 > frame_times
+                } else {
+                    newly * 20 > frame_times
+                };
+                if overloaded != feed.overloaded {
+                    feed.overloaded = overloaded;
+                    let (severity, text) = if overloaded {
+                        (
+                            Severity::Warning,
+                            format!("camera {camera}: {newly} of {frame_times} frames dropped (over 5 %)"),
+                        )
+                    } else {
+                        (Severity::Info, format!("camera {camera}: keeping up again"))
+                    };
+                    self.log(now, severity, text);
+                }
+            }
+            Incoming::CameraUndecodable { camera, error } => {
+                let feed = self.cameras.entry(camera.clone()).or_default();
+                feed.undecodable += 1;
+                if feed.last_error != error {
+                    feed.last_error = error.clone();
+                    self.log(
+                        now,
+                        Severity::Error,
+                        format!("camera {camera}: image does not decode: {error}"),
+                    );
+                }
+            }
         }
     }
 

@@ -306,3 +306,48 @@ fn crash_safety_warns_when_the_collector_falls_behind_its_bound() {
     assert_eq!(severity, Severity::Error, "behind now: {text}");
     assert!(text.contains("--no-fsync"), "{text}");
 }
+
+#[test]
+fn an_overloaded_camera_is_logged_when_it_starts_and_when_it_ends() {
+    use openarm_msgs::CameraStatus;
+    let t0 = Instant::now();
+    let mut c = Console::new("lab", "tcp/x", t0);
+    // Cumulative counts once a second: (published, dropped, last frame seq).
+    let counts = [
+        (30, 0, 29),   // fine
+        (59, 1, 59),   // 1 of 30 dropped: 3.3 %, under 5 %
+        (85, 5, 89),   // 4 of 30: 13 %, overloaded
+        (112, 8, 119), // 3 of 30: 10 %, still
+        (141, 9, 149), // 1 of 30: 3.3 %, under 5 % but over 1 %: still overloaded
+        (171, 9, 179), // none: keeping up again
+    ];
+    for (i, (published, dropped, seq)) in counts.into_iter().enumerate() {
+        c.apply(
+            Incoming::CameraStatus(Box::new(CameraStatus {
+                camera: "scene".into(),
+                frames_published: published,
+                frames_dropped: dropped,
+                last_frame_seq: seq,
+                rate_hz: 30.0,
+                ..CameraStatus::default()
+            })),
+            t0 + secs(i as f64),
+        );
+        let overloaded = c.cameras["scene"].overloaded;
+        assert_eq!(overloaded, (2..=4).contains(&i), "after count {i}");
+    }
+    let camera_lines: Vec<(&Severity, &str)> = c
+        .events
+        .iter()
+        .filter(|e| e.text.starts_with("camera scene"))
+        .map(|e| (&e.severity, e.text.as_str()))
+        .collect();
+    assert_eq!(
+        camera_lines,
+        [
+            (&Severity::Warning, "camera scene: 4 of 30 frames dropped (over 5 %)"),
+            (&Severity::Info, "camera scene: keeping up again"),
+        ]
+    );
+    assert_eq!(c.cameras["scene"].status.as_ref().unwrap().msg.frames_published, 171);
+}

@@ -459,3 +459,86 @@ fn a_banner_coming_or_going_moves_nothing_below_it() {
     let without = [h.get_by_label("Policy").rect(), h.get_by_label("Teleop").rect()];
     assert_eq!(with_banner, without);
 }
+
+#[test]
+fn the_cameras_tab_shows_every_camera_live_with_its_counters() {
+    let node = start_node("cameras");
+    let keys = RobotKeys::new(&node.robot).unwrap();
+    let mut h = console(&node.endpoint, &node.robot);
+    frames_until(&mut h, "connected", |ui| {
+        ui.console.link == operator_ui::model::LinkState::Connected
+    });
+    h.get_by_label("Cameras").click();
+    h.run_ok();
+    assert_eq!(h.state().settings.tab, Tab::Cameras);
+    h.get_by_label(&format!(
+        "No camera publishes on openarm/{}/camera/*/image. In the simulated lab: openarm-camera --sim --robot {}",
+        node.robot, node.robot
+    ));
+    // The real camera process's simulated rig, at 10 fps, against the node.
+    let session = client(&node.endpoint);
+    let rig = openarm_camera::rig::Rig::sim().with_rate_hz(10.0).unwrap();
+    let world = openarm_camera::view::SimWorld::new(openarm_kinematics::RobotModel::v10(), 0.30);
+    let cameras = camera::sim::SimCameras::start(&session, &keys, &rig, world, PATIENCE).unwrap();
+    frames_until(&mut h, "a preview and a status of every camera", |ui| {
+        let c = &ui.console.cameras;
+        c.len() == 3 && c.values().all(|f| f.frame.is_some() && f.status.is_some())
+    });
+    for name in ["scene", "left_wrist", "right_wrist"] {
+        let feed = &h.state().console.cameras[name];
+        let frame = &feed.frame.as_ref().unwrap().msg;
+        // Scaled down by a whole factor from the camera's 640×480.
+        assert_eq!((frame.source_width_px, frame.source_height_px), (640, 480));
+        assert_eq!((frame.width_px, frame.height_px), (320, 240));
+        assert_eq!(frame.rgb.len(), 320 * 240 * 3);
+        assert_eq!(feed.undecodable, 0);
+        h.get_by_label(name);
+    }
+    assert_eq!(h.get_all_by_label("live").count(), 3);
+    // Each card shows its camera's own counters.
+    assert_eq!(h.get_all_by_label_contains("sim at 10 Hz: ").count(), 3);
+    drop(cameras);
+    node.running.stop();
+}
+
+#[test]
+fn a_camera_image_that_does_not_decode_is_named_not_shown() {
+    use openarm_msgs::{CompressedImage, Header};
+    let bad = CompressedImage {
+        header: Header::default(),
+        format: "jpeg".into(),
+        data: vec![0xFF, 0xD8, 0x00, 0x01],
+    };
+    let got = operator_ui::link::decode_preview("scene".into(), &openarm_msgs::encode(&bad));
+    let operator_ui::model::Incoming::CameraUndecodable { camera, error } = got else {
+        panic!("decoded a broken JPEG: {got:?}")
+    };
+    assert_eq!(camera, "scene");
+    assert!(!error.is_empty());
+    let png = CompressedImage {
+        format: "png".into(),
+        ..bad
+    };
+    match operator_ui::link::decode_preview("scene".into(), &openarm_msgs::encode(&png)) {
+        operator_ui::model::Incoming::CameraUndecodable { error, .. } => {
+            assert!(error.contains("JPEG only"), "{error}")
+        }
+        other => panic!("{other:?}"),
+    }
+    let mut console = operator_ui::model::Console::new("r", "e", Instant::now());
+    console.apply(
+        operator_ui::model::Incoming::CameraUndecodable {
+            camera: "scene".into(),
+            error: "bad Huffman code".into(),
+        },
+        Instant::now(),
+    );
+    assert_eq!(console.cameras["scene"].undecodable, 1);
+    assert!(console.cameras["scene"].frame.is_none());
+    assert!(
+        console
+            .events
+            .iter()
+            .any(|e| e.text.contains("camera scene: image does not decode"))
+    );
+}

@@ -29,6 +29,7 @@ pub mod format;
 pub mod reader;
 pub mod recover;
 pub mod stats;
+pub mod sync;
 pub mod writer;
 
 pub use dataset::{Dataset, DatasetConfig, EpisodeListing};
@@ -37,6 +38,7 @@ pub use format::{Compat, EpisodeEnd, EpisodeStart, Exposure, Label, RobotInfo};
 pub use reader::{Episode, RecordedMessage, ValidationReport};
 pub use recover::{RecoverReport, recover};
 pub use stats::{StreamTracker, sequence_of, source_stamp_ns};
+pub use sync::{CameraSync, camera_sync};
 pub use writer::{EpisodeWriter, WriterOptions};
 
 /// UNIX time now, nanoseconds.

@@ -231,25 +231,7 @@ impl ValidationReport {
 }
 
 fn decodes(type_name: &str, data: &[u8]) -> bool {
-    use openarm_msgs::*;
-    fn ok<M: Message>(data: &[u8]) -> bool {
-        decode::<M>(data).is_ok()
-    }
-    match type_name {
-        ArmState::TYPE_NAME => ok::<ArmState>(data),
-        JointState::TYPE_NAME => ok::<JointState>(data),
-        CanFrames::TYPE_NAME => ok::<CanFrames>(data),
-        JointCommand::TYPE_NAME => ok::<JointCommand>(data),
-        ModeRequest::TYPE_NAME => ok::<ModeRequest>(data),
-        ModeState::TYPE_NAME => ok::<ModeState>(data),
-        Health::TYPE_NAME => ok::<Health>(data),
-        PolicyTelemetry::TYPE_NAME => ok::<PolicyTelemetry>(data),
-        NodeInfo::TYPE_NAME => ok::<NodeInfo>(data),
-        EpisodeCommand::TYPE_NAME => ok::<EpisodeCommand>(data),
-        CollectorState::TYPE_NAME => ok::<CollectorState>(data),
-        SceneState::TYPE_NAME => ok::<SceneState>(data),
-        _ => false,
-    }
+    matches!(openarm_msgs::check_decodes(type_name, data), Some(Ok(())))
 }
 
 /// Check a file: the summary is there, every chunk's CRC holds, every

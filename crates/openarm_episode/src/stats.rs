@@ -2,7 +2,7 @@
 //! sequence gaps (a stream's own `seq` says what is missing, so a drop
 //! anywhere between the robot node and the file shows up here).
 
-use openarm_msgs::{ArmState, CanFrames, JointCommand, Message, PolicyTelemetry, SceneState};
+use openarm_msgs::{ArmState, CameraStatus, CanFrames, JointCommand, Message, PolicyTelemetry, SceneState};
 use serde::{Deserialize, Serialize};
 
 /// The source's sequence number of a message, for the types that carry one
@@ -15,6 +15,7 @@ pub fn sequence_of(type_name: &str, data: &[u8]) -> Option<u64> {
         CanFrames::TYPE_NAME => openarm_msgs::decode::<CanFrames>(data).ok().map(|m| m.seq),
         JointCommand::TYPE_NAME => openarm_msgs::decode::<JointCommand>(data).ok().map(|m| m.seq),
         SceneState::TYPE_NAME => openarm_msgs::decode::<SceneState>(data).ok().map(|m| m.seq),
+        CameraStatus::TYPE_NAME => openarm_msgs::decode::<CameraStatus>(data).ok().map(|m| m.seq),
         PolicyTelemetry::TYPE_NAME => openarm_msgs::decode::<PolicyTelemetry>(data)
             .ok()
             .map(|m| m.chunk_index),

@@ -548,3 +548,83 @@ fn the_writer_measures_what_a_crash_or_a_power_cut_would_lose() {
     let e = w.exposure(unix_now_ns());
     assert_eq!((e.unsynced_s, e.max_unsynced_s), (None, None));
 }
+
+/// Followers at 1 kHz (the left one silent for 100 ms), a camera every
+/// 33 ms, 0.3 ms after a joint state, one frame 2 ms late, each frame
+/// reaching the recorder 4 ms after its capture: the report's figures are
+/// the ones worked out by hand here.
+#[test]
+fn the_camera_sync_report_lines_frames_up_with_the_joint_states() {
+    use openarm_msgs::CompressedImage;
+    let dir = tempfile::tempdir().unwrap();
+    let part = dir.path().join(format::part_file_name(0));
+    let done = dir.path().join(format::episode_file_name(0));
+    let mut w = EpisodeWriter::create(&part, &done, &start(0), &robot(), options()).unwrap();
+    let ms = 1_000_000u64;
+    let mut events: Vec<(u64, String, Vec<u8>)> = Vec::new();
+    for k in 0..2000u64 {
+        for arm in ["left_follower", "right_follower"] {
+            if arm == "left_follower" && (1000..1100).contains(&k) {
+                continue;
+            }
+            let t = T0_NS + k * ms;
+            let state = ArmState {
+                header: Header {
+                    stamp: Time::from_nanos(t),
+                    frame_id: arm.into(),
+                },
+                seq: k,
+                ..ArmState::default()
+            };
+            events.push((t, format!("openarm/lab1/arm/{arm}/state"), encode(&state)));
+        }
+    }
+    // 61 frames: 0.3 ms + 33 ms × i below 2 s; frame 10 is 2 ms late.
+    for i in 0..61u64 {
+        let t = T0_NS + 300_000 + i * 33 * ms + if i == 10 { 2 * ms } else { 0 };
+        let image = CompressedImage {
+            header: Header {
+                stamp: Time::from_nanos(t),
+                frame_id: "scene_optical".into(),
+            },
+            format: "jpeg".into(),
+            data: vec![0xFF, 0xD8, 0xFF, 0xD9],
+        };
+        events.push((t + 4 * ms, "openarm/lab1/camera/scene/image".into(), encode(&image)));
+    }
+    events.sort_by_key(|e| e.0);
+    for (log, topic, data) in &events {
+        assert!(w.write(topic, *log, data).unwrap());
+    }
+    let end = w.end_now(Label::Success, "stopped");
+    let path = w.finish(&end).unwrap();
+    let report = camera_sync(&Episode::open(&path).unwrap(), sync::DEFAULT_TOLERANCE_NS).unwrap();
+    assert_eq!(report.len(), 1);
+    let r = &report[0];
+    assert_eq!(r.topic, "openarm/lab1/camera/scene/image");
+    assert_eq!(r.frames, 61);
+    // 60 intervals over 60 × 33 ms.
+    assert!((r.rate_hz - 1.0 / 0.033).abs() < 1e-6, "{}", r.rate_hz);
+    assert!((r.interval_mean_s - 0.033).abs() < 1e-12);
+    assert!((r.interval_max_s - 0.035).abs() < 1e-12);
+    // 58 intervals of 33 ms, one of 35 and one of 31: sample std = sqrt(8e-6 / 59).
+    assert!(
+        (r.interval_std_s - (8e-6f64 / 59.0).sqrt()).abs() < 1e-9,
+        "{}",
+        r.interval_std_s
+    );
+    // Frames 31, 32, 33 (1023.3, 1056.3, 1089.3 ms) fall in the left
+    // follower's gap [1000, 1100) ms: nearest states 24.3, 43.7, 10.7 ms away.
+    assert_eq!(r.unmatched_frames, 3);
+    assert!((r.offset_abs_p50_s - 0.0003).abs() < 1e-9, "{}", r.offset_abs_p50_s);
+    assert!((r.offset_abs_max_s - 0.0437).abs() < 1e-9, "{}", r.offset_abs_max_s);
+    assert!((r.latency_p50_s - 0.004).abs() < 1e-9);
+    assert!((r.latency_p99_s - 0.004).abs() < 1e-9);
+    // An episode without cameras has no report.
+    let plain = write_episode(dir.path(), 1, 100, options());
+    assert!(
+        camera_sync(&Episode::open(&plain).unwrap(), sync::DEFAULT_TOLERANCE_NS)
+            .unwrap()
+            .is_empty()
+    );
+}

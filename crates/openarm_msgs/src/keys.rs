@@ -13,6 +13,9 @@
 //! | `openarm/<robot>/node/info` | [`crate::NodeInfo`] | robot node (queryable) |
 //! | `openarm/<robot>/collector/control` | [`crate::EpisodeCommand`] | console, CLI, pedal |
 //! | `openarm/<robot>/collector/state` | [`crate::CollectorState`] | collector |
+//! | `openarm/<robot>/camera/<camera>/image` | [`crate::CompressedImage`] | camera process, each frame |
+//! | `openarm/<robot>/camera/<camera>/info` | [`crate::CameraInfo`] | camera process, 1 Hz |
+//! | `openarm/<robot>/camera/<camera>/status` | [`crate::CameraStatus`] | camera process, 1 Hz |
 //!
 //! `<arm>` is one of [`ARMS`]. `<robot>` names the robot so that several
 //! share one network; it must be a single key chunk. Arms live under their
@@ -117,6 +120,22 @@ impl RobotKeys {
     pub fn scene_state(&self) -> String {
         format!("{ROOT}/{}/scene/state", self.robot)
     }
+    /// `openarm/<robot>/camera/<camera>/image`
+    pub fn camera_image(&self, camera: &str) -> String {
+        format!("{ROOT}/{}/camera/{camera}/image", self.robot)
+    }
+    /// `openarm/<robot>/camera/<camera>/info`
+    pub fn camera_info(&self, camera: &str) -> String {
+        format!("{ROOT}/{}/camera/{camera}/info", self.robot)
+    }
+    /// `openarm/<robot>/camera/<camera>/status`
+    pub fn camera_status(&self, camera: &str) -> String {
+        format!("{ROOT}/{}/camera/{camera}/status", self.robot)
+    }
+    /// `openarm/<robot>/camera/*/image`: every camera's frames.
+    pub fn all_camera_images(&self) -> String {
+        format!("{ROOT}/{}/camera/*/image", self.robot)
+    }
     /// `openarm/<robot>/arm/*/state`: the states of every arm.
     pub fn all_arm_states(&self) -> String {
         format!("{ROOT}/{}/arm/*/state", self.robot)
@@ -131,8 +150,8 @@ impl RobotKeys {
 /// `None` for keys outside it. Recorders use it to name MCAP schemas.
 pub fn topic_type(key: &str) -> Option<(&'static str, &'static str)> {
     use crate::{
-        ArmState, CanFrames, CollectorState, EpisodeCommand, Health, JointCommand, JointState, Message, ModeRequest,
-        ModeState, NodeInfo, PolicyTask, PolicyTelemetry, SceneState,
+        ArmState, CameraInfo, CameraStatus, CanFrames, CollectorState, CompressedImage, EpisodeCommand, Health,
+        JointCommand, JointState, Message, ModeRequest, ModeState, NodeInfo, PolicyTask, PolicyTelemetry, SceneState,
     };
     fn of<M: Message>() -> Option<(&'static str, &'static str)> {
         Some((M::TYPE_NAME, M::SCHEMA))
@@ -156,6 +175,9 @@ pub fn topic_type(key: &str) -> Option<(&'static str, &'static str)> {
         ["collector", "control"] => of::<EpisodeCommand>(),
         ["collector", "state"] => of::<CollectorState>(),
         ["scene", "state"] => of::<SceneState>(),
+        ["camera", _, "image"] => of::<CompressedImage>(),
+        ["camera", _, "info"] => of::<CameraInfo>(),
+        ["camera", _, "status"] => of::<CameraStatus>(),
         _ => None,
     }
 }

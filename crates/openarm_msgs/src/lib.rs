@@ -43,6 +43,10 @@ use serde::de::DeserializeOwned;
 /// `last_request_reason`. 6: `ArmInfo.kp`, `kd`, `joint_lower_rad`,
 /// `joint_upper_rad`, `command_torque_limit_nm`. 7: `CollectorState.unsaved_s`,
 /// `max_unsaved_s`, `unsynced_s`, `max_unsynced_s`, `loss_bound_s`.
+/// New types under new keys (7 gained `CompressedImage`, `CameraInfo`,
+/// `CameraStatus`) change no layout a peer of the same version relies on,
+/// and a recording carries each schema's text: they do not bump it, so
+/// datasets recorded before can take episodes with cameras.
 pub const SCHEMA_VERSION: u32 = 7;
 
 /// MCAP message encoding of every message here.
@@ -136,4 +140,33 @@ pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, DecodeError> {
         return Err(DecodeError::TrailingBytes { type_name, extra });
     }
     Ok(message)
+}
+
+/// Check that `bytes` decode as the recorded type `type_name` (a
+/// [`Message::TYPE_NAME`] of a type under a key of the contract):
+/// `None` for a type name outside the contract. Readers that know a
+/// message only by its MCAP schema name use this one list.
+pub fn check_decodes(type_name: &str, bytes: &[u8]) -> Option<Result<(), DecodeError>> {
+    fn check<M: Message>(bytes: &[u8]) -> Option<Result<(), DecodeError>> {
+        Some(decode::<M>(bytes).map(|_| ()))
+    }
+    match type_name {
+        ArmState::TYPE_NAME => check::<ArmState>(bytes),
+        JointState::TYPE_NAME => check::<JointState>(bytes),
+        JointCommand::TYPE_NAME => check::<JointCommand>(bytes),
+        CanFrames::TYPE_NAME => check::<CanFrames>(bytes),
+        ModeRequest::TYPE_NAME => check::<ModeRequest>(bytes),
+        ModeState::TYPE_NAME => check::<ModeState>(bytes),
+        Health::TYPE_NAME => check::<Health>(bytes),
+        PolicyTelemetry::TYPE_NAME => check::<PolicyTelemetry>(bytes),
+        PolicyTask::TYPE_NAME => check::<PolicyTask>(bytes),
+        NodeInfo::TYPE_NAME => check::<NodeInfo>(bytes),
+        EpisodeCommand::TYPE_NAME => check::<EpisodeCommand>(bytes),
+        CollectorState::TYPE_NAME => check::<CollectorState>(bytes),
+        SceneState::TYPE_NAME => check::<SceneState>(bytes),
+        CompressedImage::TYPE_NAME => check::<CompressedImage>(bytes),
+        CameraInfo::TYPE_NAME => check::<CameraInfo>(bytes),
+        CameraStatus::TYPE_NAME => check::<CameraStatus>(bytes),
+        _ => None,
+    }
 }

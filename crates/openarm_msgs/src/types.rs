@@ -760,3 +760,123 @@ impl Message for NodeInfo {
         include_str!("../msg/ArmInfo.msg")
     );
 }
+
+macro_rules! dep_roi {
+    () => {
+        concat!(
+            sep!(),
+            "MSG: sensor_msgs/RegionOfInterest\n",
+            include_str!("../msg/sensor_msgs__RegionOfInterest.msg")
+        )
+    };
+}
+
+/// `sensor_msgs/msg/CompressedImage`: one camera frame, JPEG or PNG, as
+/// Foxglove and ROS 2 tools read it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CompressedImage {
+    /// Stamp: the capture time (UNIX clock); frame_id: the camera's optical frame.
+    pub header: Header,
+    /// `"jpeg"` or `"png"`.
+    pub format: String,
+    /// The encoded image.
+    #[serde(with = "serde_bytes")]
+    pub data: Vec<u8>,
+}
+
+impl Message for CompressedImage {
+    const TYPE_NAME: &'static str = "sensor_msgs/msg/CompressedImage";
+    const SCHEMA: &'static str = concat!(include_str!("../msg/sensor_msgs__CompressedImage.msg"), dep_header!());
+}
+
+/// `sensor_msgs/msg/RegionOfInterest`.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RegionOfInterest {
+    /// Left edge, px.
+    pub x_offset: u32,
+    /// Top edge, px.
+    pub y_offset: u32,
+    /// px (0: the whole image).
+    pub height: u32,
+    /// px (0: the whole image).
+    pub width: u32,
+    /// Whether the region is to be rectified.
+    pub do_rectify: bool,
+}
+
+impl Message for RegionOfInterest {
+    const TYPE_NAME: &'static str = "sensor_msgs/msg/RegionOfInterest";
+    const SCHEMA: &'static str = include_str!("../msg/sensor_msgs__RegionOfInterest.msg");
+}
+
+/// `sensor_msgs/msg/CameraInfo`: a pinhole camera's calibration.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CameraInfo {
+    /// Stamp: as the images it describes; frame_id: the camera's optical frame.
+    pub header: Header,
+    /// px
+    pub height: u32,
+    /// px
+    pub width: u32,
+    /// `"plumb_bob"`, or empty without distortion coefficients.
+    pub distortion_model: String,
+    /// Distortion coefficients.
+    pub d: Vec<f64>,
+    /// Intrinsics, row-major 3 × 3.
+    pub k: [f64; 9],
+    /// Rectification, row-major 3 × 3.
+    pub r: [f64; 9],
+    /// Projection, row-major 3 × 4.
+    pub p: [f64; 12],
+    /// Binning, 0 or 1 for none.
+    pub binning_x: u32,
+    /// Binning, 0 or 1 for none.
+    pub binning_y: u32,
+    /// Region of interest.
+    pub roi: RegionOfInterest,
+}
+
+impl Message for CameraInfo {
+    const TYPE_NAME: &'static str = "sensor_msgs/msg/CameraInfo";
+    const SCHEMA: &'static str = concat!(
+        include_str!("../msg/sensor_msgs__CameraInfo.msg"),
+        dep_header!(),
+        dep_roi!()
+    );
+}
+
+/// `openarm_msgs/msg/CameraStatus`: one camera's counters, about once a second.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CameraStatus {
+    /// Stamp: when the counts were taken; frame_id: the camera.
+    pub header: Header,
+    /// +1 per message of this camera.
+    pub seq: u64,
+    /// The camera's name.
+    pub camera: String,
+    /// A V4L2 device path, or `"sim"`.
+    pub source: String,
+    /// px
+    pub width: u32,
+    /// px
+    pub height: u32,
+    /// Frame rate asked for, Hz.
+    pub rate_hz: f64,
+    /// Frames the source delivered.
+    pub frames_captured: u64,
+    /// Frames lost before publishing (driver sequence gaps, late renders).
+    pub frames_dropped: u64,
+    /// Frames published.
+    pub frames_published: u64,
+    /// Sequence number of the last published frame.
+    pub last_frame_seq: u64,
+    /// UNIX time minus the capture clock, ns (0 when stamped on the UNIX clock).
+    pub clock_offset_ns: i64,
+    /// Time to encode the last frame, s.
+    pub encode_secs: f64,
+}
+
+impl Message for CameraStatus {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/CameraStatus";
+    const SCHEMA: &'static str = concat!(include_str!("../msg/CameraStatus.msg"), dep_header!());
+}

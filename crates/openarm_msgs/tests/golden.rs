@@ -713,3 +713,75 @@ fn node_info_with_arm() {
             .f64(20.0),
     );
 }
+
+#[test]
+fn compressed_image() {
+    // stamp 0..8, "c" 8..14, pad 2, "jpeg" 16..25, pad 3,
+    // data count 28..32, 3 bytes 32..35 (u8: no alignment, no padding after).
+    let msg = CompressedImage {
+        header: header(5, 6, "c"),
+        format: "jpeg".into(),
+        data: vec![0xFF, 0xD8, 0x01],
+    };
+    check(
+        &msg,
+        Bytes::new()
+            .i32(5)
+            .u32(6)
+            .str("c")
+            .pad(2)
+            .str("jpeg")
+            .pad(3)
+            .u32(3)
+            .u8(0xFF)
+            .u8(0xD8)
+            .u8(0x01),
+    );
+}
+
+#[test]
+fn camera_info() {
+    // stamp 0..8, "" 8..13, pad 3, height 16..20, width 20..24,
+    // "" 24..29, pad 3, d count 32..36, pad 4, d[0] 40..48,
+    // k 9 × f64 48..120, r 120..192, p 12 × f64 192..288 (fixed arrays: no count),
+    // binning 288..296, roi: 4 × u32 296..312, do_rectify 312.
+    let k = [1.0, 0.0, 2.0, 0.0, 3.0, 4.0, 0.0, 0.0, 1.0];
+    let r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+    let p = [1.0, 0.0, 2.0, 0.5, 0.0, 3.0, 4.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+    let msg = CameraInfo {
+        header: header(0, 0, ""),
+        height: 480,
+        width: 640,
+        distortion_model: String::new(),
+        d: vec![0.25],
+        k,
+        r,
+        p,
+        binning_x: 1,
+        binning_y: 2,
+        roi: RegionOfInterest {
+            x_offset: 3,
+            y_offset: 4,
+            height: 5,
+            width: 6,
+            do_rectify: true,
+        },
+    };
+    let mut b = Bytes::new()
+        .i32(0)
+        .u32(0)
+        .str("")
+        .pad(3)
+        .u32(480)
+        .u32(640)
+        .str("")
+        .pad(3)
+        .u32(1)
+        .pad(4)
+        .f64(0.25);
+    for v in k.iter().chain(&r).chain(&p) {
+        b = b.f64(*v);
+    }
+    let b = b.u32(1).u32(2).u32(3).u32(4).u32(5).u32(6).u8(1);
+    check(&msg, b);
+}

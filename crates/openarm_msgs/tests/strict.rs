@@ -141,17 +141,30 @@ fn every_key_of_the_contract_has_its_type() {
         (k.collector_control(), EpisodeCommand::TYPE_NAME),
         (k.collector_state(), CollectorState::TYPE_NAME),
         (k.scene_state(), SceneState::TYPE_NAME),
+        (k.policy_task(), PolicyTask::TYPE_NAME),
+        (k.camera_image("scene"), CompressedImage::TYPE_NAME),
+        (k.camera_info("left_wrist"), CameraInfo::TYPE_NAME),
+        (k.camera_status("right_wrist"), CameraStatus::TYPE_NAME),
     ];
     for (key, want) in cases {
         let (name, schema) = keys::topic_type(&key).unwrap_or_else(|| panic!("{key}: no type"));
         assert_eq!(name, want, "{key}");
         assert!(!schema.is_empty());
+        // Every recorded type is one a reader can check by its name.
+        assert!(
+            matches!(check_decodes(name, &[0, 1, 0, 0]), Some(Err(_))),
+            "{name}: check_decodes does not know it"
+        );
     }
+    assert!(check_decodes("other/msg/Thing", &[0, 1, 0, 0]).is_none());
+    let image = encode(&CompressedImage::default());
+    assert!(matches!(check_decodes(CompressedImage::TYPE_NAME, &image), Some(Ok(()))));
     for outside in [
         "openarm/lab1/arm/x/unknown",
         "other/lab1/health",
         "openarm/lab1",
         "openarm/lab1/schema/x",
+        "openarm/lab1/camera/scene/unknown",
     ] {
         assert_eq!(keys::topic_type(outside), None, "{outside}");
     }

@@ -203,7 +203,8 @@ fn recording(ui: &mut egui::Ui, app: &mut ConsoleUi, now: Instant) {
                 Severity::Warning => colors::WARN,
                 Severity::Error => colors::BAD,
             };
-            ui.colored_label(color, text);
+            // The longest line of the panel: it wraps within the panel.
+            ui.add(egui::Label::new(RichText::new(text).color(color)).wrap());
             ui.end_row();
         }
         let missing: u64 = s.streams.iter().map(|t| t.missing).sum();

@@ -4,9 +4,10 @@
 //!
 //! Layout (readable at 1280×800): a top bar (robot, link, live processes,
 //! the node's mode, the e-stop), a left panel (mode requests, recording,
-//! the log) and a central area with three tabs: Arms, Policy, Health.
+//! the log) and a central area with four tabs: Arms, Cameras, Policy, Health.
 
 mod arms;
+mod cameras;
 mod controls;
 mod health;
 mod policy;
@@ -21,6 +22,7 @@ use crate::keymap::{Action, Keymap};
 use crate::link::Link;
 use crate::model::{Console, LinkState};
 
+pub use cameras::CameraTextures;
 pub use policy::project;
 
 /// Redraw at least this often while connected (the display rate is the
@@ -53,6 +55,8 @@ pub(crate) mod colors {
 pub enum Tab {
     /// The four arms and their plots.
     Arms,
+    /// The cameras' live previews and counters.
+    Cameras,
     /// The policy's frames and gates.
     Policy,
     /// Loop, bus, link and recording health.
@@ -118,6 +122,8 @@ pub struct ConsoleUi {
     pub settings: Settings,
     /// Key bindings.
     pub keymap: Keymap,
+    /// The camera previews' textures.
+    pub camera_textures: CameraTextures,
 }
 
 impl ConsoleUi {
@@ -128,6 +134,7 @@ impl ConsoleUi {
             link,
             settings,
             keymap,
+            camera_textures: CameraTextures::default(),
         }
     }
 
@@ -149,20 +156,24 @@ impl ConsoleUi {
         egui::Panel::top("top").show(ui, |ui| self.top_bar(ui, now));
         egui::Panel::left("controls")
             .resizable(true)
-            .default_size(340.0)
+            .default_size(380.0)
             .min_size(300.0)
+            // Long status lines wrap rather than push the tabs off a 1280 px screen.
+            .max_size(520.0)
             .show(ui, |ui| {
                 egui::ScrollArea::vertical().show(ui, |ui| controls::show(ui, self, now));
             });
         egui::CentralPanel::default().show(ui, |ui| {
             ui.horizontal(|ui| {
                 ui.selectable_value(&mut self.settings.tab, Tab::Arms, RichText::new("Arms").heading());
+                ui.selectable_value(&mut self.settings.tab, Tab::Cameras, RichText::new("Cameras").heading());
                 ui.selectable_value(&mut self.settings.tab, Tab::Policy, RichText::new("Policy").heading());
                 ui.selectable_value(&mut self.settings.tab, Tab::Health, RichText::new("Health").heading());
             });
             ui.separator();
             match self.settings.tab {
                 Tab::Arms => arms::show(ui, &self.console, &mut self.settings, now),
+                Tab::Cameras => cameras::show(ui, &self.console, &mut self.camera_textures, now),
                 Tab::Policy => policy::show(ui, &mut self.console, &mut self.settings, now),
                 Tab::Health => health::show(ui, &self.console, now),
             }

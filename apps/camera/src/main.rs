@@ -1,0 +1,186 @@
+//! `openarm-camera`: see `openarm-camera --help`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use camera::sim::SimCameras;
+use clap::Parser;
+use openarm_camera::rig::Rig;
+use openarm_camera::view::SimWorld;
+use openarm_kinematics::{ModelVersion, RobotModel};
+use openarm_msgs::NodeInfo;
+use openarm_msgs::keys::RobotKeys;
+use openarm_transport::{DEFAULT_NODE_ENDPOINT, Session, client_config};
+
+/// Publishes an OpenArm lab's cameras over Zenoh.
+///
+/// Each camera goes out under openarm/<robot>/camera/<camera>/: `image`
+/// (sensor_msgs/CompressedImage, JPEG, stamped at capture on the UNIX
+/// clock), `info` (sensor_msgs/CameraInfo, 1 Hz) and `status`
+/// (openarm_msgs/CameraStatus: frames captured, dropped, published; 1 Hz).
+/// The collector records them into the same episode files as the arms, and
+/// Foxglove shows them.
+///
+/// With --sim, the cameras of a rig (the simulated lab's by default: a scene
+/// camera and a wrist camera on each follower, 640×480 at 30 fps) render
+/// the simulated followers from their joint states and the scene from the
+/// tracker's SceneState, in the cameras' pinhole geometry. A camera that
+/// falls behind skips whole frames and counts them as dropped.
+///
+/// The robot node is a separate process: it never waits on a camera.
+#[derive(Debug, Parser)]
+#[command(name = "openarm-camera", version)]
+struct Args {
+    /// Render simulated cameras from the followers' joint states (the only
+    /// source so far: V4L2 devices are not supported yet).
+    #[arg(long)]
+    sim: bool,
+    /// Robot name (Zenoh key prefix).
+    #[arg(long, default_value = "openarm")]
+    robot: String,
+    /// The robot node's Zenoh endpoint.
+    #[arg(long, default_value = DEFAULT_NODE_ENDPOINT)]
+    node: String,
+    /// A rig file (TOML, see crates/openarm_camera/rigs/sim.toml); default:
+    /// the simulated lab's rig.
+    #[arg(long)]
+    rig: Option<PathBuf>,
+    /// Only these cameras of the rig, comma-separated (default: all).
+    #[arg(long, value_delimiter = ',')]
+    cameras: Vec<String>,
+    /// Run every camera at this rate instead of the rig's, Hz (a loaded
+    /// machine: a lighter simulated rig).
+    #[arg(long)]
+    rate_hz: Option<f64>,
+    /// Height of the simulated table top in the scene's frame, m.
+    #[arg(long, default_value_t = 0.30)]
+    table_z_m: f64,
+    /// How long to wait for the node's answer and the followers' first states.
+    #[arg(long, value_parser = openarm_report::secs_arg, default_value_t = 30.0)]
+    wait_secs: f64,
+    /// Stop after this long (default: until Ctrl-C or SIGTERM).
+    #[arg(long, value_parser = openarm_report::secs_arg)]
+    duration_secs: Option<f64>,
+    /// Print the rig (after --rig and --cameras) and exit.
+    #[arg(long)]
+    print_rig: bool,
+}
+
+fn run(args: Args) -> Result<ExitCode> {
+    let rig = match &args.rig {
+        Some(path) => {
+            let text =
+                std::fs::read_to_string(path).with_context(|| format!("cannot read the rig {}", path.display()))?;
+            Rig::from_toml_str(&text).with_context(|| format!("in {}", path.display()))?
+        }
+        None => Rig::sim(),
+    };
+    let mut rig = if args.cameras.is_empty() {
+        rig
+    } else {
+        rig.select(&args.cameras)?
+    };
+    if let Some(rate_hz) = args.rate_hz {
+        rig = rig.with_rate_hz(rate_hz)?;
+    }
+    if args.print_rig {
+        for c in &rig.cameras {
+            let i = &c.intrinsics;
+            println!(
+                "{}: {}×{} px at {} Hz, fx {:.1} fy {:.1} cx {:.1} cy {:.1} px, on {:?}, JPEG quality {}",
+                c.name, i.width_px, i.height_px, c.rate_hz, i.fx_px, i.fy_px, i.cx_px, i.cy_px, c.mount, c.jpeg_quality
+            );
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
+    if !args.sim {
+        bail!(
+            "no camera source: pass --sim to render the simulated lab (capture from V4L2 devices is not supported yet)"
+        );
+    }
+    if !(args.table_z_m.is_finite()) {
+        bail!("--table-z-m must be a finite height in metres");
+    }
+    let keys = RobotKeys::new(&args.robot)?;
+    let wait = Duration::from_secs_f64(args.wait_secs);
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = Arc::clone(&stop);
+        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).context("cannot install the signal handler")?;
+    }
+    eprintln!("openarm-camera: connecting to the robot node at {}", args.node);
+    let session = Session::open(client_config(&[&args.node], Some(wait))?)
+        .with_context(|| format!("cannot reach the robot node at {}: is openarm-node running?", args.node))?;
+    // A query before the node has declared its queryable gets no answer at
+    // once: ask again until the node answers or the wait is over.
+    let deadline = Instant::now() + wait;
+    let info: NodeInfo = loop {
+        match session.get(&keys.node_info(), Duration::from_secs(1)) {
+            Ok(info) => break info,
+            Err(e) if Instant::now() >= deadline => {
+                return Err(anyhow::Error::new(e).context(format!(
+                    "no answer on {} within {:.0} s (is the node running for robot `{}`?)",
+                    keys.node_info(),
+                    args.wait_secs,
+                    args.robot
+                )));
+            }
+            Err(_) => std::thread::sleep(Duration::from_millis(200)),
+        }
+    };
+    let version: ModelVersion = info
+        .model
+        .parse()
+        .with_context(|| format!("the node's kinematic model `{}`", info.model))?;
+    let world = SimWorld::new(RobotModel::builtin(version), args.table_z_m);
+    let cameras = SimCameras::start(&session, &keys, &rig, world, wait)?;
+    eprintln!(
+        "openarm-camera: publishing {} on {}",
+        rig.cameras
+            .iter()
+            .map(|c| format!(
+                "{} ({}×{} at {} Hz)",
+                c.name, c.intrinsics.width_px, c.intrinsics.height_px, c.rate_hz
+            ))
+            .collect::<Vec<_>>()
+            .join(", "),
+        keys.camera_image("*")
+    );
+    let began = Instant::now();
+    while !stop.load(Ordering::SeqCst) {
+        if args.duration_secs.is_some_and(|d| began.elapsed().as_secs_f64() >= d) {
+            break;
+        }
+        let errors = cameras.errors();
+        if !errors.is_empty() {
+            bail!("{}", errors.join("; "));
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let errors = cameras.errors();
+    let status = cameras.stop();
+    for s in &status {
+        eprintln!(
+            "openarm-camera: in all: {}: {} frames captured, {} published, {} dropped (last frame {})",
+            s.camera, s.frames_captured, s.frames_published, s.frames_dropped, s.last_frame_seq
+        );
+    }
+    if !errors.is_empty() {
+        bail!("{}", errors.join("; "));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {}", openarm_report::report(e.as_ref()));
+            ExitCode::FAILURE
+        }
+    }
+}

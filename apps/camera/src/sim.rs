@@ -1,0 +1,278 @@
+//! Simulated cameras: the followers' joint states and the scene, rendered
+//! by each camera of a rig at its rate and published as real cameras are.
+//!
+//! Each camera has its own thread and its own frame clock: frame `n` is due
+//! at `start + n / rate`. A frame is sampled (the latest follower states
+//! and scene), rendered, encoded and published; its stamp is the sampling
+//! instant. A camera that falls behind by whole frames skips them and
+//! counts them in `CameraStatus.frames_dropped`, and its frame sequence
+//! numbers keep counting frame times, so a consumer sees the gap.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use openarm_camera::SimCamera;
+use openarm_camera::rig::{CameraSpec, Rig};
+use openarm_camera::view::{ArmPose, SceneView, SimWorld};
+use openarm_episode::unix_now_ns;
+use openarm_msgs::keys::RobotKeys;
+use openarm_msgs::{ArmState, CameraInfo, CameraStatus, CompressedImage, Header, SceneState, Time};
+use openarm_transport::{Publisher, Session, Subscription};
+
+use crate::CameraAppError;
+
+/// The two followers, in the order cameras and `SimWorld` index them.
+pub const FOLLOWERS: [&str; 2] = ["left_follower", "right_follower"];
+
+#[derive(Debug, Default)]
+struct Latest {
+    arms: [Option<ArmPose>; 2],
+    scene: SceneView,
+}
+
+type Shared = Arc<(Mutex<Latest>, Condvar)>;
+
+/// The running cameras; they stop when this is dropped (or [`SimCameras::stop`]).
+pub struct SimCameras {
+    stop: Arc<AtomicBool>,
+    threads: Vec<JoinHandle<()>>,
+    status: Arc<Mutex<Vec<CameraStatus>>>,
+    errors: Arc<Mutex<Vec<String>>>,
+    _subscriptions: Vec<Subscription>,
+}
+
+impl std::fmt::Debug for SimCameras {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SimCameras")
+            .field("status", &self.status())
+            .finish_non_exhaustive()
+    }
+}
+
+impl SimCameras {
+    /// Subscribe to the followers' states and the scene of `keys`, wait
+    /// (up to `wait`) until both followers have published a state, and
+    /// start one thread per camera of `rig`.
+    pub fn start(
+        session: &Session,
+        keys: &RobotKeys,
+        rig: &Rig,
+        world: SimWorld,
+        wait: Duration,
+    ) -> Result<Self, CameraAppError> {
+        let shared: Shared = Arc::default();
+        let mut subscriptions = Vec::new();
+        for (arm, name) in FOLLOWERS.iter().enumerate() {
+            let shared = Arc::clone(&shared);
+            subscriptions.push(session.subscribe::<ArmState, _>(&keys.arm_state(name), move |_, m| {
+                if let Some(pose) = m.ok().as_ref().and_then(ArmPose::from_state)
+                    && let Ok(mut latest) = shared.0.lock()
+                {
+                    latest.arms[arm] = Some(pose);
+                    shared.1.notify_all();
+                }
+            })?);
+        }
+        {
+            let shared = Arc::clone(&shared);
+            subscriptions.push(session.subscribe::<SceneState, _>(&keys.scene_state(), move |_, m| {
+                if let (Ok(m), Ok(mut latest)) = (m, shared.0.lock()) {
+                    latest.scene = SceneView::from_state(&m);
+                }
+            })?);
+        }
+        // Both followers first: a wrist camera needs its arm, and a scene
+        // view without an arm would show a robot that is not there.
+        {
+            let deadline = Instant::now() + wait;
+            let mut latest = shared
+                .0
+                .lock()
+                .map_err(|_| CameraAppError::Robot("state lock poisoned".into()))?;
+            while latest.arms.iter().any(Option::is_none) {
+                let left = deadline.saturating_duration_since(Instant::now());
+                if left.is_zero() {
+                    let missing: Vec<&str> = FOLLOWERS
+                        .iter()
+                        .zip(&latest.arms)
+                        .filter(|(_, a)| a.is_none())
+                        .map(|(n, _)| *n)
+                        .collect();
+                    return Err(CameraAppError::Robot(format!(
+                        "no joint state of {} on {} within {:.0} s: is openarm-node running for robot `{}`, and is this process connected to it?",
+                        missing.join(" and "),
+                        keys.arm_state("<arm>"),
+                        wait.as_secs_f64(),
+                        keys.robot()
+                    )));
+                }
+                latest = shared
+                    .1
+                    .wait_timeout(latest, left)
+                    .map_err(|_| CameraAppError::Robot("state lock poisoned".into()))?
+                    .0;
+            }
+        }
+        let stop = Arc::new(AtomicBool::new(false));
+        let status = Arc::new(Mutex::new(rig.cameras.iter().map(initial_status).collect::<Vec<_>>()));
+        let errors = Arc::new(Mutex::new(Vec::new()));
+        let world = Arc::new(world);
+        let mut threads = Vec::new();
+        for (index, spec) in rig.cameras.iter().enumerate() {
+            let publishers = CameraPublishers {
+                image: session.publisher::<CompressedImage>(&keys.camera_image(&spec.name), true)?,
+                info: session.publisher::<CameraInfo>(&keys.camera_info(&spec.name), true)?,
+                status: session.publisher::<CameraStatus>(&keys.camera_status(&spec.name), true)?,
+            };
+            let job = CameraThread {
+                camera: SimCamera::new(spec.clone()),
+                world: Arc::clone(&world),
+                shared: Arc::clone(&shared),
+                publishers,
+                stop: Arc::clone(&stop),
+                status: Arc::clone(&status),
+                errors: Arc::clone(&errors),
+                index,
+            };
+            threads.push(
+                std::thread::Builder::new()
+                    .name(format!("camera-{}", spec.name))
+                    .spawn(move || job.run())
+                    .map_err(|e| CameraAppError::Config(format!("cannot start a camera thread: {e}")))?,
+            );
+        }
+        Ok(Self {
+            stop,
+            threads,
+            status,
+            errors,
+            _subscriptions: subscriptions,
+        })
+    }
+
+    /// Each camera's latest counters, in rig order.
+    pub fn status(&self) -> Vec<CameraStatus> {
+        self.status.lock().map(|s| s.clone()).unwrap_or_default()
+    }
+
+    /// Errors that stopped a camera (each camera stops at its first).
+    pub fn errors(&self) -> Vec<String> {
+        self.errors.lock().map(|e| e.clone()).unwrap_or_default()
+    }
+
+    /// Stop the cameras and wait for their threads; the final counters.
+    pub fn stop(mut self) -> Vec<CameraStatus> {
+        self.shutdown();
+        self.status()
+    }
+
+    fn shutdown(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        for t in self.threads.drain(..) {
+            t.join().ok();
+        }
+    }
+}
+
+impl Drop for SimCameras {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+fn initial_status(spec: &CameraSpec) -> CameraStatus {
+    CameraStatus {
+        header: Header {
+            stamp: Time::default(),
+            frame_id: spec.name.clone(),
+        },
+        camera: spec.name.clone(),
+        source: "sim".into(),
+        width: spec.intrinsics.width_px,
+        height: spec.intrinsics.height_px,
+        rate_hz: spec.rate_hz,
+        ..CameraStatus::default()
+    }
+}
+
+struct CameraPublishers {
+    image: Publisher<CompressedImage>,
+    info: Publisher<CameraInfo>,
+    status: Publisher<CameraStatus>,
+}
+
+struct CameraThread {
+    camera: SimCamera,
+    world: Arc<SimWorld>,
+    shared: Shared,
+    publishers: CameraPublishers,
+    stop: Arc<AtomicBool>,
+    status: Arc<Mutex<Vec<CameraStatus>>>,
+    errors: Arc<Mutex<Vec<String>>>,
+    index: usize,
+}
+
+impl CameraThread {
+    fn run(mut self) {
+        if let Err(e) = self.frames()
+            && let Ok(mut errors) = self.errors.lock()
+        {
+            errors.push(format!("camera `{}`: {e}", self.camera.spec().name));
+        }
+    }
+
+    fn frames(&mut self) -> Result<(), CameraAppError> {
+        let spec = self.camera.spec().clone();
+        let period = Duration::from_secs_f64(1.0 / spec.rate_hz);
+        let mut status = initial_status(&spec);
+        let start = Instant::now();
+        let mut frame: u64 = 0;
+        let mut next_status = start;
+        while !self.stop.load(Ordering::SeqCst) {
+            let due = start + period.mul_f64(frame as f64);
+            let now = Instant::now();
+            if now < due {
+                // The camera's frame clock: frames are due at fixed times.
+                std::thread::sleep(due - now);
+                continue;
+            }
+            // Whole frame times already past: a camera that fell behind
+            // skips them, counted as dropped.
+            let behind = ((now - due).as_secs_f64() / period.as_secs_f64()).floor() as u64;
+            if behind > 0 {
+                frame += behind;
+                status.frames_dropped += behind;
+            }
+            let (arms, scene) = {
+                let latest = self
+                    .shared
+                    .0
+                    .lock()
+                    .map_err(|_| CameraAppError::Robot("state lock poisoned".into()))?;
+                (latest.arms, latest.scene.clone())
+            };
+            let stamp_ns = unix_now_ns();
+            let rendered = self.camera.frame(&self.world, &arms, &scene, stamp_ns)?;
+            status.frames_captured += 1;
+            self.publishers.image.put(&rendered.image)?;
+            status.frames_published += 1;
+            status.last_frame_seq = frame;
+            status.encode_secs = rendered.encode_secs;
+            if Instant::now() >= next_status {
+                next_status = Instant::now() + Duration::from_secs(1);
+                let stamp = Time::from_nanos(stamp_ns);
+                self.publishers.info.put(&spec.camera_info(stamp))?;
+                status.header.stamp = stamp;
+                status.seq += 1;
+                self.publishers.status.put(&status)?;
+            }
+            if let Ok(mut all) = self.status.lock() {
+                all[self.index] = status.clone();
+            }
+            frame += 1;
+        }
+        Ok(())
+    }
+}

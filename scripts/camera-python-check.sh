@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# A simulated session with three cameras recorded with the real binaries
+# (openarm-node --sim, openarm-camera --sim, collector record), its episode
+# checked with readers nobody here wrote: Python's mcap and
+# mcap-ros2-support decode every message, Pillow decodes every image
+# (apps/camera/tests/check_camera_episode.py).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+source scripts/lib/test-build.sh
+work=$(mktemp -d /tmp/openarm-camera-check.XXXXXX)
+endpoint="unixsock-stream/$work/node.sock"
+pids=()
+cleanup() {
+    for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
+    wait 2>/dev/null || true
+    rm -rf "$work"
+}
+trap cleanup EXIT
+"$bin/openarm-node" --sim --robot pycam --listen "$endpoint" --stale-motor-ms 250 --duration-secs 300 2>"$work/node.log" &
+pids+=($!)
+"$bin/openarm-camera" --sim --robot pycam --node "$endpoint" 2>"$work/camera.log" &
+camera=$!
+pids+=($camera)
+# The cameras publish once the followers' first states arrived.
+for _ in $(seq 1 600); do
+    grep -q "openarm-camera: publishing" "$work/camera.log" 2>/dev/null && break
+    kill -0 "$camera" 2>/dev/null || break
+    sleep 0.1
+done
+grep -q "openarm-camera: publishing" "$work/camera.log" || { cat "$work/camera.log"; exit 1; }
+"$bin/collector" record --robot pycam --node "$endpoint" --datasets-dir "$work" --dataset cams --reset-secs 0 \
+    --start "three cameras" --duration-secs 5 2>"$work/collector.log" || { cat "$work/collector.log"; exit 1; }
+python3 apps/camera/tests/check_camera_episode.py "$work/cams/episode_000000.mcap" scene left_wrist right_wrist
+"$bin/collector" validate "$work/cams/episode_000000.mcap" >/dev/null
+# The episode's camera sync report (capture stamps against the joint states).
+"$bin/collector" info "$work/cams/episode_000000.mcap" | sed -n '/^cameras/,$p'
