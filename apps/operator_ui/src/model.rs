@@ -132,9 +132,15 @@ pub struct CameraFeed {
     pub undecodable: u64,
     /// The last decode error.
     pub last_error: String,
-    /// Whether its last counts showed over 5 % of its frames dropped.
+    /// Whether it drops over 5 % of its frames (see [`CAMERA_DROP_WINDOW`]).
     pub overloaded: bool,
+    /// Its last counts (last frame seq, frames dropped), oldest first.
+    recent: VecDeque<(u64, u64)>,
 }
+
+/// Camera drops are judged over this many status intervals (about 5 s: at
+/// a low frame rate one second holds too few frames to judge).
+pub const CAMERA_DROP_WINDOW: usize = 5;
 
 /// What the console sends.
 #[derive(Debug, Clone, PartialEq)]
@@ -629,19 +635,22 @@ impl Console {
             }
             Incoming::CameraStatus(status) => {
                 let feed = self.cameras.entry(status.camera.clone()).or_default();
-                let (dropped_before, seq_before) = feed
-                    .status
-                    .as_ref()
-                    .map_or((0, 0), |s| (s.msg.frames_dropped, s.msg.last_frame_seq));
+                feed.recent.push_back((status.last_frame_seq, status.frames_dropped));
+                while feed.recent.len() > CAMERA_DROP_WINDOW + 1 {
+                    feed.recent.pop_front();
+                }
+                let (seq_before, dropped_before) = feed.recent.front().copied().unwrap_or_default();
                 let newly = status.frames_dropped.saturating_sub(dropped_before);
-                let frame_times = status.last_frame_seq.saturating_sub(seq_before).max(1);
+                let frame_times = status.last_frame_seq.saturating_sub(seq_before);
                 let camera = status.camera.clone();
                 feed.status = Some(Stamped { msg: *status, at: now });
-                // Over 5 % of the frames since the last count: an
+                // Over 5 % of the frame times of the window dropped: an
                 // overloaded camera, not a transient (LeRobot's rule of
                 // thumb). Logged when it starts and when it ends (under
                 // 1 % again), so a camera near the line does not flood the log.
-                let overloaded = if feed.overloaded {
+                let overloaded = if frame_times == 0 {
+                    feed.overloaded
+                } else if feed.overloaded {
                     newly * 100 > frame_times
                 } else {
                     newly * 20 > frame_times

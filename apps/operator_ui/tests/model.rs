@@ -312,14 +312,17 @@ fn an_overloaded_camera_is_logged_when_it_starts_and_when_it_ends() {
     use openarm_msgs::CameraStatus;
     let t0 = Instant::now();
     let mut c = Console::new("lab", "tcp/x", t0);
-    // Cumulative counts once a second: (published, dropped, last frame seq).
+    // Cumulative counts once a second at 30 fps: (published, dropped, last
+    // frame seq). Drops are judged over the last 5 intervals.
     let counts = [
-        (30, 0, 29),   // fine
-        (59, 1, 59),   // 1 of 30 dropped: 3.3 %, under 5 %
-        (85, 5, 89),   // 4 of 30: 13 %, overloaded
-        (112, 8, 119), // 3 of 30: 10 %, still
-        (141, 9, 149), // 1 of 30: 3.3 %, under 5 % but over 1 %: still overloaded
-        (171, 9, 179), // none: keeping up again
+        (30, 0, 29),
+        (60, 0, 59),
+        (80, 10, 89),   // 10 of the 60 frame times since the first: 16.7 %, overloaded
+        (110, 10, 119), // 10 of 90
+        (140, 10, 149), // 10 of 120
+        (170, 10, 179), // 10 of 150: 6.7 %
+        (200, 10, 209), // window from count 1: 10 of 150, still over 1 %
+        (230, 10, 239), // window from count 2: none of 150: keeping up again
     ];
     for (i, (published, dropped, seq)) in counts.into_iter().enumerate() {
         c.apply(
@@ -334,7 +337,7 @@ fn an_overloaded_camera_is_logged_when_it_starts_and_when_it_ends() {
             t0 + secs(i as f64),
         );
         let overloaded = c.cameras["scene"].overloaded;
-        assert_eq!(overloaded, (2..=4).contains(&i), "after count {i}");
+        assert_eq!(overloaded, (2..=6).contains(&i), "after count {i}");
     }
     let camera_lines: Vec<(&Severity, &str)> = c
         .events
@@ -345,9 +348,9 @@ fn an_overloaded_camera_is_logged_when_it_starts_and_when_it_ends() {
     assert_eq!(
         camera_lines,
         [
-            (&Severity::Warning, "camera scene: 4 of 30 frames dropped (over 5 %)"),
+            (&Severity::Warning, "camera scene: 10 of 60 frames dropped (over 5 %)"),
             (&Severity::Info, "camera scene: keeping up again"),
         ]
     );
-    assert_eq!(c.cameras["scene"].status.as_ref().unwrap().msg.frames_published, 171);
+    assert_eq!(c.cameras["scene"].status.as_ref().unwrap().msg.frames_published, 230);
 }

@@ -158,7 +158,10 @@ fn every_key_of_the_contract_has_its_type() {
     }
     assert!(check_decodes("other/msg/Thing", &[0, 1, 0, 0]).is_none());
     let image = encode(&CompressedImage::default());
-    assert!(matches!(check_decodes(CompressedImage::TYPE_NAME, &image), Some(Ok(()))));
+    assert!(matches!(
+        check_decodes(CompressedImage::TYPE_NAME, &image),
+        Some(Ok(()))
+    ));
     for outside in [
         "openarm/lab1/arm/x/unknown",
         "other/lab1/health",
