@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use camera::sim::SimCameras;
+use camera::sim::{SimCameras, SimOptions};
 use clap::Parser;
 use openarm_camera::rig::Rig;
 use openarm_camera::view::SimWorld;
@@ -56,6 +56,12 @@ struct Args {
     /// machine: a lighter simulated rig).
     #[arg(long)]
     rate_hz: Option<f64>,
+    /// Publish the followers' links and tools and the cameras' optical
+    /// frames as foxglove_msgs/FrameTransforms on openarm/<robot>/tf at this
+    /// rate, Hz (0: not at all), so Foxglove's 3D panel shows the arms and
+    /// where each camera looks from.
+    #[arg(long, default_value_t = 10.0)]
+    tf_rate_hz: f64,
     /// Height of the simulated table top in the scene's frame, m.
     #[arg(long, default_value_t = 0.30)]
     table_z_m: f64,
@@ -102,6 +108,12 @@ fn run(args: Args) -> Result<ExitCode> {
             "no camera source: pass --sim to render the simulated lab (capture from V4L2 devices is not supported yet)"
         );
     }
+    if !(args.tf_rate_hz.is_finite() && (0.0..=1000.0).contains(&args.tf_rate_hz)) {
+        bail!(
+            "--tf-rate-hz {}: use a rate in [0, 1000] Hz (0 turns tf off)",
+            args.tf_rate_hz
+        );
+    }
     if !(args.table_z_m.is_finite()) {
         bail!("--table-z-m must be a finite height in metres");
     }
@@ -137,7 +149,11 @@ fn run(args: Args) -> Result<ExitCode> {
         .parse()
         .with_context(|| format!("the node's kinematic model `{}`", info.model))?;
     let world = SimWorld::new(RobotModel::builtin(version), args.table_z_m);
-    let cameras = SimCameras::start(&session, &keys, &rig, world, wait)?;
+    let options = SimOptions {
+        wait,
+        tf_rate_hz: (args.tf_rate_hz > 0.0).then_some(args.tf_rate_hz),
+    };
+    let cameras = SimCameras::start(&session, &keys, &rig, world, &options)?;
     eprintln!(
         "openarm-camera: publishing {} on {}",
         rig.cameras

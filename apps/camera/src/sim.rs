@@ -18,7 +18,10 @@ use openarm_camera::rig::{CameraSpec, Rig};
 use openarm_camera::view::{ArmPose, SceneView, SimWorld};
 use openarm_episode::unix_now_ns;
 use openarm_msgs::keys::RobotKeys;
-use openarm_msgs::{ArmState, CameraInfo, CameraStatus, CompressedImage, Header, SceneState, Time};
+use openarm_msgs::{
+    ArmState, CameraInfo, CameraStatus, CompressedImage, FrameTransform, FrameTransforms, Header, Quaternion,
+    SceneState, Time, Vector3,
+};
 use openarm_transport::{Publisher, Session, Subscription};
 
 use crate::CameraAppError;
@@ -29,7 +32,28 @@ pub const FOLLOWERS: [&str; 2] = ["left_follower", "right_follower"];
 #[derive(Debug, Default)]
 struct Latest {
     arms: [Option<ArmPose>; 2],
+    /// The stamps of the states in `arms`, UNIX ns.
+    stamps_ns: [u64; 2],
     scene: SceneView,
+}
+
+/// How the simulated cameras run.
+#[derive(Clone, Debug)]
+pub struct SimOptions {
+    /// How long to wait for both followers' first states.
+    pub wait: Duration,
+    /// Publish the followers' links, tools and the cameras' optical
+    /// frames as `FrameTransforms` on `tf` at this rate (`None`: not at all).
+    pub tf_rate_hz: Option<f64>,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        Self {
+            wait: Duration::from_secs(30),
+            tf_rate_hz: Some(10.0),
+        }
+    }
 }
 
 type Shared = Arc<(Mutex<Latest>, Condvar)>;
@@ -60,17 +84,20 @@ impl SimCameras {
         keys: &RobotKeys,
         rig: &Rig,
         world: SimWorld,
-        wait: Duration,
+        options: &SimOptions,
     ) -> Result<Self, CameraAppError> {
+        let wait = options.wait;
         let shared: Shared = Arc::default();
         let mut subscriptions = Vec::new();
         for (arm, name) in FOLLOWERS.iter().enumerate() {
             let shared = Arc::clone(&shared);
             subscriptions.push(session.subscribe::<ArmState, _>(&keys.arm_state(name), move |_, m| {
-                if let Some(pose) = m.ok().as_ref().and_then(ArmPose::from_state)
+                let Ok(m) = m else { return };
+                if let Some(pose) = ArmPose::from_state(&m)
                     && let Ok(mut latest) = shared.0.lock()
                 {
                     latest.arms[arm] = Some(pose);
+                    latest.stamps_ns[arm] = m.header.stamp.as_nanos();
                     shared.1.notify_all();
                 }
             })?);
@@ -141,6 +168,37 @@ impl SimCameras {
                     .name(format!("camera-{}", spec.name))
                     .spawn(move || job.run())
                     .map_err(|e| CameraAppError::Config(format!("cannot start a camera thread: {e}")))?,
+            );
+        }
+        if let Some(rate_hz) = options.tf_rate_hz {
+            if !(rate_hz > 0.0 && rate_hz <= 1000.0) {
+                return Err(CameraAppError::Config(format!(
+                    "the tf rate must be in (0, 1000] Hz, not {rate_hz}"
+                )));
+            }
+            let publisher = session.publisher::<FrameTransforms>(&keys.tf(), true)?;
+            let (shared, stop, world, rig) = (Arc::clone(&shared), Arc::clone(&stop), Arc::clone(&world), rig.clone());
+            let errors = Arc::clone(&errors);
+            threads.push(
+                std::thread::Builder::new()
+                    .name("camera-tf".into())
+                    .spawn(move || {
+                        let period = Duration::from_secs_f64(1.0 / rate_hz);
+                        while !stop.load(Ordering::SeqCst) {
+                            let snapshot = shared.0.lock().map(|l| (l.arms, l.stamps_ns, l.scene.clone()));
+                            let Ok((arms, stamps, scene)) = snapshot else { return };
+                            let stamp = Time::from_nanos(stamps[0].max(stamps[1]));
+                            if let Err(e) = publisher.put(&transforms(&world, &rig, &arms, &scene, stamp))
+                                && let Ok(mut errors) = errors.lock()
+                            {
+                                errors.push(format!("tf: {e}"));
+                                return;
+                            }
+                            // The tf stream's own clock.
+                            std::thread::sleep(period);
+                        }
+                    })
+                    .map_err(|e| CameraAppError::Config(format!("cannot start the tf thread: {e}")))?,
             );
         }
         Ok(Self {
@@ -275,4 +333,73 @@ impl CameraThread {
         }
         Ok(())
     }
+}
+
+fn transform(parent: &str, child: &str, pose: &nalgebra::Isometry3<f64>, stamp: Time) -> FrameTransform {
+    let t = pose.translation.vector;
+    let q = pose.rotation;
+    FrameTransform {
+        timestamp: stamp,
+        parent_frame_id: parent.to_owned(),
+        child_frame_id: child.to_owned(),
+        translation: Vector3 { x: t.x, y: t.y, z: t.z },
+        rotation: Quaternion {
+            x: q.i,
+            y: q.j,
+            z: q.k,
+            w: q.w,
+        },
+    }
+}
+
+/// The frame tree Foxglove's 3D panel shows: `world` → `base` (the scene's
+/// robot base), `base` → `<follower>/link0..link7` and `<follower>/tool`
+/// (forward kinematics of the latest joints), and each camera's optical
+/// frame on its mount (`world` or `<follower>/tool`).
+pub fn transforms(
+    world: &SimWorld,
+    rig: &Rig,
+    arms: &[Option<ArmPose>; 2],
+    scene: &SceneView,
+    stamp: Time,
+) -> FrameTransforms {
+    use openarm_camera::rig::Mount;
+    let mut out = vec![transform("world", "base", &scene.world_from_base, stamp)];
+    for (arm, pose) in arms.iter().enumerate() {
+        let Some(pose) = pose else { continue };
+        let model = world.model().arm(if arm == 0 {
+            openarm_kinematics::Side::Left
+        } else {
+            openarm_kinematics::Side::Right
+        });
+        let links = model.link_poses(&pose.q_rad);
+        for (i, base_from_link) in links.base_from_link.iter().enumerate() {
+            out.push(transform(
+                "base",
+                &format!("{}/link{i}", FOLLOWERS[arm]),
+                base_from_link,
+                stamp,
+            ));
+        }
+        out.push(transform(
+            "base",
+            &format!("{}/tool", FOLLOWERS[arm]),
+            &model.base_from_tcp(&pose.q_rad),
+            stamp,
+        ));
+    }
+    for camera in &rig.cameras {
+        let parent = match camera.mount {
+            Mount::World => "world".to_owned(),
+            Mount::LeftFollowerTool => format!("{}/tool", FOLLOWERS[0]),
+            Mount::RightFollowerTool => format!("{}/tool", FOLLOWERS[1]),
+        };
+        out.push(transform(
+            &parent,
+            &camera.optical_frame(),
+            &camera.mount_from_camera,
+            stamp,
+        ));
+    }
+    FrameTransforms { transforms: out }
 }

@@ -18,7 +18,9 @@ For each camera:
 4. the camera kept its rate: the frame times between the first and the
    last status match rate × elapsed time within 2 frames;
 5. the episode's own cadence report (metadata openarm.episode_end) counts
-   the same number of images as the reader.
+   the same number of images as the reader;
+6. the frame tree (`tf`, foxglove_msgs/FrameTransforms) is recorded, and
+   each message places every camera's optical frame and both followers' tools.
 """
 import collections
 import io
@@ -99,6 +101,18 @@ for cam in cameras:
           f"{cam}: the cadence report counts {reported.get(image_t)} images, the reader {len(images)}")
     print(f"{cam}: {len(images)} images {width}x{height} decoded, {dropped} dropped by the camera "
           f"in {elapsed_s:.1f} s between its statuses")
+
+tf_topic = f"{prefix}/tf"
+check(schemas.get(tf_topic) == "foxglove_msgs/msg/FrameTransforms", f"tf schema {schemas.get(tf_topic)}")
+tfs = [m for _l, m in by_topic.get(tf_topic, [])]
+check(len(tfs) > 0, "tf messages recorded")
+want = {f"{c}_optical" for c in cameras} | {"left_follower/tool", "right_follower/tool", "base"}
+for i, m in enumerate(tfs):
+    children = {t.child_frame_id for t in m.transforms}
+    if not want <= children:
+        check(False, f"tf message {i}: missing {sorted(want - children)}")
+        break
+print(f"tf: {len(tfs)} frame trees, each with {sorted(want)}")
 
 if failures:
     print(f"{len(failures)} failures")

@@ -10,7 +10,7 @@ use std::sync::mpsc::channel;
 use std::time::{Duration, Instant};
 
 use camera::CameraAppError;
-use camera::sim::SimCameras;
+use camera::sim::{SimCameras, SimOptions};
 use openarm_camera::rig::Rig;
 use openarm_camera::view::SimWorld;
 use openarm_can::sim::ScriptedOperator;
@@ -97,7 +97,7 @@ fn every_camera_publishes_valid_frames_that_follow_the_arms() {
     let session = client(&endpoint);
     let rig = Rig::sim();
     let world = SimWorld::new(RobotModel::v10(), 0.30);
-    let cameras = SimCameras::start(&session, &keys, &rig, world, Duration::from_secs(30)).unwrap();
+    let cameras = SimCameras::start(&session, &keys, &rig, world, &SimOptions::default()).unwrap();
     // Teleop: the followers follow the leaders the scripted operator moves.
     let (mode_tx, mode_rx) = channel();
     let _modes = listener
@@ -209,11 +209,99 @@ fn without_follower_states_the_cameras_name_what_is_missing() {
     let session = client(&endpoint);
     let keys = RobotKeys::new("nobody").unwrap();
     let world = SimWorld::new(RobotModel::v10(), 0.30);
-    match SimCameras::start(&session, &keys, &Rig::sim(), world, Duration::from_millis(300)) {
+    let options = SimOptions {
+        wait: Duration::from_millis(300),
+        ..SimOptions::default()
+    };
+    match SimCameras::start(&session, &keys, &Rig::sim(), world, &options) {
         Err(CameraAppError::Robot(m)) => {
             assert!(m.contains("left_follower and right_follower"), "{m}");
             assert!(m.contains("is openarm-node running for robot `nobody`"), "{m}");
         }
         other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn the_frame_tree_holds_the_followers_links_tools_and_cameras() {
+    use openarm_msgs::{ArmState, FrameTransforms};
+    use std::collections::HashMap;
+    use std::sync::Mutex;
+    let (_node, endpoint, robot) = start_node("tf");
+    let keys = RobotKeys::new(&robot).unwrap();
+    let listener = client(&endpoint);
+    // Every follower state by its stamp, to find the one a tf message reflects.
+    type ByStamp = HashMap<(usize, u64), Vec<f64>>;
+    let states: Arc<Mutex<ByStamp>> = Arc::default();
+    let mut subs = Vec::new();
+    for (arm, name) in camera::sim::FOLLOWERS.iter().enumerate() {
+        let states = Arc::clone(&states);
+        subs.push(
+            listener
+                .subscribe::<ArmState, _>(&keys.arm_state(name), move |_, m| {
+                    if let (Ok(m), Ok(mut s)) = (m, states.lock()) {
+                        s.insert((arm, m.header.stamp.as_nanos()), m.position);
+                    }
+                })
+                .unwrap(),
+        );
+    }
+    let (tx, rx) = channel();
+    subs.push(
+        listener
+            .subscribe::<FrameTransforms, _>(&keys.tf(), move |_, m| {
+                tx.send(m.unwrap()).ok();
+            })
+            .unwrap(),
+    );
+    let session = client(&endpoint);
+    let rig = Rig::sim();
+    let model = RobotModel::v10();
+    let world = SimWorld::new(model.clone(), 0.30);
+    let _cameras = SimCameras::start(&session, &keys, &rig, world, &SimOptions::default()).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let (tf, arm, q) = loop {
+        let tf = rx
+            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+            .expect("a tf message whose stamp is a follower state's");
+        let stamp = tf.transforms[0].timestamp.as_nanos();
+        let found = (0..2).find_map(|arm| states.lock().unwrap().get(&(arm, stamp)).map(|q| (arm, q.clone())));
+        if let Some((arm, q)) = found {
+            break (tf, arm, q);
+        }
+    };
+    let by_child: BTreeMap<&str, &openarm_msgs::FrameTransform> =
+        tf.transforms.iter().map(|t| (t.child_frame_id.as_str(), t)).collect();
+    // world → base, 8 links and the tool per follower, 3 cameras.
+    assert_eq!(tf.transforms.len(), 1 + 2 * 9 + 3);
+    assert_eq!(by_child["base"].parent_frame_id, "world");
+    // The tool of the arm whose state the message carries is where FK puts it.
+    let name = camera::sim::FOLLOWERS[arm];
+    let side = if arm == 0 {
+        openarm_kinematics::Side::Left
+    } else {
+        openarm_kinematics::Side::Right
+    };
+    let joints = openarm_kinematics::JointVector::from_fn(|j, _| q[j]);
+    let want = model.arm(side).base_from_tcp(&joints).translation.vector;
+    let tool = by_child[format!("{name}/tool").as_str()];
+    assert_eq!(tool.parent_frame_id, "base");
+    assert_eq!(
+        [tool.translation.x, tool.translation.y, tool.translation.z],
+        [want.x, want.y, want.z]
+    );
+    // A wrist camera hangs from its tool by the rig's mount; the scene camera from the world.
+    let wrist = by_child["left_wrist_optical"];
+    assert_eq!(wrist.parent_frame_id, "left_follower/tool");
+    let mount = rig.cameras[1].mount_from_camera.translation.vector;
+    assert_eq!(
+        [wrist.translation.x, wrist.translation.y, wrist.translation.z],
+        [mount.x, mount.y, mount.z]
+    );
+    assert_eq!(by_child["scene_optical"].parent_frame_id, "world");
+    for t in &tf.transforms {
+        let r = &t.rotation;
+        let norm = (r.x * r.x + r.y * r.y + r.z * r.z + r.w * r.w).sqrt();
+        assert!((norm - 1.0).abs() < 1e-9, "{}: |q| = {norm}", t.child_frame_id);
     }
 }

@@ -479,7 +479,11 @@ fn the_cameras_tab_shows_every_camera_live_with_its_counters() {
     let session = client(&node.endpoint);
     let rig = openarm_camera::rig::Rig::sim().with_rate_hz(10.0).unwrap();
     let world = openarm_camera::view::SimWorld::new(openarm_kinematics::RobotModel::v10(), 0.30);
-    let cameras = camera::sim::SimCameras::start(&session, &keys, &rig, world, PATIENCE).unwrap();
+    let options = camera::sim::SimOptions {
+        wait: PATIENCE,
+        tf_rate_hz: None,
+    };
+    let cameras = camera::sim::SimCameras::start(&session, &keys, &rig, world, &options).unwrap();
     frames_until(&mut h, "a preview and a status of every camera", |ui| {
         let c = &ui.console.cameras;
         c.len() == 3 && c.values().all(|f| f.frame.is_some() && f.status.is_some())

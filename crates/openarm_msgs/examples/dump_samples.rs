@@ -298,6 +298,30 @@ fn main() {
             clock_offset_ns: -1_234_567,
             encode_secs: 0.0042,
         }),
+        line(&FrameTransforms {
+            transforms: vec![
+                FrameTransform {
+                    timestamp: Time {
+                        sec: 1_765_000_000,
+                        nanosec: 5,
+                    },
+                    parent_frame_id: "base".into(),
+                    child_frame_id: "left_follower/link3".into(),
+                    translation: Vector3 {
+                        x: 0.1,
+                        y: -0.2,
+                        z: 0.3,
+                    },
+                    rotation: Quaternion {
+                        x: 0.0,
+                        y: 0.0,
+                        z: 0.6,
+                        w: 0.8,
+                    },
+                },
+                FrameTransform::default(),
+            ],
+        }),
     ];
     for l in lines {
         println!("{l}");

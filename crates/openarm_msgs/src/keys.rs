@@ -16,6 +16,7 @@
 //! | `openarm/<robot>/camera/<camera>/image` | [`crate::CompressedImage`] | camera process, each frame |
 //! | `openarm/<robot>/camera/<camera>/info` | [`crate::CameraInfo`] | camera process, 1 Hz |
 //! | `openarm/<robot>/camera/<camera>/status` | [`crate::CameraStatus`] | camera process, 1 Hz |
+//! | `openarm/<robot>/tf` | [`crate::FrameTransforms`] | camera process (`--sim`), 10 Hz: the followers' links, tools and cameras |
 //!
 //! `<arm>` is one of [`ARMS`]. `<robot>` names the robot so that several
 //! share one network; it must be a single key chunk. Arms live under their
@@ -132,6 +133,10 @@ impl RobotKeys {
     pub fn camera_status(&self, camera: &str) -> String {
         format!("{ROOT}/{}/camera/{camera}/status", self.robot)
     }
+    /// `openarm/<robot>/tf`
+    pub fn tf(&self) -> String {
+        format!("{ROOT}/{}/tf", self.robot)
+    }
     /// `openarm/<robot>/camera/*/image`: every camera's frames.
     pub fn all_camera_images(&self) -> String {
         format!("{ROOT}/{}/camera/*/image", self.robot)
@@ -150,8 +155,9 @@ impl RobotKeys {
 /// `None` for keys outside it. Recorders use it to name MCAP schemas.
 pub fn topic_type(key: &str) -> Option<(&'static str, &'static str)> {
     use crate::{
-        ArmState, CameraInfo, CameraStatus, CanFrames, CollectorState, CompressedImage, EpisodeCommand, Health,
-        JointCommand, JointState, Message, ModeRequest, ModeState, NodeInfo, PolicyTask, PolicyTelemetry, SceneState,
+        ArmState, CameraInfo, CameraStatus, CanFrames, CollectorState, CompressedImage, EpisodeCommand,
+        FrameTransforms, Health, JointCommand, JointState, Message, ModeRequest, ModeState, NodeInfo, PolicyTask,
+        PolicyTelemetry, SceneState,
     };
     fn of<M: Message>() -> Option<(&'static str, &'static str)> {
         Some((M::TYPE_NAME, M::SCHEMA))
@@ -178,6 +184,7 @@ pub fn topic_type(key: &str) -> Option<(&'static str, &'static str)> {
         ["camera", _, "image"] => of::<CompressedImage>(),
         ["camera", _, "info"] => of::<CameraInfo>(),
         ["camera", _, "status"] => of::<CameraStatus>(),
+        ["tf"] => of::<FrameTransforms>(),
         _ => None,
     }
 }

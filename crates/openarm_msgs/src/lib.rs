@@ -44,7 +44,7 @@ use serde::de::DeserializeOwned;
 /// `joint_upper_rad`, `command_torque_limit_nm`. 7: `CollectorState.unsaved_s`,
 /// `max_unsaved_s`, `unsynced_s`, `max_unsynced_s`, `loss_bound_s`.
 /// New types under new keys (7 gained `CompressedImage`, `CameraInfo`,
-/// `CameraStatus`) change no layout a peer of the same version relies on,
+/// `CameraStatus`, `FrameTransforms`) change no layout a peer of the same version relies on,
 /// and a recording carries each schema's text: they do not bump it, so
 /// datasets recorded before can take episodes with cameras.
 pub const SCHEMA_VERSION: u32 = 7;
@@ -167,6 +167,7 @@ pub fn check_decodes(type_name: &str, bytes: &[u8]) -> Option<Result<(), DecodeE
         CompressedImage::TYPE_NAME => check::<CompressedImage>(bytes),
         CameraInfo::TYPE_NAME => check::<CameraInfo>(bytes),
         CameraStatus::TYPE_NAME => check::<CameraStatus>(bytes),
+        FrameTransforms::TYPE_NAME => check::<FrameTransforms>(bytes),
         _ => None,
     }
 }

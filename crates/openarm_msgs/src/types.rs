@@ -880,3 +880,101 @@ impl Message for CameraStatus {
     const TYPE_NAME: &'static str = "openarm_msgs/msg/CameraStatus";
     const SCHEMA: &'static str = concat!(include_str!("../msg/CameraStatus.msg"), dep_header!());
 }
+
+macro_rules! dep_frame_transform {
+    () => {
+        concat!(
+            sep!(),
+            "MSG: foxglove_msgs/FrameTransform\n",
+            include_str!("../msg/foxglove_msgs__FrameTransform.msg"),
+            dep_time!(),
+            sep!(),
+            "MSG: geometry_msgs/Vector3\n",
+            include_str!("../msg/geometry_msgs__Vector3.msg"),
+            sep!(),
+            "MSG: geometry_msgs/Quaternion\n",
+            include_str!("../msg/geometry_msgs__Quaternion.msg")
+        )
+    };
+}
+
+/// `geometry_msgs/msg/Vector3`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Vector3 {
+    /// x
+    pub x: f64,
+    /// y
+    pub y: f64,
+    /// z
+    pub z: f64,
+}
+
+/// `geometry_msgs/msg/Quaternion`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Quaternion {
+    /// x
+    pub x: f64,
+    /// y
+    pub y: f64,
+    /// z
+    pub z: f64,
+    /// w
+    pub w: f64,
+}
+
+impl Default for Quaternion {
+    /// The identity rotation.
+    fn default() -> Self {
+        Self {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        }
+    }
+}
+
+/// `foxglove_msgs/msg/FrameTransform`: the pose of a child frame in its parent.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FrameTransform {
+    /// When the pose held.
+    pub timestamp: Time,
+    /// The parent frame.
+    pub parent_frame_id: String,
+    /// The child frame.
+    pub child_frame_id: String,
+    /// The child's origin in the parent, m.
+    pub translation: Vector3,
+    /// The child's orientation in the parent.
+    pub rotation: Quaternion,
+}
+
+impl Message for FrameTransform {
+    const TYPE_NAME: &'static str = "foxglove_msgs/msg/FrameTransform";
+    const SCHEMA: &'static str = concat!(
+        include_str!("../msg/foxglove_msgs__FrameTransform.msg"),
+        dep_time!(),
+        sep!(),
+        "MSG: geometry_msgs/Vector3\n",
+        include_str!("../msg/geometry_msgs__Vector3.msg"),
+        sep!(),
+        "MSG: geometry_msgs/Quaternion\n",
+        include_str!("../msg/geometry_msgs__Quaternion.msg")
+    );
+}
+
+/// `foxglove_msgs/msg/FrameTransforms`: a set of transforms (Foxglove's 3D
+/// panel builds its frame tree from them).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FrameTransforms {
+    /// The transforms.
+    pub transforms: Vec<FrameTransform>,
+}
+
+impl Message for FrameTransforms {
+    const TYPE_NAME: &'static str = "foxglove_msgs/msg/FrameTransforms";
+    const SCHEMA: &'static str = concat!(
+        include_str!("../msg/foxglove_msgs__FrameTransforms.msg"),
+        dep_frame_transform!()
+    );
+}

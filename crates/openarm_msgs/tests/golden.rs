@@ -785,3 +785,41 @@ fn camera_info() {
     let b = b.u32(1).u32(2).u32(3).u32(4).u32(5).u32(6).u8(1);
     check(&msg, b);
 }
+
+#[test]
+fn frame_transforms() {
+    // count 0..4, then one transform: stamp 4..12, "p" 12..18, pad 2,
+    // "c" 20..26, pad 6 (f64 at 32), translation 32..56, rotation 56..88.
+    let msg = FrameTransforms {
+        transforms: vec![FrameTransform {
+            timestamp: Time { sec: 3, nanosec: 4 },
+            parent_frame_id: "p".into(),
+            child_frame_id: "c".into(),
+            translation: Vector3 { x: 1.0, y: 2.0, z: 3.0 },
+            rotation: Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                w: 1.0,
+            },
+        }],
+    };
+    check(
+        &msg,
+        Bytes::new()
+            .u32(1)
+            .i32(3)
+            .u32(4)
+            .str("p")
+            .pad(2)
+            .str("c")
+            .pad(6)
+            .f64(1.0)
+            .f64(2.0)
+            .f64(3.0)
+            .f64(0.0)
+            .f64(0.0)
+            .f64(0.0)
+            .f64(1.0),
+    );
+}
