@@ -881,6 +881,19 @@ impl Message for CameraStatus {
     const SCHEMA: &'static str = concat!(include_str!("../msg/CameraStatus.msg"), dep_header!());
 }
 
+macro_rules! dep_vector3_quaternion {
+    () => {
+        concat!(
+            sep!(),
+            "MSG: geometry_msgs/Vector3\n",
+            include_str!("../msg/geometry_msgs__Vector3.msg"),
+            sep!(),
+            "MSG: geometry_msgs/Quaternion\n",
+            include_str!("../msg/geometry_msgs__Quaternion.msg")
+        )
+    };
+}
+
 macro_rules! dep_frame_transform {
     () => {
         concat!(
@@ -888,12 +901,7 @@ macro_rules! dep_frame_transform {
             "MSG: foxglove_msgs/FrameTransform\n",
             include_str!("../msg/foxglove_msgs__FrameTransform.msg"),
             dep_time!(),
-            sep!(),
-            "MSG: geometry_msgs/Vector3\n",
-            include_str!("../msg/geometry_msgs__Vector3.msg"),
-            sep!(),
-            "MSG: geometry_msgs/Quaternion\n",
-            include_str!("../msg/geometry_msgs__Quaternion.msg")
+            dep_vector3_quaternion!()
         )
     };
 }
@@ -954,12 +962,7 @@ impl Message for FrameTransform {
     const SCHEMA: &'static str = concat!(
         include_str!("../msg/foxglove_msgs__FrameTransform.msg"),
         dep_time!(),
-        sep!(),
-        "MSG: geometry_msgs/Vector3\n",
-        include_str!("../msg/geometry_msgs__Vector3.msg"),
-        sep!(),
-        "MSG: geometry_msgs/Quaternion\n",
-        include_str!("../msg/geometry_msgs__Quaternion.msg")
+        dep_vector3_quaternion!()
     );
 }
 
