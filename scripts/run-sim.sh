@@ -5,7 +5,7 @@
 # suite's reach scene (`policy scene`), the shipped MCF-Proto policy
 # (apps/policy/sim/reach, `policy run`), the simulated cameras (a scene
 # camera and a wrist camera per follower, `openarm-camera --sim`, at 15 fps
-# so the two-core machines this runs on keep up; the collector records
+# and niced so the two-core machines this runs on keep up; the collector records
 # them, the console's Cameras tab shows them), and the operator console. Press
 # Teleop to follow the leaders; press Autonomous and the policy brings the
 # followers to its start posture, then reaches the two targets (the
@@ -49,7 +49,9 @@ trap 'exit 130' INT TERM
 pids+=($!)
 "$bin/collector" record --dataset sim &
 pids+=($!)
-"$bin/openarm-camera" --sim --rate-hz 15 &
+# Niced: on a shared machine the cameras yield to the node and the policy
+# (scripts/camera-bench.sh measures what they cost the node's loop).
+nice -n 10 "$bin/openarm-camera" --sim --rate-hz 15 &
 pids+=($!)
 if $synthetic; then
   "$bin/openarm-console" synthetic-telemetry 2>/dev/null &
