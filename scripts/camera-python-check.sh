@@ -3,7 +3,8 @@
 # (openarm-node --sim, openarm-camera --sim, collector record), its episode
 # checked with readers nobody here wrote: Python's mcap and
 # mcap-ros2-support decode every message, Pillow decodes every image
-# (apps/camera/tests/check_camera_episode.py).
+# (apps/camera/tests/check_camera_episode.py), which also recomputes the
+# sync report of `collector info --json` from the decoded stamps.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/lib/test-build.sh
@@ -30,7 +31,8 @@ done
 grep -q "openarm-camera: publishing" "$work/camera.log" || { cat "$work/camera.log"; exit 1; }
 "$bin/collector" record --robot pycam --node "$endpoint" --datasets-dir "$work" --dataset cams --reset-secs 0 \
     --start "three cameras" --duration-secs 5 2>"$work/collector.log" || { cat "$work/collector.log"; exit 1; }
-python3 apps/camera/tests/check_camera_episode.py "$work/cams/episode_000000.mcap" scene left_wrist right_wrist
+python3 apps/camera/tests/check_camera_episode.py "$work/cams/episode_000000.mcap" "$bin/collector" \
+    scene left_wrist right_wrist
 "$bin/collector" validate "$work/cams/episode_000000.mcap" >/dev/null
 # The episode's camera sync report (capture stamps against the joint states).
 "$bin/collector" info "$work/cams/episode_000000.mcap" | sed -n '/^cameras/,$p'

@@ -3,7 +3,7 @@
 Python's `mcap` (seeking reader), `mcap-ros2-support` (the ROS 2 CDR
 decoder, from the schemas in the file) and Pillow (the JPEGs).
 
-    check_camera_episode.py EPISODE.mcap CAMERA [CAMERA ...]
+    check_camera_episode.py EPISODE.mcap COLLECTOR_BIN CAMERA [CAMERA ...]
 
 For each camera:
 1. its image, info and status channels are there, with the standard
@@ -20,18 +20,23 @@ For each camera:
 5. the episode's own cadence report (metadata openarm.episode_end) counts
    the same number of images as the reader;
 6. the frame tree (`tf`, foxglove_msgs/FrameTransforms) is recorded, and
-   each message places every camera's optical frame and both followers' tools.
+   each message places every camera's optical frame and both followers' tools;
+7. `collector info --json`'s sync report agrees with the same figures
+   computed here from the decoded stamps: frames, unmatched frames (a
+   follower state farther than the tolerance) and the median offset.
 """
+import bisect
 import collections
 import io
 import json
+import subprocess
 import sys
 
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from PIL import Image
 
-path, cameras = sys.argv[1], sys.argv[2:]
+path, collector, cameras = sys.argv[1], sys.argv[2], sys.argv[3:]
 failures = []
 
 
@@ -113,6 +118,41 @@ for i, m in enumerate(tfs):
         check(False, f"tf message {i}: missing {sorted(want - children)}")
         break
 print(f"tf: {len(tfs)} frame trees, each with {sorted(want)}")
+
+# 7. The sync report, recomputed from the decoded header stamps.
+report = json.loads(subprocess.run([collector, "info", "--json", path], check=True,
+                                   capture_output=True, text=True).stdout)
+by_topic_report = {c["topic"]: c for c in report["cameras"]}
+joints = [sorted(stamp_ns(m.header) for _l, m in by_topic[t])
+          for t in sorted(by_topic) if "/arm/" in t and t.endswith("_follower/state")]
+check(len(joints) == 2, f"two follower state streams ({len(joints)})")
+for cam in cameras:
+    topic = f"{prefix}/camera/{cam}/image"
+    stamps = sorted(stamp_ns(m.header) for _l, m in by_topic.get(topic, []))
+    offsets, unmatched = [], 0
+    tolerance_ns = round(by_topic_report.get(topic, {}).get("tolerance_s", 0.005) * 1e9)
+    for t in stamps:
+        matched = True
+        for js in joints:
+            i = bisect.bisect_left(js, t)
+            d = min(abs(t - js[j]) for j in (i - 1, i) if 0 <= j < len(js))
+            offsets.append(d / 1e9)
+            matched &= d <= tolerance_ns
+        unmatched += not matched
+    offsets.sort()
+    # The report's percentile: index (n − 1)·p rounded half up (Python's
+    # round() rounds half to even).
+    p50 = offsets[int((len(offsets) - 1) * 0.5 + 0.5)]
+    got = by_topic_report.get(topic)
+    if got is None:
+        check(False, f"{cam}: no sync report from collector info --json")
+        continue
+    check(got["frames"] == len(stamps), f"{cam}: sync report {got['frames']} frames, reader {len(stamps)}")
+    check(got["unmatched_frames"] == unmatched,
+          f"{cam}: sync report {got['unmatched_frames']} unmatched, recomputed {unmatched}")
+    check(abs(got["offset_abs_p50_s"] - p50) < 1e-12,
+          f"{cam}: sync report median offset {got['offset_abs_p50_s']}, recomputed {p50}")
+print("sync report: frames, unmatched frames and median offsets agree with the recomputation")
 
 if failures:
     print(f"{len(failures)} failures")

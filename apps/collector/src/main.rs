@@ -147,6 +147,10 @@ enum Command {
     Info {
         /// Episode file.
         episode: PathBuf,
+        /// Print one JSON object (start, robot, end with the streams,
+        /// cameras' sync report, recovery) instead of text.
+        #[arg(long)]
+        json: bool,
     },
     /// Check files: every chunk readable, every message decodable, sequences contiguous.
     Validate {
@@ -452,11 +456,26 @@ fn ls(dataset: &Path, json: bool) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn info(path: &Path) -> Result<ExitCode> {
+fn info(path: &Path, json: bool) -> Result<ExitCode> {
     let ep = Episode::open(path)?;
     let start = ep.start()?;
     let end = ep.end()?;
     let robot = ep.robot()?;
+    let sync = openarm_episode::camera_sync(&ep, openarm_episode::sync::DEFAULT_TOLERANCE_NS)?;
+    if json {
+        let value = serde_json::json!({
+            "file": path.display().to_string(),
+            "bytes": ep.file_bytes(),
+            "chunks": ep.chunk_count(),
+            "start": start,
+            "robot": robot,
+            "end": end,
+            "cameras": sync,
+            "recovery": ep.metadata(openarm_episode::format::META_RECOVERY),
+        });
+        println!("{value}");
+        return Ok(ExitCode::SUCCESS);
+    }
     println!("file      {} ({})", path.display(), human_bytes(ep.file_bytes()));
     if let Some(s) = &start {
         println!("dataset   {} episode {}", s.dataset, s.episode_index);
@@ -494,7 +513,6 @@ fn info(path: &Path) -> Result<ExitCode> {
             );
         }
     }
-    let sync = openarm_episode::camera_sync(&ep, openarm_episode::sync::DEFAULT_TOLERANCE_NS)?;
     if !sync.is_empty() {
         println!(
             "cameras   capture stamps against the follower joint states (nearest state, tolerance {:.0} ms):",
@@ -674,7 +692,7 @@ fn run(args: Args) -> Result<ExitCode> {
             }
         }
         Command::Ls { dataset, json } => ls(&dataset, json),
-        Command::Info { episode } => info(&episode),
+        Command::Info { episode, json } => info(&episode, json),
         Command::Validate { paths } => validate_paths(&paths),
         Command::Recover { input, output } => recover(&input, output.as_deref()),
         Command::Replay {

@@ -134,6 +134,13 @@ fn ls_info_validate_recover() {
     assert!(out.contains("operator  ana"), "{out}");
     assert!(out.contains("outcome   success"), "{out}");
     assert!(out.contains("openarm/cli/arm/left_leader/state"), "{out}");
+    let o = collector(&["info", "--json", ep0.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let v: serde_json::Value = serde_json::from_str(text(&o).trim()).unwrap();
+    assert_eq!(v["start"]["task"], "pick the red cube");
+    assert_eq!(v["end"]["label"], "success");
+    assert!(v["end"]["streams"].as_array().is_some_and(|s| !s.is_empty()));
+    assert_eq!(v["cameras"], serde_json::json!([]), "no camera in this episode");
 
     // A sequence gap fails validation and says where.
     let o = collector(&["validate", &root]);

@@ -97,7 +97,7 @@ fn to_json<T: Serialize>(value: &T) -> String {
 }
 
 /// `openarm.episode`: written first, before any message.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 pub struct EpisodeStart {
     /// Dataset name.
     pub dataset: String,
@@ -149,7 +149,7 @@ impl EpisodeStart {
 pub type ArmDescription = openarm_msgs::ArmInfo;
 
 /// `openarm.robot`: what the robot node ran (its `NodeInfo`).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct RobotInfo {
     /// Robot name.
     pub robot: String,
@@ -315,7 +315,7 @@ impl Compat {
 }
 
 /// `openarm.episode_end`: written when the episode finishes.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct EpisodeEnd {
     /// Outcome.
     pub label: Label,

@@ -7,7 +7,8 @@
 //! frame and each follower the nearest joint state (before or after) gives
 //! an offset, frame − state; a frame is *unmatched* when some follower has
 //! no state within the tolerance of it (a gap in the joint stream, or a
-//! camera clock that is off).
+//! camera clock that is off). Percentiles are the sorted sample at index
+//! (n − 1)·p rounded half up.
 
 use serde::{Deserialize, Serialize};
 
