@@ -19,7 +19,8 @@ pub struct Image {
 }
 
 impl Image {
-    /// The pixel at column `u`, row `v`.
+    /// The pixel at column `u`, row `v` (panics outside the image, as
+    /// slice indexing does).
     pub fn pixel(&self, u: u32, v: u32) -> [u8; 3] {
         let i = (v as usize * self.width_px as usize + u as usize) * 3;
         [self.rgb[i], self.rgb[i + 1], self.rgb[i + 2]]
