@@ -23,7 +23,8 @@ For each camera:
    each message places every camera's optical frame and both followers' tools;
 7. `collector info --json`'s sync report agrees with the same figures
    computed here from the decoded stamps: frames, unmatched frames (a
-   follower state farther than the tolerance) and the median offset.
+   follower state farther than the tolerance), the median offset, the
+   frames the camera dropped, and none lost between camera and file.
 """
 import bisect
 import collections
@@ -152,6 +153,13 @@ for cam in cameras:
           f"{cam}: sync report {got['unmatched_frames']} unmatched, recomputed {unmatched}")
     check(abs(got["offset_abs_p50_s"] - p50) < 1e-12,
           f"{cam}: sync report median offset {got['offset_abs_p50_s']}, recomputed {p50}")
+    statuses = sorted((m for _l, m in by_topic.get(f"{prefix}/camera/{cam}/status", [])),
+                      key=lambda m: stamp_ns(m.header))
+    if len(statuses) >= 2:
+        dropped = statuses[-1].frames_dropped - statuses[0].frames_dropped
+        check(got["dropped_by_camera"] == dropped,
+              f"{cam}: sync report {got['dropped_by_camera']} dropped by the camera, its statuses say {dropped}")
+        check(got["lost_in_transit"] == 0, f"{cam}: sync report {got['lost_in_transit']} lost in transit")
 print("sync report: frames, unmatched frames and median offsets agree with the recomputation")
 
 if failures:

@@ -519,7 +519,7 @@ fn info(path: &Path, json: bool) -> Result<ExitCode> {
             openarm_episode::sync::DEFAULT_TOLERANCE_NS as f64 / 1e6
         );
         println!(
-            "  {:<40} {:>6} {:>7} {:>17} {:>9} {:>20} {:>9} {:>17}",
+            "  {:<40} {:>6} {:>7} {:>17} {:>9} {:>20} {:>9} {:>17} {:>7} {:>5}",
             "image stream",
             "frames",
             "Hz",
@@ -527,11 +527,13 @@ fn info(path: &Path, json: bool) -> Result<ExitCode> {
             "jitter ms",
             "|offset| ms p50/p99/max",
             "unmatched",
-            "latency ms p50/p99"
+            "latency ms p50/p99",
+            "dropped",
+            "lost"
         );
         for c in &sync {
             println!(
-                "  {:<40} {:>6} {:>7.2} {:>8.1} (max {:>5.1}) {:>9.2} {:>6.2}/{:>6.2}/{:>6.2} {:>9} {:>8.1}/{:<8.1}",
+                "  {:<40} {:>6} {:>7.2} {:>8.1} (max {:>5.1}) {:>9.2} {:>6.2}/{:>6.2}/{:>6.2} {:>9} {:>8.1}/{:<8.1} {:>7} {:>5}",
                 c.topic,
                 c.frames,
                 c.rate_hz,
@@ -543,7 +545,9 @@ fn info(path: &Path, json: bool) -> Result<ExitCode> {
                 c.offset_abs_max_s * 1e3,
                 c.unmatched_frames,
                 c.latency_p50_s * 1e3,
-                c.latency_p99_s * 1e3
+                c.latency_p99_s * 1e3,
+                c.dropped_by_camera.map_or("-".into(), |d| d.to_string()),
+                c.lost_in_transit.map_or("-".into(), |d| d.to_string())
             );
         }
     }

@@ -7,7 +7,10 @@
 //! frame and each follower the nearest joint state (before or after) gives
 //! an offset, frame − state; a frame is *unmatched* when some follower has
 //! no state within the tolerance of it (a gap in the joint stream, or a
-//! camera clock that is off). Percentiles are the sorted sample at index
+//! camera clock that is off). From the camera's own `CameraStatus`
+//! messages in the episode: the frames it dropped, and those it published
+//! that the file lacks (a frame counts in the status published after it).
+//! Percentiles are the sorted sample at index
 //! (n − 1)·p rounded half up.
 
 use serde::{Deserialize, Serialize};
@@ -48,6 +51,12 @@ pub struct CameraSync {
     pub latency_p50_s: f64,
     /// 99th percentile of the same, s.
     pub latency_p99_s: f64,
+    /// Frames the camera says it dropped between the first and the last of
+    /// its `CameraStatus` messages in the episode (`None` without two).
+    pub dropped_by_camera: Option<u64>,
+    /// Frames it published in that span that the episode does not hold
+    /// (lost between the camera and the file; `None` without two statuses).
+    pub lost_in_transit: Option<u64>,
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -75,6 +84,8 @@ fn nearest_abs(sorted: &[u64], t: u64) -> Option<u64> {
 pub fn camera_sync(episode: &Episode, tolerance_ns: u64) -> Result<Vec<CameraSync>, EpisodeError> {
     let mut joints: std::collections::BTreeMap<String, Vec<u64>> = Default::default();
     let mut frames: std::collections::BTreeMap<String, Vec<(u64, u64)>> = Default::default();
+    // Per camera: (stamp, frames published, frames dropped) of each status.
+    let mut statuses: std::collections::BTreeMap<String, Vec<(u64, u64, u64)>> = Default::default();
     for m in episode.messages() {
         let m = m?;
         let topic = m.topic();
@@ -82,6 +93,14 @@ pub fn camera_sync(episode: &Episode, tolerance_ns: u64) -> Result<Vec<CameraSyn
         match parts.as_slice() {
             [_, _, "arm", arm, "state"] if arm.ends_with("_follower") => {
                 joints.entry(topic.to_owned()).or_default().push(m.publish_time_ns);
+            }
+            [root, robot, "camera", camera, "status"] => {
+                if let Ok(s) = m.decode::<openarm_msgs::CameraStatus>() {
+                    statuses
+                        .entry(format!("{root}/{robot}/camera/{camera}/image"))
+                        .or_default()
+                        .push((s.header.stamp.as_nanos(), s.frames_published, s.frames_dropped));
+                }
             }
             [_, _, "camera", _, "image"] => {
                 frames
@@ -132,6 +151,17 @@ pub fn camera_sync(episode: &Episode, tolerance_ns: u64) -> Result<Vec<CameraSyn
         offsets.sort_by(f64::total_cmp);
         let mut latency: Vec<f64> = stamps.iter().map(|&(t, log)| (log as f64 - t as f64) / 1e9).collect();
         latency.sort_by(f64::total_cmp);
+        // The camera's own counts between its first and last status here.
+        let span = statuses.get(&topic).and_then(|s| {
+            let first = s.iter().min_by_key(|x| x.0)?;
+            let last = s.iter().max_by_key(|x| x.0)?;
+            (last.0 > first.0).then_some((*first, *last))
+        });
+        let dropped_by_camera = span.map(|(a, b)| b.2.saturating_sub(a.2));
+        let lost_in_transit = span.map(|(a, b)| {
+            let recorded = stamps.iter().filter(|&&(t, _)| t > a.0 && t <= b.0).count() as u64;
+            b.1.saturating_sub(a.1).saturating_sub(recorded)
+        });
         out.push(CameraSync {
             topic,
             frames: n as u64,
@@ -146,6 +176,8 @@ pub fn camera_sync(episode: &Episode, tolerance_ns: u64) -> Result<Vec<CameraSyn
             tolerance_s: tolerance_ns as f64 / 1e9,
             latency_p50_s: percentile(&latency, 0.5),
             latency_p99_s: percentile(&latency, 0.99),
+            dropped_by_camera,
+            lost_in_transit,
         });
     }
     Ok(out)

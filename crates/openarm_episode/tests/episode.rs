@@ -591,6 +591,22 @@ fn the_camera_sync_report_lines_frames_up_with_the_joint_states() {
             data: vec![0xFF, 0xD8, 0xFF, 0xD9],
         };
         events.push((t + 4 * ms, "openarm/lab1/camera/scene/image".into(), encode(&image)));
+        // The camera's counts with frame 0 and frame 60: 62 published in
+        // between (60 recorded: 2 lost on the way), 4 dropped.
+        if i == 0 || i == 60 {
+            let status = openarm_msgs::CameraStatus {
+                header: Header {
+                    stamp: Time::from_nanos(t),
+                    frame_id: "scene".into(),
+                },
+                seq: i,
+                camera: "scene".into(),
+                frames_published: if i == 0 { 1 } else { 63 },
+                frames_dropped: if i == 0 { 0 } else { 4 },
+                ..openarm_msgs::CameraStatus::default()
+            };
+            events.push((t + 5 * ms, "openarm/lab1/camera/scene/status".into(), encode(&status)));
+        }
     }
     events.sort_by_key(|e| e.0);
     for (log, topic, data) in &events {
@@ -620,6 +636,8 @@ fn the_camera_sync_report_lines_frames_up_with_the_joint_states() {
     assert!((r.offset_abs_max_s - 0.0437).abs() < 1e-9, "{}", r.offset_abs_max_s);
     assert!((r.latency_p50_s - 0.004).abs() < 1e-9);
     assert!((r.latency_p99_s - 0.004).abs() < 1e-9);
+    assert_eq!(r.dropped_by_camera, Some(4));
+    assert_eq!(r.lost_in_transit, Some(2));
     // An episode without cameras has no report.
     let plain = write_episode(dir.path(), 1, 100, options());
     assert!(
