@@ -367,11 +367,7 @@ pub fn transforms(
     let mut out = vec![transform("world", "base", &scene.world_from_base, stamp)];
     for (arm, pose) in arms.iter().enumerate() {
         let Some(pose) = pose else { continue };
-        let model = world.model().arm(if arm == 0 {
-            openarm_kinematics::Side::Left
-        } else {
-            openarm_kinematics::Side::Right
-        });
+        let model = world.arm_model(arm);
         let links = model.link_poses(&pose.q_rad);
         for (i, base_from_link) in links.base_from_link.iter().enumerate() {
             out.push(transform(

@@ -62,7 +62,7 @@ enum Got {
 }
 
 fn camera_of(key: &str) -> String {
-    key.split('/').nth(3).unwrap_or_default().to_owned()
+    openarm_msgs::keys::camera_of(key).unwrap_or_default().to_owned()
 }
 
 #[test]

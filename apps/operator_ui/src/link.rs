@@ -332,16 +332,13 @@ fn camera_previews(session: &Session, keys: &RobotKeys, inbox: &Inbox) -> Result
                     last_served = camera.clone();
                     // A decoder bug on a hostile image must not end the previews.
                     let name = camera.clone();
-                    let decoded =
-                        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| decode_preview(camera, &bytes)));
-                    let mut preview = decoded.unwrap_or_else(|_| Incoming::CameraUndecodable {
+                    let decoded = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                        decode_preview(camera, &bytes, received_unix_ns)
+                    }));
+                    inbox.put(decoded.unwrap_or_else(|_| Incoming::CameraUndecodable {
                         camera: name,
                         error: "the JPEG decoder failed on this image".into(),
-                    });
-                    if let Incoming::CameraFrame(frame) = &mut preview {
-                        frame.received_unix_ns = received_unix_ns;
-                    }
-                    inbox.put(preview);
+                    }));
                 }
             })
             .ok();
@@ -349,7 +346,9 @@ fn camera_previews(session: &Session, keys: &RobotKeys, inbox: &Inbox) -> Result
     let last: Mutex<std::collections::BTreeMap<String, Instant>> = Mutex::default();
     let period = Duration::from_secs_f64(1.0 / CAMERA_PREVIEW_HZ);
     session.subscribe_raw(&keys.all_camera_images(), move |key, bytes| {
-        let camera = key.split('/').nth(3).unwrap_or_default().to_owned();
+        let Some(camera) = openarm_msgs::keys::camera_of(key).map(str::to_owned) else {
+            return;
+        };
         let now = Instant::now();
         let due = {
             let Ok(mut last) = last.lock() else { return };
@@ -373,8 +372,9 @@ fn camera_previews(session: &Session, keys: &RobotKeys, inbox: &Inbox) -> Result
     })
 }
 
-/// Decode a `CompressedImage` payload's JPEG and scale it for display.
-pub fn decode_preview(camera: String, bytes: &[u8]) -> Incoming {
+/// Decode a `CompressedImage` payload's JPEG, received at
+/// `received_unix_ns`, and scale it for display.
+pub fn decode_preview(camera: String, bytes: &[u8], received_unix_ns: u64) -> Incoming {
     let fail = |camera: String, error: String| Incoming::CameraUndecodable { camera, error };
     let image = match openarm_msgs::decode::<CompressedImage>(bytes) {
         Ok(m) => m,
@@ -445,6 +445,6 @@ pub fn decode_preview(camera: String, bytes: &[u8]) -> Incoming {
         source_width_px: source_w,
         source_height_px: source_h,
         stamp: image.header.stamp,
-        received_unix_ns: 0,
+        received_unix_ns,
     }))
 }

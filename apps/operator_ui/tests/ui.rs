@@ -513,7 +513,7 @@ fn a_camera_image_that_does_not_decode_is_named_not_shown() {
         format: "jpeg".into(),
         data: vec![0xFF, 0xD8, 0x00, 0x01],
     };
-    let got = operator_ui::link::decode_preview("scene".into(), &openarm_msgs::encode(&bad));
+    let got = operator_ui::link::decode_preview("scene".into(), &openarm_msgs::encode(&bad), 0);
     let operator_ui::model::Incoming::CameraUndecodable { camera, error } = got else {
         panic!("decoded a broken JPEG: {got:?}")
     };
@@ -523,7 +523,7 @@ fn a_camera_image_that_does_not_decode_is_named_not_shown() {
         format: "png".into(),
         ..bad
     };
-    match operator_ui::link::decode_preview("scene".into(), &openarm_msgs::encode(&png)) {
+    match operator_ui::link::decode_preview("scene".into(), &openarm_msgs::encode(&png), 0) {
         operator_ui::model::Incoming::CameraUndecodable { error, .. } => {
             assert!(error.contains("JPEG only"), "{error}")
         }

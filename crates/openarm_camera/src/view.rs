@@ -3,7 +3,7 @@
 //! entries of a `SceneState`, all in the scene's frame.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use openarm_kinematics::{JOINT_COUNT, JointVector, RobotModel, Side};
+use openarm_kinematics::{ArmModel, JOINT_COUNT, JointVector, RobotModel, Side};
 use openarm_msgs::{ArmState, SCENE_ROBOT_BASE, SceneState};
 
 use crate::render::{Ground, Primitive, Shape};
@@ -108,9 +108,14 @@ impl SimWorld {
         &self.model
     }
 
+    /// The model of follower `arm` (0 left, 1 right, as mounts index them).
+    pub fn arm_model(&self, arm: usize) -> &ArmModel {
+        self.model.arm(if arm == 0 { Side::Left } else { Side::Right })
+    }
+
     /// The follower `arm`'s tool frame in the scene's frame.
     pub fn world_from_tool(&self, arm: usize, pose: &ArmPose, scene: &SceneView) -> Isometry3<f64> {
-        scene.world_from_base * self.model.arm(side(arm)).base_from_tcp(&pose.q_rad)
+        scene.world_from_base * self.arm_model(arm).base_from_tcp(&pose.q_rad)
     }
 
     /// A camera's optical frame in the scene's frame; `None` for a tool
@@ -155,7 +160,7 @@ impl SimWorld {
         });
         for (arm, pose) in arms.iter().enumerate() {
             let Some(pose) = pose else { continue };
-            let model = self.model.arm(side(arm));
+            let model = self.arm_model(arm);
             let links = model.link_poses(&pose.q_rad);
             let world = |p: &Isometry3<f64>| scene.world_from_base * Point3::from(p.translation.vector);
             let origins: Vec<Point3<f64>> = links.base_from_link.iter().map(world).collect();
@@ -214,8 +219,4 @@ impl SimWorld {
         }
         out
     }
-}
-
-fn side(arm: usize) -> Side {
-    if arm == 0 { Side::Left } else { Side::Right }
 }

@@ -151,6 +151,15 @@ impl RobotKeys {
     }
 }
 
+/// The camera a key of a camera stream belongs to:
+/// `openarm/<robot>/camera/<camera>/<leaf>` → `<camera>`, else `None`.
+pub fn camera_of(key: &str) -> Option<&str> {
+    match key.split('/').collect::<Vec<_>>().as_slice() {
+        [ROOT, _, "camera", camera, _] => Some(camera),
+        _ => None,
+    }
+}
+
 /// The message type (name, ros2msg schema) of a key of the contract,
 /// `None` for keys outside it. Recorders use it to name MCAP schemas.
 pub fn topic_type(key: &str) -> Option<(&'static str, &'static str)> {

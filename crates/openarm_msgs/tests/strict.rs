@@ -158,6 +158,10 @@ fn every_key_of_the_contract_has_its_type() {
         );
     }
     assert!(check_decodes("other/msg/Thing", &[0, 1, 0, 0]).is_none());
+    assert_eq!(keys::camera_of(&k.camera_image("left_wrist")), Some("left_wrist"));
+    assert_eq!(keys::camera_of(&k.camera_status("scene")), Some("scene"));
+    assert_eq!(keys::camera_of(&k.arm_state("left_leader")), None);
+    assert_eq!(keys::camera_of("other/lab1/camera/scene/image"), None);
     let image = encode(&CompressedImage::default());
     assert!(matches!(
         check_decodes(CompressedImage::TYPE_NAME, &image),
