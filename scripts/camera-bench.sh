@@ -38,6 +38,7 @@ else
   source scripts/lib/test-build.sh
   build="test build (debug, renderer/JPEG/kinematics crates optimised)"
 fi
+source scripts/lib/wait-camera.sh
 ticks=$(getconf CLK_TCK)
 work=$(mktemp -d /tmp/openarm-camera-bench.XXXXXX)
 pids=()
@@ -67,11 +68,7 @@ for spec in "${runs[@]}"; do
     nice -n "$niceness" "$bin/openarm-camera" --sim --robot bench --node "$endpoint" 2>"$run/camera.log" &
     camera=$!
     pids+=($camera)
-    for _ in $(seq 1 600); do
-      grep -q "openarm-camera: publishing" "$run/camera.log" 2>/dev/null && break
-      sleep 0.1
-    done
-    grep -q "openarm-camera: publishing" "$run/camera.log" || { cat "$run/camera.log"; exit 1; }
+    wait_camera "$run/camera.log" "$camera"
     cam_cpu0=$(cpu_secs "$camera")
   fi
   node_cpu0=$(cpu_secs "$node")

@@ -8,6 +8,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/lib/test-build.sh
+source scripts/lib/wait-camera.sh
 work=$(mktemp -d /tmp/openarm-camera-check.XXXXXX)
 endpoint="unixsock-stream/$work/node.sock"
 pids=()
@@ -22,13 +23,7 @@ pids+=($!)
 "$bin/openarm-camera" --sim --robot pycam --node "$endpoint" 2>"$work/camera.log" &
 camera=$!
 pids+=($camera)
-# The cameras publish once the followers' first states arrived.
-for _ in $(seq 1 600); do
-    grep -q "openarm-camera: publishing" "$work/camera.log" 2>/dev/null && break
-    kill -0 "$camera" 2>/dev/null || break
-    sleep 0.1
-done
-grep -q "openarm-camera: publishing" "$work/camera.log" || { cat "$work/camera.log"; exit 1; }
+wait_camera "$work/camera.log" "$camera"
 "$bin/collector" record --robot pycam --node "$endpoint" --datasets-dir "$work" --dataset cams --reset-secs 0 \
     --start "three cameras" --duration-secs 5 2>"$work/collector.log" || { cat "$work/collector.log"; exit 1; }
 python3 apps/camera/tests/check_camera_episode.py "$work/cams/episode_000000.mcap" "$bin/collector" \
