@@ -3,9 +3,9 @@
 # the simulated stack of scripts/run-sim.sh: the robot node on simulated
 # arms, the collector recording an episode, the tracker stand-in (`policy
 # scene --task reach`) and the shipped policy (`policy run
-# apps/policy/sim/reach`) in autonomous mode, and the simulated cameras
-# (`openarm-camera --sim`, at 5 fps here: a software renderer shares the
-# two cores). Once the tracker says the task is done it saves a PNG of the
+# apps/policy/sim/reach`) in autonomous mode, and for the Cameras tab's
+# shot the simulated cameras (`openarm-camera --sim`, at 5 fps and niced
+# here: a software renderer shares the two cores). Once the tracker says the task is done it saves a PNG of the
 # Arms tab, the Cameras tab and the Policy tab (that policy's live frame
 # axes and gates), and checks that the console saw every process, all four
 # arms and autonomous mode, and on the Cameras tab all three cameras live.
@@ -19,6 +19,7 @@ out=${1:-docs/console}
 mkdir -p "$out"
 command -v Xvfb >/dev/null || { echo "console-screenshot: Xvfb is missing: run scripts/setup.sh" >&2; exit 1; }
 source scripts/lib/test-build.sh
+source scripts/lib/wait-camera.sh
 tmp=$(mktemp -d)
 pids=()
 cleanup() {
@@ -51,10 +52,6 @@ pids+=($!)
 pids+=($!)
 RAYON_NUM_THREADS=1 "$bin/policy" run apps/policy/sim/reach --robot "$robot" --node "$node" >"$tmp/policy.log" 2>&1 &
 pids+=($!)
-# Niced: on two cores the cameras yield to the node and the policy (a
-# late frame is counted as dropped; a late command holds the arms).
-nice -n 10 "$bin/openarm-camera" --sim --rate-hz 5 --robot "$robot" --node "$node" >"$tmp/camera.log" 2>&1 &
-pids+=($!)
 for _ in $(seq 600); do grep -q "policy: driving" "$tmp/policy.log" && break; sleep 0.1; done
 grep -q "policy: driving" "$tmp/policy.log" || { echo "console-screenshot: the policy did not start:" >&2; cat "$tmp/policy.log" >&2; exit 1; }
 "$bin/collector" start --task "reach the two targets" --operator demo --robot "$robot" --node "$node" >/dev/null
@@ -83,14 +80,38 @@ for tab in arms cameras policy; do
     echo "console-screenshot: the watchdog held the arms; handing over again" >&2
     "$bin/openarm-node" --robot "$robot" request autonomous --node "$node" --timeout-secs 60 >/dev/null
   fi
+  camera=
+  if [[ $tab == cameras ]]; then
+    # The cameras run for this shot only, niced: on two cores they yield to
+    # the node and the policy (a late frame is counted as dropped; a late
+    # command holds the arms), and the other shots keep the load they had.
+    nice -n 10 "$bin/openarm-camera" --sim --rate-hz 5 --robot "$robot" --node "$node" >"$tmp/camera.log" 2>&1 &
+    camera=$!
+    pids+=($camera)
+    wait_camera "$tmp/camera.log" "$camera"
+  fi
   line=$("$bin/openarm-console" --robot "$robot" --node "$node" --fresh --tab "$tab" \
     --screenshot "$out/$tab.png" --screenshot-after-secs 6)
   echo "$line"
+  # The cameras run niced at 5 fps on a saturated machine: one of them can
+  # go a second without a frame (the card then says "silent"). Shoot the
+  # Cameras tab again, twice at most, for a moment with all three live.
+  for _ in 1 2; do
+    [[ $tab == cameras && $line != *"cameras live 3/3"* ]] || break
+    echo "console-screenshot: not every camera was live in the shot; taking it again" >&2
+    line=$("$bin/openarm-console" --robot "$robot" --node "$node" --fresh --tab "$tab" \
+      --screenshot "$out/$tab.png" --screenshot-after-secs 6)
+    echo "$line"
+  done
   wants=("node alive" "collector alive" "policy alive (a policy)" "arms live 4/4" "mode autonomous")
   [[ $tab == cameras ]] && wants+=("cameras live 3/3")
   for want in "${wants[@]}"; do
     [[ $line == *"$want"* ]] || { echo "console-screenshot: the $tab screenshot did not see: $want" >&2; status=1; }
   done
+  if [[ -n $camera ]]; then
+    kill -TERM "$camera" 2>/dev/null || true
+    wait "$camera" 2>/dev/null || true
+  fi
 done
 # The node logs every change of mode with its reason: say it if it left autonomous.
 if grep "openarm-node: mode" "$tmp/node.log" | tail -n 1 | grep -qv "mode autonomous"; then
