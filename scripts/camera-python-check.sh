@@ -8,22 +8,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/lib/test-build.sh
-source scripts/lib/wait-camera.sh
-work=$(mktemp -d /tmp/openarm-camera-check.XXXXXX)
-endpoint="unixsock-stream/$work/node.sock"
-pids=()
-cleanup() {
-    for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
-    wait 2>/dev/null || true
-    rm -rf "$work"
-}
-trap cleanup EXIT
-"$bin/openarm-node" --sim --robot pycam --listen "$endpoint" --stale-motor-ms 250 --duration-secs 300 2>"$work/node.log" &
-pids+=($!)
-"$bin/openarm-camera" --sim --robot pycam --node "$endpoint" 2>"$work/camera.log" &
-camera=$!
-pids+=($camera)
-wait_camera "$work/camera.log" "$camera"
+source scripts/lib/sim-session.sh
+start_sim_cameras pycam
 "$bin/collector" record --robot pycam --node "$endpoint" --datasets-dir "$work" --dataset cams --reset-secs 0 \
     --start "three cameras" --duration-secs 5 2>"$work/collector.log" || { cat "$work/collector.log"; exit 1; }
 python3 apps/camera/tests/check_camera_episode.py "$work/cams/episode_000000.mcap" "$bin/collector" \

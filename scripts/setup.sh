@@ -6,14 +6,17 @@
 #   OpenGL (libgl1-mesa-dri, libegl-mesa0), libxkbcommon-x11-0 for winit
 # - stress-ng: the CPU hog that scripts/load-test.sh runs beside the suite
 # - python3 with mcap-ros2-support, to decode the wire format independently,
-#   and Pillow, to decode recorded camera images
+#   and Pillow, to decode recorded camera images; pyarrow, pandas, Hugging
+#   Face datasets and PyAV, to read the LeRobot export as LeRobot does
+# - nasm: OpenH264's assembly (the export's H.264 encoder; without it the
+#   C fallback builds and encodes several times slower)
 #   (the kernel .deb is downloaded, never installed, by tests/vcan_vm/vcan-vm.sh)
 set -euo pipefail
 sudo=""
 [[ $(id -u) -ne 0 ]] && sudo="sudo"
 need=()
 for pkg in gcc qemu-system-x86 xz-utils cpio xvfb libgl1-mesa-dri libegl-mesa0 libegl1 libgl1 libxkbcommon-x11-0 \
-  libx11-6 libx11-xcb1 libxcursor1 libxrandr2 libxi6 stress-ng; do
+  libx11-6 libx11-xcb1 libxcursor1 libxrandr2 libxi6 stress-ng nasm; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
 done
 # The VM harness downloads the kernel package: the apt lists must know it.
@@ -28,8 +31,9 @@ fi
 # Python tools that check the wire format independently: mcap-ros2-support
 # (ROS 2 CDR decoder) and eclipse-zenoh (in lockstep with the Rust zenoh 1.10.2).
 # Pillow decodes the recorded camera images (JPEG) independently.
-if ! python3 -c 'import mcap_ros2, zenoh, PIL' 2>/dev/null; then
-  echo "setup: installing mcap-ros2-support, eclipse-zenoh and pillow (pip)"
-  python3 -m pip install -q --disable-pip-version-check mcap-ros2-support==0.6.0 eclipse-zenoh==1.10.2 pillow==13.0.0
+if ! python3 -c 'import mcap_ros2, zenoh, PIL, pyarrow, pandas, datasets, av' 2>/dev/null; then
+  echo "setup: installing mcap-ros2-support, eclipse-zenoh, pillow, pyarrow, pandas, datasets and av (pip)"
+  python3 -m pip install -q --disable-pip-version-check mcap-ros2-support==0.6.0 eclipse-zenoh==1.10.2 pillow==13.0.0 \
+    pyarrow==26.0.1 pandas==3.1.2 datasets==5.2.0 av==18.1.1
 fi
 command -v cargo >/dev/null || { echo "setup: cargo is missing: install Rust 1.95 (rustup)" >&2; exit 1; }

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # All tests: the workspace on this machine, the message encoding checked
 # by Python's mcap-ros2-support decoder, recorded episodes (with and without
-# cameras) checked by Python's mcap reader and Pillow, the console in a real window under Xvfb against the
+# cameras) checked by Python's mcap reader and Pillow, their LeRobot v3.0
+# export checked by pyarrow, datasets and PyAV, the console in a real window under Xvfb against the
 # simulated stack, then the SocketCAN suite inside
 # a QEMU guest with a real Linux CAN stack (tests/vcan_vm). Run
 # scripts/setup.sh once first.
@@ -42,6 +43,9 @@ scripts/collector-python-check.sh
 # A session with three simulated cameras recorded with the real binaries:
 # every image decoded by Pillow, every frame accounted for.
 scripts/camera-python-check.sh
+# That session exported as a LeRobot v3.0 dataset, read by pyarrow, pandas,
+# Hugging Face datasets and PyAV, and compared with the source episodes.
+scripts/lerobot-export-check.sh
 # The console's real window (eframe, OpenGL on Mesa llvmpipe) under Xvfb,
 # against the node, the collector and synthetic telemetry: screenshots checked.
 shots=$(mktemp -d)

@@ -1,5 +1,7 @@
 //! `collector`: see `collector --help`.
 
+mod export_cmd;
+
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -152,6 +154,11 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Export finished episodes to another format: `--format lerobot-v3`
+    /// writes a LeRobot v3.0 dataset (parquet tables, H.264 MP4 videos,
+    /// meta/) resampled onto a constant frame rate, and reports how far
+    /// each stream was from that grid.
+    Export(export_cmd::ExportArgs),
     /// Check files: every chunk readable, every message decodable, sequences contiguous.
     Validate {
         /// Episode files or dataset folders.
@@ -698,6 +705,7 @@ fn run(args: Args) -> Result<ExitCode> {
         Command::Ls { dataset, json } => ls(&dataset, json),
         Command::Info { episode, json } => info(&episode, json),
         Command::Validate { paths } => validate_paths(&paths),
+        Command::Export(args) => export_cmd::run(&args),
         Command::Recover { input, output } => recover(&input, output.as_deref()),
         Command::Replay {
             episode,
