@@ -286,22 +286,38 @@ fn encode_episode(
         return Err(ExportError::Options("no video writer".into()));
     };
     let from = video.frames() as f64 / fps;
-    for (tick, jpeg) in frames.jpeg_by_tick.iter().enumerate() {
-        let (rgb, w, h) = decode_rgb(jpeg).map_err(|reason| ExportError::Episode {
-            path: source.to_owned(),
-            reason: format!("camera {} frame at tick {tick}: {reason}", camera.name),
-        })?;
-        if (w, h) != (camera.width, camera.height) {
-            return Err(ExportError::Layout {
+    // A tick that takes the frame the tick before took (a late or dropped
+    // frame) reuses its decoded pixels.
+    let mut decoded: Option<(usize, Vec<u8>)> = None;
+    for (tick, &pick) in frames.pick_by_tick.iter().enumerate() {
+        if decoded.as_ref().is_none_or(|(p, _)| *p != pick) {
+            let jpeg = frames.jpegs.get(pick).ok_or_else(|| ExportError::Episode {
                 path: source.to_owned(),
                 reason: format!(
-                    "camera {} sends {w}×{h} at tick {tick}, the dataset's video is {}×{}",
-                    camera.name, camera.width, camera.height
+                    "camera {}: tick {tick} takes frame {pick}, which is not there",
+                    camera.name
                 ),
-            });
+            })?;
+            let (rgb, w, h) = decode_rgb(jpeg).map_err(|reason| ExportError::Episode {
+                path: source.to_owned(),
+                reason: format!("camera {} frame at tick {tick}: {reason}", camera.name),
+            })?;
+            if (w, h) != (camera.width, camera.height) {
+                return Err(ExportError::Layout {
+                    path: source.to_owned(),
+                    reason: format!(
+                        "camera {} sends {w}×{h} at tick {tick}, the dataset's video is {}×{}",
+                        camera.name, camera.width, camera.height
+                    ),
+                });
+            }
+            decoded = Some((pick, rgb));
         }
-        camera.stats.add_rgb(&rgb);
-        video.push_rgb(&rgb)?;
+        let Some((_, rgb)) = decoded.as_ref() else {
+            continue;
+        };
+        camera.stats.add_rgb(rgb);
+        video.push_rgb(rgb)?;
         camera.encoded += 1;
     }
     let to = video.frames() as f64 / fps;
@@ -462,7 +478,7 @@ fn export_into(
             cameras: Vec::new(),
         };
         for c in &frames.cameras {
-            let first = c.jpeg_by_tick.first().ok_or_else(|| ExportError::Episode {
+            let first = c.jpeg_at(0).ok_or_else(|| ExportError::Episode {
                 path: source.clone(),
                 reason: format!("camera {}: no frame", c.name),
             })?;

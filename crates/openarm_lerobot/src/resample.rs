@@ -41,10 +41,23 @@ pub struct StreamReport {
 pub struct CameraFrames {
     /// Camera name.
     pub name: String,
-    /// The JPEG of each frame taken, by tick.
-    pub jpeg_by_tick: Vec<Vec<u8>>,
-    /// Capture stamp of each frame taken, UNIX ns.
-    pub stamp_by_tick_ns: Vec<u64>,
+    /// Every recorded frame (JPEG), in capture order; each is held once,
+    /// however many ticks take it.
+    pub jpegs: Vec<Vec<u8>>,
+    /// Capture stamp of each recorded frame, UNIX ns.
+    pub stamps_ns: Vec<u64>,
+    /// The recorded frame each tick takes (an index into `jpegs`).
+    pub pick_by_tick: Vec<usize>,
+}
+
+impl CameraFrames {
+    /// The JPEG tick `tick` takes.
+    pub fn jpeg_at(&self, tick: usize) -> Option<&[u8]> {
+        self.pick_by_tick
+            .get(tick)
+            .and_then(|&p| self.jpegs.get(p))
+            .map(Vec::as_slice)
+    }
 }
 
 /// One episode on the grid.
@@ -341,19 +354,14 @@ pub fn resample(
         }
     }
     let mut frames = Vec::new();
-    for (c, camera) in camera_names.iter().enumerate() {
-        let (picks, r) = pick(
-            &images[c].stamps,
-            &ticks,
-            true,
-            tolerance_ns,
-            format!("camera/{camera}"),
-        );
+    for (camera, stream) in camera_names.iter().zip(images) {
+        let (picks, r) = pick(&stream.stamps, &ticks, true, tolerance_ns, format!("camera/{camera}"));
         report.push(r);
         frames.push(CameraFrames {
             name: camera.clone(),
-            jpeg_by_tick: picks.iter().map(|&p| images[c].items[p].clone()).collect(),
-            stamp_by_tick_ns: picks.iter().map(|&p| images[c].stamps[p]).collect(),
+            jpegs: stream.items,
+            stamps_ns: stream.stamps,
+            pick_by_tick: picks,
         });
     }
     Ok(EpisodeFrames {
