@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Install what the build and the tests need on a Debian machine (idempotent).
-# - a C compiler and pkg-config-free build: gcc (present on the CI image)
+# - a C compiler and pkg-config-free build: gcc (present on the CI image);
+#   g++ for OpenH264 (the LeRobot export's H.264 encoder, built from source)
 # - the SocketCAN test VM: qemu-system-x86, xz-utils, cpio
 # - the console's window under Xvfb (tests, screenshots): xvfb, Mesa's
 #   OpenGL (libgl1-mesa-dri, libegl-mesa0), libxkbcommon-x11-0 for winit
@@ -8,14 +9,14 @@
 # - python3 with mcap-ros2-support, to decode the wire format independently,
 #   and Pillow, to decode recorded camera images; pyarrow, pandas, Hugging
 #   Face datasets and PyAV, to read the LeRobot export as LeRobot does
-# - nasm: OpenH264's assembly (the export's H.264 encoder; without it the
-#   C fallback builds and encodes several times slower)
-#   (the kernel .deb is downloaded, never installed, by tests/vcan_vm/vcan-vm.sh)
+# - nasm: OpenH264's SIMD assembly (without it OpenH264 builds its plain-C
+#   code paths only)
+# (the kernel .deb is downloaded, never installed, by tests/vcan_vm/vcan-vm.sh)
 set -euo pipefail
 sudo=""
 [[ $(id -u) -ne 0 ]] && sudo="sudo"
 need=()
-for pkg in gcc qemu-system-x86 xz-utils cpio xvfb libgl1-mesa-dri libegl-mesa0 libegl1 libgl1 libxkbcommon-x11-0 \
+for pkg in gcc g++ qemu-system-x86 xz-utils cpio xvfb libgl1-mesa-dri libegl-mesa0 libegl1 libgl1 libxkbcommon-x11-0 \
   libx11-6 libx11-xcb1 libxcursor1 libxrandr2 libxi6 stress-ng nasm; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
 done
