@@ -11,7 +11,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/lib/test-build.sh
 source scripts/lib/sim-session.sh
-export HF_HOME="$work/hf"
+# Hugging Face datasets: its cache in the work folder, and never the network
+# (the Hub is not reachable from CI; nothing here needs it).
+export HF_HOME="$work/hf" HF_DATASETS_OFFLINE=1 HF_HUB_OFFLINE=1
 start_sim_cameras lrx
 # Teleop: the followers track the scripted operator's leaders, so the
 # cameras see motion (the frame-choice check needs frames that differ).
@@ -24,4 +26,4 @@ record "pick up the cube" 4
 record "put the cube down" 3
 stop_sim
 "$bin/collector" export --format lerobot-v3 "$work/demo" "$work/lerobot" | tail -1
-python3 apps/collector/tests/check_lerobot_export.py "$work/lerobot" "$work/demo"
+python3 apps/collector/tests/check_lerobot_export.py "$work/lerobot" "$work/demo" --expect-motion

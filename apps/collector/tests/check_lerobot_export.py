@@ -5,7 +5,10 @@ loader LeRobotDataset uses, with the features LeRobot derives from
 info.json), PyAV (every video), and Python's mcap + mcap-ros2-support +
 Pillow (the source episodes, to redo the resampling independently).
 
-    check_lerobot_export.py OUT SOURCE_DATASET
+    check_lerobot_export.py OUT SOURCE_DATASET [--expect-motion]
+
+(--expect-motion: fail unless some camera saw motion, so that the
+frame-choice check of 6. cannot pass on still pictures.)
 
 1. meta/info.json: codebase_version v3.0, the totals, the features
    (dtype, shape, names; video features with their info);
@@ -45,6 +48,7 @@ from mcap_ros2.decoder import DecoderFactory
 from PIL import Image
 
 out, source = sys.argv[1], sys.argv[2]
+expect_motion = "--expect-motion" in sys.argv[3:]
 failures = []
 datasets.disable_progress_bars()
 
@@ -238,6 +242,9 @@ for key in ["action", "observation.state", "observation.velocity", "observation.
     check(np.allclose(stats[key]["q50"], np.quantile(x, 0.5, axis=0), atol=1e-9), f"stats {key} q50")
 for k in video_keys:
     check(np.array(stats[k]["mean"]).shape == (3, 1, 1), f"stats {k} mean shape")
+
+if expect_motion:
+    check(len(moved) > 0, "no camera saw motion: the frame-choice check did not run (were the arms in teleop?)")
 
 if failures:
     print(f"{len(failures)} failures")
