@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Install what the build and the tests need on a Debian machine (idempotent).
 # - a C compiler and pkg-config-free build: gcc (present on the CI image);
-#   g++ for OpenH264 (the LeRobot export's H.264 encoder, built from source)
+#   g++ for OpenH264 (the LeRobot export's H.264 encoder, built from source);
+#   libclang-dev and linux-libc-dev for the V4L2 bindings (`v4l` runs bindgen
+#   on <linux/videodev2.h>)
 # - the SocketCAN test VM: qemu-system-x86, xz-utils, cpio
 # - the console's window under Xvfb (tests, screenshots): xvfb, Mesa's
 #   OpenGL (libgl1-mesa-dri, libegl-mesa0), libxkbcommon-x11-0 for winit
@@ -16,7 +18,7 @@ set -euo pipefail
 sudo=""
 [[ $(id -u) -ne 0 ]] && sudo="sudo"
 need=()
-for pkg in gcc g++ qemu-system-x86 xz-utils cpio xvfb libgl1-mesa-dri libegl-mesa0 libegl1 libgl1 libxkbcommon-x11-0 \
+for pkg in gcc g++ libclang-dev linux-libc-dev qemu-system-x86 xz-utils cpio xvfb libgl1-mesa-dri libegl-mesa0 libegl1 libgl1 libxkbcommon-x11-0 \
   libx11-6 libx11-xcb1 libxcursor1 libxrandr2 libxi6 stress-ng nasm; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
 done

@@ -3,8 +3,9 @@
 # by Python's mcap-ros2-support decoder, recorded episodes (with and without
 # cameras) checked by Python's mcap reader and Pillow, their LeRobot v3.0
 # export checked by pyarrow, datasets and PyAV, the console in a real window under Xvfb against the
-# simulated stack, then the SocketCAN suite inside
-# a QEMU guest with a real Linux CAN stack (tests/vcan_vm). Run
+# simulated stack, then the SocketCAN suite and the V4L2 capture tests
+# inside a QEMU guest with a real Linux CAN stack and the vivid camera
+# driver (tests/vcan_vm). Run
 # scripts/setup.sh once first.
 #
 # --under-load: the workspace tests run with a CPU hog on every core beside
@@ -52,3 +53,5 @@ shots=$(mktemp -d)
 scripts/console-screenshot.sh "$shots"
 rm -rf "$shots"
 scripts/vcan-tests.sh
+# The V4L2 capture tests on the kernel's vivid driver, in the same guest.
+scripts/vivid-tests.sh

@@ -1,6 +1,6 @@
 #!/bin/busybox sh
-# /init of the vcan-vm guest (see vcan-vm.sh). Loads the CAN and 9p
-# modules, builds an overlay of the host's read-only / with the working
+# /init of the vcan-vm guest (see vcan-vm.sh). Loads the CAN, V4L2
+# (vivid) and 9p modules, builds an overlay of the host's read-only / with the working
 # directory mounted read-write at its own path, creates the vcan
 # interfaces, and runs /run/vmctl/cmd.sh in a chroot of it.
 /bin/busybox mkdir -p /proc /sys /dev /bin /sbin /usr/bin /usr/sbin
@@ -9,7 +9,10 @@ mount -t proc proc /proc
 mount -t sysfs sysfs /sys
 mount -t devtmpfs devtmpfs /dev
 for m in $(cat /modules/order); do
-  insmod "/modules/$m.ko" || echo "vcan-vm guest: insmod $m failed"
+  args=""
+  [ -f "/modules/$m.args" ] && args=$(cat "/modules/$m.args")
+  # shellcheck disable=SC2086 # the arguments are words
+  insmod "/modules/$m.ko" $args || echo "vcan-vm guest: insmod $m failed"
 done
 mkdir -p /vmctl /host /ovl /newroot
 mount -t 9p -o trans=virtio,version=9p2000.L vmctl /vmctl

@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
 # vcan-vm.sh — run a command inside a throw-away QEMU guest that has a real
-# Linux CAN stack (vcan0..vcanN-1 with CAN-FD MTU, vcanc0 classic-only).
+# Linux CAN stack (vcan0..vcanN-1 with CAN-FD MTU, vcanc0 classic-only) and
+# a real V4L2 stack (the `vivid` test driver: one video capture node).
 #
 #   tests/vcan_vm/vcan-vm.sh [--] COMMAND [ARGS...]
 #
 # For machines whose kernel has no CAN (CONFIG_CAN unset), such as the CI
 # machines of this project. It boots the stock Debian generic kernel (which
-# ships CAN, vcan and 9p as modules) under QEMU with software emulation
+# ships CAN, vcan, vivid and 9p as modules) under QEMU with software emulation
 # (TCG), shares the host's / read-only and the current directory read-write
 # at the same paths, runs COMMAND as root in a chroot of that view, and
 # exits with COMMAND's exit status. Build on the host; run binaries in the
@@ -61,7 +62,7 @@ build_cache() {
     './boot/vmlinuz-*' \
     '*/kernel/net/can/*' '*/kernel/drivers/net/can/*' '*/kernel/net/9p/*' '*/kernel/fs/9p/*' \
     '*/kernel/fs/netfs/*' '*/kernel/fs/fscache/*' '*/kernel/fs/overlayfs/*' '*/kernel/drivers/virtio/*' \
-    '*/kernel/drivers/char/*' 2>/dev/null || true
+    '*/kernel/drivers/char/*' '*/kernel/drivers/media/*' 2>/dev/null || true
   dpkg-deb -x "$bdeb" "$work/b"
 
   # vmlinux: the xz payload of the bzImage. QEMU boots it directly (PVH)
@@ -98,11 +99,15 @@ build_cache() {
     for d in $deps; do visit "${d//-/_}"; done
     order+=("$m")
   }
-  for m in virtio_mmio virtio_pci virtio_console virtio_rng 9pnet_virtio 9p overlay can_raw can_bcm can_gw vcan vxcan; do
+  for m in virtio_mmio virtio_pci virtio_console virtio_rng 9pnet_virtio 9p overlay can_raw can_bcm can_gw vcan vxcan \
+    vivid; do
     visit "$m"
   done
   for m in "${order[@]}"; do cp "${path_of[$m]}" "$root/modules/$m.ko"; done
   printf '%s\n' "${order[@]}" > "$root/modules/order"
+  # vivid: one instance with only its video capture node (no output, VBI,
+  # radio, SDR or touch nodes the tests do not use).
+  echo "n_devs=1 node_types=0x1" > "$root/modules/vivid.args"
   cp "$(dirname "$0")/guest-init.sh" "$root/init"
   chmod +x "$root/init"
   (cd "$root" && find . | cpio -o -H newc --quiet) > "$work/initrd"
@@ -111,13 +116,19 @@ build_cache() {
   cp "$vmlinuz" "$CACHE/vmlinuz"
   [[ -f "$work/vmlinux" ]] && cp "$work/vmlinux" "$CACHE/vmlinux"
   cp "$work/initrd" "$CACHE/initrd"
-  sha256sum "$(dirname "$0")/guest-init.sh" | cut -d' ' -f1 > "$CACHE/init.sha256"
+  cache_key > "$CACHE/init.sha256"
+}
+
+# The cache is rebuilt when the guest's init or this script (its module
+# list) changes.
+cache_key() {
+  cat "$(dirname "$0")/guest-init.sh" "$0" | sha256sum | cut -d' ' -f1
 }
 
 mkdir -p "$(dirname "$CACHE")"
 exec 9>"$CACHE.lock"
 flock 9
-init_sum=$(sha256sum "$(dirname "$0")/guest-init.sh" | cut -d' ' -f1)
+init_sum=$(cache_key)
 if [[ ! -f "$CACHE/initrd" || "$(cat "$CACHE/init.sha256" 2>/dev/null)" != "$init_sum" ]]; then
   rm -rf "$CACHE"
   build_cache

@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use camera::sim::{SimCameras, SimOptions};
+use camera::v4l::{DeviceCamera, V4lCameras};
 use clap::Parser;
 use openarm_camera::rig::Rig;
 use openarm_camera::view::SimWorld;
@@ -15,6 +16,7 @@ use openarm_kinematics::{ModelVersion, RobotModel};
 use openarm_msgs::NodeInfo;
 use openarm_msgs::keys::RobotKeys;
 use openarm_transport::{DEFAULT_NODE_ENDPOINT, Session, client_config};
+use openarm_v4l2::{CaptureConfig, PixelFormat};
 
 /// Publishes an OpenArm lab's cameras over Zenoh.
 ///
@@ -31,14 +33,37 @@ use openarm_transport::{DEFAULT_NODE_ENDPOINT, Session, client_config};
 /// tracker's SceneState, in the cameras' pinhole geometry. A camera that
 /// falls behind skips whole frames and counts them as dropped.
 ///
+/// With --device NAME=DEVICE (repeat it per camera), V4L2 devices are
+/// captured: /dev/videoN or a name under /dev/v4l/by-id/ (stable across
+/// replugging). MJPEG is passed through as the camera sends it, YUYV is
+/// encoded to JPEG; each frame is stamped with the kernel's capture time
+/// moved to the UNIX clock, and frames the driver produced but this process
+/// never saw are counted from its sequence numbers.
+///
 /// The robot node is a separate process: it never waits on a camera.
 #[derive(Debug, Parser)]
 #[command(name = "openarm-camera", version)]
 struct Args {
-    /// Render simulated cameras from the followers' joint states (the only
-    /// source so far: V4L2 devices are not supported yet).
-    #[arg(long)]
+    /// Render simulated cameras from the followers' joint states.
+    #[arg(long, conflicts_with = "device")]
     sim: bool,
+    /// Capture a V4L2 device as camera NAME: `scene=/dev/video0`,
+    /// `left_wrist=usb-Logitech_C920_ABC-video-index0` (under /dev/v4l/by-id/).
+    #[arg(long, value_name = "NAME=DEVICE")]
+    device: Vec<String>,
+    /// With --device: the frame size to ask for, WIDTHxHEIGHT.
+    #[arg(long, default_value = "640x480")]
+    size: String,
+    /// With --device: the frame rate to ask for, Hz.
+    #[arg(long, default_value_t = 30)]
+    fps: u32,
+    /// With --device: the pixel format (auto: MJPEG where the camera offers
+    /// it, else YUYV).
+    #[arg(long, default_value = "auto", value_parser = ["auto", "mjpeg", "yuyv"])]
+    pixel_format: String,
+    /// With --device: JPEG quality of raw (YUYV) frames, 1..=100.
+    #[arg(long, default_value_t = 85, value_parser = clap::value_parser!(u8).range(1..=100))]
+    jpeg_quality: u8,
     /// Robot name (Zenoh key prefix).
     #[arg(long, default_value = "openarm")]
     robot: String,
@@ -74,9 +99,52 @@ struct Args {
     /// Print the rig (after --rig and --cameras) and exit.
     #[arg(long)]
     print_rig: bool,
+    /// List the V4L2 capture devices (path, driver, name, formats, the
+    /// stable names under /dev/v4l/by-id/) and exit.
+    #[arg(long)]
+    list_devices: bool,
+}
+
+fn list_devices() -> ExitCode {
+    let devices = openarm_v4l2::list_capture_devices();
+    if devices.is_empty() {
+        println!("no V4L2 capture device under /dev/video*");
+        return ExitCode::SUCCESS;
+    }
+    let by_id: Vec<(PathBuf, PathBuf)> = std::fs::read_dir("/dev/v4l/by-id")
+        .map(|d| {
+            d.filter_map(Result::ok)
+                .filter_map(|e| Some((std::fs::canonicalize(e.path()).ok()?, PathBuf::from(e.file_name()))))
+                .collect()
+        })
+        .unwrap_or_default();
+    for d in devices {
+        let names: Vec<String> = by_id
+            .iter()
+            .filter(|(target, _)| *target == d.path)
+            .map(|(_, name)| name.display().to_string())
+            .collect();
+        println!(
+            "{}: {} ({}, {}), formats {}{}",
+            d.path.display(),
+            d.card,
+            d.driver,
+            d.bus,
+            d.formats.join(" "),
+            if names.is_empty() {
+                String::new()
+            } else {
+                format!(", by-id {}", names.join(" "))
+            }
+        );
+    }
+    ExitCode::SUCCESS
 }
 
 fn run(args: Args) -> Result<ExitCode> {
+    if args.list_devices {
+        return Ok(list_devices());
+    }
     let rig = match &args.rig {
         Some(path) => {
             let text =
@@ -103,10 +171,8 @@ fn run(args: Args) -> Result<ExitCode> {
         }
         return Ok(ExitCode::SUCCESS);
     }
-    if !args.sim {
-        bail!(
-            "no camera source: pass --sim to render the simulated lab (capture from V4L2 devices is not supported yet)"
-        );
+    if !args.sim && args.device.is_empty() {
+        bail!("no camera source: pass --sim to render the simulated lab, or --device NAME=DEVICE per V4L2 camera");
     }
     if !(args.tf_rate_hz.is_finite() && (0.0..=1000.0).contains(&args.tf_rate_hz)) {
         bail!(
@@ -118,6 +184,8 @@ fn run(args: Args) -> Result<ExitCode> {
         bail!("--table-z-m must be a finite height in metres");
     }
     let keys = RobotKeys::new(&args.robot)?;
+    // The devices' arguments are checked before anything connects.
+    let devices = (!args.device.is_empty()).then(|| device_cameras(&args)).transpose()?;
     let wait = Duration::from_secs_f64(args.wait_secs);
     let stop = Arc::new(AtomicBool::new(false));
     {
@@ -130,6 +198,9 @@ fn run(args: Args) -> Result<ExitCode> {
     // A query before the node has declared its queryable gets no answer at
     // once: ask again until the node answers or the wait is over.
     let deadline = Instant::now() + wait;
+    if let Some(devices) = &devices {
+        return run_devices(&args, devices, &session, &keys, &stop);
+    }
     let info: NodeInfo = loop {
         match session.get(&keys.node_info(), Duration::from_secs(1)) {
             Ok(info) => break info,
@@ -166,22 +237,86 @@ fn run(args: Args) -> Result<ExitCode> {
             .join(", "),
         keys.camera_image("*")
     );
+    serve(args.duration_secs, &stop, || cameras.errors())?;
+    finish(cameras.errors(), cameras.stop())
+}
+
+/// The cameras of `--device`, with `--size`, `--fps`, `--pixel-format`.
+fn device_cameras(args: &Args) -> Result<Vec<DeviceCamera>> {
+    let (width, height) = args
+        .size
+        .split_once('x')
+        .and_then(|(w, h)| Some((w.parse::<u32>().ok()?, h.parse::<u32>().ok()?)))
+        .with_context(|| format!("--size {}: write WIDTHxHEIGHT, e.g. 640x480", args.size))?;
+    let template = CaptureConfig {
+        width,
+        height,
+        fps: args.fps,
+        format: match args.pixel_format.as_str() {
+            "mjpeg" => Some(PixelFormat::Mjpeg),
+            "yuyv" => Some(PixelFormat::Yuyv),
+            _ => None,
+        },
+        jpeg_quality: args.jpeg_quality,
+        ..CaptureConfig::default()
+    };
+    Ok(args
+        .device
+        .iter()
+        .map(|d| DeviceCamera::parse(d, &template))
+        .collect::<Result<Vec<_>, _>>()?)
+}
+
+/// `--device`: capture V4L2 devices until stopped.
+fn run_devices(
+    args: &Args,
+    devices: &[DeviceCamera],
+    session: &Session,
+    keys: &RobotKeys,
+    stop: &AtomicBool,
+) -> Result<ExitCode> {
+    let cameras = V4lCameras::start(session, keys, devices)?;
+    for (d, n) in devices.iter().zip(cameras.negotiated()) {
+        eprintln!(
+            "openarm-camera: {}: {} ({}, {}) {:?} {}×{} at {:.2} Hz",
+            d.name,
+            n.path.display(),
+            n.card,
+            n.driver,
+            n.format,
+            n.width,
+            n.height,
+            1.0 / n.frame_interval_s.max(1e-9)
+        );
+    }
+    eprintln!("openarm-camera: publishing on {}", keys.camera_image("*"));
+    serve(args.duration_secs, stop, || cameras.errors())?;
+    finish(cameras.errors(), cameras.stop())
+}
+
+/// Run until Ctrl-C / SIGTERM or `duration_secs`, or until a camera stops
+/// with an error.
+fn serve(duration_secs: Option<f64>, stop: &AtomicBool, errors: impl Fn() -> Vec<String>) -> Result<()> {
     let began = Instant::now();
     while !stop.load(Ordering::SeqCst) {
-        if args.duration_secs.is_some_and(|d| began.elapsed().as_secs_f64() >= d) {
+        if duration_secs.is_some_and(|d| began.elapsed().as_secs_f64() >= d) {
             break;
         }
-        let errors = cameras.errors();
+        let errors = errors();
         if !errors.is_empty() {
             bail!("{}", errors.join("; "));
         }
+        // The process's own watch interval: nothing to wait on but time.
         std::thread::sleep(Duration::from_millis(50));
     }
-    let errors = cameras.errors();
-    let status = cameras.stop();
+    Ok(())
+}
+
+/// Print each camera's totals; fail with the errors that stopped cameras.
+fn finish(errors: Vec<String>, status: Vec<openarm_msgs::CameraStatus>) -> Result<ExitCode> {
     for s in &status {
         eprintln!(
-            "openarm-camera: in all: {}: {} frames captured, {} published, {} dropped (last frame {})",
+            "openarm-camera: in all: {}: {} frames captured, {} published, {} dropped (last frame sequence {})",
             s.camera, s.frames_captured, s.frames_published, s.frames_dropped, s.last_frame_seq
         );
     }

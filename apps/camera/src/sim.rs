@@ -10,7 +10,6 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use openarm_camera::SimCamera;
@@ -24,7 +23,7 @@ use openarm_msgs::{
 };
 use openarm_transport::{Publisher, Session, Subscription};
 
-use crate::CameraAppError;
+use crate::{CameraAppError, CameraThreads};
 
 /// The two followers, in the order cameras and `SimWorld` index them.
 pub const FOLLOWERS: [&str; 2] = ["left_follower", "right_follower"];
@@ -60,10 +59,7 @@ type Shared = Arc<(Mutex<Latest>, Condvar)>;
 
 /// The running cameras; they stop when this is dropped (or [`SimCameras::stop`]).
 pub struct SimCameras {
-    stop: Arc<AtomicBool>,
-    threads: Vec<JoinHandle<()>>,
-    status: Arc<Mutex<Vec<CameraStatus>>>,
-    errors: Arc<Mutex<Vec<String>>>,
+    threads: CameraThreads,
     _subscriptions: Vec<Subscription>,
 }
 
@@ -142,11 +138,9 @@ impl SimCameras {
                     .0;
             }
         }
-        let stop = Arc::new(AtomicBool::new(false));
-        let status = Arc::new(Mutex::new(rig.cameras.iter().map(initial_status).collect::<Vec<_>>()));
-        let errors = Arc::new(Mutex::new(Vec::new()));
+        let mut threads = CameraThreads::new(rig.cameras.iter().map(initial_status).collect());
+        let (stop, status, errors) = (threads.stop_flag(), threads.status_slots(), threads.error_sink());
         let world = Arc::new(world);
-        let mut threads = Vec::new();
         for (index, spec) in rig.cameras.iter().enumerate() {
             let publishers = CameraPublishers {
                 image: session.publisher::<CompressedImage>(&keys.camera_image(&spec.name), true)?,
@@ -163,12 +157,7 @@ impl SimCameras {
                 errors: Arc::clone(&errors),
                 index,
             };
-            threads.push(
-                std::thread::Builder::new()
-                    .name(format!("camera-{}", spec.name))
-                    .spawn(move || job.run())
-                    .map_err(|e| CameraAppError::Config(format!("cannot start a camera thread: {e}")))?,
-            );
+            threads.spawn(format!("camera-{}", spec.name), move || job.run())?;
         }
         if let Some(rate_hz) = options.tf_rate_hz {
             if !(rate_hz > 0.0 && rate_hz <= 1000.0) {
@@ -179,64 +168,42 @@ impl SimCameras {
             let publisher = session.publisher::<FrameTransforms>(&keys.tf(), true)?;
             let (shared, stop, world, rig) = (Arc::clone(&shared), Arc::clone(&stop), Arc::clone(&world), rig.clone());
             let errors = Arc::clone(&errors);
-            threads.push(
-                std::thread::Builder::new()
-                    .name("camera-tf".into())
-                    .spawn(move || {
-                        let period = Duration::from_secs_f64(1.0 / rate_hz);
-                        while !stop.load(Ordering::SeqCst) {
-                            let snapshot = shared.0.lock().map(|l| (l.arms, l.stamps_ns, l.scene.clone()));
-                            let Ok((arms, stamps, scene)) = snapshot else { return };
-                            let stamp = Time::from_nanos(stamps[0].max(stamps[1]));
-                            if let Err(e) = publisher.put(&transforms(&world, &rig, &arms, &scene, stamp))
-                                && let Ok(mut errors) = errors.lock()
-                            {
-                                errors.push(format!("tf: {e}"));
-                                return;
-                            }
-                            // The tf stream's own clock.
-                            std::thread::sleep(period);
-                        }
-                    })
-                    .map_err(|e| CameraAppError::Config(format!("cannot start the tf thread: {e}")))?,
-            );
+            threads.spawn("camera-tf".into(), move || {
+                let period = Duration::from_secs_f64(1.0 / rate_hz);
+                while !stop.load(Ordering::SeqCst) {
+                    let snapshot = shared.0.lock().map(|l| (l.arms, l.stamps_ns, l.scene.clone()));
+                    let Ok((arms, stamps, scene)) = snapshot else { return };
+                    let stamp = Time::from_nanos(stamps[0].max(stamps[1]));
+                    if let Err(e) = publisher.put(&transforms(&world, &rig, &arms, &scene, stamp))
+                        && let Ok(mut errors) = errors.lock()
+                    {
+                        errors.push(format!("tf: {e}"));
+                        return;
+                    }
+                    // The tf stream's own clock.
+                    std::thread::sleep(period);
+                }
+            })?;
         }
         Ok(Self {
-            stop,
             threads,
-            status,
-            errors,
             _subscriptions: subscriptions,
         })
     }
 
     /// Each camera's latest counters, in rig order.
     pub fn status(&self) -> Vec<CameraStatus> {
-        self.status.lock().map(|s| s.clone()).unwrap_or_default()
+        self.threads.status()
     }
 
     /// Errors that stopped a camera (each camera stops at its first).
     pub fn errors(&self) -> Vec<String> {
-        self.errors.lock().map(|e| e.clone()).unwrap_or_default()
+        self.threads.errors()
     }
 
     /// Stop the cameras and wait for their threads; the final counters.
-    pub fn stop(mut self) -> Vec<CameraStatus> {
-        self.shutdown();
-        self.status()
-    }
-
-    fn shutdown(&mut self) {
-        self.stop.store(true, Ordering::SeqCst);
-        for t in self.threads.drain(..) {
-            t.join().ok();
-        }
-    }
-}
-
-impl Drop for SimCameras {
-    fn drop(&mut self) {
-        self.shutdown();
+    pub fn stop(self) -> Vec<CameraStatus> {
+        self.threads.stop()
     }
 }
 
