@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use camera::sim::{SimCameras, SimOptions};
+use camera::sim::{FrameTree, SimCameras, SimOptions};
 use camera::v4l::{DeviceCamera, V4lCameras};
 use clap::Parser;
 use openarm_camera::rig::Rig;
@@ -70,8 +70,11 @@ struct Args {
     /// The robot node's Zenoh endpoint.
     #[arg(long, default_value = DEFAULT_NODE_ENDPOINT)]
     node: String,
-    /// A rig file (TOML, see crates/openarm_camera/rigs/sim.toml); default:
-    /// the simulated lab's rig.
+    /// A rig file (TOML, see crates/openarm_camera/rigs/sim.toml): the
+    /// cameras' intrinsics and mounts. With --sim the cameras to render
+    /// (default: the simulated lab's rig); with --device the calibration
+    /// (CameraInfo) and place in the frame tree of each device, by camera
+    /// name (default: none, the devices go out uncalibrated, without tf).
     #[arg(long)]
     rig: Option<PathBuf>,
     /// Only these cameras of the rig, comma-separated (default: all).
@@ -84,7 +87,7 @@ struct Args {
     /// Publish the followers' links and tools and the cameras' optical
     /// frames as foxglove_msgs/FrameTransforms on openarm/<robot>/tf at this
     /// rate, Hz (0: not at all), so Foxglove's 3D panel shows the arms and
-    /// where each camera looks from.
+    /// where each camera looks from (with --device: only with --rig).
     #[arg(long, default_value_t = 10.0)]
     tf_rate_hz: f64,
     /// Height of the simulated table top in the scene's frame, m.
@@ -197,29 +200,41 @@ fn run(args: Args) -> Result<ExitCode> {
         .with_context(|| format!("cannot reach the robot node at {}: is openarm-node running?", args.node))?;
     // A query before the node has declared its queryable gets no answer at
     // once: ask again until the node answers or the wait is over.
-    let deadline = Instant::now() + wait;
-    if let Some(devices) = &devices {
-        return run_devices(&args, devices, &session, &keys, &stop);
-    }
-    let info: NodeInfo = loop {
-        match session.get(&keys.node_info(), Duration::from_secs(1)) {
-            Ok(info) => break info,
-            Err(e) if Instant::now() >= deadline => {
-                return Err(anyhow::Error::new(e).context(format!(
-                    "no answer on {} within {:.0} s (is the node running for robot `{}`?)",
-                    keys.node_info(),
-                    args.wait_secs,
-                    args.robot
-                )));
+    if let Some(mut devices) = devices {
+        // A rig file gives the devices their calibration and mounts (by
+        // camera name); without one they are uncalibrated and outside the
+        // frame tree. The shipped simulated rig describes rendered cameras,
+        // not these: only an explicit --rig applies.
+        let tf = match &args.rig {
+            Some(_) => {
+                let names: Vec<String> = devices.iter().map(|d| d.name.clone()).collect();
+                let rig = rig.select(&names)?;
+                for d in &mut devices {
+                    d.spec = rig.cameras.iter().find(|c| c.name == d.name).cloned();
+                }
+                if args.tf_rate_hz > 0.0 {
+                    let world = world_of(&node_info(&session, &keys, &args, wait)?, args.table_z_m)?;
+                    Some(FrameTree::start(
+                        &session,
+                        &keys,
+                        &rig,
+                        Arc::new(world),
+                        args.tf_rate_hz,
+                    )?)
+                } else {
+                    None
+                }
             }
-            Err(_) => std::thread::sleep(Duration::from_millis(200)),
-        }
-    };
-    let version: ModelVersion = info
-        .model
-        .parse()
-        .with_context(|| format!("the node's kinematic model `{}`", info.model))?;
-    let world = SimWorld::new(RobotModel::builtin(version), args.table_z_m);
+            None => {
+                eprintln!(
+                    "openarm-camera: no --rig: the devices are published uncalibrated (CameraInfo K all zero) and without a frame tree"
+                );
+                None
+            }
+        };
+        return run_devices(&args, &devices, tf.as_ref(), &session, &keys, &stop);
+    }
+    let world = world_of(&node_info(&session, &keys, &args, wait)?, args.table_z_m)?;
     let options = SimOptions {
         wait,
         tf_rate_hz: (args.tf_rate_hz > 0.0).then_some(args.tf_rate_hz),
@@ -268,9 +283,40 @@ fn device_cameras(args: &Args) -> Result<Vec<DeviceCamera>> {
 }
 
 /// `--device`: capture V4L2 devices until stopped.
+/// The node's `NodeInfo`, asked again until it answers or `wait` is over
+/// (a query before the node has declared its queryable gets no answer).
+fn node_info(session: &Session, keys: &RobotKeys, args: &Args, wait: Duration) -> Result<NodeInfo> {
+    let deadline = Instant::now() + wait;
+    loop {
+        match session.get(&keys.node_info(), Duration::from_secs(1)) {
+            Ok(info) => return Ok(info),
+            Err(e) if Instant::now() >= deadline => {
+                return Err(anyhow::Error::new(e).context(format!(
+                    "no answer on {} within {:.0} s (is the node running for robot `{}`?)",
+                    keys.node_info(),
+                    args.wait_secs,
+                    args.robot
+                )));
+            }
+            // Asked again after a pause: the node's queryable appears in its own time.
+            Err(_) => std::thread::sleep(Duration::from_millis(200)),
+        }
+    }
+}
+
+/// The simulated lab of the node's kinematic model (the frame tree's arms).
+fn world_of(info: &NodeInfo, table_z_m: f64) -> Result<SimWorld> {
+    let version: ModelVersion = info
+        .model
+        .parse()
+        .with_context(|| format!("the node's kinematic model `{}`", info.model))?;
+    Ok(SimWorld::new(RobotModel::builtin(version), table_z_m))
+}
+
 fn run_devices(
     args: &Args,
     devices: &[DeviceCamera],
+    tf: Option<&FrameTree>,
     session: &Session,
     keys: &RobotKeys,
     stop: &AtomicBool,
@@ -290,8 +336,13 @@ fn run_devices(
         );
     }
     eprintln!("openarm-camera: publishing on {}", keys.camera_image("*"));
-    serve(args.duration_secs, stop, || cameras.errors())?;
-    finish(cameras.errors(), cameras.stop())
+    let errors = || {
+        let mut e = cameras.errors();
+        e.extend(tf.iter().flat_map(|t| t.errors()));
+        e
+    };
+    serve(args.duration_secs, stop, errors)?;
+    finish(errors(), cameras.stop())
 }
 
 /// Run until Ctrl-C / SIGTERM or `duration_secs`, or until a camera stops

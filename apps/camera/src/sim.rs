@@ -60,6 +60,7 @@ type Shared = Arc<(Mutex<Latest>, Condvar)>;
 /// The running cameras; they stop when this is dropped (or [`SimCameras::stop`]).
 pub struct SimCameras {
     threads: CameraThreads,
+    tf: Option<FrameTree>,
     _subscriptions: Vec<Subscription>,
 }
 
@@ -83,29 +84,7 @@ impl SimCameras {
         options: &SimOptions,
     ) -> Result<Self, CameraAppError> {
         let wait = options.wait;
-        let shared: Shared = Arc::default();
-        let mut subscriptions = Vec::new();
-        for (arm, name) in FOLLOWERS.iter().enumerate() {
-            let shared = Arc::clone(&shared);
-            subscriptions.push(session.subscribe::<ArmState, _>(&keys.arm_state(name), move |_, m| {
-                let Ok(m) = m else { return };
-                if let Some(pose) = ArmPose::from_state(&m)
-                    && let Ok(mut latest) = shared.0.lock()
-                {
-                    latest.arms[arm] = Some(pose);
-                    latest.stamps_ns[arm] = m.header.stamp.as_nanos();
-                    shared.1.notify_all();
-                }
-            })?);
-        }
-        {
-            let shared = Arc::clone(&shared);
-            subscriptions.push(session.subscribe::<SceneState, _>(&keys.scene_state(), move |_, m| {
-                if let (Ok(m), Ok(mut latest)) = (m, shared.0.lock()) {
-                    latest.scene = SceneView::from_state(&m);
-                }
-            })?);
-        }
+        let (shared, subscriptions) = follow(session, keys)?;
         // Both followers first: a wrist camera needs its arm, and a scene
         // view without an arm would show a robot that is not there.
         {
@@ -159,34 +138,13 @@ impl SimCameras {
             };
             threads.spawn(format!("camera-{}", spec.name), move || job.run())?;
         }
-        if let Some(rate_hz) = options.tf_rate_hz {
-            if !(rate_hz > 0.0 && rate_hz <= 1000.0) {
-                return Err(CameraAppError::Config(format!(
-                    "the tf rate must be in (0, 1000] Hz, not {rate_hz}"
-                )));
-            }
-            let publisher = session.publisher::<FrameTransforms>(&keys.tf(), true)?;
-            let (shared, stop, world, rig) = (Arc::clone(&shared), Arc::clone(&stop), Arc::clone(&world), rig.clone());
-            let errors = Arc::clone(&errors);
-            threads.spawn("camera-tf".into(), move || {
-                let period = Duration::from_secs_f64(1.0 / rate_hz);
-                while !stop.load(Ordering::SeqCst) {
-                    let snapshot = shared.0.lock().map(|l| (l.arms, l.stamps_ns, l.scene.clone()));
-                    let Ok((arms, stamps, scene)) = snapshot else { return };
-                    let stamp = Time::from_nanos(stamps[0].max(stamps[1]));
-                    if let Err(e) = publisher.put(&transforms(&world, &rig, &arms, &scene, stamp))
-                        && let Ok(mut errors) = errors.lock()
-                    {
-                        errors.push(format!("tf: {e}"));
-                        return;
-                    }
-                    // The tf stream's own clock.
-                    std::thread::sleep(period);
-                }
-            })?;
-        }
+        let tf = options
+            .tf_rate_hz
+            .map(|rate_hz| FrameTree::start(session, keys, rig, Arc::clone(&world), rate_hz))
+            .transpose()?;
         Ok(Self {
             threads,
+            tf,
             _subscriptions: subscriptions,
         })
     }
@@ -196,15 +154,109 @@ impl SimCameras {
         self.threads.status()
     }
 
-    /// Errors that stopped a camera (each camera stops at its first).
+    /// Errors that stopped a camera (each camera stops at its first), and
+    /// the frame tree's.
     pub fn errors(&self) -> Vec<String> {
-        self.threads.errors()
+        let mut errors = self.threads.errors();
+        errors.extend(self.tf.iter().flat_map(FrameTree::errors));
+        errors
     }
 
     /// Stop the cameras and wait for their threads; the final counters.
     pub fn stop(self) -> Vec<CameraStatus> {
         self.threads.stop()
     }
+}
+
+/// The frame tree on `tf` ([`transforms`]) at a fixed rate, from its own
+/// subscriptions to the followers' states and the scene; for simulated
+/// cameras and for V4L2 cameras whose mounts a rig file gives. It stops
+/// when dropped.
+pub struct FrameTree {
+    threads: CameraThreads,
+    _subscriptions: Vec<Subscription>,
+}
+
+impl std::fmt::Debug for FrameTree {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FrameTree").finish_non_exhaustive()
+    }
+}
+
+impl FrameTree {
+    /// Start publishing `rig`'s cameras and the followers of `world` on
+    /// `keys.tf()` at `rate_hz` (in (0, 1000]).
+    pub fn start(
+        session: &Session,
+        keys: &RobotKeys,
+        rig: &Rig,
+        world: Arc<SimWorld>,
+        rate_hz: f64,
+    ) -> Result<Self, CameraAppError> {
+        if !(rate_hz > 0.0 && rate_hz <= 1000.0) {
+            return Err(CameraAppError::Config(format!(
+                "the tf rate must be in (0, 1000] Hz, not {rate_hz}"
+            )));
+        }
+        let (shared, subscriptions) = follow(session, keys)?;
+        let mut threads = CameraThreads::new(Vec::new());
+        let publisher = session.publisher::<FrameTransforms>(&keys.tf(), true)?;
+        let (stop, errors, rig) = (threads.stop_flag(), threads.error_sink(), rig.clone());
+        threads.spawn("camera-tf".into(), move || {
+            let period = Duration::from_secs_f64(1.0 / rate_hz);
+            while !stop.load(Ordering::SeqCst) {
+                let snapshot = shared.0.lock().map(|l| (l.arms, l.stamps_ns, l.scene.clone()));
+                let Ok((arms, stamps, scene)) = snapshot else { return };
+                let stamp = Time::from_nanos(stamps[0].max(stamps[1]));
+                if let Err(e) = publisher.put(&transforms(&world, &rig, &arms, &scene, stamp))
+                    && let Ok(mut errors) = errors.lock()
+                {
+                    errors.push(format!("tf: {e}"));
+                    return;
+                }
+                // The tf stream's own clock.
+                std::thread::sleep(period);
+            }
+        })?;
+        Ok(Self {
+            threads,
+            _subscriptions: subscriptions,
+        })
+    }
+
+    /// The error that stopped it, if one did.
+    pub fn errors(&self) -> Vec<String> {
+        self.threads.errors()
+    }
+}
+
+/// Subscribe to both followers' states and the scene of `keys`; the latest
+/// of each lands in the returned state.
+fn follow(session: &Session, keys: &RobotKeys) -> Result<(Shared, Vec<Subscription>), CameraAppError> {
+    let shared: Shared = Arc::default();
+    let mut subscriptions = Vec::new();
+    for (arm, name) in FOLLOWERS.iter().enumerate() {
+        let shared = Arc::clone(&shared);
+        subscriptions.push(session.subscribe::<ArmState, _>(&keys.arm_state(name), move |_, m| {
+            let Ok(m) = m else { return };
+            if let Some(pose) = ArmPose::from_state(&m)
+                && let Ok(mut latest) = shared.0.lock()
+            {
+                latest.arms[arm] = Some(pose);
+                latest.stamps_ns[arm] = m.header.stamp.as_nanos();
+                shared.1.notify_all();
+            }
+        })?);
+    }
+    {
+        let shared = Arc::clone(&shared);
+        subscriptions.push(session.subscribe::<SceneState, _>(&keys.scene_state(), move |_, m| {
+            if let (Ok(m), Ok(mut latest)) = (m, shared.0.lock()) {
+                latest.scene = SceneView::from_state(&m);
+            }
+        })?);
+    }
+    Ok((shared, subscriptions))
 }
 
 fn initial_status(spec: &CameraSpec) -> CameraStatus {

@@ -7,6 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use openarm_camera::rig::CameraSpec;
 use openarm_msgs::keys::RobotKeys;
 use openarm_msgs::{CameraInfo, CameraStatus, CompressedImage, Header, Time};
 use openarm_transport::{Publisher, Session};
@@ -21,6 +22,9 @@ pub struct DeviceCamera {
     pub name: String,
     /// The device and what to ask of it.
     pub config: CaptureConfig,
+    /// Its calibration and mount, from a rig file (`None`: uncalibrated,
+    /// no place in the frame tree).
+    pub spec: Option<CameraSpec>,
 }
 
 impl DeviceCamera {
@@ -46,6 +50,7 @@ impl DeviceCamera {
                 device: device.to_owned(),
                 ..template.clone()
             },
+            spec: None,
         })
     }
 }
@@ -96,6 +101,15 @@ impl V4lCameras {
         for camera in cameras {
             let capture = Capture::open(&camera.config)
                 .map_err(|e| CameraAppError::Config(format!("camera `{}`: {e}", camera.name)))?;
+            if let Some(spec) = &camera.spec {
+                let (n, i) = (capture.negotiated(), &spec.intrinsics);
+                if (n.width, n.height) != (i.width_px, i.height_px) {
+                    return Err(CameraAppError::Config(format!(
+                        "camera `{}`: the rig calibrates it at {}×{}, the device gives {}×{}: capture at the rig's size (--size) or calibrate this one",
+                        camera.name, i.width_px, i.height_px, n.width, n.height
+                    )));
+                }
+            }
             opened.push((camera.clone(), capture));
         }
         let negotiated: Vec<_> = opened.iter().map(|(_, c)| c.negotiated().clone()).collect();
@@ -169,15 +183,18 @@ impl CaptureThread {
         let negotiated = self.capture.negotiated().clone();
         let mut status = initial_status(&self.camera, &negotiated);
         let optical = format!("{}_optical", self.camera.name);
-        let info = CameraInfo {
-            header: Header {
-                stamp: Time::default(),
-                frame_id: optical.clone(),
+        let info = match &self.camera.spec {
+            Some(spec) => spec.camera_info(Time::default()),
+            None => CameraInfo {
+                header: Header {
+                    stamp: Time::default(),
+                    frame_id: optical.clone(),
+                },
+                width: negotiated.width,
+                height: negotiated.height,
+                // Uncalibrated: an all-zero K says so (REP 104).
+                ..CameraInfo::default()
             },
-            width: negotiated.width,
-            height: negotiated.height,
-            // Uncalibrated: an all-zero K says so (REP 104).
-            ..CameraInfo::default()
         };
         // A frame is late after three intervals; the wait for one is bounded
         // so that a stop request is seen.
@@ -207,7 +224,7 @@ impl CaptureThread {
                         self.info.put(&CameraInfo {
                             header: Header {
                                 stamp,
-                                frame_id: optical.clone(),
+                                frame_id: info.header.frame_id.clone(),
                             },
                             ..info.clone()
                         })?;

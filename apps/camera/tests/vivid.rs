@@ -18,22 +18,35 @@ enum Got {
     Status(CameraStatus),
 }
 
-#[test]
-fn a_vivid_camera_is_published_like_a_real_one() {
-    let device = openarm_v4l2::list_capture_devices()
+/// The vivid capture node.
+fn vivid() -> openarm_v4l2::DeviceListing {
+    openarm_v4l2::list_capture_devices()
         .into_iter()
         .find(|d| d.driver == "vivid")
-        .expect("no vivid capture device (scripts/vivid-tests.sh runs this in a guest that has one)");
-    let socket = std::env::temp_dir().join(format!("openarm-vivid-{}.sock", std::process::id()));
+        .expect("no vivid capture device (scripts/vivid-tests.sh runs this in a guest that has one)")
+}
+
+/// A Zenoh router on a Unix socket named `name`, and its endpoint.
+fn router(name: &str) -> (Session, String) {
+    let socket = std::env::temp_dir().join(format!("openarm-{name}-{}.sock", std::process::id()));
     std::fs::remove_file(&socket).ok();
     let endpoint = format!("unixsock-stream/{}", socket.display());
-    let _router = Session::open(openarm_transport::router_config(&[&endpoint], &[]).expect("config")).expect("router");
-    let client = || {
-        Session::open(openarm_transport::client_config(&[&endpoint], Some(Duration::from_secs(20))).expect("config"))
-            .expect("client")
-    };
+    let router = Session::open(openarm_transport::router_config(&[&endpoint], &[]).expect("config")).expect("router");
+    (router, endpoint)
+}
+
+/// A client session of the router at `endpoint`.
+fn client(endpoint: &str) -> Session {
+    Session::open(openarm_transport::client_config(&[endpoint], Some(Duration::from_secs(20))).expect("config"))
+        .expect("client")
+}
+
+#[test]
+fn a_vivid_camera_is_published_like_a_real_one() {
+    let device = vivid();
+    let (_router, endpoint) = router("vivid");
     let keys = RobotKeys::new("vivid").expect("keys");
-    let listener = client();
+    let listener = client(&endpoint);
     let (tx, rx) = channel();
     let _subs = [
         {
@@ -58,7 +71,7 @@ fn a_vivid_camera_is_published_like_a_real_one() {
             })
             .expect("subscribe"),
     ];
-    let publisher = client();
+    let publisher = client(&endpoint);
     let template = CaptureConfig {
         width: 640,
         height: 360,
@@ -121,4 +134,97 @@ fn a_vivid_camera_is_published_like_a_real_one() {
     );
     let last = cameras.stop();
     assert_eq!(last[0].frames_captured, last[0].frames_published);
+}
+
+#[test]
+fn a_rig_calibrates_a_vivid_camera_and_places_it_in_the_frame_tree() {
+    use camera::sim::FrameTree;
+    use openarm_camera::rig::Rig;
+    use openarm_camera::view::SimWorld;
+    use openarm_kinematics::RobotModel;
+    use openarm_msgs::FrameTransforms;
+    let device = vivid();
+    let rig = Rig::from_toml_str(
+        r#"
+[[camera]]
+name = "ceiling"
+width_px = 640
+height_px = 360
+rate_hz = 30.0
+horizontal_fov_deg = 90.0
+mount = "world"
+position_m = [0.4, 0.0, 1.8]
+look_at_m = [0.4, 0.0, 0.3]
+up = [1.0, 0.0, 0.0]
+"#,
+    )
+    .expect("rig");
+    let (_router, endpoint) = router("vivid-rig");
+    let keys = RobotKeys::new("vividrig").expect("keys");
+    let listener = client(&endpoint);
+    let (tx, rx) = channel();
+    let _subs = [
+        {
+            let tx = tx.clone();
+            listener
+                .subscribe::<CameraInfo, _>(&keys.camera_info("ceiling"), move |_, m| {
+                    tx.send(Ok(m.expect("decodes"))).ok();
+                })
+                .expect("subscribe")
+        },
+        listener
+            .subscribe::<FrameTransforms, _>(&keys.tf(), move |_, m| {
+                tx.send(Err(m.expect("decodes"))).ok();
+            })
+            .expect("subscribe"),
+    ];
+    let publisher = client(&endpoint);
+    let template = CaptureConfig {
+        width: 640,
+        height: 360,
+        fps: 30,
+        format: Some(PixelFormat::Yuyv),
+        buffers: 8,
+        ..CaptureConfig::default()
+    };
+    let mut camera = DeviceCamera::parse(&format!("ceiling={}", device.path.display()), &template).expect("arg");
+    camera.spec = rig.cameras.first().cloned();
+    // The rig's size must be the device's: 640×480 is refused with both.
+    let mut wrong = camera.clone();
+    wrong.config.height = 480;
+    let err = V4lCameras::start(&publisher, &keys, &[wrong]).expect_err("size differs");
+    assert!(
+        err.to_string().contains("640×360") && err.to_string().contains("640×480"),
+        "{err}"
+    );
+    let cameras = V4lCameras::start(&publisher, &keys, &[camera]).expect("start");
+    let world = SimWorld::new(RobotModel::v10(), 0.30);
+    let tree = FrameTree::start(&publisher, &keys, &rig, std::sync::Arc::new(world), 10.0).expect("tf");
+    let (mut info, mut tf) = (None, None);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while (info.is_none() || tf.is_none()) && Instant::now() < deadline {
+        match rx.recv_timeout(Duration::from_secs(5)) {
+            Ok(Ok(m)) => info = Some(m),
+            Ok(Err(m)) => tf = Some(m),
+            Err(_) => {}
+        }
+    }
+    let info = info.expect("a CameraInfo");
+    assert_eq!(
+        info,
+        CameraInfo {
+            header: info.header.clone(),
+            ..rig.cameras[0].camera_info(info.header.stamp)
+        }
+    );
+    assert!(info.k[0] > 0.0, "calibrated: fx from the rig");
+    let tf = tf.expect("a frame tree");
+    let placed = tf
+        .transforms
+        .iter()
+        .find(|t| t.child_frame_id == "ceiling_optical")
+        .expect("the camera's optical frame");
+    assert_eq!(placed.parent_frame_id, "world");
+    assert!((placed.translation.z - 1.8).abs() < 1e-9, "{placed:?}");
+    assert!(tree.errors().is_empty() && cameras.errors().is_empty());
 }
