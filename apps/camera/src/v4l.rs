@@ -35,8 +35,7 @@ impl DeviceCamera {
                 "--device {arg}: write NAME=DEVICE, e.g. scene=/dev/video0 or left_wrist=usb-Logitech_C920-video-index0"
             ))
         })?;
-        let valid = !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
-        if !valid {
+        if !openarm_msgs::keys::is_key_chunk(name) {
             return Err(CameraAppError::Config(format!(
                 "--device {arg}: the camera name `{name}` must be letters, digits, _ or - (it becomes a Zenoh key)"
             )));
@@ -206,7 +205,7 @@ impl CaptureThread {
                 Ok(frame) => {
                     silent_since = Instant::now();
                     status.frames_captured += 1;
-                    status.frames_dropped += frame.dropped_before;
+                    status.frames_dropped = self.capture.sequence().dropped;
                     let stamp = Time::from_nanos(frame.capture_unix_ns);
                     self.image.put(&CompressedImage {
                         header: Header {

@@ -212,11 +212,7 @@ impl Rig {
         let mut cameras = Vec::new();
         for c in file.camera {
             let bad = |what: String| CameraError::Rig(format!("camera `{}`: {what}", c.name));
-            let key_ok = !c.name.is_empty()
-                && c.name
-                    .chars()
-                    .all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-');
-            if !key_ok {
+            if !openarm_msgs::keys::is_key_chunk(&c.name) {
                 return Err(bad(
                     "the name must be letters, digits, '_' or '-' (it is a Zenoh key chunk)".into(),
                 ));

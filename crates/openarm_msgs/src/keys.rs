@@ -44,11 +44,16 @@ pub struct RobotKeys {
     robot: String,
 }
 
+/// Whether `name` can be one chunk of a key (a robot or camera name):
+/// non-empty letters, digits, `_` and `-` only (no `/`, wildcards or spaces).
+pub fn is_key_chunk(name: &str) -> bool {
+    !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+}
+
 impl RobotKeys {
     /// Keys for robot `robot` (for example `lab1`).
     pub fn new(robot: &str) -> Result<Self, InvalidRobotName> {
-        let ok = !robot.is_empty() && robot.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
-        if !ok {
+        if !is_key_chunk(robot) {
             return Err(InvalidRobotName(robot.to_owned()));
         }
         Ok(Self {
