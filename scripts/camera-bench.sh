@@ -38,16 +38,9 @@ else
   source scripts/lib/test-build.sh
   build="test build (debug, renderer/JPEG/kinematics crates optimised)"
 fi
-source scripts/lib/wait-camera.sh
+# $work, $pids and their cleanup (the bench starts its processes itself).
+source scripts/lib/sim-session.sh
 ticks=$(getconf CLK_TCK)
-work=$(mktemp -d /tmp/openarm-camera-bench.XXXXXX)
-pids=()
-cleanup() {
-  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
-  wait 2>/dev/null || true
-  rm -rf "$work"
-}
-trap cleanup EXIT
 cpu_secs() { # utime + stime of a live process, s
   awk -v t="$ticks" '{ printf "%.2f", ($14 + $15) / t }' "/proc/$1/stat"
 }

@@ -26,6 +26,20 @@ fn vivid() -> openarm_v4l2::DeviceListing {
         .expect("no vivid capture device (scripts/vivid-tests.sh runs this in a guest that has one)")
 }
 
+/// Camera `name` on the vivid node: YUYV 640×360 at 30 fps, 8 buffers
+/// (the same count in every test: see drivers/openarm_v4l2/README.md).
+fn vivid_camera(name: &str, device: &openarm_v4l2::DeviceListing) -> DeviceCamera {
+    let template = CaptureConfig {
+        width: 640,
+        height: 360,
+        fps: 30,
+        format: Some(PixelFormat::Yuyv),
+        buffers: 8,
+        ..CaptureConfig::default()
+    };
+    DeviceCamera::parse(&format!("{name}={}", device.path.display()), &template).expect("arg")
+}
+
 /// A Zenoh router on a Unix socket named `name`, and its endpoint.
 fn router(name: &str) -> (Session, String) {
     let socket = std::env::temp_dir().join(format!("openarm-{name}-{}.sock", std::process::id()));
@@ -72,15 +86,7 @@ fn a_vivid_camera_is_published_like_a_real_one() {
             .expect("subscribe"),
     ];
     let publisher = client(&endpoint);
-    let template = CaptureConfig {
-        width: 640,
-        height: 360,
-        fps: 30,
-        format: Some(PixelFormat::Yuyv),
-        buffers: 8,
-        ..CaptureConfig::default()
-    };
-    let camera = DeviceCamera::parse(&format!("scene={}", device.path.display()), &template).expect("arg");
+    let camera = vivid_camera("scene", &device);
     let cameras = V4lCameras::start(&publisher, &keys, &[camera]).expect("start");
     let (mut images, mut info, mut status) = (Vec::new(), None, None);
     let deadline = Instant::now() + Duration::from_secs(60);
@@ -179,15 +185,7 @@ up = [1.0, 0.0, 0.0]
             .expect("subscribe"),
     ];
     let publisher = client(&endpoint);
-    let template = CaptureConfig {
-        width: 640,
-        height: 360,
-        fps: 30,
-        format: Some(PixelFormat::Yuyv),
-        buffers: 8,
-        ..CaptureConfig::default()
-    };
-    let mut camera = DeviceCamera::parse(&format!("ceiling={}", device.path.display()), &template).expect("arg");
+    let mut camera = vivid_camera("ceiling", &device);
     camera.spec = rig.cameras.first().cloned();
     // The rig's size must be the device's: 640×480 is refused with both.
     let mut wrong = camera.clone();

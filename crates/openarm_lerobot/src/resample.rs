@@ -44,8 +44,6 @@ pub struct CameraFrames {
     /// Every recorded frame (JPEG), in capture order; each is held once,
     /// however many ticks take it.
     pub jpegs: Vec<Vec<u8>>,
-    /// Capture stamp of each recorded frame, UNIX ns.
-    pub stamps_ns: Vec<u64>,
     /// The recorded frame each tick takes (an index into `jpegs`).
     pub pick_by_tick: Vec<usize>,
 }
@@ -360,7 +358,6 @@ pub fn resample(
         frames.push(CameraFrames {
             name: camera.clone(),
             jpegs: stream.items,
-            stamps_ns: stream.stamps,
             pick_by_tick: picks,
         });
     }
