@@ -169,7 +169,8 @@ impl SimCameras {
 }
 
 /// The frame tree on `tf` ([`transforms`]) at a fixed rate, from its own
-/// subscriptions to the followers' states and the scene; for simulated
+/// subscriptions to the followers' states and the scene, once both
+/// followers have published a state (every message places both); for simulated
 /// cameras and for V4L2 cameras whose mounts a rig file gives. It stops
 /// when dropped.
 pub struct FrameTree {
@@ -207,6 +208,12 @@ impl FrameTree {
             while !stop.load(Ordering::SeqCst) {
                 let snapshot = shared.0.lock().map(|l| (l.arms, l.stamps_ns, l.scene.clone()));
                 let Ok((arms, stamps, scene)) = snapshot else { return };
+                // Every message places both followers: none before each has
+                // published a state.
+                if arms.iter().any(Option::is_none) {
+                    std::thread::sleep(period);
+                    continue;
+                }
                 let stamp = Time::from_nanos(stamps[0].max(stamps[1]));
                 if let Err(e) = publisher.put(&transforms(&world, &rig, &arms, &scene, stamp))
                     && let Ok(mut errors) = errors.lock()

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use camera::v4l::{DeviceCamera, V4lCameras};
 use openarm_msgs::keys::RobotKeys;
-use openarm_msgs::{CameraInfo, CameraStatus, CompressedImage};
+use openarm_msgs::{ArmState, CameraInfo, CameraStatus, CompressedImage, Header, Time};
 use openarm_transport::Session;
 use openarm_v4l2::{CaptureConfig, ClockOffset, PixelFormat};
 
@@ -198,10 +198,31 @@ up = [1.0, 0.0, 0.0]
     let cameras = V4lCameras::start(&publisher, &keys, &[camera]).expect("start");
     let world = SimWorld::new(RobotModel::v10(), 0.30);
     let tree = FrameTree::start(&publisher, &keys, &rig, std::sync::Arc::new(world), 10.0).expect("tf");
+    // The followers' states, as the node would publish them: the tree
+    // places the cameras only beside both arms.
+    let states: Vec<_> = camera::sim::FOLLOWERS
+        .iter()
+        .map(|arm| {
+            publisher
+                .publisher::<ArmState>(&keys.arm_state(arm), true)
+                .expect("publisher")
+        })
+        .collect();
     let (mut info, mut tf) = (None, None);
     let deadline = Instant::now() + Duration::from_secs(60);
     while (info.is_none() || tf.is_none()) && Instant::now() < deadline {
-        match rx.recv_timeout(Duration::from_secs(5)) {
+        for (p, arm) in states.iter().zip(camera::sim::FOLLOWERS) {
+            let state = ArmState {
+                header: Header {
+                    stamp: Time::from_nanos(openarm_episode::unix_now_ns()),
+                    frame_id: arm.into(),
+                },
+                position: vec![0.0; 8],
+                ..ArmState::default()
+            };
+            p.put(&state).expect("put");
+        }
+        match rx.recv_timeout(Duration::from_millis(200)) {
             Ok(Ok(m)) => info = Some(m),
             Ok(Err(m)) => tf = Some(m),
             Err(_) => {}
