@@ -54,16 +54,31 @@ RAYON_NUM_THREADS=1 "$bin/policy" run apps/policy/sim/reach --robot "$robot" --n
 pids+=($!)
 for _ in $(seq 600); do grep -q "policy: driving" "$tmp/policy.log" && break; sleep 0.1; done
 grep -q "policy: driving" "$tmp/policy.log" || { echo "console-screenshot: the policy did not start:" >&2; cat "$tmp/policy.log" >&2; exit 1; }
+# Ask for autonomous; the node refuses while a follower's command stream is
+# not live (a starved policy process: "autonomous needs a live command
+# stream"). Ask again, as an operator would, and name every refusal.
+hand_over() {
+  local answer
+  for _ in $(seq 20); do
+    if answer=$("$bin/openarm-node" --robot "$robot" request autonomous --node "$node" --timeout-secs 60); then
+      return 0
+    fi
+    echo "console-screenshot: autonomous: ${answer:-no answer}; asking again" >&2
+    sleep 0.5
+  done
+  echo "console-screenshot: the node refused autonomous 20 times" >&2
+  return 1
+}
 "$bin/collector" start --task "reach the two targets" --operator demo --robot "$robot" --node "$node" >/dev/null
 # Autonomous: the policy approaches its start posture, then reaches. A
 # starved policy process can trip the node's 50 ms command watchdog (the
 # node holds, and says so): hand over again, as an operator would.
-"$bin/openarm-node" --robot "$robot" request autonomous --node "$node" --timeout-secs 60 >/dev/null
+hand_over
 for _ in $(seq 900); do
   grep -q "policy scene: task done" "$tmp/scene.log" && break
   if grep "openarm-node: mode" "$tmp/node.log" | tail -n 1 | grep -q "older than"; then
     echo "console-screenshot: the watchdog held the arms; handing over again" >&2
-    "$bin/openarm-node" --robot "$robot" request autonomous --node "$node" --timeout-secs 60 >/dev/null
+    hand_over
   fi
   sleep 0.1
 done
@@ -78,7 +93,7 @@ for tab in arms cameras policy; do
   # trip the watchdog: hand over again before the shot, as an operator would.
   if grep "openarm-node: mode" "$tmp/node.log" | tail -n 1 | grep -q "older than"; then
     echo "console-screenshot: the watchdog held the arms; handing over again" >&2
-    "$bin/openarm-node" --robot "$robot" request autonomous --node "$node" --timeout-secs 60 >/dev/null
+    hand_over
   fi
   camera=
   if [[ $tab == cameras ]]; then
