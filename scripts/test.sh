@@ -3,9 +3,10 @@
 # by Python's mcap-ros2-support decoder, recorded episodes (with and without
 # cameras) checked by Python's mcap reader and Pillow, their LeRobot v3.0
 # export checked by pyarrow, datasets and PyAV, the console in a real window under Xvfb against the
-# simulated stack, then the SocketCAN suite and the V4L2 capture tests
-# inside a QEMU guest with a real Linux CAN stack and the vivid camera
-# driver (tests/vcan_vm). Run
+# simulated stack, sessions recorded with the binaries replayed on virtual
+# CAN, then the SocketCAN suite (with a replay through Linux vcan) and the
+# V4L2 capture tests inside a QEMU guest with a real Linux CAN stack and the
+# vivid camera driver (tests/vcan_vm). Run
 # scripts/setup.sh once first.
 #
 # --under-load: the workspace tests run with a CPU hog on every core beside
@@ -47,11 +48,17 @@ scripts/camera-python-check.sh
 # That session exported as a LeRobot v3.0 dataset, read by pyarrow, pandas,
 # Hugging Face datasets and PyAV, and compared with the source episodes.
 scripts/lerobot-export-check.sh
+# Sessions recorded with the shipped binaries (an episode started mid-teleop,
+# one across a mode change, one with a motor fault and its RESET) replayed
+# bit for bit with `collector replay --can`; the episodes stay in
+# target/can-replay-episodes for the vcan replay below.
+scripts/can-replay-check.sh
 # The console's real window (eframe, OpenGL on Mesa llvmpipe) under Xvfb,
 # against the node, the collector and synthetic telemetry: screenshots checked.
 shots=$(mktemp -d)
 scripts/console-screenshot.sh "$shots"
 rm -rf "$shots"
+# The SocketCAN suite and `collector replay --can --interface` over Linux vcan.
 scripts/vcan-tests.sh
 # The V4L2 capture tests on the kernel's vivid driver, in the same guest.
 scripts/vivid-tests.sh

@@ -1,4 +1,173 @@
 //! Whole-session tests of the stack (see `tests/`): a robot node on
 //! simulated arms, the collector and real Zenoh in one process, recorded
-//! and replayed on virtual CAN buses. This library holds nothing; the tests
-//! are in `tests/tests/`.
+//! and replayed on virtual CAN buses. The tests are in `tests/tests/`;
+//! this library holds the fixture they share, [`record_teleop_episode`],
+//! which records what a lab would record on its arms.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::mpsc::channel;
+use std::time::{Duration, Instant};
+
+use collector::recorder::{self, ControlClient, RecorderConfig};
+use openarm_can::sim::ScriptedOperator;
+use openarm_can::{MonotonicClock, SharedClock};
+use openarm_episode::WriterOptions;
+use openarm_msgs::keys::RobotKeys;
+use openarm_msgs::{CollectorState, EpisodeCommand, Header, ModeRequest, ModeState};
+use openarm_transport::{Session, client_config, router_config};
+use robot_node::config::RobotConfig;
+use robot_node::node::{Backend, RobotNode};
+
+/// The collector's settings in the session tests: dataset `dataset` of
+/// robot `robot` under `dir`, no fsync (a test's files need not survive a
+/// power cut), no reset phase.
+pub fn recorder_config(robot: &str, dir: &Path, dataset: &str) -> RecorderConfig {
+    RecorderConfig {
+        robot: robot.to_owned(),
+        datasets_dir: dir.to_owned(),
+        dataset: dataset.to_owned(),
+        writer: WriterOptions {
+            fsync: false,
+            ..WriterOptions::default()
+        },
+        reset_secs: 0.0,
+        node_info_timeout: Duration::from_secs(5),
+        default_operator: String::new(),
+        max_queue_bytes: 1 << 30,
+    }
+}
+
+fn command(c: u8, task: &str) -> EpisodeCommand {
+    EpisodeCommand {
+        header: Header::default(),
+        request_id: 0,
+        command: c,
+        task: task.into(),
+        operator: "scripted hand".into(),
+        requester: "session fixture".into(),
+    }
+}
+
+/// Record one episode of teleop, started mid-session (the node runs and is
+/// in teleop before the episode starts), with the shipped node on simulated
+/// arms (a scripted hand moves the leaders), the collector and Zenoh over a
+/// Unix socket, all in this process; `states` arm states per arm (1 kHz:
+/// milliseconds). Returns the episode file under `dir`.
+pub fn record_teleop_episode(dir: &Path, robot: &str, states: u64) -> Result<PathBuf, String> {
+    let e = |what: &str| {
+        let what = what.to_owned();
+        move |err: &dyn std::fmt::Display| format!("{what}: {err}")
+    };
+    let socket = std::env::temp_dir().join(format!("openarm-fixture-{}-{robot}.sock", std::process::id()));
+    std::fs::remove_file(&socket).ok();
+    let endpoint = format!("unixsock-stream/{}", socket.display());
+    let mut config = RobotConfig::default_config();
+    config.robot = robot.to_owned();
+    // Simulated motors answer from threads of a busy machine: stale after
+    // 250 ms, not the shipped 20 (stale detection has tests of its own).
+    config.safety.stale_motor_ms = 250.0;
+    let keys = RobotKeys::new(robot).map_err(|x| e("robot name")(&x))?;
+    let node_session =
+        Session::open(router_config(&[&endpoint], &[]).map_err(|x| e("zenoh")(&x))?).map_err(|x| e("zenoh")(&x))?;
+    let clock: SharedClock = Arc::new(MonotonicClock::new());
+    let node = RobotNode::open(
+        config.clone(),
+        Backend::Sim {
+            operator: Some(Box::new(ScriptedOperator::pick_and_place())),
+        },
+        clock.clone(),
+        Duration::from_millis(5),
+    )
+    .map_err(|x| e("node")(&x))?;
+    let running = robot_node::runtime::spawn(node, node_session, clock).map_err(|x| e("node")(&x))?;
+    let rec_session =
+        Session::open(client_config(&[&endpoint], None).map_err(|x| e("zenoh")(&x))?).map_err(|x| e("zenoh")(&x))?;
+    let (rec, _) =
+        recorder::spawn(rec_session, recorder_config(robot, dir, "fixture"), false).map_err(|x| e("collector")(&x))?;
+    let console =
+        Session::open(client_config(&[&endpoint], None).map_err(|x| e("zenoh")(&x))?).map_err(|x| e("zenoh")(&x))?;
+    let client = ControlClient::new(&console, robot).map_err(|x| e("collector client")(&x))?;
+    let (mode_tx, modes) = channel();
+    let _modes = console
+        .subscribe::<ModeState, _>(&keys.mode_state(), move |_, m| {
+            if let Ok(m) = m {
+                mode_tx.send(m).ok();
+            }
+        })
+        .map_err(|x| e("subscribe")(&x))?;
+    let (state_tx, collector_states) = channel();
+    let _states = console
+        .subscribe::<CollectorState, _>(&keys.collector_state(), move |_, s| {
+            if let Ok(s) = s {
+                state_tx.send(s).ok();
+            }
+        })
+        .map_err(|x| e("subscribe")(&x))?;
+    let requests = console
+        .publisher::<ModeRequest>(&keys.mode_request(), true)
+        .map_err(|x| e("publisher")(&x))?;
+    if !requests.wait_matched(Duration::from_secs(20)) {
+        return Err("the node does not subscribe to mode requests".into());
+    }
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let left = || deadline.saturating_duration_since(Instant::now());
+    // Teleop, asked again until the node is there (a refusal names why).
+    let mut id = 1;
+    'teleop: loop {
+        requests
+            .put(&ModeRequest {
+                header: Header::default(),
+                request_id: id,
+                mode: ModeRequest::TELEOP,
+                requester: "session fixture".into(),
+            })
+            .map_err(|x| e("mode request")(&x))?;
+        loop {
+            let m = modes
+                .recv_timeout(left())
+                .map_err(|_| format!("teleop not reached within 60 s (last request {id})"))?;
+            if m.last_request_id == id && !m.last_request_accepted {
+                id += 1;
+                continue 'teleop;
+            }
+            if m.last_request_id == id && m.mode == ModeRequest::TELEOP {
+                break 'teleop;
+            }
+        }
+    }
+    let started = client
+        .send(
+            command(EpisodeCommand::START, "teleop fixture"),
+            Duration::from_secs(20),
+        )
+        .map_err(|x| e("start")(&x))?;
+    if !started.last_request_accepted {
+        return Err(format!("START refused: {}", started.last_request_reason));
+    }
+    loop {
+        let s = collector_states
+            .recv_timeout(left())
+            .map_err(|_| "the episode did not reach its length within 60 s".to_owned())?;
+        let arms: Vec<_> = s
+            .streams
+            .iter()
+            .filter(|t| t.topic.contains("/arm/") && t.topic.ends_with("/state"))
+            .collect();
+        if arms.len() == 4 && arms.iter().all(|t| t.messages >= states) {
+            break;
+        }
+    }
+    let stopped = client
+        .send(command(EpisodeCommand::STOP, ""), Duration::from_secs(20))
+        .map_err(|x| e("stop")(&x))?;
+    if !stopped.last_request_accepted {
+        return Err(format!("STOP refused: {}", stopped.last_request_reason));
+    }
+    running.stop();
+    rec.stop();
+    std::fs::remove_file(&socket).ok();
+    Ok(dir
+        .join("fixture")
+        .join(format!("episode_{:06}.mcap", started.episode_index)))
+}

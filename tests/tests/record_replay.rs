@@ -12,8 +12,8 @@ use std::sync::Arc;
 use std::sync::mpsc::channel;
 use std::time::{Duration, Instant};
 
-use collector::can_replay::replay_can;
-use collector::recorder::{self, ControlClient, RecorderConfig};
+use collector::can_replay::{ReplayOptions, ReplayStart, Transport, replay_can, replay_can_with};
+use collector::recorder::{self, ControlClient};
 use openarm_can::sim::ScriptedOperator;
 use openarm_can::{MonotonicClock, SharedClock};
 use openarm_episode::{Episode, EpisodeWriter, Label, WriterOptions};
@@ -72,8 +72,10 @@ fn request(
     }
 }
 
-/// Record a teleop session from the node's start; returns the episode file.
-fn record_session(dir: &Path) -> PathBuf {
+/// Record a teleop session: episode 0 from the node's start (with a motor
+/// fault and a RESET), episode 1 started mid-teleop (with a hold and back);
+/// returns the two files.
+fn record_session(dir: &Path) -> [PathBuf; 2] {
     let endpoint = socket("node");
     let mut config = RobotConfig::default_config();
     config.robot = "session".into();
@@ -91,19 +93,7 @@ fn record_session(dir: &Path) -> PathBuf {
     let rec_session = Session::open(client_config(&[&endpoint], None).unwrap()).unwrap();
     let (rec, _) = recorder::spawn(
         rec_session,
-        RecorderConfig {
-            robot: config.robot.clone(),
-            datasets_dir: dir.to_owned(),
-            dataset: "sessions".into(),
-            writer: WriterOptions {
-                fsync: false,
-                ..WriterOptions::default()
-            },
-            reset_secs: 0.0,
-            node_info_timeout: Duration::from_secs(5),
-            default_operator: String::new(),
-            max_queue_bytes: 1 << 30,
-        },
+        session_tests::recorder_config(&config.robot, dir, "sessions"),
         false,
     )
     .unwrap();
@@ -199,9 +189,20 @@ fn record_session(dir: &Path) -> PathBuf {
     wait_states(7000);
     let stopped = client.send(command(EpisodeCommand::STOP, ""), t).unwrap();
     assert!(stopped.last_request_accepted);
+    // A second episode starts mid-teleop (the collector records the node's
+    // controller snapshot at its start) and spans a mode change.
+    let started = client.send(command(EpisodeCommand::START, "mid-session"), t).unwrap();
+    assert!(started.last_request_accepted, "{}", started.last_request_reason);
+    wait_states(1000);
+    request(&requests, &modes, 1000, ModeRequest::HOLD).unwrap();
+    wait_states(1500);
+    request(&requests, &modes, 1001, ModeRequest::TELEOP).unwrap();
+    wait_states(2500);
+    let stopped = client.send(command(EpisodeCommand::STOP, ""), t).unwrap();
+    assert!(stopped.last_request_accepted);
     running.stop();
     rec.stop();
-    dir.join("sessions").join("episode_000000.mcap")
+    [0, 1].map(|i| dir.join("sessions").join(format!("episode_{i:06}.mcap")))
 }
 
 /// Copy an episode, changing the data of one received frame of `bus` in
@@ -248,10 +249,11 @@ fn tamper(input: &Path, output: &Path, bus: &str, cycle: u64) {
 #[test]
 fn a_recorded_teleop_session_replays_bit_for_bit() {
     let dir = tempfile::tempdir().unwrap();
-    let path = record_session(dir.path());
+    let [path, mid_session] = record_session(dir.path());
     let episode = Episode::open(&path).unwrap();
 
     let report = replay_can(&episode).unwrap();
+    assert_eq!(report.start, ReplayStart::StartUp, "episode 0 began before the node");
     assert!(report.cycles >= 5000, "{} cycles", report.cycles);
     assert_eq!(report.cycles_missing, 0, "the recording has every cycle");
     assert!(
@@ -319,12 +321,11 @@ fn a_recorded_teleop_session_replays_bit_for_bit() {
         "{:?}",
         leader.first_difference
     );
-    assert!(
-        leader
-            .first_difference
-            .as_ref()
-            .unwrap()
-            .starts_with("cycle 3000: motor 3")
+    let d = leader.first_difference.as_ref().unwrap();
+    assert_eq!(
+        (d.cycle, d.arm.as_str(), d.motor.as_deref(), d.field.as_str()),
+        (3000, "left_leader", Some("j4"), "position_rad"),
+        "{d}"
     );
     let follower = report.arms.iter().find(|a| a.name == "left_follower").unwrap();
     assert!(
@@ -332,6 +333,88 @@ fn a_recorded_teleop_session_replays_bit_for_bit() {
         "the follower's J4 command follows the changed leader"
     );
     assert_eq!(follower.sends.first_mismatches[0].step, 3000);
+    // The report names the follower's first changed command in its terms:
+    // the cycle, the arm, the motor and the MIT field.
+    let d = follower.first_send_difference.as_ref().unwrap();
+    assert_eq!(
+        (d.cycle, d.arm.as_str(), d.motor.as_deref()),
+        (3000, "left_follower", Some("j4")),
+        "{d}"
+    );
+    assert!(d.field.starts_with("command."), "{d}");
+    let first = report.first_divergence().unwrap();
+    assert_eq!((first.cycle, first.arm.as_str()), (3000, "left_leader"), "{first}");
+    let message = report.check_exact().unwrap_err();
+    assert!(
+        message.contains("cycle 3000, left_leader j4, position_rad"),
+        "{message}"
+    );
     let right = report.arms.iter().find(|a| a.name == "right_follower").unwrap();
     assert_eq!(right.sends.sends_mismatched, 0, "the other side is untouched");
+
+    // The episode that started mid-session has no start-up frames: it
+    // replays from the controller snapshot the collector recorded, through
+    // the hold and back to teleop, bit for bit.
+    let episode = Episode::open(&mid_session).unwrap();
+    let snapshots = episode
+        .messages()
+        .filter(|m| m.as_ref().unwrap().topic().ends_with("/node/controller_snapshot"))
+        .count();
+    assert_eq!(snapshots, 1, "one snapshot at the episode's start");
+    let report = replay_can(&episode).unwrap();
+    assert!(report.cycles >= 2500, "{} cycles", report.cycles);
+    assert_eq!(report.mode_requests, 2, "the hold and the teleop request");
+    for arm in &report.arms {
+        assert!(arm.states_compared >= 2500, "{}: {}", arm.name, arm.states_compared);
+        assert_eq!(
+            arm.states_identical, arm.states_compared,
+            "{}: {:?}",
+            arm.name, arm.first_difference
+        );
+        assert_eq!(
+            arm.sends.sends_mismatched, 0,
+            "{}: {:?}",
+            arm.name, arm.sends.first_mismatches
+        );
+    }
+    assert!(
+        matches!(report.start, ReplayStart::Snapshot { .. }),
+        "{:?}",
+        report.start
+    );
+    report.check_exact().unwrap();
+
+    // The same replays with the motors' side played onto buses the node
+    // opens as it opens real ones (here in-process virtual buses; the VM
+    // suite runs the same player over Linux vcan): every state (but its
+    // receive time, which is now the moment of arrival) and every sent
+    // frame as recorded.
+    let over_buses = |path: &Path| {
+        replay_can_with(
+            &Episode::open(path).unwrap(),
+            &ReplayOptions {
+                transport: Transport::Virtual,
+                ..ReplayOptions::default()
+            },
+        )
+        .unwrap()
+    };
+    for path in [&path, &mid_session] {
+        let report = over_buses(path);
+        report
+            .check_exact()
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert!(!report.receive_times_compared);
+        assert!(report.arms.iter().all(|a| a.sends.sends_matched >= 8 * report.cycles));
+    }
+    // And the player's comparison can fail too.
+    let report = over_buses(&tampered);
+    let first = report.first_divergence().unwrap();
+    assert_eq!(
+        (first.cycle, first.arm.as_str(), first.field.as_str()),
+        (3000, "left_leader", "position_rad"),
+        "{first}"
+    );
+    let follower = report.arms.iter().find(|a| a.name == "left_follower").unwrap();
+    assert_eq!(follower.first_send_difference.as_ref().map(|d| d.cycle), Some(3000));
 }

@@ -13,6 +13,7 @@
 
 pub mod bench;
 pub mod can_replay;
+pub mod can_wire;
 pub mod recorder;
 pub mod replay;
 

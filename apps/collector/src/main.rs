@@ -188,9 +188,24 @@ enum Command {
         #[arg(long)]
         include_inputs: bool,
         /// Replay the recorded CAN frames into a fresh robot node in
-        /// lockstep and compare states and commands bit for bit.
+        /// lockstep and compare states and commands bit for bit. An episode
+        /// that began before the node replays from the node's recorded
+        /// start-up; one that began mid-session from the controller snapshot
+        /// the collector recorded at its start. Exit status 1 when the
+        /// replay differs (the first differing cycle, arm, motor and field
+        /// are printed).
         #[arg(long, conflicts_with = "drive_followers")]
         can: bool,
+        /// With --can: play the frames through these SocketCAN interfaces
+        /// (Linux vcan), one per recorded bus in the recorded configuration's
+        /// order, e.g. `vcan0,vcan1,vcan2,vcan3`: the node opens them as it
+        /// opens real buses, and a player on the other side answers with the
+        /// recorded replies. Receive times are then the moment of arrival,
+        /// not compared. `virtual` runs the same player on in-process buses
+        /// (no kernel CAN needed). Without it the frames go through
+        /// in-memory replay buses.
+        #[arg(long, requires = "can", value_delimiter = ',', value_name = "IFACE,...")]
+        interface: Vec<String>,
         /// Drive the live robot's followers along the recorded follower
         /// trajectory (autonomous mode, through the node's safety layer).
         #[arg(long)]
@@ -713,16 +728,34 @@ fn run(args: Args) -> Result<ExitCode> {
             as_robot,
             include_inputs,
             can,
+            interface,
             drive_followers,
             robot,
             connect,
         } => {
             let ep = Episode::open(&episode)?;
             if can {
-                let report = collector::can_replay::replay_can(&ep)?;
+                let options = collector::can_replay::ReplayOptions {
+                    transport: if interface.is_empty() {
+                        collector::can_replay::Transport::Memory
+                    } else if interface == ["virtual"] {
+                        collector::can_replay::Transport::Virtual
+                    } else {
+                        collector::can_replay::Transport::SocketCan(interface)
+                    },
+                    ..Default::default()
+                };
+                let report = collector::can_replay::replay_can_with(&ep, &options)?;
                 println!(
-                    "{} cycles replayed ({} missing in the recording), {} mode requests applied",
-                    report.cycles, report.cycles_missing, report.mode_requests
+                    "{} cycles replayed ({} missing in the recording), {} mode requests applied; the node started {}",
+                    report.cycles,
+                    report.cycles_missing,
+                    report.mode_requests,
+                    match report.start {
+                        collector::can_replay::ReplayStart::StartUp => "from the recorded start-up".to_owned(),
+                        collector::can_replay::ReplayStart::Snapshot { cycle } =>
+                            format!("from the controller snapshot of cycle {cycle}"),
+                    }
                 );
                 for a in &report.arms {
                     println!(
@@ -736,10 +769,16 @@ fn run(args: Args) -> Result<ExitCode> {
                         a.sends.replies_unread,
                         a.first_difference
                             .as_ref()
-                            .map_or(String::new(), |d| format!("; first difference: {d}"))
+                            .map_or(String::new(), |d| format!("; first state difference: {d}"))
                     );
                 }
-                println!("{}", if report.is_exact() { "exact" } else { "NOT exact" });
+                if !report.receive_times_compared {
+                    println!("(receive times not compared: over SocketCAN they are the moment of arrival)");
+                }
+                match report.check_exact() {
+                    Ok(()) => println!("exact"),
+                    Err(e) => println!("NOT exact: {e}"),
+                }
                 return Ok(if report.is_exact() {
                     ExitCode::SUCCESS
                 } else {

@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 
 use openarm_episode::{Dataset, EpisodeError, EpisodeStart, EpisodeWriter, Exposure, Label, RobotInfo, WriterOptions};
 use openarm_msgs::keys::RobotKeys;
-use openarm_msgs::{CollectorState, EpisodeCommand, Header, NodeInfo, StreamStats, Time};
+use openarm_msgs::{CollectorState, ControllerSnapshot, EpisodeCommand, Header, NodeInfo, StreamStats, Time};
 use openarm_transport::{Publisher, Session, Subscription, TransportError};
 
 /// How the recorder runs.
@@ -517,7 +517,37 @@ impl Worker {
             index,
             started: Instant::now(),
         };
+        self.record_controller_snapshot(index);
         Ok(())
+    }
+
+    /// Ask the node for its controller snapshot and record it as the
+    /// episode's first `node/controller_snapshot` message: a CAN replay
+    /// resumes a fresh node from it, so an episode that starts mid-session
+    /// replays too. The episode is open already, so every cycle after the
+    /// snapshot's is in it. A node that cannot answer (an older one, or one
+    /// whose loop has not started) costs only that: the episode records as
+    /// usual, and says so on the terminal.
+    fn record_controller_snapshot(&mut self, index: u64) {
+        let key = self.keys.controller_snapshot();
+        let answer = self
+            .session
+            .get_with_bytes::<ControllerSnapshot>(&key, self.config.node_info_timeout);
+        let Phase::Recording { writer, .. } = &mut self.phase else {
+            return;
+        };
+        match answer {
+            Ok((_, bytes)) => {
+                if let Err(e) = writer.write(&key, openarm_episode::unix_now_ns(), &bytes) {
+                    self.stats.write_errors.fetch_add(1, Ordering::Relaxed);
+                    eprintln!("collector: episode {index}: cannot record the controller snapshot: {e}");
+                }
+            }
+            Err(e) => eprintln!(
+                "collector: episode {index} has no controller snapshot ({e}); a CAN replay can start it only if it \
+                 holds the node's start-up (cycle 0)"
+            ),
+        }
     }
 
     fn finish(&mut self, reason: &str) -> Result<(), String> {

@@ -198,6 +198,9 @@ fn help_and_errors() {
     assert!(text(&o).contains("unknown label `maybe`"), "{}", text(&o));
     let o = collector(&["record", "--chunk-secs", "0"]);
     assert!(text(&o).contains("--chunk-secs 0"), "{}", text(&o));
+    let o = collector(&["replay", "ep.mcap", "--interface", "vcan0"]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("--can"), "--interface goes with --can: {}", text(&o));
     let o = collector(&["record", "--dataset", "../escape"]);
     assert!(!o.status.success());
     assert!(text(&o).contains("not valid"), "{}", text(&o));

@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use openarm_can::{MitCommand, MotorStatus};
 use openarm_kinematics::{ArmModel, JOINT_COUNT, JointVector, RobotModel};
-use openarm_msgs::ModeRequest;
+use openarm_msgs::{ControllerSnapshot, ModeRequest};
 
 use crate::config::{InitialMode, RobotConfig, Role, TeleopKind};
 use crate::safety::{Motion, Request, SafeCommands, SafetyLayer};
@@ -52,6 +52,19 @@ pub enum Mode {
 }
 
 impl Mode {
+    /// The mode of a `ModeState`/`ModeRequest` constant (`None` for RESET
+    /// or an unknown value).
+    pub fn from_msg(mode: u8) -> Option<Self> {
+        match mode {
+            ModeRequest::IDLE => Some(Mode::Idle),
+            ModeRequest::HOLD => Some(Mode::Hold),
+            ModeRequest::TELEOP => Some(Mode::Teleop),
+            ModeRequest::AUTONOMOUS => Some(Mode::Autonomous),
+            ModeRequest::ESTOP => Some(Mode::Estop),
+            _ => None,
+        }
+    }
+
     /// The `ModeState`/`ModeRequest` constant.
     pub fn to_msg(self) -> u8 {
         match self {
@@ -225,6 +238,72 @@ impl Controller {
             last_request: RequestOutcome::default(),
             version: 0,
         }
+    }
+
+    /// Write the controller's state into `s` (whose `arms` hold one entry
+    /// per bus, in the configuration's order).
+    pub(crate) fn save(&self, s: &mut ControllerSnapshot) {
+        s.mode = self.mode.to_msg();
+        s.target_mode = self.target_mode.to_msg();
+        s.ramp_start_error_rad = self.ramp_start_error_rad;
+        s.transition_progress = self.progress;
+        s.stop_latched = self.latched_stop.is_some();
+        s.latched_stop_reason = self.latched_stop.clone().unwrap_or_default();
+        s.last_request_id = self.last_request.id;
+        s.last_request_accepted = self.last_request.accepted;
+        s.last_request_reason = self.last_request.reason.clone();
+        s.state_version = self.version;
+        for (i, (arm, out)) in self.arms.iter().zip(&mut s.arms).enumerate() {
+            out.hold_rad = arm.hold;
+            out.has_command = arm.command.is_some();
+            if let Some(c) = &arm.command {
+                out.command_position_rad = c.motors.map(|m| m.position_rad);
+                out.command_velocity_rad_s = c.motors.map(|m| m.velocity_rad_s);
+                out.command_kp = c.motors.map(|m| m.kp);
+                out.command_kd = c.motors.map(|m| m.kd);
+                out.command_torque_nm = c.motors.map(|m| m.torque_ff_nm);
+                out.command_received_at_ns = c.received_at.as_nanos() as u64;
+            }
+            self.safety.save_arm(i, out);
+        }
+    }
+
+    /// Continue from a state [`Controller::save`] wrote (one arm per bus).
+    pub(crate) fn restore(&mut self, s: &ControllerSnapshot) -> Result<(), String> {
+        if s.arms.len() != self.arms.len() {
+            return Err(format!(
+                "the snapshot has {} arms, the configuration {} buses",
+                s.arms.len(),
+                self.arms.len()
+            ));
+        }
+        let mode = |m: u8| Mode::from_msg(m).ok_or_else(|| format!("mode {m} in the snapshot is not a mode"));
+        self.mode = mode(s.mode)?;
+        self.target_mode = mode(s.target_mode)?;
+        self.ramp_start_error_rad = s.ramp_start_error_rad;
+        self.progress = s.transition_progress;
+        self.latched_stop = s.stop_latched.then(|| s.latched_stop_reason.clone());
+        self.last_request = RequestOutcome {
+            id: s.last_request_id,
+            accepted: s.last_request_accepted,
+            reason: s.last_request_reason.clone(),
+        };
+        self.version = s.state_version;
+        for (i, (arm, a)) in self.arms.iter_mut().zip(&s.arms).enumerate() {
+            arm.hold = a.hold_rad;
+            arm.command = a.has_command.then(|| AutonomousCommand {
+                motors: std::array::from_fn(|m| MitCommand {
+                    position_rad: a.command_position_rad[m],
+                    velocity_rad_s: a.command_velocity_rad_s[m],
+                    kp: a.command_kp[m],
+                    kd: a.command_kd[m],
+                    torque_ff_nm: a.command_torque_nm[m],
+                }),
+                received_at: Duration::from_nanos(a.command_received_at_ns),
+            });
+            self.safety.restore_arm(i, a);
+        }
+        Ok(())
     }
 
     /// Current mode.

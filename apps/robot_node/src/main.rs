@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use openarm_can::sim::ScriptedOperator;
+use openarm_can::sim::{MotorFault, ScriptedOperator};
 use openarm_can::{MonotonicClock, SharedClock};
 use robot_node::config::{DEFAULT_CONFIG, RobotConfig};
 use robot_node::node::{Backend, RobotNode};
@@ -52,6 +52,14 @@ struct Args {
     /// without being silent: scripts/run-sim.sh passes 250.
     #[arg(long, value_name = "MS")]
     stale_motor_ms: Option<f64>,
+    /// With --sim: a fault drill, `ARM:MOTOR:FAULT@SECS` (repeatable): the
+    /// simulated motor MOTOR (j1..j7, gripper) of ARM trips FAULT
+    /// (over-current, over-temperature or no-answer) SECS seconds after the
+    /// loop starts, as a real one would; e.g.
+    /// `right_follower:j4:over-current@10`. The node holds, and RESET
+    /// clears it (no-answer lasts).
+    #[arg(long, requires = "sim", value_name = "ARM:MOTOR:FAULT@SECS", value_parser = parse_sim_fault)]
+    sim_fault: Vec<SimFault>,
     /// Stop by itself after this long (default: until Ctrl-C / SIGTERM).
     #[arg(long, value_parser = openarm_report::secs_arg)]
     duration_secs: Option<f64>,
@@ -204,7 +212,27 @@ fn run(args: Args) -> Result<ExitCode> {
     let session = openarm_transport::Session::open(zenoh_config)?;
     let node =
         RobotNode::open(config.clone(), backend, clock.clone(), reply_timeout).context("cannot start the robot")?;
+    let mut drills = Vec::new();
+    for f in &args.sim_fault {
+        let i = config
+            .bus
+            .iter()
+            .position(|b| b.name == f.arm)
+            .with_context(|| format!("--sim-fault: no arm `{}` in the configuration", f.arm))?;
+        drills.push((node.sims()[i].handle(), f.clone()));
+    }
     let running = robot_node::runtime::spawn(node, session, clock)?;
+    if !drills.is_empty() {
+        let started = Instant::now();
+        drills.sort_by(|a, b| a.1.at_secs.total_cmp(&b.1.at_secs));
+        std::thread::spawn(move || {
+            for (arm, f) in drills {
+                std::thread::sleep(Duration::from_secs_f64(f.at_secs).saturating_sub(started.elapsed()));
+                arm.arm().inject_fault(f.motor, f.fault);
+                eprintln!("openarm-node: fault drill: {} {} {:?}", f.arm, f.motor_name, f.fault);
+            }
+        });
+    }
     let stop = running.stop_flag();
     {
         let stop = Arc::clone(&stop);
@@ -251,12 +279,87 @@ fn run(args: Args) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// One `--sim-fault` drill.
+#[derive(Clone, Debug, PartialEq)]
+struct SimFault {
+    arm: String,
+    motor: usize,
+    motor_name: String,
+    fault: MotorFault,
+    at_secs: f64,
+}
+
+fn parse_sim_fault(s: &str) -> Result<SimFault, String> {
+    let usage = "expected ARM:MOTOR:FAULT@SECS, e.g. right_follower:j4:over-current@10";
+    let (what, at) = s.split_once('@').ok_or_else(|| format!("no @SECS in `{s}`: {usage}"))?;
+    let at_secs: f64 = at
+        .parse()
+        .ok()
+        .filter(|t: &f64| t.is_finite() && *t >= 0.0)
+        .ok_or_else(|| format!("`{at}` is not a time in seconds ≥ 0: {usage}"))?;
+    let parts: Vec<&str> = what.split(':').collect();
+    let [arm, motor_name, fault] = parts.as_slice() else {
+        return Err(format!("`{what}` is not ARM:MOTOR:FAULT: {usage}"));
+    };
+    let motor = robot_node::runtime::MOTOR_NAMES
+        .iter()
+        .position(|m| m == motor_name)
+        .ok_or_else(|| {
+            format!(
+                "no motor `{motor_name}`: one of {}",
+                robot_node::runtime::MOTOR_NAMES.join(", ")
+            )
+        })?;
+    let fault = match *fault {
+        "over-current" => MotorFault::OverCurrent,
+        "over-temperature" => MotorFault::OverTemperature,
+        "no-answer" => MotorFault::NoAnswer,
+        other => {
+            return Err(format!(
+                "no fault `{other}`: over-current, over-temperature or no-answer"
+            ));
+        }
+    };
+    Ok(SimFault {
+        arm: (*arm).to_owned(),
+        motor,
+        motor_name: (*motor_name).to_owned(),
+        fault,
+        at_secs,
+    })
+}
+
 fn main() -> ExitCode {
     match run(Args::parse()) {
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {}", openarm_report::report(e.as_ref()));
             ExitCode::FAILURE
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_fault_drill_parses_and_bad_ones_say_why() {
+        let f = parse_sim_fault("right_follower:j4:over-current@10.5").unwrap();
+        assert_eq!(
+            (f.arm.as_str(), f.motor, f.fault, f.at_secs),
+            ("right_follower", 3, MotorFault::OverCurrent, 10.5)
+        );
+        assert_eq!(parse_sim_fault("left_leader:gripper:no-answer@0").unwrap().motor, 7);
+        for (bad, says) in [
+            ("right_follower:j4:over-current", "no @SECS"),
+            ("right_follower:j9:over-current@1", "no motor `j9`"),
+            ("right_follower:j4:smoke@1", "no fault `smoke`"),
+            ("right_follower:j4@1", "is not ARM:MOTOR:FAULT"),
+            ("right_follower:j4:over-current@-1", "not a time"),
+        ] {
+            let e = parse_sim_fault(bad).unwrap_err();
+            assert!(e.contains(says), "{bad}: {e}");
         }
     }
 }

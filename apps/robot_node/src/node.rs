@@ -7,10 +7,11 @@ use std::time::{Duration, Instant};
 
 use openarm_can::sim::{ScriptedOperator, SimArm, SimArmConfig, SimNode};
 use openarm_can::{
-    Arm, ArmConfig, BusStatus, CanBus, ControllerState, LinkStats, LoggedFrame, MitCommand, MotorState, SharedClock,
-    SocketCanBus, VirtualBus,
+    Arm, ArmConfig, ArmResume, BusStatus, CanBus, ControllerState, LinkStats, LoggedFrame, MitCommand, MotorLimits,
+    MotorResume, MotorState, MotorStatus, SharedClock, SocketCanBus, VirtualBus,
 };
 use openarm_kinematics::{JointVector, RobotModel};
+use openarm_msgs::{ControllerArm, ControllerMotor, ControllerSnapshot};
 
 use crate::config::{RobotConfig, Role};
 use crate::control::{ArmFault, ArmFeedback, Controller, MOTORS};
@@ -191,6 +192,153 @@ impl RobotNode {
         Self::start(config, buses, Vec::new(), Vec::new(), clock, reply_timeout)
     }
 
+    /// A node on `buses` (one per configured bus, in order) that continues
+    /// from `snapshot` ([`RobotNode::controller_snapshot`] of a node with
+    /// the same configuration): no start-up exchange; the next cycle is
+    /// `snapshot.cycle + 1` and computes what the live node's did. The
+    /// snapshot's times must be on the scale of `clock` (a CAN replay runs
+    /// its clock on the recorded UNIX stamps, the scale the node's query
+    /// answers on). A CAN replay of an episode that starts mid-session
+    /// begins here.
+    pub fn resume_on_buses(
+        config: RobotConfig,
+        buses: Vec<Box<dyn CanBus>>,
+        clock: SharedClock,
+        reply_timeout: Duration,
+        snapshot: &ControllerSnapshot,
+    ) -> Result<Self, NodeError> {
+        if snapshot.format_version != ControllerSnapshot::FORMAT_VERSION {
+            return Err(NodeError::Config(format!(
+                "the controller snapshot has format {}, this build reads format {}: replay it with the version \
+                 that recorded it",
+                snapshot.format_version,
+                ControllerSnapshot::FORMAT_VERSION
+            )));
+        }
+        if config.bus.len() > 4 {
+            return Err(NodeError::TooManyBuses(config.bus.len()));
+        }
+        if buses.len() != config.bus.len() || snapshot.arms.len() != config.bus.len() {
+            return Err(NodeError::Config(format!(
+                "{} buses given and {} arms in the snapshot for {} configured",
+                buses.len(),
+                snapshot.arms.len(),
+                config.bus.len()
+            )));
+        }
+        let mut arms = Vec::new();
+        let mut feedback = Vec::new();
+        for ((bus, can), saved) in config.bus.iter().zip(buses).zip(&snapshot.arms) {
+            if saved.name != bus.name {
+                return Err(NodeError::Config(format!(
+                    "the snapshot's arms are not the configuration's: `{}` where `{}` is configured",
+                    saved.name, bus.name
+                )));
+            }
+            let err = |source: openarm_can::ArmError| NodeError::Arm {
+                bus: bus.name.clone(),
+                source: Box::new(source),
+            };
+            let state = ArmResume {
+                motors: saved
+                    .motors
+                    .iter()
+                    .map(motor_resume)
+                    .collect::<Result<_, _>>()
+                    .map_err(|e| NodeError::Config(format!("{}: {e}", bus.name)))?,
+                unmatched_frames: saved.unmatched_frames,
+            };
+            let arm = Arm::resume(
+                can,
+                Self::arm_config(&config, bus, reply_timeout)?,
+                clock.clone(),
+                &state,
+            )
+            .map_err(err)?;
+            arms.push(MotorBus::new(arm));
+            feedback.push(ArmFeedback {
+                position_rad: saved.feedback_position_rad,
+                velocity_rad_s: saved.feedback_velocity_rad_s,
+                valid: saved.feedback_valid,
+                fault: fault_from_msg(saved).map_err(|e| NodeError::Config(format!("{}: {e}", bus.name)))?,
+            });
+        }
+        feedback.extend(std::iter::repeat_n(ArmFeedback::empty(), config.remote_leader.len()));
+        let mut controller = Controller::new(config.clone());
+        controller.restore(snapshot).map_err(NodeError::Config)?;
+        let n = arms.len();
+        Ok(Self {
+            controller,
+            arms,
+            sims: Vec::new(),
+            _virtual_buses: Vec::new(),
+            feedback,
+            commands: vec![None; n],
+            startup_frames: vec![Vec::new(); n],
+            time_origin: (
+                snapshot.time_origin_unix_ns,
+                Duration::from_nanos(snapshot.time_origin_loop_ns),
+            ),
+            clock,
+            cycle: snapshot.cycle,
+            last_start: (snapshot.cycle > 0).then(|| Duration::from_nanos(snapshot.cycle_started_at_ns)),
+            reply_timeout,
+            clear_pending: snapshot.arms.iter().map(|a| a.clear_pending).collect(),
+            config,
+        })
+    }
+
+    /// What a fresh node needs to continue from the end of the last cycle
+    /// exactly as this one will ([`RobotNode::resume_on_buses`]). Its times
+    /// are on this node's loop clock; the node's `controller_snapshot`
+    /// query answers with them on the UNIX scale of its published stamps.
+    pub fn controller_snapshot(&self) -> ControllerSnapshot {
+        let mut s = ControllerSnapshot {
+            format_version: ControllerSnapshot::FORMAT_VERSION,
+            cycle: self.cycle,
+            cycle_started_at_ns: self.last_start.map_or(0, |t| t.as_nanos() as u64),
+            time_origin_unix_ns: self.time_origin.0,
+            time_origin_loop_ns: self.time_origin.1.as_nanos() as u64,
+            arms: (0..self.arms.len())
+                .map(|i| {
+                    let arm = self.arms[i].arm();
+                    let fb = &self.feedback[i];
+                    let (fault, fault_motor, fault_status) = fault_to_msg(fb.fault);
+                    let driver = arm.resume_state();
+                    ControllerArm {
+                        name: self.config.bus[i].name.clone(),
+                        clear_pending: self.clear_pending[i],
+                        feedback_position_rad: fb.position_rad,
+                        feedback_velocity_rad_s: fb.velocity_rad_s,
+                        feedback_valid: fb.valid,
+                        fault,
+                        fault_motor,
+                        fault_status,
+                        unmatched_frames: driver.unmatched_frames,
+                        motors: driver.motors.iter().map(motor_msg).collect(),
+                        ..ControllerArm::default()
+                    }
+                })
+                .collect(),
+            ..ControllerSnapshot::default()
+        };
+        self.controller.save(&mut s);
+        s
+    }
+
+    fn arm_config(
+        config: &RobotConfig,
+        bus: &crate::config::BusConfig,
+        reply_timeout: Duration,
+    ) -> Result<ArmConfig, NodeError> {
+        let mut arm_config = ArmConfig::openarm(bus.fd);
+        arm_config.motors = bus.motor_map().map_err(|e| NodeError::Config(e.to_string()))?;
+        arm_config.reply_timeout = reply_timeout;
+        arm_config.config_timeout = reply_timeout.max(Duration::from_millis(20));
+        arm_config.stale_after = Duration::from_secs_f64(config.safety.stale_motor_ms / 1000.0);
+        Ok(arm_config)
+    }
+
     fn start(
         config: RobotConfig,
         buses: Vec<Box<dyn CanBus>>,
@@ -214,11 +362,7 @@ impl RobotNode {
                 bus: bus.name.clone(),
                 source: Box::new(source),
             };
-            let mut arm_config = ArmConfig::openarm(bus.fd);
-            arm_config.motors = bus.motor_map().map_err(|e| NodeError::Config(e.to_string()))?;
-            arm_config.reply_timeout = reply_timeout;
-            arm_config.config_timeout = reply_timeout.max(Duration::from_millis(20));
-            arm_config.stale_after = Duration::from_secs_f64(config.safety.stale_motor_ms / 1000.0);
+            let arm_config = Self::arm_config(&config, bus, reply_timeout)?;
             let mut arm = Arm::new(can, arm_config, clock.clone()).map_err(err)?;
             // The start-up exchange is logged too: published as cycle 0, it
             // lets a replay answer a fresh node's start-up from the recording.
@@ -544,4 +688,96 @@ impl RobotNode {
             *p = true;
         }
     }
+}
+
+fn fault_to_msg(fault: Option<ArmFault>) -> (u8, u8, u8) {
+    match fault {
+        None => (ControllerArm::FAULT_NONE, 0, 0),
+        Some(ArmFault::Motor { motor, status }) => (ControllerArm::FAULT_MOTOR, motor as u8, status.code()),
+        Some(ArmFault::Stale { motor }) => (ControllerArm::FAULT_STALE, motor as u8, 0),
+        Some(ArmFault::BusOff) => (ControllerArm::FAULT_BUS_OFF, 0, 0),
+        Some(ArmFault::RemoteSilent) => (ControllerArm::FAULT_REMOTE_SILENT, 0, 0),
+    }
+}
+
+fn fault_from_msg(a: &ControllerArm) -> Result<Option<ArmFault>, String> {
+    let motor = usize::from(a.fault_motor);
+    if motor >= MOTORS && matches!(a.fault, ControllerArm::FAULT_MOTOR | ControllerArm::FAULT_STALE) {
+        return Err(format!("fault on motor {motor}, which the arm does not have"));
+    }
+    Ok(match a.fault {
+        ControllerArm::FAULT_NONE => None,
+        ControllerArm::FAULT_MOTOR => Some(ArmFault::Motor {
+            motor,
+            status: MotorStatus::from_code(a.fault_status),
+        }),
+        ControllerArm::FAULT_STALE => Some(ArmFault::Stale { motor }),
+        ControllerArm::FAULT_BUS_OFF => Some(ArmFault::BusOff),
+        ControllerArm::FAULT_REMOTE_SILENT => Some(ArmFault::RemoteSilent),
+        other => return Err(format!("fault kind {other} is not one this build knows")),
+    })
+}
+
+fn motor_msg(m: &MotorResume) -> ControllerMotor {
+    let state = m.state;
+    ControllerMotor {
+        p_max_rad: m.limits.p_max_rad,
+        v_max_rad_s: m.limits.v_max_rad_s,
+        t_max_nm: m.limits.t_max_nm,
+        has_state: state.is_some(),
+        position_rad: state.map_or(0.0, |s| s.position_rad),
+        velocity_rad_s: state.map_or(0.0, |s| s.velocity_rad_s),
+        torque_nm: state.map_or(0.0, |s| s.torque_nm),
+        temperature_mos_c: state.map_or(0, |s| s.temperature_mos_c),
+        temperature_rotor_c: state.map_or(0, |s| s.temperature_rotor_c),
+        status: state.map_or(0, |s| s.status.code()),
+        received_at_ns: state.map_or(0, |s| s.received_at.as_nanos() as u64),
+        commands_sent: m.link.commands_sent,
+        replies: m.link.replies,
+        late_replies: m.link.late_replies,
+        missed: m.link.missed,
+        malformed: m.link.malformed,
+        id_mismatches: m.link.id_mismatches,
+        has_last_reply: m.link.last_reply_at.is_some(),
+        last_reply_at_ns: m.link.last_reply_at.map_or(0, |t| t.as_nanos() as u64),
+        awaiting: m.awaiting,
+    }
+}
+
+fn motor_resume(m: &ControllerMotor) -> Result<MotorResume, String> {
+    let limits = MotorLimits {
+        p_max_rad: m.p_max_rad,
+        v_max_rad_s: m.v_max_rad_s,
+        t_max_nm: m.t_max_nm,
+    };
+    if ![limits.p_max_rad, limits.v_max_rad_s, limits.t_max_nm]
+        .iter()
+        .all(|x| x.is_finite() && *x > 0.0)
+    {
+        return Err(format!(
+            "mapping ranges {limits:?} in the snapshot are not positive and finite"
+        ));
+    }
+    Ok(MotorResume {
+        limits,
+        state: m.has_state.then(|| MotorState {
+            position_rad: m.position_rad,
+            velocity_rad_s: m.velocity_rad_s,
+            torque_nm: m.torque_nm,
+            temperature_mos_c: m.temperature_mos_c,
+            temperature_rotor_c: m.temperature_rotor_c,
+            status: MotorStatus::from_code(m.status),
+            received_at: Duration::from_nanos(m.received_at_ns),
+        }),
+        link: LinkStats {
+            commands_sent: m.commands_sent,
+            replies: m.replies,
+            late_replies: m.late_replies,
+            missed: m.missed,
+            malformed: m.malformed,
+            id_mismatches: m.id_mismatches,
+            last_reply_at: m.has_last_reply.then(|| Duration::from_nanos(m.last_reply_at_ns)),
+        },
+        awaiting: m.awaiting,
+    })
 }

@@ -11,14 +11,18 @@ use std::time::{Duration, Instant};
 
 use openarm_can::{LoggedFrame, SharedClock};
 use openarm_msgs::keys::RobotKeys;
-use openarm_msgs::{ArmState, CanFrames, Health, JointCommand, Message, ModeRequest, ModeState, NodeInfo};
+use openarm_msgs::{
+    ArmState, CanFrames, ControllerSnapshot, Health, JointCommand, Message, ModeRequest, ModeState, NodeInfo,
+};
 use openarm_transport::{Publisher, Session, Subscription, TransportError};
 
 use crate::config::Role;
 use crate::control::{ArmFault, ArmFeedback};
 use crate::node::{RobotNode, Snapshot};
 pub use crate::wire::MOTOR_NAMES;
-use crate::wire::{ModeInfo, Publishers, RemoteState, WallClock, command_fits, health_msg, to_autonomous};
+use crate::wire::{
+    ModeInfo, Publishers, RemoteState, WallClock, command_fits, health_msg, snapshot_on_wall, to_autonomous,
+};
 
 /// Counters of the running node.
 #[derive(Debug, Default)]
@@ -53,7 +57,7 @@ pub struct Running {
     publisher: Option<JoinHandle<()>>,
     stats: Arc<RuntimeStats>,
     _subscriptions: Vec<Subscription>,
-    _queryables: [openarm_transport::Queryable; 2],
+    _queryables: [openarm_transport::Queryable; 3],
     // Dropping the last handle closes the session (and every publisher).
     _session: Session,
 }
@@ -104,6 +108,7 @@ pub fn schemas() -> Vec<(&'static str, &'static str)> {
         (ModeRequest::TYPE_NAME, ModeRequest::SCHEMA),
         (JointCommand::TYPE_NAME, JointCommand::SCHEMA),
         (NodeInfo::TYPE_NAME, NodeInfo::SCHEMA),
+        (ControllerSnapshot::TYPE_NAME, ControllerSnapshot::SCHEMA),
     ]
 }
 
@@ -124,7 +129,7 @@ pub struct Prepared {
     keys: RobotKeys,
     stats: Arc<RuntimeStats>,
     subscriptions: Vec<Subscription>,
-    queryables: [openarm_transport::Queryable; 2],
+    queryables: [openarm_transport::Queryable; 3],
     inputs: PreparedInputs,
     outputs: Publishers,
 }
@@ -139,6 +144,9 @@ struct PreparedInputs {
     mode_rx: Receiver<ModeRequest>,
     command_slots: Vec<Arc<Mutex<Option<JointCommand>>>>,
     remote_slots: Vec<Arc<Mutex<Option<RemoteState>>>>,
+    snapshot_rx: Receiver<SyncSender<ControllerSnapshot>>,
+    /// The control loop runs or is about to (snapshots can be taken).
+    looping: Arc<AtomicBool>,
 }
 
 impl Prepared {
@@ -181,6 +189,9 @@ impl Prepared {
                 .ok()
         };
         let stop = Arc::new(AtomicBool::new(false));
+        // From here a snapshot query waits for the loop's first boundary
+        // (before cycle 1) instead of being refused.
+        inputs.looping.store(true, Ordering::SeqCst);
         let control = {
             let stats = Arc::clone(&stats);
             let stop = Arc::clone(&stop);
@@ -191,6 +202,8 @@ impl Prepared {
                         mode_rx: &inputs.mode_rx,
                         commands: &inputs.command_slots,
                         remotes: &inputs.remote_slots,
+                        snapshots: &inputs.snapshot_rx,
+                        looping: &inputs.looping,
                     };
                     control_loop(&mut node, &clock, &tx, &pool_rx, &inputs, &stop, &stats)
                 })
@@ -291,6 +304,35 @@ pub fn prepare(node: RobotNode, session: Session, clock: SharedClock) -> Result<
         info
     })?;
 
+    // Controller snapshots: the query waits for the control thread to take
+    // one at its next cycle boundary (it never blocks that thread).
+    let (snapshot_tx, snapshot_rx) = sync_channel::<SyncSender<ControllerSnapshot>>(8);
+    let looping = Arc::new(AtomicBool::new(false));
+    let snapshot_q = session.serve_fallible(&keys.controller_snapshot(), {
+        let looping = Arc::clone(&looping);
+        move || {
+            if !looping.load(Ordering::SeqCst) {
+                return Err(
+                    "the control loop is not running (not started yet, or stopped): a recording that starts \
+                        now holds the node's start-up (cycle 0)"
+                        .to_owned(),
+                );
+            }
+            let (reply_tx, reply_rx) = sync_channel(1);
+            snapshot_tx
+                .try_send(reply_tx)
+                .map_err(|_| "the node is already answering 8 snapshot requests; ask again".to_owned())?;
+            let mut snapshot = reply_rx.recv_timeout(SNAPSHOT_TIMEOUT).map_err(|_| {
+            format!(
+                "the control loop took no snapshot within {SNAPSHOT_TIMEOUT:?}: it has not started, or it has stopped"
+            )
+        })?;
+            snapshot.header.stamp = wall.stamp_now();
+            snapshot_on_wall(&mut snapshot, &wall);
+            Ok(snapshot)
+        }
+    })?;
+
     // Publishers (owned by the publisher thread).
     let states: Vec<Publisher<ArmState>> = config
         .bus
@@ -321,11 +363,13 @@ pub fn prepare(node: RobotNode, session: Session, clock: SharedClock) -> Result<
         keys,
         stats,
         subscriptions,
-        queryables: [schemas_q, info_q],
+        queryables: [schemas_q, info_q, snapshot_q],
         inputs: PreparedInputs {
             mode_rx,
             command_slots,
             remote_slots,
+            snapshot_rx,
+            looping,
         },
         outputs: Publishers {
             states,
@@ -359,7 +403,12 @@ struct Inputs<'a> {
     mode_rx: &'a Receiver<ModeRequest>,
     commands: &'a [Arc<Mutex<Option<JointCommand>>>],
     remotes: &'a [Arc<Mutex<Option<RemoteState>>>],
+    snapshots: &'a Receiver<SyncSender<ControllerSnapshot>>,
+    looping: &'a AtomicBool,
 }
+
+/// How long a `controller_snapshot` query waits for the control thread.
+const SNAPSHOT_TIMEOUT: Duration = Duration::from_secs(1);
 
 fn control_loop(
     node: &mut RobotNode,
@@ -384,6 +433,12 @@ fn control_loop(
             .then_some(version)
     };
     while !stop.load(Ordering::SeqCst) {
+        // A cycle boundary: the snapshot holds the state after the last
+        // cycle and before this one's inputs (the mode requests and
+        // commands below), which a replay applies after resuming from it.
+        while let Ok(reply) = inputs.snapshots.try_recv() {
+            reply.try_send(node.controller_snapshot()).ok();
+        }
         while let Ok(req) = mode_rx.try_recv() {
             stats.mode_requests.fetch_add(1, Ordering::Relaxed);
             node.request_mode(req.mode, req.request_id).ok();
@@ -444,6 +499,7 @@ fn control_loop(
             next = now;
         }
     }
+    inputs.looping.store(false, Ordering::SeqCst);
     // Safe state, then torque off.
     node.shutdown(200);
     tx.try_send(Item::Mode(mode_info(node, clock.now()))).ok();

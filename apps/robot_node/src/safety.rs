@@ -184,6 +184,21 @@ impl SafetyLayer {
         self.arms[i].torque_nm
     }
 
+    /// Arm `i`'s targets into a snapshot entry.
+    pub(crate) fn save_arm(&self, i: usize, out: &mut openarm_msgs::ControllerArm) {
+        out.has_target = self.has_target[i];
+        out.target_rad = self.target_rad[i];
+        out.sent_rad = self.sent_rad[i];
+    }
+
+    /// Arm `i`'s targets from a snapshot entry: the rate limit and the
+    /// jump check continue from them.
+    pub(crate) fn restore_arm(&mut self, i: usize, a: &openarm_msgs::ControllerArm) {
+        self.has_target[i] = a.has_target;
+        self.target_rad[i] = a.target_rad;
+        self.sent_rad[i] = a.sent_rad;
+    }
+
     /// The last rate-limited target of arm `i` (before the torque clamp),
     /// or `None` before its first command.
     pub fn target_rad(&self, i: usize) -> Option<[f64; MOTORS]> {

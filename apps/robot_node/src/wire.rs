@@ -74,6 +74,28 @@ impl WallClock {
     }
 }
 
+/// Put a snapshot's times (taken on the loop clock) on the UNIX scale of
+/// every stamp the node publishes, the scale a replay's clock runs on.
+pub(crate) fn snapshot_on_wall(s: &mut openarm_msgs::ControllerSnapshot, wall: &WallClock) {
+    let on_wall = |ns: &mut u64| *ns = wall.stamp(Duration::from_nanos(*ns)).as_nanos();
+    if s.cycle > 0 {
+        on_wall(&mut s.cycle_started_at_ns);
+    }
+    for arm in &mut s.arms {
+        if arm.has_command {
+            on_wall(&mut arm.command_received_at_ns);
+        }
+        for m in &mut arm.motors {
+            if m.has_state {
+                on_wall(&mut m.received_at_ns);
+            }
+            if m.has_last_reply {
+                on_wall(&mut m.last_reply_at_ns);
+            }
+        }
+    }
+}
+
 impl WallClock {
     pub(crate) fn stamp_now(&self) -> Time {
         let unix = SystemTime::now().duration_since(UNIX_EPOCH).unwrap_or_default();

@@ -11,6 +11,7 @@
 //! | `openarm/<robot>/policy/telemetry` | [`crate::PolicyTelemetry`] | policy node |
 //! | `openarm/<robot>/policy/task` | [`crate::PolicyTask`] | console, CLI |
 //! | `openarm/<robot>/node/info` | [`crate::NodeInfo`] | robot node (queryable) |
+//! | `openarm/<robot>/node/controller_snapshot` | [`crate::ControllerSnapshot`] | robot node (queryable, answered at a cycle boundary); the collector records it at each episode start |
 //! | `openarm/<robot>/collector/control` | [`crate::EpisodeCommand`] | console, CLI, pedal |
 //! | `openarm/<robot>/collector/state` | [`crate::CollectorState`] | collector |
 //! | `openarm/<robot>/camera/<camera>/image` | [`crate::CompressedImage`] | camera process, each frame |
@@ -114,6 +115,10 @@ impl RobotKeys {
     pub fn node_info(&self) -> String {
         format!("{ROOT}/{}/node/info", self.robot)
     }
+    /// `openarm/<robot>/node/controller_snapshot` (queryable)
+    pub fn controller_snapshot(&self) -> String {
+        format!("{ROOT}/{}/node/controller_snapshot", self.robot)
+    }
     /// `openarm/<robot>/collector/control`
     pub fn collector_control(&self) -> String {
         format!("{ROOT}/{}/collector/control", self.robot)
@@ -169,9 +174,9 @@ pub fn camera_of(key: &str) -> Option<&str> {
 /// `None` for keys outside it. Recorders use it to name MCAP schemas.
 pub fn topic_type(key: &str) -> Option<(&'static str, &'static str)> {
     use crate::{
-        ArmState, CameraInfo, CameraStatus, CanFrames, CollectorState, CompressedImage, EpisodeCommand,
-        FrameTransforms, Health, JointCommand, JointState, Message, ModeRequest, ModeState, NodeInfo, PolicyTask,
-        PolicyTelemetry, SceneState,
+        ArmState, CameraInfo, CameraStatus, CanFrames, CollectorState, CompressedImage, ControllerSnapshot,
+        EpisodeCommand, FrameTransforms, Health, JointCommand, JointState, Message, ModeRequest, ModeState, NodeInfo,
+        PolicyTask, PolicyTelemetry, SceneState,
     };
     fn of<M: Message>() -> Option<(&'static str, &'static str)> {
         Some((M::TYPE_NAME, M::SCHEMA))
@@ -192,6 +197,7 @@ pub fn topic_type(key: &str) -> Option<(&'static str, &'static str)> {
         ["policy", "telemetry"] => of::<PolicyTelemetry>(),
         ["policy", "task"] => of::<PolicyTask>(),
         ["node", "info"] => of::<NodeInfo>(),
+        ["node", "controller_snapshot"] => of::<ControllerSnapshot>(),
         ["collector", "control"] => of::<EpisodeCommand>(),
         ["collector", "state"] => of::<CollectorState>(),
         ["scene", "state"] => of::<SceneState>(),

@@ -161,6 +161,7 @@ pub fn check_decodes(type_name: &str, bytes: &[u8]) -> Option<Result<(), DecodeE
         PolicyTelemetry::TYPE_NAME => check::<PolicyTelemetry>(bytes),
         PolicyTask::TYPE_NAME => check::<PolicyTask>(bytes),
         NodeInfo::TYPE_NAME => check::<NodeInfo>(bytes),
+        ControllerSnapshot::TYPE_NAME => check::<ControllerSnapshot>(bytes),
         EpisodeCommand::TYPE_NAME => check::<EpisodeCommand>(bytes),
         CollectorState::TYPE_NAME => check::<CollectorState>(bytes),
         SceneState::TYPE_NAME => check::<SceneState>(bytes),

@@ -981,3 +981,128 @@ impl Message for FrameTransforms {
         dep_frame_transform!()
     );
 }
+
+/// `openarm_msgs/msg/ControllerMotor`: one motor of a [`ControllerArm`].
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[expect(missing_docs, reason = "fields as in the .msg, documented there")]
+pub struct ControllerMotor {
+    pub p_max_rad: f64,
+    pub v_max_rad_s: f64,
+    pub t_max_nm: f64,
+    pub has_state: bool,
+    pub position_rad: f64,
+    pub velocity_rad_s: f64,
+    pub torque_nm: f64,
+    pub temperature_mos_c: u8,
+    pub temperature_rotor_c: u8,
+    pub status: u8,
+    pub received_at_ns: u64,
+    pub commands_sent: u64,
+    pub replies: u64,
+    pub late_replies: u64,
+    pub missed: u64,
+    pub malformed: u64,
+    pub id_mismatches: u64,
+    pub has_last_reply: bool,
+    pub last_reply_at_ns: u64,
+    /// A command was sent whose answer has not come yet.
+    pub awaiting: bool,
+}
+
+impl Message for ControllerMotor {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/ControllerMotor";
+    const SCHEMA: &'static str = include_str!("../msg/ControllerMotor.msg");
+}
+
+/// `openarm_msgs/msg/ControllerArm`: one bus of a [`ControllerSnapshot`].
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[expect(missing_docs, reason = "fields as in the .msg, documented there")]
+pub struct ControllerArm {
+    pub name: String,
+    pub hold_rad: [f64; 8],
+    pub has_command: bool,
+    pub command_position_rad: [f64; 8],
+    pub command_velocity_rad_s: [f64; 8],
+    pub command_kp: [f64; 8],
+    pub command_kd: [f64; 8],
+    pub command_torque_nm: [f64; 8],
+    pub command_received_at_ns: u64,
+    pub has_target: bool,
+    pub target_rad: [f64; 8],
+    pub sent_rad: [f64; 8],
+    pub clear_pending: bool,
+    pub feedback_position_rad: [f64; 8],
+    pub feedback_velocity_rad_s: [f64; 8],
+    pub feedback_valid: bool,
+    /// `FAULT_*`.
+    pub fault: u8,
+    pub fault_motor: u8,
+    pub fault_status: u8,
+    pub unmatched_frames: u64,
+    pub motors: Vec<ControllerMotor>,
+}
+
+#[expect(missing_docs, reason = "constants as in the .msg")]
+impl ControllerArm {
+    pub const FAULT_NONE: u8 = 0;
+    pub const FAULT_MOTOR: u8 = 1;
+    pub const FAULT_STALE: u8 = 2;
+    pub const FAULT_BUS_OFF: u8 = 3;
+    pub const FAULT_REMOTE_SILENT: u8 = 4;
+}
+
+impl Message for ControllerArm {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/ControllerArm";
+    const SCHEMA: &'static str = concat!(
+        include_str!("../msg/ControllerArm.msg"),
+        sep!(),
+        "MSG: openarm_msgs/ControllerMotor\n",
+        include_str!("../msg/ControllerMotor.msg")
+    );
+}
+
+/// `openarm_msgs/msg/ControllerSnapshot`: what a fresh robot node needs to
+/// continue from the end of cycle `cycle` bit for bit (answered by the node
+/// on `node/controller_snapshot`, recorded at the start of every episode).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[expect(missing_docs, reason = "fields as in the .msg, documented there")]
+pub struct ControllerSnapshot {
+    pub header: Header,
+    /// [`ControllerSnapshot::FORMAT_VERSION`] of the node that wrote it.
+    pub format_version: u32,
+    /// The last cycle run; a replay resumes at `cycle + 1`.
+    pub cycle: u64,
+    pub cycle_started_at_ns: u64,
+    pub time_origin_unix_ns: u64,
+    pub time_origin_loop_ns: u64,
+    pub mode: u8,
+    pub target_mode: u8,
+    pub ramp_start_error_rad: f64,
+    pub transition_progress: f64,
+    pub stop_latched: bool,
+    pub latched_stop_reason: String,
+    pub last_request_id: u64,
+    pub last_request_accepted: bool,
+    pub last_request_reason: String,
+    pub state_version: u64,
+    pub arms: Vec<ControllerArm>,
+}
+
+impl ControllerSnapshot {
+    /// The layout of the snapshot's content this build writes and reads.
+    pub const FORMAT_VERSION: u32 = 1;
+}
+
+impl Message for ControllerSnapshot {
+    const TYPE_NAME: &'static str = "openarm_msgs/msg/ControllerSnapshot";
+    const SCHEMA: &'static str = concat!(
+        include_str!("../msg/ControllerSnapshot.msg"),
+        dep_header!(),
+        sep!(),
+        "MSG: openarm_msgs/ControllerArm\n",
+        include_str!("../msg/ControllerArm.msg"),
+        sep!(),
+        "MSG: openarm_msgs/ControllerMotor\n",
+        include_str!("../msg/ControllerMotor.msg")
+    );
+}

@@ -280,17 +280,32 @@ impl Session {
         M: Message,
         F: Fn() -> M + Send + Sync + 'static,
     {
+        self.serve_fallible(key, move || Ok(answer()))
+    }
+
+    /// Answer queries on `key` with the message `answer` builds at query
+    /// time, or with an error reply carrying its reason (the asker's
+    /// [`Session::get`] names it).
+    pub fn serve_fallible<M, F>(&self, key: &str, answer: F) -> Result<Queryable, TransportError>
+    where
+        M: Message,
+        F: Fn() -> Result<M, String> + Send + Sync + 'static,
+    {
         let reply_key = key.to_owned();
         let inner = self
             .inner
             .declare_queryable(key.to_owned())
-            .callback(move |query| {
-                let bytes = encode(&answer());
-                query
-                    .reply(reply_key.clone(), bytes)
-                    .encoding(Encoding::APPLICATION_CDR.with_schema(M::TYPE_NAME))
-                    .wait()
-                    .ok();
+            .callback(move |query| match answer() {
+                Ok(m) => {
+                    query
+                        .reply(reply_key.clone(), encode(&m))
+                        .encoding(Encoding::APPLICATION_CDR.with_schema(M::TYPE_NAME))
+                        .wait()
+                        .ok();
+                }
+                Err(reason) => {
+                    query.reply_err(reason).wait().ok();
+                }
             })
             .wait()
             .map_err(|source| TransportError::Declare {
@@ -302,8 +317,13 @@ impl Session {
     }
 
     /// Ask `key` and decode the first answer as `M`, waiting at most
-    /// `timeout`. No answer (nobody serves the key) is an error that says so.
-    pub fn get<M: Message>(&self, key: &str, timeout: std::time::Duration) -> Result<M, TransportError> {
+    /// `timeout`; also returns the answer's bytes as they came (a recorder
+    /// stores those).
+    pub fn get_with_bytes<M: Message>(
+        &self,
+        key: &str,
+        timeout: std::time::Duration,
+    ) -> Result<(M, Vec<u8>), TransportError> {
         let err = |reason: String| TransportError::Query {
             key: key.to_owned(),
             reason,
@@ -317,16 +337,31 @@ impl Session {
         let mut last_error = None;
         while let Ok(reply) = replies.recv() {
             match reply.result() {
-                Ok(sample) => match openarm_msgs::decode::<M>(&sample.payload().to_bytes()) {
-                    Ok(m) => return Ok(m),
-                    Err(e) => last_error = Some(format!("the answer is not a valid {}: {e}", M::TYPE_NAME)),
-                },
-                Err(e) => last_error = Some(format!("error reply: {e:?}")),
+                Ok(sample) => {
+                    let bytes = sample.payload().to_bytes().into_owned();
+                    match openarm_msgs::decode::<M>(&bytes) {
+                        Ok(m) => return Ok((m, bytes)),
+                        Err(e) => last_error = Some(format!("the answer is not a valid {}: {e}", M::TYPE_NAME)),
+                    }
+                }
+                Err(e) => {
+                    let reason = e
+                        .payload()
+                        .try_to_string()
+                        .map_or_else(|_| format!("{e:?}"), |s| s.into_owned());
+                    last_error = Some(format!("error reply: {reason}"));
+                }
             }
         }
         Err(err(last_error.unwrap_or_else(|| {
             format!("no answer within {timeout:?}: is the process serving it running and connected?")
         })))
+    }
+
+    /// Ask `key` and decode the first answer as `M`, waiting at most
+    /// `timeout`. No answer (nobody serves the key) is an error that says so.
+    pub fn get<M: Message>(&self, key: &str, timeout: std::time::Duration) -> Result<M, TransportError> {
+        self.get_with_bytes(key, timeout).map(|(m, _)| m)
     }
 
     /// Answer queries on `<prefix>/<type name>` with that type's ros2msg

@@ -155,6 +155,32 @@ pub struct CycleReport {
     pub elapsed: Duration,
 }
 
+/// One motor's driver state between two exchanges (see [`Arm::resume_state`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MotorResume {
+    /// Mapping ranges in use (read from the motor at start-up).
+    pub limits: MotorLimits,
+    /// Latest decoded state.
+    pub state: Option<MotorState>,
+    /// Link counters and the last answer's time.
+    pub link: LinkStats,
+    /// A command was sent whose answer has not come yet.
+    pub awaiting: bool,
+}
+
+/// What the driver knows of its arm between two exchanges: enough for a
+/// new [`Arm`] on another bus ([`Arm::resume`]) to decode, time out and
+/// count exactly as this one would from here on. Register exchanges in
+/// flight are not carried (the robot node never leaves one open across a
+/// cycle).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ArmResume {
+    /// Per motor, in the motor map's order.
+    pub motors: Vec<MotorResume>,
+    /// Frames that matched no motor so far.
+    pub unmatched_frames: u64,
+}
+
 #[derive(Debug)]
 struct Slot {
     spec: MotorSpec,
@@ -254,6 +280,49 @@ impl<B: CanBus> Arm<B> {
             unmatched: UnmatchedFrames::default(),
             frame_log: None,
         })
+    }
+
+    /// An arm on `bus` that continues from `state` (taken with
+    /// [`Arm::resume_state`] from an arm with the same motor map): no
+    /// start-up exchange, the mapping ranges and the last states, link
+    /// counters and pending answers as they were. A state for another
+    /// number of motors is refused.
+    pub fn resume(bus: B, config: ArmConfig, clock: SharedClock, state: &ArmResume) -> Result<Self, ArmError> {
+        if state.motors.len() != config.motors.len() {
+            return Err(ArmError::InvalidMotorMap {
+                what: format!(
+                    "the state to resume has {} motors, the motor map {}",
+                    state.motors.len(),
+                    config.motors.len()
+                ),
+            });
+        }
+        let mut arm = Self::new(bus, config, clock)?;
+        for (slot, m) in arm.slots.iter_mut().zip(&state.motors) {
+            slot.limits = m.limits;
+            slot.state = m.state;
+            slot.link = m.link;
+            slot.awaiting = m.awaiting;
+        }
+        arm.unmatched.count = state.unmatched_frames;
+        Ok(arm)
+    }
+
+    /// The driver's state now, for [`Arm::resume`].
+    pub fn resume_state(&self) -> ArmResume {
+        ArmResume {
+            motors: self
+                .slots
+                .iter()
+                .map(|s| MotorResume {
+                    limits: s.limits,
+                    state: s.state,
+                    link: s.link,
+                    awaiting: s.awaiting,
+                })
+                .collect(),
+            unmatched_frames: self.unmatched.count,
+        }
     }
 
     /// Number of motors.

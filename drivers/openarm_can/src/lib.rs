@@ -54,8 +54,8 @@ mod motor_map;
 pub mod sim;
 
 pub use arm::{
-    Arm, ArmConfig, CycleReport, FrameDirection, LimitsReport, LimitsSource, LinkStats, LoggedFrame, MotorState,
-    UnmatchedFrames,
+    Arm, ArmConfig, ArmResume, CycleReport, FrameDirection, LimitsReport, LimitsSource, LinkStats, LoggedFrame,
+    MotorResume, MotorState, UnmatchedFrames,
 };
 pub use bus::{
     BusError, BusStatus, CanBus, FaultInjection, ReplayBus, ReplayEndpoint, ReplayReport, ScriptItem, SendMismatch,
