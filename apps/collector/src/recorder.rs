@@ -70,7 +70,8 @@ pub enum RecorderError {
 pub struct RecorderStats {
     /// Samples received from Zenoh.
     pub received: AtomicU64,
-    /// Samples written to an episode.
+    /// Messages written to an episode (the samples, and the controller
+    /// snapshot of each START).
     pub written: AtomicU64,
     /// Samples waiting in the queue.
     pub queued: AtomicU64,
@@ -537,12 +538,16 @@ impl Worker {
             return;
         };
         match answer {
-            Ok((_, bytes)) => {
-                if let Err(e) = writer.write(&key, openarm_episode::unix_now_ns(), &bytes) {
+            Ok((_, bytes)) => match writer.write(&key, openarm_episode::unix_now_ns(), &bytes) {
+                Ok(true) => {
+                    self.stats.written.fetch_add(1, Ordering::Relaxed);
+                }
+                Ok(false) => {}
+                Err(e) => {
                     self.stats.write_errors.fetch_add(1, Ordering::Relaxed);
                     eprintln!("collector: episode {index}: cannot record the controller snapshot: {e}");
                 }
-            }
+            },
             Err(e) => eprintln!(
                 "collector: episode {index} has no controller snapshot ({e}); a CAN replay can start it only if it \
                  holds the node's start-up (cycle 0)"

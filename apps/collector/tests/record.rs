@@ -300,9 +300,21 @@ fn a_full_queue_drops_and_counts_instead_of_exhausting_memory() {
         .dropped_queue_full
         .load(std::sync::atomic::Ordering::Relaxed);
     assert!(dropped > 1000, "{dropped} samples dropped in 0.5 s of 8 kHz traffic");
-    assert_eq!(rec.stats().written.load(std::sync::atomic::Ordering::Relaxed), 0);
+    let written = rec.stats().written.load(std::sync::atomic::Ordering::Relaxed);
     rec.stop();
     let ep = Episode::open(&dir.path().join("cubes").join("episode_000000.mcap")).unwrap();
-    assert_eq!(ep.end().unwrap().unwrap().messages, 0);
+    assert_eq!(ep.end().unwrap().unwrap().messages, written);
+    // No arm stream got through the full queue; the controller snapshot,
+    // which the recorder writes itself at the START, is there.
+    let topics: Vec<String> = ep.messages().map(|m| m.unwrap().topic().to_owned()).collect();
+    assert!(!topics.iter().any(|t| t.contains("/arm/")), "{topics:?}");
+    assert_eq!(
+        topics
+            .iter()
+            .filter(|t| t.ends_with("/node/controller_snapshot"))
+            .count(),
+        1,
+        "{topics:?}"
+    );
     node.running.stop();
 }
