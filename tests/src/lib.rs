@@ -6,6 +6,7 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::channel;
 use std::time::{Duration, Instant};
 
@@ -14,10 +15,73 @@ use openarm_can::sim::ScriptedOperator;
 use openarm_can::{MonotonicClock, SharedClock};
 use openarm_episode::WriterOptions;
 use openarm_msgs::keys::RobotKeys;
-use openarm_msgs::{CollectorState, EpisodeCommand, Header, ModeRequest, ModeState};
+use openarm_msgs::{ArmState, CollectorState, EpisodeCommand, Header, JointCommand, ModeRequest, ModeState};
 use openarm_transport::{Session, client_config, router_config};
-use robot_node::config::RobotConfig;
+use robot_node::config::{RobotConfig, Role};
 use robot_node::node::{Backend, RobotNode};
+
+/// A thread that publishes, every 2 ms until `stop`, a command for each
+/// follower holding the pose it had when the thread started (its first
+/// state after the call), with the configured gains.
+fn hold_policy(
+    session: &Session,
+    keys: &RobotKeys,
+    config: &RobotConfig,
+    stop: Arc<AtomicBool>,
+) -> Result<std::thread::JoinHandle<()>, String> {
+    let followers: Vec<String> = config
+        .bus
+        .iter()
+        .filter(|b| b.role == Role::Follower)
+        .map(|b| b.name.clone())
+        .collect();
+    let mut commands = Vec::new();
+    for arm in &followers {
+        let (tx, rx) = channel();
+        let _sub = session
+            .subscribe::<ArmState, _>(&keys.arm_state(arm), move |_, s| {
+                if let Ok(s) = s {
+                    tx.send(s).ok();
+                }
+            })
+            .map_err(|x| format!("subscribe: {x}"))?;
+        let state = rx
+            .recv_timeout(Duration::from_secs(20))
+            .map_err(|_| format!("no state from {arm} within 20 s"))?;
+        let publisher = session
+            .publisher::<JointCommand>(&keys.command(arm), true)
+            .map_err(|x| format!("publisher: {x}"))?;
+        let command = JointCommand {
+            header: Header {
+                stamp: openarm_msgs::Time::default(),
+                frame_id: arm.clone(),
+            },
+            seq: 0,
+            name: robot_node::runtime::MOTOR_NAMES
+                .iter()
+                .map(|s| (*s).to_owned())
+                .collect(),
+            position: state.position.clone(),
+            velocity: vec![0.0; state.position.len()],
+            kp: config.gains.kp.to_vec(),
+            kd: config.gains.kd.to_vec(),
+            effort: vec![0.0; state.position.len()],
+        };
+        commands.push((publisher, command));
+    }
+    Ok(std::thread::spawn(move || {
+        let mut seq = 0;
+        while !stop.load(Ordering::SeqCst) {
+            seq += 1;
+            for (publisher, command) in &mut commands {
+                command.seq = seq;
+                publisher.put(command).ok();
+            }
+            // The stand-in policy's rate, not a wait for an event.
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }))
+}
 
 /// The collector's settings in the session tests: dataset `dataset` of
 /// robot `robot` under `dir`, no fsync (a test's files need not survive a
@@ -49,12 +113,27 @@ fn command(c: u8, task: &str) -> EpisodeCommand {
     }
 }
 
-/// Record one episode of teleop, started mid-session (the node runs and is
-/// in teleop before the episode starts), with the shipped node on simulated
-/// arms (a scripted hand moves the leaders), the collector and Zenoh over a
-/// Unix socket, all in this process; `states` arm states per arm (1 kHz:
-/// milliseconds). Returns the episode file under `dir`.
+/// Who drives the followers in [`record_episode`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Drive {
+    /// The leaders, moved by a scripted hand.
+    Teleop,
+    /// A stand-in policy: joint commands at 500 Hz that hold the pose the
+    /// followers had at the hand-over.
+    Autonomous,
+}
+
+/// Record one episode of teleop ([`record_episode`] with [`Drive::Teleop`]).
 pub fn record_teleop_episode(dir: &Path, robot: &str, states: u64) -> Result<PathBuf, String> {
+    record_episode(dir, robot, states, Drive::Teleop)
+}
+
+/// Record one episode, started mid-session (the node runs and is in the
+/// `drive` mode before the episode starts), with the shipped node on
+/// simulated arms (a scripted hand moves the leaders), the collector and
+/// Zenoh over a Unix socket, all in this process; `states` arm states per
+/// arm (1 kHz: milliseconds). Returns the episode file under `dir`.
+pub fn record_episode(dir: &Path, robot: &str, states: u64, drive: Drive) -> Result<PathBuf, String> {
     let e = |what: &str| {
         let what = what.to_owned();
         move |err: &dyn std::fmt::Display| format!("{what}: {err}")
@@ -112,27 +191,37 @@ pub fn record_teleop_episode(dir: &Path, robot: &str, states: u64) -> Result<Pat
     }
     let deadline = Instant::now() + Duration::from_secs(60);
     let left = || deadline.saturating_duration_since(Instant::now());
-    // Teleop, asked again until the node is there (a refusal names why).
+    // The stand-in policy, for autonomous: hold where the followers are.
+    let stop_policy = Arc::new(AtomicBool::new(false));
+    let policy = match drive {
+        Drive::Teleop => None,
+        Drive::Autonomous => Some(hold_policy(&console, &keys, &config, Arc::clone(&stop_policy))?),
+    };
+    let mode = match drive {
+        Drive::Teleop => ModeRequest::TELEOP,
+        Drive::Autonomous => ModeRequest::AUTONOMOUS,
+    };
+    // The mode, asked again until the node is there (a refusal names why).
     let mut id = 1;
-    'teleop: loop {
+    'mode: loop {
         requests
             .put(&ModeRequest {
                 header: Header::default(),
                 request_id: id,
-                mode: ModeRequest::TELEOP,
+                mode,
                 requester: "session fixture".into(),
             })
             .map_err(|x| e("mode request")(&x))?;
         loop {
             let m = modes
                 .recv_timeout(left())
-                .map_err(|_| format!("teleop not reached within 60 s (last request {id})"))?;
+                .map_err(|_| format!("mode {mode} not reached within 60 s (last request {id})"))?;
             if m.last_request_id == id && !m.last_request_accepted {
                 id += 1;
-                continue 'teleop;
+                continue 'mode;
             }
-            if m.last_request_id == id && m.mode == ModeRequest::TELEOP {
-                break 'teleop;
+            if m.last_request_id == id && m.mode == mode {
+                break 'mode;
             }
         }
     }
@@ -163,6 +252,10 @@ pub fn record_teleop_episode(dir: &Path, robot: &str, states: u64) -> Result<Pat
         .map_err(|x| e("stop")(&x))?;
     if !stopped.last_request_accepted {
         return Err(format!("STOP refused: {}", stopped.last_request_reason));
+    }
+    stop_policy.store(true, Ordering::SeqCst);
+    if let Some(p) = policy {
+        p.join().ok();
     }
     running.stop();
     rec.stop();

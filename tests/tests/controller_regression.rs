@@ -21,6 +21,25 @@ use openarm_episode::Episode;
 fn a_recorded_session_still_produces_the_same_commands() {
     let dir = tempfile::tempdir().unwrap();
     let episodes = [session_tests::record_teleop_episode(dir.path(), "regression", 1500).unwrap()];
+    // An episode driven by a policy replays too: the node records each
+    // autonomous command as its loop took it (`command_taken`), and the
+    // replay applies it at the same cycle with the same time.
+    let autonomous = session_tests::record_episode(
+        &dir.path().join("auto"),
+        "regression_auto",
+        1500,
+        session_tests::Drive::Autonomous,
+    )
+    .unwrap();
+    let report = replay_can(&Episode::open(&autonomous).unwrap()).unwrap();
+    report
+        .check_exact()
+        .unwrap_or_else(|e| panic!("{}: {e}", autonomous.display()));
+    assert!(
+        report.commands_applied >= 500,
+        "{} commands applied",
+        report.commands_applied
+    );
 
     for path in &episodes {
         let episode = Episode::open(path).unwrap();

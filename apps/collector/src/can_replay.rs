@@ -25,7 +25,7 @@ use openarm_can::{
     ScriptItem, SharedClock, SocketCanBus, VirtualBus,
 };
 use openarm_episode::{Episode, EpisodeError};
-use openarm_msgs::{ArmState, CanFrames, ControllerSnapshot, ModeRequest, ModeState, Time};
+use openarm_msgs::{ArmState, CanFrames, ControllerSnapshot, JointCommand, ModeRequest, ModeState, Time};
 use robot_node::config::RobotConfig;
 
 use crate::can_wire::{PacedBus, Pacing};
@@ -121,6 +121,8 @@ pub struct CanReplayReport {
     pub cycles_missing: u64,
     /// Mode requests applied.
     pub mode_requests: u64,
+    /// Autonomous commands applied (the `command_taken` stream).
+    pub commands_applied: u64,
     /// Recorded error frames a SocketCAN replay could not put on the bus.
     pub error_frames_not_replayed: u64,
     /// Whether the decoded receive times were compared (in-memory replay).
@@ -253,6 +255,8 @@ struct Recording {
     requests: BTreeMap<u64, Vec<(u64, u8)>>,
     /// The controller snapshot the collector took at the episode's start.
     snapshot: Option<ControllerSnapshot>,
+    /// Autonomous commands by the cycle they took effect in: (arm, command).
+    commands: BTreeMap<u64, Vec<(usize, JointCommand)>>,
 }
 
 fn load(episode: &Episode) -> Result<Recording, CanReplayError> {
@@ -276,6 +280,7 @@ fn load(episode: &Episode) -> Result<Recording, CanReplayError> {
     let mut mode_states = Vec::new();
     let mut mode_requests: HashMap<u64, u8> = HashMap::new();
     let mut snapshot = None;
+    let mut commands: BTreeMap<u64, Vec<(usize, JointCommand)>> = BTreeMap::new();
     let prefix = format!("openarm/{}/", robot.robot);
     for m in episode.messages() {
         let m = m?;
@@ -300,6 +305,12 @@ fn load(episode: &Episode) -> Result<Recording, CanReplayError> {
                 }
             }
             ["mode", "state"] => mode_states.push(m.decode::<ModeState>().map_err(bad)?),
+            ["arm", arm, "command_taken"] => {
+                if let Some(&i) = index.get(*arm) {
+                    let c: JointCommand = m.decode().map_err(bad)?;
+                    commands.entry(c.seq).or_default().push((i, c));
+                }
+            }
             ["node", "controller_snapshot"] if snapshot.is_none() => {
                 snapshot = Some(m.decode::<ControllerSnapshot>().map_err(bad)?);
             }
@@ -328,6 +339,7 @@ fn load(episode: &Episode) -> Result<Recording, CanReplayError> {
         states,
         requests,
         snapshot,
+        commands,
     })
 }
 
@@ -543,6 +555,7 @@ pub fn replay_can_with(episode: &Episode, options: &ReplayOptions) -> Result<Can
         cycles: 0,
         cycles_missing: 0,
         mode_requests: 0,
+        commands_applied: 0,
         error_frames_not_replayed: 0,
         receive_times_compared: true,
         arms: rec
@@ -567,9 +580,16 @@ pub fn replay_can_with(episode: &Episode, options: &ReplayOptions) -> Result<Can
         if let Some(t) = start {
             clock.set(t);
         }
+        // The live loop's order: mode requests, then the commands taken.
         for &(id, mode) in rec.requests.get(&cycle).map_or(&[][..], Vec::as_slice) {
             node.request_mode(mode, id).ok();
             report.mode_requests += 1;
+        }
+        for (i, command) in rec.commands.get(&cycle).map_or(&[][..], Vec::as_slice) {
+            let taken_at = to_duration(command.header.stamp);
+            node.controller()
+                .set_command(*i, robot_node::runtime::to_autonomous(command, taken_at));
+            report.commands_applied += 1;
         }
         let mut cycle_items = Vec::with_capacity(n);
         for frames in &rec.frames {

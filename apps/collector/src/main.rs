@@ -747,10 +747,12 @@ fn run(args: Args) -> Result<ExitCode> {
                 };
                 let report = collector::can_replay::replay_can_with(&ep, &options)?;
                 println!(
-                    "{} cycles replayed ({} missing in the recording), {} mode requests applied; the node started {}",
+                    "{} cycles replayed ({} missing in the recording), {} mode requests and {} autonomous commands \
+                     applied; the node started {}",
                     report.cycles,
                     report.cycles_missing,
                     report.mode_requests,
+                    report.commands_applied,
                     match report.start {
                         collector::can_replay::ReplayStart::StartUp => "from the recorded start-up".to_owned(),
                         collector::can_replay::ReplayStart::Snapshot { cycle } =>

@@ -19,10 +19,8 @@ use openarm_transport::{Publisher, Session, Subscription, TransportError};
 use crate::config::Role;
 use crate::control::{ArmFault, ArmFeedback};
 use crate::node::{RobotNode, Snapshot};
-pub use crate::wire::MOTOR_NAMES;
-use crate::wire::{
-    ModeInfo, Publishers, RemoteState, WallClock, command_fits, health_msg, snapshot_on_wall, to_autonomous,
-};
+pub use crate::wire::{MOTOR_NAMES, to_autonomous};
+use crate::wire::{ModeInfo, Publishers, RemoteState, WallClock, command_fits, health_msg, snapshot_on_wall};
 
 /// Counters of the running node.
 #[derive(Debug, Default)]
@@ -31,7 +29,8 @@ pub struct RuntimeStats {
     pub cycles: AtomicU64,
     /// Cycles that overran their period.
     pub overruns: AtomicU64,
-    /// Snapshots the publisher could not take (channel full).
+    /// Cycle snapshots and taken commands the publisher could not take
+    /// (channel full).
     pub snapshots_dropped: AtomicU64,
     /// Mode requests handled.
     pub mode_requests: AtomicU64,
@@ -47,6 +46,14 @@ enum Item {
     Startup(Vec<Vec<LoggedFrame>>),
     Cycle(Box<Snapshot>),
     Mode(ModeInfo),
+    /// An autonomous command the loop took: the arm, the cycle it takes
+    /// effect in, when it was taken.
+    Taken {
+        arm: usize,
+        cycle: u64,
+        at: Duration,
+        command: JointCommand,
+    },
 }
 
 /// A running node. Stop it with [`Running::stop`] (or set the flag from a
@@ -339,15 +346,21 @@ pub fn prepare(node: RobotNode, session: Session, clock: SharedClock) -> Result<
         .iter()
         .map(|b| session.publisher::<ArmState>(&keys.arm_state(&b.name), true))
         .collect::<Result<_, _>>()?;
-    let actions: Vec<Option<Publisher<JointCommand>>> = config
-        .bus
-        .iter()
-        .map(|b| {
-            (b.role == Role::Follower)
-                .then(|| session.publisher::<JointCommand>(&keys.action(&b.name), true))
-                .transpose()
-        })
-        .collect::<Result<_, _>>()?;
+    // The followers' command streams (leaders have none): the action sent,
+    // and the autonomous commands taken.
+    let follower_streams = |key: fn(&RobotKeys, &str) -> String| {
+        config
+            .bus
+            .iter()
+            .map(|b| {
+                (b.role == Role::Follower)
+                    .then(|| session.publisher::<JointCommand>(&key(&keys, &b.name), true))
+                    .transpose()
+            })
+            .collect::<Result<Vec<Option<Publisher<JointCommand>>>, _>>()
+    };
+    let actions = follower_streams(RobotKeys::action)?;
+    let taken = follower_streams(RobotKeys::command_taken)?;
     let frames: Vec<Publisher<CanFrames>> = config
         .bus
         .iter()
@@ -374,6 +387,7 @@ pub fn prepare(node: RobotNode, session: Session, clock: SharedClock) -> Result<
         outputs: Publishers {
             states,
             actions,
+            taken,
             frames,
             health,
             mode: mode_pub,
@@ -448,6 +462,18 @@ fn control_loop(
             let taken = slot.try_lock().ok().and_then(|mut s| s.take());
             if let Some(cmd) = taken {
                 node.controller().set_command(i, to_autonomous(&cmd, now));
+                // Published for a CAN replay, which applies it at the same
+                // cycle with the same time (the slot's message is moved, not
+                // copied).
+                let item = Item::Taken {
+                    arm: i,
+                    cycle: node.cycles() + 1,
+                    at: now,
+                    command: cmd,
+                };
+                if tx.try_send(item).is_err() {
+                    stats.snapshots_dropped.fetch_add(1, Ordering::Relaxed);
+                }
             }
         }
         for (k, slot) in inputs.remotes.iter().enumerate() {
@@ -552,6 +578,15 @@ fn publish_loop(
                 }
                 last_mode = Some(info);
                 last_mode_sent = Instant::now();
+                continue;
+            }
+            Item::Taken {
+                arm,
+                cycle,
+                at,
+                command,
+            } => {
+                out.taken(config, arm, cycle, at, command, &mut report);
                 continue;
             }
             Item::Cycle(s) => s,

@@ -103,7 +103,9 @@ impl WallClock {
     }
 }
 
-pub(crate) fn to_autonomous(cmd: &JointCommand, now: Duration) -> AutonomousCommand {
+/// A received joint command as the controller's autonomous command, taken
+/// at `now` (loop clock; a CAN replay passes the recorded instant).
+pub fn to_autonomous(cmd: &JointCommand, now: Duration) -> AutonomousCommand {
     AutonomousCommand {
         motors: std::array::from_fn(|j| MitCommand {
             position_rad: cmd.position[j],
@@ -162,6 +164,18 @@ pub(crate) fn mode_state(info: &ModeInfo, stamp: Time) -> ModeState {
         last_request_reason: info.reason.clone(),
         cycle: info.cycle,
     }
+}
+
+/// An autonomous command as the loop took it, for the `command_taken`
+/// stream: `seq` the cycle it took effect in, stamped when it was taken,
+/// `frame_id` the arm; the targets as received.
+pub(crate) fn taken(name: &str, mut command: JointCommand, cycle: u64, stamp: Time) -> JointCommand {
+    command.header = Header {
+        stamp,
+        frame_id: name.to_owned(),
+    };
+    command.seq = cycle;
+    command
 }
 
 /// A follower's action of one published cycle (what LeRobot calls the
@@ -349,6 +363,8 @@ pub(crate) struct Publishers {
     pub(crate) states: Vec<Publisher<ArmState>>,
     /// Per bus: the action stream of a follower (`None` for leaders).
     pub(crate) actions: Vec<Option<Publisher<JointCommand>>>,
+    /// Per bus: the autonomous commands a follower's loop took (`None` for leaders).
+    pub(crate) taken: Vec<Option<Publisher<JointCommand>>>,
     pub(crate) frames: Vec<Publisher<CanFrames>>,
     pub(crate) health: Publisher<Health>,
     pub(crate) mode: Publisher<ModeState>,
@@ -377,6 +393,21 @@ impl Publishers {
 
     /// One cycle's states (every `publish_divisor` cycles) and frames of
     /// every arm; `report` hears each put's outcome.
+    /// An autonomous command the loop took at `at` for cycle `cycle`.
+    pub(crate) fn taken(
+        &self,
+        config: &RobotConfig,
+        arm: usize,
+        cycle: u64,
+        at: Duration,
+        command: JointCommand,
+        report: &mut dyn FnMut(Result<(), TransportError>),
+    ) {
+        if let (Some(Some(publisher)), Some(bus)) = (self.taken.get(arm), config.bus.get(arm)) {
+            report(publisher.put(&taken(&bus.name, command, cycle, self.wall.stamp(at))));
+        }
+    }
+
     pub(crate) fn cycle(
         &self,
         config: &RobotConfig,

@@ -5,6 +5,7 @@
 //! | `openarm/<robot>/arm/<arm>/state` | [`crate::ArmState`] | robot node, every cycle (or a divisor) |
 //! | `openarm/<robot>/arm/<arm>/command` | [`crate::JointCommand`] | policy (autonomous mode) |
 //! | `openarm/<robot>/arm/<arm>/can` | [`crate::CanFrames`] | robot node, one per cycle |
+//! | `openarm/<robot>/arm/<arm>/command_taken` | [`crate::JointCommand`] | robot node: each autonomous command as the loop took it (`seq`: the cycle it took effect in, stamp: when it was taken), for CAN replay |
 //! | `openarm/<robot>/mode/request` | [`crate::ModeRequest`] | console, CLI |
 //! | `openarm/<robot>/mode/state` | [`crate::ModeState`] | robot node |
 //! | `openarm/<robot>/health` | [`crate::Health`] | robot node |
@@ -86,6 +87,10 @@ impl RobotKeys {
     /// clean command (before any injected noise).
     pub fn action(&self, arm: &str) -> String {
         format!("{ROOT}/{}/arm/{arm}/action", self.robot)
+    }
+    /// `openarm/<robot>/arm/<arm>/command_taken`
+    pub fn command_taken(&self, arm: &str) -> String {
+        format!("{ROOT}/{}/arm/{arm}/command_taken", self.robot)
     }
     /// `openarm/<robot>/arm/<arm>/can`
     pub fn can_frames(&self, arm: &str) -> String {
@@ -190,6 +195,7 @@ pub fn topic_type(key: &str) -> Option<(&'static str, &'static str)> {
         ["arm", _, "joint_state"] => of::<JointState>(),
         ["arm", _, "command"] => of::<JointCommand>(),
         ["arm", _, "action"] => of::<JointCommand>(),
+        ["arm", _, "command_taken"] => of::<JointCommand>(),
         ["arm", _, "can"] => of::<CanFrames>(),
         ["mode", "request"] => of::<ModeRequest>(),
         ["mode", "state"] => of::<ModeState>(),
