@@ -106,7 +106,8 @@ record_for 1
 control stop
 for ep in first/episode_000000 cli/episode_000000 cli/episode_000001 cli/episode_000002; do
     out=$("$bin/collector" replay --can "$work/$ep.mcap") || { echo "$out" >&2; fail "$ep does not replay exactly"; }
-    requests=$(sed -n 's/.* \([0-9]*\) mode requests applied.*/\1/p' <<<"$out")
+    requests=$(sed -n 's/.* \([0-9]*\) mode requests and .*/\1/p' <<<"$out")
+    [[ -n $requests ]] || { echo "$out" >&2; fail "$ep: the replay's report does not say how many mode requests it applied"; }
     snapshots=$("$bin/collector" info "$work/$ep.mcap" | grep -c "node/controller_snapshot" || true)
     echo "can-replay-check: $ep: $(head -n 1 <<<"$out"); controller snapshot recorded: $snapshots; $(tail -n 1 <<<"$out")"
     case $ep in

@@ -116,7 +116,7 @@ fn the_estop_keys_stop_even_while_typing_and_reset_clears_it() {
 }
 
 #[test]
-fn recording_controls_drive_the_collector_and_the_episode_keeps_the_task() {
+fn recording_controls_drive_the_collector_and_the_episode_keeps_the_task_and_replays() {
     let node = start_node("record");
     let dir = tempfile::tempdir().unwrap();
     let config = collector::recorder::RecorderConfig {
@@ -205,6 +205,16 @@ fn recording_controls_drive_the_collector_and_the_episode_keeps_the_task() {
     assert_eq!(ep.end().unwrap().unwrap().label, Label::Success);
     let ep1 = Episode::open(&ds.root().join("discarded/episode_000001.mcap")).unwrap();
     assert_eq!(ep1.start().unwrap().unwrap().task, task);
+    // Started from the console while the node ran, the episode replays on
+    // CAN from the controller snapshot the collector recorded at its start.
+    let replay = collector::can_replay::replay_can(&ep).unwrap();
+    replay.check_exact().unwrap();
+    assert!(
+        matches!(replay.start, collector::can_replay::ReplayStart::Snapshot { .. }),
+        "{:?}",
+        replay.start
+    );
+    assert!(replay.cycles > 200, "{} cycles", replay.cycles);
 }
 
 fn telemetry() -> PolicyTelemetry {
