@@ -238,6 +238,9 @@ pub fn record_episode(dir: &Path, robot: &str, states: u64, drive: Drive) -> Res
         let s = collector_states
             .recv_timeout(left())
             .map_err(|_| "the episode did not reach its length within 60 s".to_owned())?;
+        if s.phase != CollectorState::RECORDING || s.episode_index != started.episode_index {
+            continue;
+        }
         let arms: Vec<_> = s
             .streams
             .iter()

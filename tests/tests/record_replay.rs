@@ -147,12 +147,17 @@ fn record_session(dir: &Path) -> [PathBuf; 2] {
         request(&requests, &modes, 9, ModeRequest::TELEOP).unwrap();
     }
     // Five seconds of teleop.
-    let wait_states = |n: u64| {
+    // `n` arm states per arm in episode `episode` (older collector states,
+    // still queued, are of another episode or of none).
+    let wait_states = |episode: i64, n: u64| {
         let deadline = Instant::now() + Duration::from_secs(60);
         loop {
             let s: CollectorState = states
                 .recv_timeout(deadline.saturating_duration_since(Instant::now()))
                 .unwrap();
+            if s.phase != CollectorState::RECORDING || s.episode_index != episode {
+                continue;
+            }
             let arms: Vec<_> = s
                 .streams
                 .iter()
@@ -163,7 +168,7 @@ fn record_session(dir: &Path) -> [PathBuf; 2] {
             }
         }
     };
-    wait_states(5000);
+    wait_states(0, 5000);
     // A follower's elbow motor faults (over-current): the node holds; the
     // operator resets (clear-error + enable, on the bus and so in the
     // recording) and goes back to teleop for two more seconds.
@@ -186,18 +191,18 @@ fn record_session(dir: &Path) -> [PathBuf; 2] {
         assert!(reason.contains("has a fault") && id < 100, "{reason}");
         id += 1;
     }
-    wait_states(7000);
+    wait_states(0, 7000);
     let stopped = client.send(command(EpisodeCommand::STOP, ""), t).unwrap();
     assert!(stopped.last_request_accepted);
     // A second episode starts mid-teleop (the collector records the node's
     // controller snapshot at its start) and spans a mode change.
     let started = client.send(command(EpisodeCommand::START, "mid-session"), t).unwrap();
     assert!(started.last_request_accepted, "{}", started.last_request_reason);
-    wait_states(1000);
+    wait_states(1, 1000);
     request(&requests, &modes, 1000, ModeRequest::HOLD).unwrap();
-    wait_states(1500);
+    wait_states(1, 1500);
     request(&requests, &modes, 1001, ModeRequest::TELEOP).unwrap();
-    wait_states(2500);
+    wait_states(1, 2500);
     let stopped = client.send(command(EpisodeCommand::STOP, ""), t).unwrap();
     assert!(stopped.last_request_accepted);
     running.stop();
