@@ -7,7 +7,15 @@
 //! clock is a [`ManualClock`] set to each recorded cycle start, and the
 //! replies carry their recorded receive times: time is an input, taken from
 //! the recording, never from the wall clock. Mode requests are applied at
-//! the cycle the recording says they took effect (`ModeState.cycle`).
+//! the cycle the recording says they took effect (`ModeState.cycle`), then
+//! the autonomous commands the node took for that cycle (`command_taken`).
+//!
+//! Where the fresh node starts: on the recorded start-up exchange when the
+//! episode holds it (it began before the node), else from the controller
+//! snapshot the collector recorded at the episode's start
+//! ([`RobotNode::resume_on_buses`]), at the cycle after it.
+//! [`Transport::SocketCan`] puts the same frames on Linux SocketCAN
+//! interfaces instead, with a player on the other side ([`crate::can_wire`]).
 //!
 //! What is compared, per cycle and arm:
 //! * the decoded motor states against the recorded `ArmState`, bit for bit
