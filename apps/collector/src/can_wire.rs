@@ -30,15 +30,18 @@
 use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use openarm_can::{BusError, BusEvent, BusStatus, CanBus, CanFrame, Received, ReplayReport, ScriptItem, SendMismatch};
 
-/// How long a lane waits for its own frames to come back on the bus, or
-/// for a frame of the node's once the node's cycle has returned.
+/// How long a lane waits for its own frames to come back on the bus.
 const DELIVERY_TIMEOUT: Duration = Duration::from_secs(5);
+/// How long a lane still waits for a recorded send once the node's cycle
+/// has returned (a frame on its way through the kernel); then it was not
+/// sent.
+const AFTER_END: Duration = Duration::from_millis(200);
 /// How often a lane waiting for a send of the node's looks for the end of
 /// the cycle.
 const POLL: Duration = Duration::from_millis(20);
@@ -150,7 +153,7 @@ pub struct LaneReport {
 struct Lane {
     commands: Sender<Command>,
     events: Receiver<Event>,
-    thread: Option<JoinHandle<LaneReport>>,
+    thread: JoinHandle<LaneReport>,
     name: String,
 }
 
@@ -181,7 +184,7 @@ impl Lanes {
             lanes.push(Lane {
                 commands,
                 events,
-                thread: Some(thread),
+                thread,
                 name,
             });
         }
@@ -218,19 +221,16 @@ impl Lanes {
     }
 
     /// Stop the lanes; their reports in the configuration's order.
-    pub fn finish(mut self) -> Vec<LaneReport> {
+    pub fn finish(self) -> Vec<LaneReport> {
         self.lanes
-            .iter_mut()
+            .into_iter()
             .map(|lane| {
-                let (closed, _) = channel();
-                drop(std::mem::replace(&mut lane.commands, closed));
-                lane.thread
-                    .take()
-                    .and_then(|t| t.join().ok())
-                    .unwrap_or_else(|| LaneReport {
-                        failure: Some(format!("the replay lane of {} panicked", lane.name)),
-                        ..LaneReport::default()
-                    })
+                // Closing the command channel ends the lane's loop.
+                drop(lane.commands);
+                lane.thread.join().unwrap_or_else(|_| LaneReport {
+                    failure: Some(format!("the replay lane of {} panicked", lane.name)),
+                    ..LaneReport::default()
+                })
             })
             .collect()
     }
@@ -373,7 +373,7 @@ fn lane<B: CanBus>(
         // 1. The replies the node reads before it sends.
         while let Some(ScriptItem::Received { event, .. }) = items.peek() {
             match event {
-                BusEvent::Frame(f) => ear.send(&f.clone())?,
+                BusEvent::Frame(f) => ear.send(f)?,
                 BusEvent::Error(_) => report.error_frames_skipped += 1,
             }
             items.next();
@@ -392,7 +392,7 @@ fn lane<B: CanBus>(
                     // node sends this.
                     ear.settle()?;
                     loop {
-                        let wait = if ended { Duration::from_millis(200) } else { POLL };
+                        let wait = if ended { AFTER_END } else { POLL };
                         match ear.node_frame(wait)? {
                             Some(f) if f == expected => {
                                 report.sends.sends_matched += 1;
@@ -406,11 +406,12 @@ fn lane<B: CanBus>(
                                 report.sends.sends_missing += 1;
                                 break;
                             }
-                            None => {
-                                if matches!(commands.try_recv(), Ok(Command::End)) {
-                                    ended = true;
-                                }
-                            }
+                            None => match commands.try_recv() {
+                                Ok(Command::End) => ended = true,
+                                // The replay was dropped mid-cycle.
+                                Err(TryRecvError::Disconnected) => return Ok(()),
+                                Ok(Command::Begin(..)) | Err(TryRecvError::Empty) => {}
+                            },
                         }
                     }
                 }
@@ -435,4 +436,35 @@ fn lane<B: CanBus>(
         events.send(Event::Done).map_err(|_| stopped())?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use openarm_can::{FrameFormat, MonotonicClock, VirtualBus};
+
+    fn lanes_on_one_bus() -> (Lanes, VirtualBus) {
+        let bus = VirtualBus::new("lane", true, Arc::new(MonotonicClock::new()));
+        let lanes = Lanes::spawn(vec![("lane".to_owned(), bus.endpoint(), bus.endpoint(), Pacing::new())]);
+        (lanes.expect("the lane starts"), bus)
+    }
+
+    #[test]
+    fn a_replay_dropped_mid_cycle_stops_its_lanes() {
+        // A step that waits for a send the node never makes, and no end:
+        // finishing must still stop the lane (it once polled forever).
+        let (mut lanes, _bus) = lanes_on_one_bus();
+        let frame = CanFrame::new(0x01, &[0; 8], FrameFormat::Classic).expect("a valid frame");
+        lanes
+            .begin(0, vec![vec![ScriptItem::Sent(frame)]])
+            .expect("the step begins");
+        let (done, finished) = channel();
+        std::thread::spawn(move || done.send(lanes.finish()).ok());
+        let reports = finished
+            .recv_timeout(Duration::from_secs(30))
+            .expect("the lanes stop once the replay is dropped");
+        assert_eq!(reports.len(), 1);
+        assert_eq!(reports[0].failure, None);
+        assert_eq!(reports[0].sends.sends_matched, 0);
+    }
 }
