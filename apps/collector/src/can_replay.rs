@@ -34,10 +34,10 @@ use openarm_can::{
 };
 use openarm_episode::{Episode, EpisodeError};
 use openarm_msgs::{ArmState, CanFrames, ControllerSnapshot, JointCommand, ModeRequest, ModeState, Time};
-use robot_node::config::RobotConfig;
-
-use crate::can_wire::{PacedBus, Pacing};
+use robot_node::config::{BusConfig, RobotConfig};
 use robot_node::node::RobotNode;
+
+use crate::can_wire::{Lanes, PacedBus, Pacing};
 
 /// Why a CAN replay cannot run.
 #[derive(Debug, thiserror::Error)]
@@ -190,6 +190,12 @@ impl CanReplayReport {
         if self.cycles_missing > 0 {
             out += &format!("; {} cycles have no recorded frames", self.cycles_missing);
         }
+        if self.error_frames_not_replayed > 0 {
+            out += &format!(
+                "; {} recorded error frames could not be put on the bus",
+                self.error_frames_not_replayed
+            );
+        }
         for a in &self.arms {
             let bad_states = a.states_compared - a.states_identical;
             if bad_states > 0 || a.sends.sends_mismatched > 0 || a.sends.sends_missing > 0 || a.sends.replies_unread > 0
@@ -267,7 +273,8 @@ struct Recording {
     commands: BTreeMap<u64, Vec<(usize, JointCommand)>>,
 }
 
-fn load(episode: &Episode) -> Result<Recording, CanReplayError> {
+/// The episode's robot name and the configuration of the node that ran.
+fn robot_and_config(episode: &Episode) -> Result<(String, RobotConfig), CanReplayError> {
     let robot = episode
         .robot()?
         .ok_or_else(|| CanReplayError::Unusable("the episode has no `openarm.robot` metadata".into()))?;
@@ -276,6 +283,11 @@ fn load(episode: &Episode) -> Result<Recording, CanReplayError> {
     // node's own parser; everything else reads the typed `ArmInfo` fields).
     let config = RobotConfig::from_toml(&robot.config_toml)
         .map_err(|e| CanReplayError::Unusable(format!("the recorded node configuration does not parse: {e}")))?;
+    Ok((robot.robot, config))
+}
+
+fn load(episode: &Episode) -> Result<Recording, CanReplayError> {
+    let (robot, config) = robot_and_config(episode)?;
     let index: HashMap<String, usize> = config
         .bus
         .iter()
@@ -289,7 +301,7 @@ fn load(episode: &Episode) -> Result<Recording, CanReplayError> {
     let mut mode_requests: HashMap<u64, u8> = HashMap::new();
     let mut snapshot = None;
     let mut commands: BTreeMap<u64, Vec<(usize, JointCommand)>> = BTreeMap::new();
-    let prefix = format!("openarm/{}/", robot.robot);
+    let prefix = format!("openarm/{robot}/");
     for m in episode.messages() {
         let m = m?;
         let Some(rest) = m.topic().strip_prefix(&prefix) else {
@@ -358,7 +370,13 @@ fn motor_name(node: &RobotNode, arm: usize, m: usize) -> String {
         .map_or_else(|| format!("motor {m}"), |s| s.name.clone())
 }
 
-fn compare(recorded: &ArmState, node: &RobotNode, arm: usize, cycle: u64, received: bool) -> Option<Divergence> {
+fn compare(
+    recorded: &ArmState,
+    node: &RobotNode,
+    arm: usize,
+    cycle: u64,
+    compare_received: bool,
+) -> Option<Divergence> {
     let a = node.arm(arm);
     let differ = |m: usize, field: &str, recorded: String, replayed: String| Divergence {
         cycle,
@@ -407,9 +425,8 @@ fn compare(recorded: &ArmState, node: &RobotNode, arm: usize, cycle: u64, receiv
                 format!("{temps:?}"),
             ));
         }
-        let check_received = received;
         let received = state.map_or(Time::default(), |s| Time::from_nanos(s.received_at.as_nanos() as u64));
-        if check_received && received != recorded.received_at[m] {
+        if compare_received && received != recorded.received_at[m] {
             return Some(differ(
                 m,
                 "received_at",
@@ -467,7 +484,7 @@ pub fn replay_can(episode: &Episode) -> Result<CanReplayReport, CanReplayError> 
 /// The robot configuration `episode` was recorded with (to change it for
 /// [`replay_can_with`]).
 pub fn recorded_config(episode: &Episode) -> Result<RobotConfig, CanReplayError> {
-    Ok(load(episode)?.config)
+    Ok(robot_and_config(episode)?.1)
 }
 
 /// Replay `episode` into a fresh node, in lockstep, and compare, with
@@ -493,7 +510,7 @@ pub fn replay_can_with(episode: &Episode, options: &ReplayOptions) -> Result<Can
     }
     let clock = ManualClock::new();
     let (mut wire, endpoints) = Wire::open(&rec.config, &options.transport, &clock)?;
-    let reply_timeout = wire.reply_timeout();
+    let reply_timeout = REPLY_TIMEOUT;
     let (mut node, start) = if (0..n).all(|i| rec.frames[i].contains_key(&0)) {
         // The episode holds the node's start-up: a fresh node starts on it.
         let mut startup = Vec::new();
@@ -565,7 +582,7 @@ pub fn replay_can_with(episode: &Episode, options: &ReplayOptions) -> Result<Can
         mode_requests: 0,
         commands_applied: 0,
         error_frames_not_replayed: 0,
-        receive_times_compared: true,
+        receive_times_compared: wire.compares_receive_times(),
         arms: rec
             .config
             .bus
@@ -617,7 +634,7 @@ pub fn replay_can_with(episode: &Episode, options: &ReplayOptions) -> Result<Can
             for (i, arm) in report.arms.iter_mut().enumerate() {
                 if let Some(recorded) = rec.states[i].get(&(cycle / divisor)) {
                     arm.states_compared += 1;
-                    match compare(recorded, &node, i, cycle, wire.compares_receive_times()) {
+                    match compare(recorded, &node, i, cycle, report.receive_times_compared) {
                         None => arm.states_identical += 1,
                         Some(d) if arm.first_difference.is_none() => arm.first_difference = Some(d),
                         Some(_) => {}
@@ -626,22 +643,26 @@ pub fn replay_can_with(episode: &Episode, options: &ReplayOptions) -> Result<Can
             }
         }
     }
-    let compared_receive_times = wire.compares_receive_times();
     for (i, lane) in wire.finish()?.into_iter().enumerate() {
         report.arms[i].sends = lane.sends;
         report.error_frames_not_replayed += lane.error_frames_skipped;
         report.arms[i].first_send_difference = send_divergence(&node, i, &report.arms[i].sends, step0_cycle);
     }
-    report.receive_times_compared = compared_receive_times;
     Ok(report)
 }
+
+/// The replayed node's reply deadline. Neither the replay bus nor a paced
+/// bus waits for a reply the recording does not have, so a long one costs
+/// nothing and keeps a slow machine (an emulated guest) from cutting a
+/// cycle short.
+const REPLY_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// The buses of one replay: in-memory replay buses, or a player on the
 /// other side of real (or virtual) buses.
 enum Wire {
     Memory(Vec<ReplayBus>),
     Lanes {
-        lanes: Option<crate::can_wire::Lanes>,
+        lanes: Option<Lanes>,
         // Keeps the in-process buses of [`Transport::Virtual`] alive.
         _virtual: Vec<VirtualBus>,
     },
@@ -655,7 +676,6 @@ impl Wire {
         clock: &ManualClock,
     ) -> Result<(Self, Vec<Box<dyn CanBus>>), CanReplayError> {
         let node_clock: SharedClock = Arc::new(clock.clone());
-        let lane_err = |e: String| CanReplayError::Unusable(e);
         match transport {
             Transport::Memory => {
                 let buses: Vec<ReplayBus> = config.bus.iter().map(|b| ReplayBus::new(&b.name, b.fd)).collect();
@@ -673,14 +693,9 @@ impl Wire {
                     .iter()
                     .map(|b| VirtualBus::new(&b.name, b.fd, node_clock.clone()))
                     .collect();
-                let mut endpoints: Vec<Box<dyn CanBus>> = Vec::new();
-                let mut lanes = Vec::new();
-                for (b, v) in config.bus.iter().zip(&buses) {
-                    let pacing = Pacing::new();
-                    lanes.push((b.name.clone(), v.endpoint(), v.endpoint(), pacing.clone()));
-                    endpoints.push(Box::new(PacedBus::new(v.endpoint(), pacing)));
-                }
-                let lanes = crate::can_wire::Lanes::spawn(lanes).map_err(lane_err)?;
+                let (lanes, endpoints) = paced(config, |i, _| {
+                    Ok((buses[i].endpoint(), buses[i].endpoint(), buses[i].endpoint()))
+                })?;
                 Ok((
                     Self::Lanes {
                         lanes: Some(lanes),
@@ -707,24 +722,17 @@ impl Wire {
                 let open = |iface: &str, fd: bool, clock: &SharedClock| {
                     SocketCanBus::open(iface, fd, clock.clone()).map_err(|e| CanReplayError::Unusable(e.to_string()))
                 };
-                let mut endpoints: Vec<Box<dyn CanBus>> = Vec::new();
-                let mut lanes = Vec::new();
-                for (b, iface) in config.bus.iter().zip(interfaces) {
-                    // The player's sockets first: the kernel hands a frame to
-                    // the sockets of an interface newest first, so once the
-                    // player's listener has heard its own frame, the node's
-                    // socket (opened later) holds it too. The player relies
-                    // on that before it says no more replies are due.
-                    let pacing = Pacing::new();
-                    lanes.push((
-                        b.name.clone(),
-                        open(iface, b.fd, &lane_clock)?,
-                        open(iface, b.fd, &lane_clock)?,
-                        pacing.clone(),
-                    ));
-                    endpoints.push(Box::new(PacedBus::new(open(iface, b.fd, &node_clock)?, pacing)));
-                }
-                let lanes = crate::can_wire::Lanes::spawn(lanes).map_err(lane_err)?;
+                // The player's sockets first: the kernel hands a frame to the
+                // sockets of an interface newest first, so once the player's
+                // listener has heard its own frame, the node's socket (opened
+                // later) holds it too. The player relies on that before it
+                // says no more replies are due.
+                let (lanes, endpoints) = paced(config, |i, b| {
+                    let iface = &interfaces[i];
+                    let tx = open(iface, b.fd, &lane_clock)?;
+                    let rx = open(iface, b.fd, &lane_clock)?;
+                    Ok((tx, rx, open(iface, b.fd, &node_clock)?))
+                })?;
                 Ok((
                     Self::Lanes {
                         lanes: Some(lanes),
@@ -734,14 +742,6 @@ impl Wire {
                 ))
             }
         }
-    }
-
-    /// The node's reply deadline. Neither the replay bus nor a paced bus
-    /// waits for a reply the recording does not have, so a long one costs
-    /// nothing and keeps a slow machine (an emulated guest) from cutting a
-    /// cycle short.
-    fn reply_timeout(&self) -> Duration {
-        Duration::from_secs(10)
     }
 
     /// Receive times are the recording's only on the in-memory buses.
@@ -787,7 +787,7 @@ impl Wire {
                 })
                 .collect()),
             Self::Lanes { mut lanes, .. } => {
-                let reports = lanes.take().map(crate::can_wire::Lanes::finish).unwrap_or_default();
+                let reports = lanes.take().map(Lanes::finish).unwrap_or_default();
                 if let Some(failure) = reports.iter().find_map(|r| r.failure.clone()) {
                     return Err(CanReplayError::Unusable(format!(
                         "the replay over the buses failed: {failure}"
@@ -799,11 +799,29 @@ impl Wire {
     }
 }
 
+/// The player's lanes and the node's paced endpoints: `open(i, bus)` gives
+/// bus `i`'s lane sending and listening endpoints and the node's, opened in
+/// that order.
+fn paced<B: CanBus + Send + 'static>(
+    config: &RobotConfig,
+    mut open: impl FnMut(usize, &BusConfig) -> Result<(B, B, B), CanReplayError>,
+) -> Result<(Lanes, Vec<Box<dyn CanBus>>), CanReplayError> {
+    let mut lanes = Vec::new();
+    let mut endpoints: Vec<Box<dyn CanBus>> = Vec::new();
+    for (i, b) in config.bus.iter().enumerate() {
+        let (tx, rx, node) = open(i, b)?;
+        let pacing = Pacing::new();
+        lanes.push((b.name.clone(), tx, rx, Arc::clone(&pacing)));
+        endpoints.push(Box::new(PacedBus::new(node, pacing)));
+    }
+    Ok((Lanes::spawn(lanes).map_err(CanReplayError::Unusable)?, endpoints))
+}
+
 /// A lane stopped: its own report says why.
-fn self_error(lanes: &mut Option<crate::can_wire::Lanes>, e: String) -> CanReplayError {
+fn self_error(lanes: &mut Option<Lanes>, e: String) -> CanReplayError {
     let why = lanes
         .take()
-        .map(crate::can_wire::Lanes::finish)
+        .map(Lanes::finish)
         .and_then(|r| r.into_iter().find_map(|r| r.failure))
         .unwrap_or(e);
     CanReplayError::Unusable(format!("the replay over the buses failed: {why}"))
