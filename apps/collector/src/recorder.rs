@@ -534,20 +534,10 @@ impl Worker {
         let answer = self
             .session
             .get_with_bytes::<ControllerSnapshot>(&key, self.config.node_info_timeout);
-        let Phase::Recording { writer, .. } = &mut self.phase else {
-            return;
-        };
         match answer {
-            Ok((_, bytes)) => match writer.write(&key, openarm_episode::unix_now_ns(), &bytes) {
-                Ok(true) => {
-                    self.stats.written.fetch_add(1, Ordering::Relaxed);
-                }
-                Ok(false) => {}
-                Err(e) => {
-                    self.stats.write_errors.fetch_add(1, Ordering::Relaxed);
-                    eprintln!("collector: episode {index}: cannot record the controller snapshot: {e}");
-                }
-            },
+            // Written like a sample: counted, and a write error ends the
+            // episode as it would there.
+            Ok((_, bytes)) => self.sample(&key, openarm_episode::unix_now_ns(), &bytes),
             Err(e) => eprintln!(
                 "collector: episode {index} has no controller snapshot ({e}); a CAN replay can start it only if it \
                  holds the node's start-up (cycle 0)"
