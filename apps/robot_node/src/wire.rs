@@ -75,9 +75,11 @@ impl WallClock {
 }
 
 /// Put a snapshot's times (taken on the loop clock) on the UNIX scale of
-/// every stamp the node publishes, the scale a replay's clock runs on.
+/// every stamp the node publishes, the scale a replay's clock runs on; its
+/// time origin then says the same (both halves the UNIX instant).
 pub(crate) fn snapshot_on_wall(s: &mut openarm_msgs::ControllerSnapshot, wall: &WallClock) {
     let on_wall = |ns: &mut u64| *ns = wall.stamp(Duration::from_nanos(*ns)).as_nanos();
+    s.time_origin_loop_ns = s.time_origin_unix_ns;
     if s.cycle > 0 {
         on_wall(&mut s.cycle_started_at_ns);
     }
@@ -391,8 +393,6 @@ impl Publishers {
         self.mode.put(&mode_state(info, self.wall.stamp(info.at)))
     }
 
-    /// One cycle's states (every `publish_divisor` cycles) and frames of
-    /// every arm; `report` hears each put's outcome.
     /// An autonomous command the loop took at `at` for cycle `cycle`.
     pub(crate) fn taken(
         &self,
@@ -408,6 +408,8 @@ impl Publishers {
         }
     }
 
+    /// One cycle's states (every `publish_divisor` cycles) and frames of
+    /// every arm; `report` hears each put's outcome.
     pub(crate) fn cycle(
         &self,
         config: &RobotConfig,

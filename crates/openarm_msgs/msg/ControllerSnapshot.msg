@@ -14,7 +14,9 @@ uint32 format_version
 uint64 cycle
 # Loop clock at the start of that cycle.
 uint64 cycle_started_at_ns
-# The node's time origin: UNIX nanoseconds and loop-clock nanoseconds of one instant.
+# The node's time origin: UNIX nanoseconds and clock nanoseconds of one
+# instant. The node's query answer has its times on the UNIX scale, so
+# there the two are equal.
 uint64 time_origin_unix_ns
 uint64 time_origin_loop_ns
 # ModeState constants.
