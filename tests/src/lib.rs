@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::channel;
+use std::sync::mpsc::{Receiver, channel};
 use std::time::{Duration, Instant};
 
 use collector::recorder::{self, ControlClient, RecorderConfig};
@@ -83,6 +83,40 @@ fn hold_policy(
     }))
 }
 
+/// `what: error`, for `map_err`.
+fn ctx<E: std::fmt::Display>(what: &str) -> impl FnOnce(E) -> String + '_ {
+    move |err| format!("{what}: {err}")
+}
+
+/// Wait (at most `timeout`) until the collector states on `states` show
+/// episode `episode` recording with at least `n` states of each of the
+/// four arms. Older collector states still queued (of another episode, or
+/// of none) do not count.
+pub fn wait_for_states(
+    states: &Receiver<CollectorState>,
+    episode: i64,
+    n: u64,
+    timeout: Duration,
+) -> Result<(), String> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        let s = states
+            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+            .map_err(|_| format!("episode {episode} did not reach {n} states per arm within {timeout:?}"))?;
+        if s.phase != CollectorState::RECORDING || s.episode_index != episode {
+            continue;
+        }
+        let arms: Vec<_> = s
+            .streams
+            .iter()
+            .filter(|t| t.topic.contains("/arm/") && t.topic.ends_with("/state"))
+            .collect();
+        if arms.len() == 4 && arms.iter().all(|t| t.messages >= n) {
+            return Ok(());
+        }
+    }
+}
+
 /// The collector's settings in the session tests: dataset `dataset` of
 /// robot `robot` under `dir`, no fsync (a test's files need not survive a
 /// power cut), no reset phase.
@@ -134,10 +168,6 @@ pub fn record_teleop_episode(dir: &Path, robot: &str, states: u64) -> Result<Pat
 /// Zenoh over a Unix socket, all in this process; `states` arm states per
 /// arm (1 kHz: milliseconds). Returns the episode file under `dir`.
 pub fn record_episode(dir: &Path, robot: &str, states: u64, drive: Drive) -> Result<PathBuf, String> {
-    let e = |what: &str| {
-        let what = what.to_owned();
-        move |err: &dyn std::fmt::Display| format!("{what}: {err}")
-    };
     let socket = std::env::temp_dir().join(format!("openarm-fixture-{}-{robot}.sock", std::process::id()));
     std::fs::remove_file(&socket).ok();
     let endpoint = format!("unixsock-stream/{}", socket.display());
@@ -146,9 +176,8 @@ pub fn record_episode(dir: &Path, robot: &str, states: u64, drive: Drive) -> Res
     // Simulated motors answer from threads of a busy machine: stale after
     // 250 ms, not the shipped 20 (stale detection has tests of its own).
     config.safety.stale_motor_ms = 250.0;
-    let keys = RobotKeys::new(robot).map_err(|x| e("robot name")(&x))?;
-    let node_session =
-        Session::open(router_config(&[&endpoint], &[]).map_err(|x| e("zenoh")(&x))?).map_err(|x| e("zenoh")(&x))?;
+    let keys = RobotKeys::new(robot).map_err(ctx("robot name"))?;
+    let node_session = Session::open(router_config(&[&endpoint], &[]).map_err(ctx("zenoh"))?).map_err(ctx("zenoh"))?;
     let clock: SharedClock = Arc::new(MonotonicClock::new());
     let node = RobotNode::open(
         config.clone(),
@@ -158,15 +187,13 @@ pub fn record_episode(dir: &Path, robot: &str, states: u64, drive: Drive) -> Res
         clock.clone(),
         Duration::from_millis(5),
     )
-    .map_err(|x| e("node")(&x))?;
-    let running = robot_node::runtime::spawn(node, node_session, clock).map_err(|x| e("node")(&x))?;
-    let rec_session =
-        Session::open(client_config(&[&endpoint], None).map_err(|x| e("zenoh")(&x))?).map_err(|x| e("zenoh")(&x))?;
+    .map_err(ctx("node"))?;
+    let running = robot_node::runtime::spawn(node, node_session, clock).map_err(ctx("node"))?;
+    let rec_session = Session::open(client_config(&[&endpoint], None).map_err(ctx("zenoh"))?).map_err(ctx("zenoh"))?;
     let (rec, _) =
-        recorder::spawn(rec_session, recorder_config(robot, dir, "fixture"), false).map_err(|x| e("collector")(&x))?;
-    let console =
-        Session::open(client_config(&[&endpoint], None).map_err(|x| e("zenoh")(&x))?).map_err(|x| e("zenoh")(&x))?;
-    let client = ControlClient::new(&console, robot).map_err(|x| e("collector client")(&x))?;
+        recorder::spawn(rec_session, recorder_config(robot, dir, "fixture"), false).map_err(ctx("collector"))?;
+    let console = Session::open(client_config(&[&endpoint], None).map_err(ctx("zenoh"))?).map_err(ctx("zenoh"))?;
+    let client = ControlClient::new(&console, robot).map_err(ctx("collector client"))?;
     let (mode_tx, modes) = channel();
     let _modes = console
         .subscribe::<ModeState, _>(&keys.mode_state(), move |_, m| {
@@ -174,7 +201,7 @@ pub fn record_episode(dir: &Path, robot: &str, states: u64, drive: Drive) -> Res
                 mode_tx.send(m).ok();
             }
         })
-        .map_err(|x| e("subscribe")(&x))?;
+        .map_err(ctx("subscribe"))?;
     let (state_tx, collector_states) = channel();
     let _states = console
         .subscribe::<CollectorState, _>(&keys.collector_state(), move |_, s| {
@@ -182,10 +209,10 @@ pub fn record_episode(dir: &Path, robot: &str, states: u64, drive: Drive) -> Res
                 state_tx.send(s).ok();
             }
         })
-        .map_err(|x| e("subscribe")(&x))?;
+        .map_err(ctx("subscribe"))?;
     let requests = console
         .publisher::<ModeRequest>(&keys.mode_request(), true)
-        .map_err(|x| e("publisher")(&x))?;
+        .map_err(ctx("publisher"))?;
     if !requests.wait_matched(Duration::from_secs(20)) {
         return Err("the node does not subscribe to mode requests".into());
     }
@@ -211,7 +238,7 @@ pub fn record_episode(dir: &Path, robot: &str, states: u64, drive: Drive) -> Res
                 mode,
                 requester: "session fixture".into(),
             })
-            .map_err(|x| e("mode request")(&x))?;
+            .map_err(ctx("mode request"))?;
         loop {
             let m = modes
                 .recv_timeout(left())
@@ -230,29 +257,14 @@ pub fn record_episode(dir: &Path, robot: &str, states: u64, drive: Drive) -> Res
             command(EpisodeCommand::START, "teleop fixture"),
             Duration::from_secs(20),
         )
-        .map_err(|x| e("start")(&x))?;
+        .map_err(ctx("start"))?;
     if !started.last_request_accepted {
         return Err(format!("START refused: {}", started.last_request_reason));
     }
-    loop {
-        let s = collector_states
-            .recv_timeout(left())
-            .map_err(|_| "the episode did not reach its length within 60 s".to_owned())?;
-        if s.phase != CollectorState::RECORDING || s.episode_index != started.episode_index {
-            continue;
-        }
-        let arms: Vec<_> = s
-            .streams
-            .iter()
-            .filter(|t| t.topic.contains("/arm/") && t.topic.ends_with("/state"))
-            .collect();
-        if arms.len() == 4 && arms.iter().all(|t| t.messages >= states) {
-            break;
-        }
-    }
+    wait_for_states(&collector_states, started.episode_index, states, left())?;
     let stopped = client
         .send(command(EpisodeCommand::STOP, ""), Duration::from_secs(20))
-        .map_err(|x| e("stop")(&x))?;
+        .map_err(ctx("stop"))?;
     if !stopped.last_request_accepted {
         return Err(format!("STOP refused: {}", stopped.last_request_reason));
     }

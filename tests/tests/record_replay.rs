@@ -147,26 +147,8 @@ fn record_session(dir: &Path) -> [PathBuf; 2] {
         request(&requests, &modes, 9, ModeRequest::TELEOP).unwrap();
     }
     // Five seconds of teleop.
-    // `n` arm states per arm in episode `episode` (older collector states,
-    // still queued, are of another episode or of none).
     let wait_states = |episode: i64, n: u64| {
-        let deadline = Instant::now() + Duration::from_secs(60);
-        loop {
-            let s: CollectorState = states
-                .recv_timeout(deadline.saturating_duration_since(Instant::now()))
-                .unwrap();
-            if s.phase != CollectorState::RECORDING || s.episode_index != episode {
-                continue;
-            }
-            let arms: Vec<_> = s
-                .streams
-                .iter()
-                .filter(|t| t.topic.contains("/arm/") && t.topic.ends_with("/state"))
-                .collect();
-            if arms.len() == 4 && arms.iter().all(|t| t.messages >= n) {
-                break;
-            }
-        }
+        session_tests::wait_for_states(&states, episode, n, Duration::from_secs(60)).unwrap();
     };
     wait_states(0, 5000);
     // A follower's elbow motor faults (over-current): the node holds; the

@@ -95,13 +95,9 @@ fn a_resumed_node_continues_bit_for_bit_through_a_fault_and_reset() {
     let (mut resumed, buses, replay_clock) = resumed_on_replay(&live);
     assert_eq!(resumed.cycles(), live.cycles());
     // The resumed node's own snapshot is the one it was made from.
-    let mut again = resumed.controller_snapshot();
-    let mut first = live.controller_snapshot();
-    again.header = first.header.clone();
-    first.header = again.header.clone();
-    assert_eq!(again, first);
+    assert_eq!(resumed.controller_snapshot(), live.controller_snapshot());
 
-    let mut identical_cycles = 0;
+    let mut cycles = 0;
     let mut saw = (false, false, false);
     let mut next_id = 2;
     for k in 0..4000 {
@@ -148,7 +144,7 @@ fn a_resumed_node_continues_bit_for_bit_through_a_fault_and_reset() {
             );
         }
         assert_eq!(resumed.controller().mode(), live.controller().mode());
-        identical_cycles += 1;
+        cycles += 1;
     }
     assert!(
         saw.0 && saw.1 && saw.2,
@@ -163,7 +159,7 @@ fn a_resumed_node_continues_bit_for_bit_through_a_fault_and_reset() {
         let r = bus.report();
         assert_eq!(r.sends_mismatched, 0, "{:?}", r.first_mismatches);
         assert_eq!((r.sends_missing, r.replies_unread), (0, 0));
-        assert!(r.sends_matched >= 8 * identical_cycles);
+        assert!(r.sends_matched >= 8 * cycles);
     }
 }
 
