@@ -155,10 +155,15 @@ impl Syncer {
         Ok(())
     }
 
-    /// Log time of the oldest message not yet on the disk.
+    /// Log time of the oldest message handed to the OS and not yet on the
+    /// disk (the open chunk, not handed over yet, is the caller's).
     fn unsynced_since_ns(&self) -> Option<u64> {
         let st = self.lock();
-        st.in_flight.or(st.pending).map(|s| s.first_ns)
+        [st.in_flight, st.pending]
+            .into_iter()
+            .flatten()
+            .map(|s| s.first_ns)
+            .min()
     }
 
     fn max_unsynced_ns(&self) -> u64 {
@@ -456,7 +461,11 @@ impl EpisodeWriter {
         let unsaved = self.chunk_first_ns.map_or(0, |f| now_ns.saturating_sub(f));
         let (unsynced, max_unsynced) = match &self.syncer {
             Some(s) => {
-                let since = s.unsynced_since_ns().or(self.chunk_first_ns);
+                // The oldest of what the OS holds and the open chunk: a span
+                // waiting for its sync can be younger than the open chunk
+                // (the start metadata is stamped with the wall clock, the
+                // messages with their log times).
+                let since = [s.unsynced_since_ns(), self.chunk_first_ns].into_iter().flatten().min();
                 (
                     Some(since.map_or(0, |f| now_ns.saturating_sub(f))),
                     Some(s.max_unsynced_ns()),
@@ -549,5 +558,76 @@ pub(crate) fn sync_dir(path: &Path) {
 fn sync_dir_path(dir: &Path) {
     if let Ok(d) = File::open(dir) {
         d.sync_all().ok();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::format::{EpisodeStart, RobotInfo};
+
+    fn writer(dir: &Path) -> EpisodeWriter {
+        let start = EpisodeStart {
+            dataset: "d".into(),
+            episode_index: 0,
+            task: "t".into(),
+            operator: "o".into(),
+            robot: "r".into(),
+            start_time_unix_ns: crate::unix_now_ns(),
+            recorder_version: "test".into(),
+        };
+        let robot = RobotInfo {
+            robot: "r".into(),
+            node_version: "0".into(),
+            schema_version: openarm_msgs::SCHEMA_VERSION,
+            rate_hz: 1000.0,
+            publish_divisor: 1,
+            model: "v10".into(),
+            config_toml: String::new(),
+            arms: Vec::new(),
+        };
+        let options = WriterOptions {
+            chunk_duration: Duration::from_secs(1),
+            fsync: true,
+            ..WriterOptions::default()
+        };
+        EpisodeWriter::create(&dir.join("e.part"), &dir.join("e.mcap"), &start, &robot, options).expect("create")
+    }
+
+    /// A sync still running for a span younger than the open chunk (the
+    /// start metadata is stamped with the wall clock, the messages with
+    /// their log times) does not hide the chunk: the older one counts. CI
+    /// caught this as a race with the start metadata's sync.
+    #[test]
+    fn the_oldest_unsynced_data_counts_whichever_holds_it() {
+        let dir = tempfile::tempdir().expect("tmp");
+        let mut w = writer(dir.path());
+        // Stop the sync thread (it finishes the start metadata's sync
+        // first): from here on only the test moves the sync state.
+        let syncer = w.syncer.as_mut().expect("fsync on");
+        syncer.lock().stop = true;
+        syncer.shared.1.notify_all();
+        syncer.thread.take().expect("running").join().expect("the sync thread");
+        assert_eq!(syncer.unsynced_since_ns(), None, "the start sync finished");
+        let t0 = crate::unix_now_ns() - 5_000_000_000;
+        assert!(w.write("openarm/r/arm/left_leader/state", t0, b"x").expect("write"));
+        let now = t0 + 1_000_000_000;
+        assert!((w.exposure(now).unsynced_s.unwrap() - 1.0).abs() < 1e-9);
+        // A sync of a younger span in flight, as the start metadata's is
+        // right after create.
+        let young = crate::unix_now_ns();
+        w.syncer.as_ref().unwrap().lock().in_flight = Some(Span {
+            first_ns: young,
+            last_ns: young,
+        });
+        let e = w.exposure(now);
+        assert!((e.unsynced_s.unwrap() - 1.0).abs() < 1e-9, "{e:?}");
+        // And an older span in flight is older than the chunk.
+        w.syncer.as_ref().unwrap().lock().in_flight = Some(Span {
+            first_ns: t0 - 2_000_000_000,
+            last_ns: t0,
+        });
+        let e = w.exposure(now);
+        assert!((e.unsynced_s.unwrap() - 3.0).abs() < 1e-9, "{e:?}");
     }
 }
