@@ -105,24 +105,50 @@ for tab in arms cameras policy; do
     pids+=($camera)
     wait_camera "$tmp/camera.log" "$camera"
   fi
-  line=$("$bin/openarm-console" --robot "$robot" --node "$node" --fresh --tab "$tab" \
-    --screenshot "$out/$tab.png" --screenshot-after-secs 6)
+  # The console's --json result of a shot: what it saw, as fields.
+  shoot() {
+    "$bin/openarm-console" --json --robot "$robot" --node "$node" --fresh --tab "$tab" \
+      --screenshot "$out/$tab.png" --screenshot-after-secs 6
+  }
+  # What a shot did not see (nothing: all there), one line each.
+  missing() {
+    python3 -c '
+import json, sys
+try:
+    v = json.loads(sys.argv[1])
+except ValueError:
+    print(f"no JSON result from the console: {sys.argv[1]!r}")
+    sys.exit()
+wants = {"node_alive": True, "collector_alive": True, "policy_alive": True,
+         "telemetry": "policy", "mode": "autonomous"}
+for key, want in wants.items():
+    if v.get(key) != want:
+        print(f"{key} = {v.get(key)!r}, not {want!r}")
+live = {"arms_live": 4}
+if sys.argv[2] == "cameras":
+    live["cameras_live"] = 3
+for key, want in live.items():
+    if v.get(key) != want:
+        print(f"{key} = {v.get(key)!r}, not {want}")
+' "$1" "$tab"
+  }
+  line=$(shoot)
   echo "$line"
   # The cameras run niced at 5 fps on a saturated machine: one of them can
   # go a second without a frame (the card then says "silent"). Shoot the
   # Cameras tab again, twice at most, for a moment with all three live.
   for _ in 1 2; do
-    [[ $tab == cameras && $line != *"cameras live 3/3"* ]] || break
+    [[ $tab == cameras && -n $(missing "$line") ]] || break
     echo "console-screenshot: not every camera was live in the shot; taking it again" >&2
-    line=$("$bin/openarm-console" --robot "$robot" --node "$node" --fresh --tab "$tab" \
-      --screenshot "$out/$tab.png" --screenshot-after-secs 6)
+    line=$(shoot)
     echo "$line"
   done
-  wants=("node alive" "collector alive" "policy alive (a policy)" "arms live 4/4" "mode autonomous")
-  [[ $tab == cameras ]] && wants+=("cameras live 3/3")
-  for want in "${wants[@]}"; do
-    [[ $line == *"$want"* ]] || { echo "console-screenshot: the $tab screenshot did not see: $want" >&2; status=1; }
-  done
+  gaps=$(missing "$line")
+  if [[ -n $gaps ]]; then
+    echo "console-screenshot: the $tab screenshot did not see:" >&2
+    echo "$gaps" >&2
+    status=1
+  fi
   if [[ -n $camera ]]; then
     kill -TERM "$camera" 2>/dev/null || true
     wait "$camera" 2>/dev/null || true

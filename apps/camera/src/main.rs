@@ -106,11 +106,13 @@ struct Args {
     /// stable names under /dev/v4l/by-id/) and exit.
     #[arg(long)]
     list_devices: bool,
+    #[command(flatten)]
+    common: openarm_report::CommonArgs,
 }
 
-fn list_devices() -> ExitCode {
+fn list_devices(json: bool) -> ExitCode {
     let devices = openarm_v4l2::list_capture_devices();
-    if devices.is_empty() {
+    if devices.is_empty() && !json {
         println!("no V4L2 capture device under /dev/video*");
         return ExitCode::SUCCESS;
     }
@@ -121,12 +123,24 @@ fn list_devices() -> ExitCode {
                 .collect()
         })
         .unwrap_or_default();
+    let mut listed = Vec::new();
     for d in devices {
         let names: Vec<String> = by_id
             .iter()
             .filter(|(target, _)| *target == d.path)
             .map(|(_, name)| name.display().to_string())
             .collect();
+        if json {
+            listed.push(serde_json::json!({
+                "path": d.path,
+                "card": d.card,
+                "driver": d.driver,
+                "bus": d.bus,
+                "formats": d.formats,
+                "by_id": names,
+            }));
+            continue;
+        }
         println!(
             "{}: {} ({}, {}), formats {}{}",
             d.path.display(),
@@ -141,12 +155,15 @@ fn list_devices() -> ExitCode {
             }
         );
     }
+    if json {
+        println!("{}", serde_json::json!({ "devices": listed }));
+    }
     ExitCode::SUCCESS
 }
 
 fn run(args: Args) -> Result<ExitCode> {
     if args.list_devices {
-        return Ok(list_devices());
+        return Ok(list_devices(args.common.json));
     }
     let rig = match &args.rig {
         Some(path) => {
@@ -165,6 +182,29 @@ fn run(args: Args) -> Result<ExitCode> {
         rig = rig.with_rate_hz(rate_hz)?;
     }
     if args.print_rig {
+        if args.common.json {
+            let cameras: Vec<_> = rig
+                .cameras
+                .iter()
+                .map(|c| {
+                    let i = &c.intrinsics;
+                    serde_json::json!({
+                        "name": c.name,
+                        "width_px": i.width_px,
+                        "height_px": i.height_px,
+                        "rate_hz": c.rate_hz,
+                        "fx_px": i.fx_px,
+                        "fy_px": i.fy_px,
+                        "cx_px": i.cx_px,
+                        "cy_px": i.cy_px,
+                        "mount": format!("{:?}", c.mount),
+                        "jpeg_quality": c.jpeg_quality,
+                    })
+                })
+                .collect();
+            println!("{}", serde_json::json!({ "cameras": cameras }));
+            return Ok(ExitCode::SUCCESS);
+        }
         for c in &rig.cameras {
             let i = &c.intrinsics;
             println!(
@@ -195,7 +235,7 @@ fn run(args: Args) -> Result<ExitCode> {
         let stop = Arc::clone(&stop);
         ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).context("cannot install the signal handler")?;
     }
-    eprintln!("openarm-camera: connecting to the robot node at {}", args.node);
+    tracing::info!("connecting to the robot node at {}", args.node);
     let session = Session::open(client_config(&[&args.node], Some(wait))?)
         .with_context(|| format!("cannot reach the robot node at {}: is openarm-node running?", args.node))?;
     // A query before the node has declared its queryable gets no answer at
@@ -226,8 +266,8 @@ fn run(args: Args) -> Result<ExitCode> {
                 }
             }
             None => {
-                eprintln!(
-                    "openarm-camera: no --rig: the devices are published uncalibrated (CameraInfo K all zero) and without a frame tree"
+                tracing::info!(
+                    "no --rig: the devices are published uncalibrated (CameraInfo K all zero) and without a frame tree"
                 );
                 None
             }
@@ -240,8 +280,8 @@ fn run(args: Args) -> Result<ExitCode> {
         tf_rate_hz: (args.tf_rate_hz > 0.0).then_some(args.tf_rate_hz),
     };
     let cameras = SimCameras::start(&session, &keys, &rig, world, &options)?;
-    eprintln!(
-        "openarm-camera: publishing {} on {}",
+    tracing::info!(
+        "publishing {} on {}",
         rig.cameras
             .iter()
             .map(|c| format!(
@@ -323,8 +363,8 @@ fn run_devices(
 ) -> Result<ExitCode> {
     let cameras = V4lCameras::start(session, keys, devices)?;
     for (d, n) in devices.iter().zip(cameras.negotiated()) {
-        eprintln!(
-            "openarm-camera: {}: {} ({}, {}) {:?} {}×{} at {:.2} Hz",
+        tracing::info!(
+            "{}: {} ({}, {}) {:?} {}×{} at {:.2} Hz",
             d.name,
             n.path.display(),
             n.card,
@@ -335,7 +375,7 @@ fn run_devices(
             1.0 / n.frame_interval_s.max(1e-9)
         );
     }
-    eprintln!("openarm-camera: publishing on {}", keys.camera_image("*"));
+    tracing::info!("publishing on {}", keys.camera_image("*"));
     let errors = || {
         let mut e = cameras.errors();
         e.extend(tf.iter().flat_map(|t| t.errors()));
@@ -366,9 +406,13 @@ fn serve(duration_secs: Option<f64>, stop: &AtomicBool, errors: impl Fn() -> Vec
 /// Print each camera's totals; fail with the errors that stopped cameras.
 fn finish(errors: Vec<String>, status: Vec<openarm_msgs::CameraStatus>) -> Result<ExitCode> {
     for s in &status {
-        eprintln!(
-            "openarm-camera: in all: {}: {} frames captured, {} published, {} dropped (last frame sequence {})",
-            s.camera, s.frames_captured, s.frames_published, s.frames_dropped, s.last_frame_seq
+        tracing::info!(
+            "in all: {}: {} frames captured, {} published, {} dropped (last frame sequence {})",
+            s.camera,
+            s.frames_captured,
+            s.frames_published,
+            s.frames_dropped,
+            s.last_frame_seq
         );
     }
     if !errors.is_empty() {
@@ -378,11 +422,13 @@ fn finish(errors: Vec<String>, status: Vec<openarm_msgs::CameraStatus>) -> Resul
 }
 
 fn main() -> ExitCode {
-    match run(Args::parse()) {
+    let args = Args::parse();
+    if let Err(code) = args.common.init_logging("openarm-camera") {
+        return code;
+    }
+    let output = args.common.output();
+    match run(args) {
         Ok(code) => code,
-        Err(e) => {
-            eprintln!("error: {}", openarm_report::report(e.as_ref()));
-            ExitCode::FAILURE
-        }
+        Err(e) => output.fail("error: ", e.as_ref(), 1),
     }
 }

@@ -13,7 +13,7 @@ use openarm_episode::{Dataset, EpisodeEnd, EpisodeStart, EpisodeWriter, Label, R
 use openarm_msgs::{ArmState, CanFrame, CanFrames, EpisodeCommand, Header, Time, encode};
 use rand::{Rng, SeedableRng, rngs::SmallRng};
 
-use crate::recorder::{ControlClient, RecorderConfig};
+use collector::recorder::{ControlClient, RecorderConfig};
 
 const ARMS: [&str; 4] = ["left_leader", "right_leader", "left_follower", "right_follower"];
 
@@ -243,7 +243,7 @@ fn start_node(dir: &Path, hint: &str) -> Result<(KillOnDrop, String)> {
 fn live(dir: &Path, seconds: f64) -> Result<()> {
     let (_node, node_ep) = start_node(dir, ", or run with --offline")?;
     let session = openarm_transport::Session::open(openarm_transport::client_config(&[&node_ep], None)?)?;
-    let (recorder, _) = crate::recorder::spawn(
+    let (recorder, _) = collector::recorder::spawn(
         session.clone(),
         RecorderConfig {
             robot: "bench".into(),

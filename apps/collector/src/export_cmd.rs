@@ -51,12 +51,10 @@ pub struct ExportArgs {
     /// cheap for training; larger gives smaller files).
     #[arg(long, default_value_t = 2)]
     pub keyframe_interval: u32,
-    /// `robot_type` in meta/info.json.
+    /// `robot_type` in meta/info.json. (With --json the report is one
+    /// JSON object.)
     #[arg(long, default_value = "openarm_bimanual")]
     pub robot_type: String,
-    /// Print the report as one JSON object instead of text.
-    #[arg(long)]
-    pub json: bool,
 }
 
 fn sources(dataset: &Path) -> Result<(Vec<PathBuf>, Vec<PathBuf>)> {
@@ -103,11 +101,11 @@ fn print_episode(e: &ExportedEpisode) {
 }
 
 /// Run `collector export`.
-pub fn run(args: &ExportArgs) -> Result<ExitCode> {
+pub fn run(args: &ExportArgs, out: openarm_report::Output) -> Result<ExitCode> {
     let ExportFormat::LerobotV3 = args.format;
     let (files, incomplete) = sources(&args.dataset)?;
     for part in &incomplete {
-        eprintln!(
+        tracing::warn!(
             "export: leaving out {} (unfinished: `collector recover` it first to include it)",
             part.display()
         );
@@ -138,7 +136,7 @@ pub fn run(args: &ExportArgs) -> Result<ExitCode> {
         robot_type: args.robot_type.clone(),
         ..ExportOptions::default()
     };
-    let json = args.json;
+    let json = out.is_json();
     let report = openarm_lerobot::export(&files, &args.out, &options, |e| {
         if !json {
             print_episode(e);

@@ -9,9 +9,10 @@
 //! * [`recorder`]: the live recorder and its control client.
 //! * [`can_replay`]: lockstep CAN replay with bit-exact comparison.
 //! * [`replay`]: republish an episode; drive the followers along it.
-//! * [`bench`]: write throughput and listing speed.
+//!
+//! The `collector bench` command (write throughput, listing speed, kill -9
+//! losses) lives in the binary.
 
-pub mod bench;
 pub mod can_replay;
 pub mod can_wire;
 pub mod recorder;

@@ -1,5 +1,6 @@
 //! `collector`: see `collector --help`.
 
+mod bench;
 mod export_cmd;
 
 use std::path::{Path, PathBuf};
@@ -15,6 +16,7 @@ use collector::recorder::{ControlClient, RecorderConfig};
 use openarm_episode::reader::{quick_summary, validate};
 use openarm_episode::{Dataset, Episode, WriterOptions};
 use openarm_msgs::{CollectorState, EpisodeCommand, Header};
+use openarm_report::Output;
 use openarm_transport::{DEFAULT_NODE_ENDPOINT, Session, client_config, endpoints_config};
 
 /// Records OpenArm demonstrations as MCAP episodes, and inspects, repairs
@@ -31,6 +33,8 @@ use openarm_transport::{DEFAULT_NODE_ENDPOINT, Session, client_config, endpoints
 #[derive(Debug, Parser)]
 #[command(name = "collector", version)]
 struct Args {
+    #[command(flatten)]
+    common: openarm_report::CommonArgs,
     #[command(subcommand)]
     command: Command,
 }
@@ -137,22 +141,17 @@ enum Command {
     },
     /// List the episodes of a dataset.
     Ls {
-        /// Dataset folder (e.g. datasets/default).
+        /// Dataset folder (e.g. datasets/default). With --json: one JSON
+        /// object per episode (JSON lines) instead of a table.
         dataset: PathBuf,
-        /// JSON lines instead of a table.
-        #[arg(long)]
-        json: bool,
     },
     /// Show one episode: task, label, streams, rates, gaps, and for an
     /// episode with cameras their sync report (capture stamps against the
     /// follower joint states, frame-time jitter, capture-to-recorder latency).
     Info {
-        /// Episode file.
+        /// Episode file. With --json: one object (start, robot, end with
+        /// the streams, the cameras' sync report, recovery).
         episode: PathBuf,
-        /// Print one JSON object (start, robot, end with the streams,
-        /// cameras' sync report, recovery) instead of text.
-        #[arg(long)]
-        json: bool,
     },
     /// Export finished episodes to another format: `--format lerobot-v3`
     /// writes a LeRobot v3.0 dataset (parquet tables, H.264 MP4 videos,
@@ -250,7 +249,11 @@ fn stop_flag() -> Result<Arc<AtomicBool>> {
     Ok(stop)
 }
 
-fn print_state(state: &CollectorState) {
+fn print_state(state: &CollectorState, out: Output) {
+    if out.is_json() {
+        println!("{}", serde_json::to_value(state).unwrap_or_default());
+        return;
+    }
     let phase = match state.phase {
         CollectorState::RECORDING => "recording",
         CollectorState::RESETTING => "resetting",
@@ -282,7 +285,7 @@ fn print_state(state: &CollectorState) {
     }
 }
 
-fn control(args: &ControlArgs, command: u8, task: &str, operator: &str) -> Result<ExitCode> {
+fn control(args: &ControlArgs, command: u8, task: &str, operator: &str, out: Output) -> Result<ExitCode> {
     let session = Session::open(client_config(&[&args.node], Some(Duration::from_secs(5)))?).with_context(|| {
         format!(
             "cannot reach the robot node at {} within 5 s: is openarm-node running?",
@@ -304,10 +307,13 @@ fn control(args: &ControlArgs, command: u8, task: &str, operator: &str) -> Resul
         )
         .map_err(anyhow::Error::msg)?;
     if state.last_request_accepted {
-        print_state(&state);
+        print_state(&state, out);
         Ok(ExitCode::SUCCESS)
     } else {
-        println!("refused: {}", state.last_request_reason);
+        out.result(
+            &serde_json::json!({ "refused": state.last_request_reason, "exit_code": 3 }),
+            || format!("refused: {}", state.last_request_reason),
+        );
         Ok(ExitCode::from(3))
     }
 }
@@ -327,6 +333,7 @@ fn record(
     max_queue_mib: u64,
     start: Option<&str>,
     duration_secs: Option<f64>,
+    out: Output,
 ) -> Result<ExitCode> {
     if !(chunk_secs > 0.0 && chunk_secs <= 60.0) {
         bail!("--chunk-secs {chunk_secs}: use a value in (0, 60]; 1 s bounds what a crash can lose");
@@ -337,7 +344,7 @@ fn record(
     let zenoh_config = match listen {
         Some(l) => endpoints_config(&[l], &[node])?,
         None => {
-            eprintln!("collector: connecting to the robot node at {node} (waiting for it to start)");
+            tracing::info!("connecting to the robot node at {node} (waiting for it to start)");
             client_config(&[node], None)?
         }
     };
@@ -359,12 +366,24 @@ fn record(
     };
     let (recorder, notes) = collector::recorder::spawn(session.clone(), config, recover)?;
     for note in &notes {
-        eprintln!("collector: {note}");
+        tracing::info!("{note}");
     }
-    eprintln!(
-        "collector: recording robot `{robot}` from {node} into {}; episode commands on openarm/{robot}/collector/control; Ctrl-C to stop",
+    tracing::info!(
+        "recording robot `{robot}` from {node} into {}; episode commands on openarm/{robot}/collector/control; Ctrl-C to stop",
         datasets_dir.join(dataset).display()
     );
+    if out.is_json() {
+        println!(
+            "{}",
+            serde_json::json!({
+                "event": "started",
+                "robot": robot,
+                "node": node,
+                "dataset": datasets_dir.join(dataset),
+                "notes": notes,
+            })
+        );
+    }
     let stop = stop_flag()?;
     let client = ControlClient::new(&session, robot)?;
     if let Some(task) = start {
@@ -385,13 +404,13 @@ fn record(
                 )
                 .map_err(anyhow::Error::msg)?;
             if state.last_request_accepted {
-                eprintln!("collector: episode {} started", state.episode_index);
+                tracing::info!(episode = state.episode_index, "episode {} started", state.episode_index);
                 break;
             }
             if Instant::now() > deadline {
                 bail!("cannot start an episode: {}", state.last_request_reason);
             }
-            eprintln!("collector: not started yet ({}); retrying", state.last_request_reason);
+            tracing::info!("not started yet ({}); retrying", state.last_request_reason);
             std::thread::sleep(Duration::from_millis(500));
         }
     }
@@ -405,9 +424,7 @@ fn record(
         if last_report.elapsed() >= Duration::from_secs(5) {
             last_report = Instant::now();
             let s = recorder.stats();
-            eprintln!(
-                "collector: {} received, {} written, queue {} (max {}), {} dropped (queue full), {} write errors, \
-                 a kill -9 now would lose {:.2} s (beyond the bound at {} ticks so far)",
+            let (received, written, queued, max_queued, dropped, errors, unsaved_s, exceeded) = (
                 s.received.load(Ordering::Relaxed),
                 s.written.load(Ordering::Relaxed),
                 s.queued.load(Ordering::Relaxed),
@@ -415,16 +432,41 @@ fn record(
                 s.dropped_queue_full.load(Ordering::Relaxed),
                 s.write_errors.load(Ordering::Relaxed),
                 s.unsaved_ms.load(Ordering::Relaxed) as f64 * 1e-3,
-                s.bound_exceeded_ticks.load(Ordering::Relaxed)
+                s.bound_exceeded_ticks.load(Ordering::Relaxed),
             );
+            tracing::info!(
+                "{received} received, {written} written, queue {queued} (max {max_queued}), {dropped} dropped \
+                 (queue full), {errors} write errors, a kill -9 now would lose {unsaved_s:.2} s (beyond the bound \
+                 at {exceeded} ticks so far)"
+            );
+            if out.is_json() {
+                println!(
+                    "{}",
+                    serde_json::json!({
+                        "event": "status",
+                        "received": received,
+                        "written": written,
+                        "queued": queued,
+                        "max_queued": max_queued,
+                        "dropped_queue_full": dropped,
+                        "write_errors": errors,
+                        "unsaved_s": unsaved_s,
+                        "bound_exceeded_ticks": exceeded,
+                    })
+                );
+            }
         }
     }
     recorder.stop();
-    eprintln!("collector: stopped; every episode is finished on disk");
+    tracing::info!("stopped; every episode is finished on disk");
+    if out.is_json() {
+        println!("{}", serde_json::json!({ "event": "stopped" }));
+    }
     Ok(ExitCode::SUCCESS)
 }
 
 fn ls(dataset: &Path, json: bool) -> Result<ExitCode> {
+    // JSON lines: one object per episode (an empty dataset prints none).
     let ds = Dataset::at(dataset).with_context(|| format!("{} is not a dataset folder", dataset.display()))?;
     let listing = ds.episodes();
     if json {
@@ -584,7 +626,7 @@ fn info(path: &Path, json: bool) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn validate_paths(paths: &[PathBuf]) -> Result<ExitCode> {
+fn validate_paths(paths: &[PathBuf], out: Output) -> Result<ExitCode> {
     let mut files = Vec::new();
     for p in paths {
         if p.is_dir() {
@@ -595,8 +637,14 @@ fn validate_paths(paths: &[PathBuf]) -> Result<ExitCode> {
         }
     }
     let mut bad = 0;
+    let mut reports = Vec::new();
     for f in &files {
         let r = validate(f)?;
+        if out.is_json() {
+            bad += usize::from(!r.is_valid());
+            reports.push(serde_json::json!({ "valid": r.is_valid(), "report": r }));
+            continue;
+        }
         if r.is_valid() {
             println!("ok    {} ({} chunks, {} messages)", f.display(), r.chunks, r.messages);
         } else {
@@ -607,11 +655,13 @@ fn validate_paths(paths: &[PathBuf]) -> Result<ExitCode> {
             }
         }
     }
-    println!("{} files, {} with problems", files.len(), bad);
+    out.result(&serde_json::json!({ "files": reports, "with_problems": bad }), || {
+        format!("{} files, {} with problems", files.len(), bad)
+    });
     Ok(if bad == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
 }
 
-fn recover(input: &Path, output: Option<&Path>) -> Result<ExitCode> {
+fn recover(input: &Path, output: Option<&Path>, out: Output) -> Result<ExitCode> {
     let name = input
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -632,6 +682,13 @@ fn recover(input: &Path, output: Option<&Path>) -> Result<ExitCode> {
             openarm_episode::recover(input, &out)?
         }
     };
+    if quick_summary(&report.output).is_err() {
+        bail!("the recovered file does not read back: please report this");
+    }
+    if out.is_json() {
+        println!("{}", serde_json::to_value(&report)?);
+        return Ok(ExitCode::SUCCESS);
+    }
     println!(
         "recovered {} → {}: {} messages in {} complete chunks{}",
         report.input.display(),
@@ -647,13 +704,11 @@ fn recover(input: &Path, output: Option<&Path>) -> Result<ExitCode> {
             )
         }
     );
-    if quick_summary(&report.output).is_err() {
-        bail!("the recovered file does not read back: please report this");
-    }
     Ok(ExitCode::SUCCESS)
 }
 
 fn run(args: Args) -> Result<ExitCode> {
+    let out = args.common.output();
     match args.command {
         Command::Record {
             dataset,
@@ -683,23 +738,24 @@ fn run(args: Args) -> Result<ExitCode> {
             max_queue_mib,
             start.as_deref(),
             duration_secs,
+            out,
         ),
         Command::Start {
             task,
             operator,
             control: c,
-        } => control(&c, EpisodeCommand::START, &task, &operator),
-        Command::Stop { control: c } => control(&c, EpisodeCommand::STOP, "", ""),
-        Command::Discard { control: c } => control(&c, EpisodeCommand::DISCARD, "", ""),
+        } => control(&c, EpisodeCommand::START, &task, &operator, out),
+        Command::Stop { control: c } => control(&c, EpisodeCommand::STOP, "", "", out),
+        Command::Discard { control: c } => control(&c, EpisodeCommand::DISCARD, "", "", out),
         Command::Mark { label, control: c } => {
             let code = match label.as_str() {
                 "success" => EpisodeCommand::MARK_SUCCESS,
                 "failure" => EpisodeCommand::MARK_FAILURE,
                 other => bail!("unknown label `{other}`: use success or failure"),
             };
-            control(&c, code, "", "")
+            control(&c, code, "", "", out)
         }
-        Command::ResetDone { control: c } => control(&c, EpisodeCommand::RESET_DONE, "", ""),
+        Command::ResetDone { control: c } => control(&c, EpisodeCommand::RESET_DONE, "", "", out),
         Command::Status { control: c } => {
             let session =
                 Session::open(client_config(&[&c.node], Some(Duration::from_secs(5)))?).with_context(|| {
@@ -711,17 +767,17 @@ fn run(args: Args) -> Result<ExitCode> {
             let client = ControlClient::new(&session, &c.robot)?;
             match client.next_state(Duration::from_secs_f64(c.timeout_secs.min(5.0))) {
                 Some(s) => {
-                    print_state(&s);
+                    print_state(&s, out);
                     Ok(ExitCode::SUCCESS)
                 }
                 None => bail!("no collector state via {}: is `collector record` running?", c.node),
             }
         }
-        Command::Ls { dataset, json } => ls(&dataset, json),
-        Command::Info { episode, json } => info(&episode, json),
-        Command::Validate { paths } => validate_paths(&paths),
-        Command::Export(args) => export_cmd::run(&args),
-        Command::Recover { input, output } => recover(&input, output.as_deref()),
+        Command::Ls { dataset } => ls(&dataset, out.is_json()),
+        Command::Info { episode } => info(&episode, out.is_json()),
+        Command::Validate { paths } => validate_paths(&paths, out),
+        Command::Export(args) => export_cmd::run(&args, out),
+        Command::Recover { input, output } => recover(&input, output.as_deref(), out),
         Command::Replay {
             episode,
             speed,
@@ -746,6 +802,11 @@ fn run(args: Args) -> Result<ExitCode> {
                     ..Default::default()
                 };
                 let report = collector::can_replay::replay_can_with(&ep, &options)?;
+                let code = if report.is_exact() { 0 } else { 1 };
+                if out.is_json() {
+                    println!("{}", can_replay_json(&report));
+                    return Ok(ExitCode::from(code));
+                }
                 println!(
                     "{} cycles replayed ({} missing in the recording), {} mode requests and {} autonomous commands \
                      applied; the node started {}",
@@ -781,11 +842,7 @@ fn run(args: Args) -> Result<ExitCode> {
                     Ok(()) => println!("exact"),
                     Err(e) => println!("NOT exact: {e}"),
                 }
-                return Ok(if report.is_exact() {
-                    ExitCode::SUCCESS
-                } else {
-                    ExitCode::from(1)
-                });
+                return Ok(ExitCode::from(code));
             }
             let session = Session::open(client_config(&[&connect], Some(Duration::from_secs(5)))?)
                 .with_context(|| format!("cannot reach {connect} within 5 s: is openarm-node running?"))?;
@@ -801,6 +858,10 @@ fn run(args: Args) -> Result<ExitCode> {
                     },
                     &stop,
                 )?;
+                if out.is_json() {
+                    println!("{}", serde_json::to_value(&report)?);
+                    return Ok(ExitCode::SUCCESS);
+                }
                 println!(
                     "aligned in {:.2} s, played {} points in {:.2} s{}",
                     report.align_s,
@@ -822,10 +883,12 @@ fn run(args: Args) -> Result<ExitCode> {
                 },
                 &stop,
             )?;
-            println!(
-                "published {} messages under openarm/{as_robot}/ ({} left out), {:.2} s recorded in {:.2} s",
-                report.published, report.skipped, report.recorded_s, report.wall_s
-            );
+            out.result(&serde_json::to_value(&report)?, || {
+                format!(
+                    "published {} messages under openarm/{as_robot}/ ({} left out), {:.2} s recorded in {:.2} s",
+                    report.published, report.skipped, report.recorded_s, report.wall_s
+                )
+            });
             Ok(ExitCode::SUCCESS)
         }
         Command::Bench {
@@ -835,7 +898,7 @@ fn run(args: Args) -> Result<ExitCode> {
             ..
         } => {
             let hog = hog_threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(2, usize::from));
-            collector::bench::kills(kills, hog, seed)?;
+            bench::kills(kills, hog, seed)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Bench {
@@ -845,18 +908,62 @@ fn run(args: Args) -> Result<ExitCode> {
             kills: None,
             ..
         } => {
-            collector::bench::run(seconds, episodes, offline)?;
+            bench::run(seconds, episodes, offline)?;
             Ok(ExitCode::SUCCESS)
         }
     }
 }
 
+/// The CAN replay's report as one JSON object.
+fn can_replay_json(report: &collector::can_replay::CanReplayReport) -> serde_json::Value {
+    use collector::can_replay::{Divergence, ReplayStart};
+    let divergence = |d: &Option<Divergence>| {
+        d.as_ref().map(|d| {
+            serde_json::json!({
+                "cycle": d.cycle,
+                "arm": d.arm,
+                "motor": d.motor,
+                "field": d.field,
+                "recorded": d.recorded,
+                "replayed": d.replayed,
+            })
+        })
+    };
+    serde_json::json!({
+        "exact": report.is_exact(),
+        "not_exact_because": report.check_exact().err().map(|e| e.to_string()),
+        "start": match report.start {
+            ReplayStart::StartUp => serde_json::json!({ "from": "start-up" }),
+            ReplayStart::Snapshot { cycle } => serde_json::json!({ "from": "snapshot", "cycle": cycle }),
+        },
+        "cycles": report.cycles,
+        "cycles_missing": report.cycles_missing,
+        "mode_requests": report.mode_requests,
+        "commands_applied": report.commands_applied,
+        "error_frames_not_replayed": report.error_frames_not_replayed,
+        "receive_times_compared": report.receive_times_compared,
+        "arms": report.arms.iter().map(|a| serde_json::json!({
+            "name": a.name,
+            "states_compared": a.states_compared,
+            "states_identical": a.states_identical,
+            "sends_matched": a.sends.sends_matched,
+            "sends_mismatched": a.sends.sends_mismatched,
+            "sends_missing": a.sends.sends_missing,
+            "replies_unread": a.sends.replies_unread,
+            "first_difference": divergence(&a.first_difference),
+            "first_send_difference": divergence(&a.first_send_difference),
+        })).collect::<Vec<_>>(),
+    })
+}
+
 fn main() -> ExitCode {
-    match run(Args::parse()) {
+    let args = Args::parse();
+    if let Err(code) = args.common.init_logging("collector") {
+        return code;
+    }
+    let out = args.common.output();
+    match run(args) {
         Ok(code) => code,
-        Err(e) => {
-            eprintln!("error: {}", openarm_report::report(e.as_ref()));
-            ExitCode::FAILURE
-        }
+        Err(e) => out.fail("error: ", e.as_ref(), 1),
     }
 }

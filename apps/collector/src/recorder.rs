@@ -385,7 +385,10 @@ impl Worker {
             Err(e) => {
                 self.stats.write_errors.fetch_add(1, Ordering::Relaxed);
                 let path = writer.path().display().to_string();
-                eprintln!("collector: {e}; the episode stops here and stays in {path} for `collector recover`");
+                tracing::error!(
+                    episode = writer.start().episode_index,
+                    "{e}; the episode stops here and stays in {path} for `collector recover`"
+                );
                 self.last_request.2 = format!("write failed: {e}");
                 // Leave the .part as it is: every complete chunk is on the disk.
                 self.phase = Phase::Idle;
@@ -398,7 +401,7 @@ impl Worker {
             Phase::Recording { writer, .. } => {
                 if let Err(e) = writer.tick(openarm_episode::unix_now_ns()) {
                     self.stats.write_errors.fetch_add(1, Ordering::Relaxed);
-                    eprintln!("collector: {e}");
+                    tracing::error!(episode = writer.start().episode_index, "{e}");
                 }
             }
             Phase::Resetting { until } if Instant::now() >= *until => self.phase = Phase::Idle,
@@ -435,8 +438,8 @@ impl Worker {
             self.stats.bound_exceeded_ticks.fetch_add(1, Ordering::Relaxed);
             if self.warned_at.is_none_or(|t| t.elapsed() >= Duration::from_secs(5)) {
                 self.warned_at = Some(Instant::now());
-                eprintln!(
-                    "collector: warning: a kill -9 now would lose the last {:.2} s (the bound is {:.2} s): \
+                tracing::warn!(
+                    "a kill -9 now would lose the last {:.2} s (the bound is {:.2} s): \
                      the writer is behind ({} samples queued); the machine is too busy for it",
                     e.unsaved_s,
                     e.loss_bound_s,
@@ -538,8 +541,9 @@ impl Worker {
             // Written like a sample: counted, and a write error ends the
             // episode as it would there.
             Ok((_, bytes)) => self.sample(&key, openarm_episode::unix_now_ns(), &bytes),
-            Err(e) => eprintln!(
-                "collector: episode {index} has no controller snapshot ({e}); a CAN replay can start it only if it \
+            Err(e) => tracing::warn!(
+                episode = index,
+                "episode {index} has no controller snapshot ({e}); a CAN replay can start it only if it \
                  holds the node's start-up (cycle 0)"
             ),
         }
@@ -568,15 +572,17 @@ impl Worker {
             Ok(file) => {
                 // The cadence report, for the operator's terminal.
                 let gaps: u64 = end.streams.iter().map(|s| s.gaps).sum();
-                eprintln!(
-                    "collector: episode {index} ({reason}, {}) {:.1} s, {} messages, {gaps} sequence gaps → {}",
+                tracing::info!(
+                    episode = index,
+                    "episode {index} ({reason}, {}) {:.1} s, {} messages, {gaps} sequence gaps → {}",
                     label,
                     end.duration_s,
                     end.messages,
                     file.display()
                 );
                 if let Some(e) = &end.exposure {
-                    eprintln!(
+                    tracing::info!(
+                        episode = index,
                         "  crash safety: a kill -9 would have lost at most {:.2} s (bound {:.2} s{}), a power cut {}",
                         e.max_unsaved_s,
                         e.loss_bound_s,
@@ -592,13 +598,15 @@ impl Worker {
                     );
                 }
                 if !skipped.is_empty() {
-                    eprintln!(
+                    tracing::info!(
+                        episode = index,
                         "  not recorded (keys outside the message contract, no schema): {}",
                         skipped.join(", ")
                     );
                 }
                 for s in &end.streams {
-                    eprintln!(
+                    tracing::info!(
+                        episode = index,
                         "  {:<44} {:>8.1} Hz  largest interval {:>7.1} ms  gaps {} ({} missing)",
                         s.topic,
                         s.rate_hz,

@@ -47,7 +47,7 @@ pub struct RepublishOptions {
 }
 
 /// What a republish did.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct RepublishReport {
     /// Messages published.
     pub published: u64,
@@ -133,7 +133,7 @@ pub struct DriveOptions {
 }
 
 /// What [`drive_followers`] did.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct DriveReport {
     /// Trajectory points sent per follower.
     pub points: u64,

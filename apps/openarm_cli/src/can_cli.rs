@@ -26,9 +26,9 @@ use serde::Serialize;
 #[derive(Debug, Parser)]
 #[command(name = "openarm-can", version)]
 pub struct Cli {
-    /// Print machine-readable JSON instead of text.
-    #[arg(long, global = true)]
-    pub json: bool,
+    /// --json (results and errors as JSON) and --log-format.
+    #[command(flatten)]
+    pub common: openarm_report::CommonArgs,
     #[command(flatten)]
     pub bus: BusArgs,
     #[command(subcommand)]
@@ -997,16 +997,26 @@ fn demo(session: &mut Session, phase_secs: f64, json: bool) -> Result<String> {
     ))
 }
 
+/// The name of a one-motor command in JSON results.
+fn command_name(command: &Command) -> &'static str {
+    match command {
+        Command::Enable => "enable",
+        Command::Disable => "disable",
+        Command::ClearError => "clear-error",
+        _ => "command",
+    }
+}
+
 /// Run a parsed command line; returns what to print.
 pub fn run(cli: &Cli) -> Result<String> {
     match &cli.command {
-        CanCommand::Encode(args) => return encode(args, cli.json),
-        CanCommand::Decode(args) => return decode(args, cli.json),
-        CanCommand::Discover { max_id } => return discover(&cli.bus, *max_id, cli.json),
+        CanCommand::Encode(args) => return encode(args, cli.common.json),
+        CanCommand::Decode(args) => return decode(args, cli.common.json),
+        CanCommand::Discover { max_id } => return discover(&cli.bus, *max_id, cli.common.json),
         _ => {}
     }
     let mut session = open_session(&cli.bus)?;
-    let json = cli.json;
+    let json = cli.common.json;
     let out = match &cli.command {
         CanCommand::Status => status(&mut session, json)?,
         CanCommand::Registers { motor } => registers(&mut session, motor, json)?,
@@ -1035,6 +1045,16 @@ pub fn run(cli: &Cli) -> Result<String> {
             if *save {
                 session.arm.save_to_flash(i)?;
             }
+            if json {
+                return Ok(serde_json::json!({
+                    "motor": motor,
+                    "rid": r.0,
+                    "register": r.name(),
+                    "value": echoed.as_f64(),
+                    "saved_to_flash": *save,
+                })
+                .to_string());
+            }
             format!(
                 "{motor} {r} = {echoed}{}",
                 if *save {
@@ -1052,7 +1072,11 @@ pub fn run(cli: &Cli) -> Result<String> {
                 session.arm.command_one(i, &Command::Disable)?;
                 done.push(session.arm.motors().nth(i).map(|m| m.name.clone()).unwrap_or_default());
             }
-            format!("zero set at the current position: {}", done.join(", "))
+            if json {
+                serde_json::json!({ "zero_set": done }).to_string()
+            } else {
+                format!("zero set at the current position: {}", done.join(", "))
+            }
         }
         CanCommand::Enable { motor } | CanCommand::Disable { motor } | CanCommand::ClearError { motor } => {
             let command = match &cli.command {
@@ -1061,13 +1085,19 @@ pub fn run(cli: &Cli) -> Result<String> {
                 _ => Command::ClearError,
             };
             let mut lines = Vec::new();
+            let mut motors = Vec::new();
             for i in motor_indices(&session.arm, motor)? {
                 session.arm.command_one(i, &command)?;
                 let st = session.arm.state(i).map(|s| s.status.to_string()).unwrap_or_default();
                 let name = session.arm.motors().nth(i).map(|m| m.name.clone()).unwrap_or_default();
                 lines.push(format!("{name}: {st}"));
+                motors.push(serde_json::json!({ "motor": name, "status": st }));
             }
-            lines.join("\n")
+            if json {
+                serde_json::json!({ "command": command_name(&command), "motors": motors }).to_string()
+            } else {
+                lines.join("\n")
+            }
         }
         CanCommand::Monitor { rate_hz, duration_secs } => monitor(&mut session, *rate_hz, *duration_secs, json)?,
         CanCommand::Demo { phase_secs } => demo(&mut session, *phase_secs, json)?,

@@ -14,9 +14,9 @@ use serde::Serialize;
 #[derive(Debug, Parser)]
 #[command(name = "openarm-kin", version)]
 pub struct Cli {
-    /// Print JSON instead of text.
-    #[arg(long, global = true)]
-    pub json: bool,
+    /// --json (results and errors as JSON) and --log-format.
+    #[command(flatten)]
+    pub common: openarm_report::CommonArgs,
     #[command(subcommand)]
     pub command: KinCommand,
 }
@@ -164,7 +164,7 @@ struct IkOut {
 
 /// Run a parsed command line; returns what to print and whether it succeeded.
 pub fn run(cli: &Cli) -> Result<(String, bool)> {
-    let json = cli.json;
+    let json = cli.common.json;
     match &cli.command {
         KinCommand::Fk { arm, q, frame } => {
             let model = arm.arm()?;

@@ -374,3 +374,44 @@ fn the_demo_holds_tracks_and_falls() {
     assert_eq!(j["missed_replies"], 0, "{j}");
     assert_eq!(j["cycles"], 800);
 }
+
+/// Every command that acts on motors answers `--json` with one object, and
+/// a failure under `--json` is `{"error", "exit_code"}` on stdout.
+#[test]
+fn motor_commands_answer_json_and_so_do_their_errors() {
+    let sim = ["--sim", "--timeout-ms", "500", "--json"];
+    let with = |rest: &[&str]| json(&can(&[&sim[..], rest].concat()));
+    let j = with(&["write", "--motor", "j3", "KP_APR", "0.5"]);
+    assert_eq!(j["motor"], "j3");
+    assert_eq!(j["register"], "KP_APR");
+    assert_eq!(j["value"].as_f64(), Some(0.5), "the motor's echo: {j}");
+    assert_eq!(j["saved_to_flash"], false);
+    let j = with(&["set-zero", "--motor", "j2"]);
+    assert_eq!(j["zero_set"], serde_json::json!(["j2"]));
+    for (command, status) in [
+        ("enable", "enabled"),
+        ("disable", "disabled"),
+        ("clear-error", "disabled"),
+    ] {
+        let j = with(&[command, "--motor", "all"]);
+        assert_eq!(j["command"], command);
+        let motors = j["motors"].as_array().unwrap();
+        assert_eq!(motors.len(), 8, "{j}");
+        assert!(
+            motors
+                .iter()
+                .all(|m| m["status"].as_str().is_some_and(|s| s.contains(status))),
+            "{command}: {j}"
+        );
+    }
+    let o = can(&[&sim[..], &["read", "--motor", "j9", "VMAX"]].concat());
+    assert_eq!(o.status.code(), Some(1));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("{e}: {}", stdout(&o)));
+    assert!(j["error"].as_str().unwrap().contains("no motor `j9`"), "{j}");
+    assert_eq!(j["exit_code"], 1);
+    assert!(
+        stderr(&o).is_empty(),
+        "the error went to stdout as JSON: {}",
+        stderr(&o)
+    );
+}

@@ -61,6 +61,8 @@ struct Args {
     /// Seconds after start for --screenshot.
     #[arg(long, value_parser = openarm_report::secs_arg, default_value_t = 8.0, requires = "screenshot")]
     screenshot_after_secs: f64,
+    #[command(flatten)]
+    common: openarm_report::CommonArgs,
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -118,6 +120,8 @@ struct App {
     persist: bool,
     shot: Option<(PathBuf, Shot)>,
     failed: Arc<Mutex<Option<String>>>,
+    /// --json: the screenshot's result as one JSON object.
+    json: bool,
 }
 
 impl App {
@@ -153,7 +157,33 @@ impl App {
                         .filter(|f| f.frame.as_ref().is_some_and(|s| s.is_fresh(now)))
                         .count();
                     let cameras = c.cameras.len();
+                    let mode = c
+                        .mode
+                        .as_ref()
+                        .map_or("unknown", |m| openarm_msgs::ModeState::mode_name(m.msg.mode));
+                    let policy = match &c.telemetry {
+                        Some(t) if operator_ui::synthetic::is_synthetic(&t.msg) => "synthetic",
+                        Some(_) => "policy",
+                        None => "none",
+                    };
                     match result {
+                        Ok(()) if self.json => println!(
+                            "{}",
+                            serde_json::json!({
+                                "screenshot": path,
+                                "width_px": image.size[0],
+                                "height_px": image.size[1],
+                                "node_alive": c.node_alive(now),
+                                "collector_alive": c.collector_alive(now),
+                                "policy_alive": c.policy_alive(now),
+                                "telemetry": policy,
+                                "arms_live": live,
+                                "arms": c.arms.len(),
+                                "cameras_live": cameras_live,
+                                "cameras": cameras,
+                                "mode": mode,
+                            })
+                        ),
                         Ok(()) => println!(
                             "screenshot {} ({}x{} px): node {}, collector {}, policy {}{}, arms live {live}/{}, cameras live {cameras_live}/{cameras}, mode {}",
                             path.display(),
@@ -168,9 +198,7 @@ impl App {
                                 None => "",
                             },
                             c.arms.len(),
-                            c.mode
-                                .as_ref()
-                                .map_or("unknown", |m| openarm_msgs::ModeState::mode_name(m.msg.mode)),
+                            mode,
                         ),
                         Err(e) => {
                             if let Ok(mut f) = self.failed.lock() {
@@ -269,6 +297,7 @@ fn run(args: Args) -> Result<ExitCode> {
                 persist,
                 shot,
                 failed: app_failed,
+                json: args.common.json,
             }))
         }),
     );
@@ -291,18 +320,18 @@ fn synthetic(args: &Args, rate_hz: f64, duration_secs: Option<f64>) -> Result<Ex
     let config = zenoh_config(args)?;
     // Opening waits for the node (it may start after this); say so.
     match &args.zenoh_config {
-        Some(path) => eprintln!(
+        Some(path) => tracing::info!(
             "synthetic telemetry: connecting with the Zenoh configuration {}",
             path.display()
         ),
-        None => eprintln!(
+        None => tracing::info!(
             "synthetic telemetry: connecting to the robot node at {} (waiting for it to start)",
             args.node
         ),
     }
     let session = openarm_transport::Session::open(config)?;
     let publisher = session.publisher::<openarm_msgs::PolicyTelemetry>(&keys.policy_telemetry(), false)?;
-    eprintln!(
+    tracing::info!(
         "publishing synthetic policy telemetry on {} at {rate_hz} Hz",
         publisher.key()
     );
@@ -324,11 +353,13 @@ fn synthetic(args: &Args, rate_hz: f64, duration_secs: Option<f64>) -> Result<Ex
 }
 
 fn main() -> ExitCode {
-    match run(Args::parse()) {
+    let args = Args::parse();
+    if let Err(code) = args.common.init_logging("openarm-console") {
+        return code;
+    }
+    let output = args.common.output();
+    match run(args) {
         Ok(code) => code,
-        Err(e) => {
-            eprintln!("openarm-console: {}", openarm_report::report(e.as_ref()));
-            ExitCode::FAILURE
-        }
+        Err(e) => output.fail("openarm-console: ", e.as_ref(), 1),
     }
 }

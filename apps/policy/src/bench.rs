@@ -654,7 +654,7 @@ pub(crate) fn run_jobs<J: Sync, R: Send>(
                     let (result, line) = work(job);
                     if let Ok(mut r) = results.lock() {
                         if progress {
-                            eprintln!("[{}/{total}] {line}", r.len() + 1);
+                            tracing::info!("[{}/{total}] {line}", r.len() + 1);
                         }
                         r.push(result);
                     }

@@ -8,6 +8,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use mcf_proto::{HeadKind, OrthoVariant};
+use openarm_report::Output;
 use policy::bench::{self, SuiteConfig, Variant};
 use policy::features::ActionFrame;
 use policy::runner::PolicyRunner;
@@ -29,6 +30,8 @@ struct Cli {
     /// at these sizes; the benchmark suite runs --jobs models side by side).
     #[arg(long, global = true, default_value_t = 1)]
     threads: usize,
+    #[command(flatten)]
+    common: openarm_report::CommonArgs,
     #[command(subcommand)]
     command: Command,
 }
@@ -523,18 +526,34 @@ fn first_line(program: &str, args: &[&str]) -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
-fn main() {
+fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    if let Some(e) = with_threads(cli.threads) {
-        eprintln!("policy: cannot set the thread count (re-exec failed: {e}); running with candle's default");
+    // `policy scene` is its own program in the log (the lines say whose they are).
+    let program = if matches!(cli.command, Command::Scene { .. }) {
+        "policy scene"
+    } else {
+        "policy"
+    };
+    if let Err(code) = cli.common.init_logging(program) {
+        return code;
     }
-    if let Err(e) = run(cli) {
-        eprintln!("{}", openarm_report::report(e.as_ref()));
-        std::process::exit(1);
+    if let Some(e) = with_threads(cli.threads) {
+        tracing::warn!("cannot set the thread count (re-exec failed: {e}); running with candle's default");
+    }
+    let output = cli.common.output();
+    match run(cli) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => output.fail("", e.as_ref(), 1),
     }
 }
 
+/// Print a result of `policy`: one JSON object, or the text.
+fn emit(output: Output, value: serde_json::Value, text: impl FnOnce() -> String) {
+    output.result(&value, text);
+}
+
 fn run(cli: Cli) -> Result<()> {
+    let output = cli.common.output();
     match cli.command {
         Command::Train {
             inputs,
@@ -550,7 +569,11 @@ fn run(cli: Cli) -> Result<()> {
             stop_after,
         } => {
             if print_config {
-                print!("{}", toml::to_string(&TrainConfig::default())?);
+                let text = toml::to_string(&TrainConfig::default())?;
+                match output {
+                    Output::Json => println!("{}", serde_json::json!({ "config_toml": text })),
+                    Output::Text => print!("{text}"),
+                }
                 return Ok(());
             }
             let mut tc = match &config {
@@ -577,6 +600,10 @@ fn run(cli: Cli) -> Result<()> {
                 stop_after,
             };
             let report = train::train(&tc, &inputs, &out, resume.as_deref(), options)?;
+            if output.is_json() {
+                println!("{}", serde_json::to_value(&report)?);
+                return Ok(());
+            }
             println!(
                 "trained {} steps at {:.1} steps/s on {} samples ({} held out, {} failed episodes left out)",
                 report.steps_run,
@@ -612,8 +639,13 @@ fn run(cli: Cli) -> Result<()> {
             let (episodes, spec, _) = data::load_episodes(&files, runner.spec().policy_hz, true)?;
             runner.check_data(&spec)?;
             let analysis = analyze::analyze(&runner, &episodes)?;
+            let wrote = analyze::write(&analysis, &out)?;
+            if output.is_json() {
+                println!("{}", serde_json::json!({ "analysis": analysis, "wrote": wrote }));
+                return Ok(());
+            }
             print!("{}", analyze::markdown(&analysis));
-            for path in analyze::write(&analysis, &out)? {
+            for path in wrote {
                 println!("wrote {}", path.display());
             }
         }
@@ -639,10 +671,21 @@ fn run(cli: Cli) -> Result<()> {
                 &openarm_tasks::Perturbation::training(),
                 &demo_noise(clean),
             )?;
-            println!(
-                "wrote {} demonstrations ({attempts} attempts) into {}",
-                per_task * tasks.len(),
-                datasets.join(&name).display()
+            let dataset = datasets.join(&name);
+            emit(
+                output,
+                serde_json::json!({
+                    "demonstrations": per_task * tasks.len(),
+                    "attempts": attempts,
+                    "dataset": dataset,
+                }),
+                || {
+                    format!(
+                        "wrote {} demonstrations ({attempts} attempts) into {}",
+                        per_task * tasks.len(),
+                        dataset.display()
+                    )
+                },
             );
         }
         Command::Eval {
@@ -664,6 +707,8 @@ fn run(cli: Cli) -> Result<()> {
                 rollouts,
                 execution(execute, ensemble_decay),
             )?;
+            let mut rows = Vec::new();
+            let mut text = Vec::new();
             for kind in kinds {
                 let v: Vec<bool> = trials
                     .iter()
@@ -671,15 +716,23 @@ fn run(cli: Cli) -> Result<()> {
                     .map(|t| t.success)
                     .collect();
                 let r = policy::stats::wilson(v.iter().filter(|x| **x).count(), v.len());
-                println!(
+                rows.push(serde_json::json!({
+                    "perturbation": kind.as_str(),
+                    "success_rate": r.rate,
+                    "wilson_low": r.low,
+                    "wilson_high": r.high,
+                    "rollouts": r.trials,
+                }));
+                text.push(format!(
                     "{:<16} {:5.1} % [{:.1}, {:.1}] of {}",
                     kind.as_str(),
                     100.0 * r.rate,
                     100.0 * r.low,
                     100.0 * r.high,
                     r.trials
-                );
+                ));
             }
+            let mut tasks = Vec::new();
             for task in openarm_tasks::TaskKind::ALL {
                 let mine: Vec<bench::Trial> = trials.iter().filter(|t| t.task == task).copied().collect();
                 if mine.is_empty() {
@@ -687,7 +740,13 @@ fn run(cli: Cli) -> Result<()> {
                 }
                 let r = policy::stats::wilson(mine.iter().filter(|t| t.success).count(), mine.len());
                 let failures = bench::failure_counts(&mine);
-                println!(
+                tasks.push(serde_json::json!({
+                    "task": task.as_str(),
+                    "success_rate": r.rate,
+                    "rollouts": r.trials,
+                    "failures": failures.to_string(),
+                }));
+                text.push(format!(
                     "task {:<11} {:5.1} % of {}{}",
                     task.as_str(),
                     100.0 * r.rate,
@@ -697,8 +756,13 @@ fn run(cli: Cli) -> Result<()> {
                     } else {
                         format!("  (failed: {failures})")
                     }
-                );
+                ));
             }
+            emit(
+                output,
+                serde_json::json!({ "perturbations": rows, "tasks": tasks }),
+                || text.join("\n"),
+            );
         }
         Command::Run {
             checkpoint,
@@ -720,6 +784,7 @@ fn run(cli: Cli) -> Result<()> {
             (rate_hz, command_rate_hz, ensemble_decay, rest_posture),
             (!no_approach).then_some(approach_speed_rad_s),
             duration_secs,
+            output,
         )?,
         Command::Scene {
             task,
@@ -728,8 +793,8 @@ fn run(cli: Cli) -> Result<()> {
             node,
             rate_hz,
             duration_secs,
-        } => scene_command(task, instance_seed, &robot, &node, rate_hz, duration_secs)?,
-        Command::Bench { which } => bench_command(which)?,
+        } => scene_command(task, instance_seed, &robot, &node, rate_hz, duration_secs, output)?,
+        Command::Bench { which } => bench_command(which, output)?,
     }
     Ok(())
 }
@@ -741,6 +806,7 @@ fn scene_command(
     endpoint: &str,
     rate_hz: f64,
     duration_secs: Option<f64>,
+    output: Output,
 ) -> Result<()> {
     use std::sync::atomic::{AtomicBool, Ordering};
     if !(rate_hz > 0.0 && rate_hz.is_finite()) {
@@ -767,8 +833,8 @@ fn scene_command(
         let stop = Arc::clone(&stop);
         ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).context("cannot install the signal handler")?;
     }
-    eprintln!(
-        "policy scene: publishing `{}` for robot `{robot}` on {} at {rate_hz} Hz, from the states of {:?}; Ctrl-C stops",
+    tracing::info!(
+        "publishing `{}` for robot `{robot}` on {} at {rate_hz} Hz, from the states of {:?}; Ctrl-C stops",
         task.instruction(),
         keys.scene_state(),
         openarm_tasks::ARM_NAMES
@@ -783,10 +849,10 @@ fn scene_command(
         }
         if said.0 != s.success || said.1 != s.held_by {
             match (s.success, s.held_by) {
-                (true, _) => eprintln!("policy scene: task done (error {:.1} mm)", s.task_error_m * 1e3),
-                (false, Some(arm)) => eprintln!("policy scene: {} holds the object", openarm_tasks::ARM_NAMES[arm]),
-                (false, None) if said.0 => eprintln!(
-                    "policy scene: no longer done ({}, error {:.1} mm)",
+                (true, _) => tracing::info!("task done (error {:.1} mm)", s.task_error_m * 1e3),
+                (false, Some(arm)) => tracing::info!("{} holds the object", openarm_tasks::ARM_NAMES[arm]),
+                (false, None) if said.0 => tracing::info!(
+                    "no longer done ({}, error {:.1} mm)",
                     s.failure.map_or("?", |f| f.as_str()),
                     s.task_error_m * 1e3
                 ),
@@ -796,8 +862,21 @@ fn scene_command(
         }
     }
     let s = tracker.status();
-    eprintln!(
-        "policy scene: stopped after {} updates; {}{}",
+    if output.is_json() {
+        println!(
+            "{}",
+            serde_json::json!({
+                "event": "stopped",
+                "updates": s.updates,
+                "done_at_update": s.done_at_update,
+                "success": s.success,
+                "failure": s.failure.map(|f| f.as_str()),
+                "task_error_m": s.task_error_m,
+            })
+        );
+    }
+    tracing::info!(
+        "stopped after {} updates; {}{}",
         s.updates,
         s.done_at_update
             .map_or(String::new(), |u| format!("done first at update {u}; ")),
@@ -814,7 +893,33 @@ fn scene_command(
     Ok(())
 }
 
-fn bench_command(which: BenchCommand) -> Result<()> {
+/// The end of a benchmark that wrote its report `md` and figures `json`:
+/// the copy to `--write-benchmarks`, then the report and what was written
+/// (with --json only the paths: the figures are in the JSON file).
+fn finish_report(
+    text: &str,
+    md: &std::path::Path,
+    json: &std::path::Path,
+    copy: Option<&std::path::Path>,
+    output: Output,
+) -> Result<()> {
+    if let Some(path) = copy {
+        std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    let mut paths = vec![md, json];
+    paths.extend(copy);
+    if output.is_json() {
+        println!("{}", serde_json::json!({ "wrote": paths }));
+        return Ok(());
+    }
+    print!("{text}");
+    for path in paths {
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+fn bench_command(which: BenchCommand, output: Output) -> Result<()> {
     match which {
         BenchCommand::Suite {
             out,
@@ -908,12 +1013,7 @@ fn bench_command(which: BenchCommand) -> Result<()> {
             let (json, md) = bench::suite_paths(&out);
             std::fs::write(&json, serde_json::to_string_pretty(&results)?)?;
             std::fs::write(&md, &text)?;
-            print!("{text}");
-            println!("wrote {} and {}", md.display(), json.display());
-            if let Some(path) = write_benchmarks {
-                std::fs::write(&path, &text).with_context(|| format!("cannot write {}", path.display()))?;
-                println!("wrote {}", path.display());
-            }
+            finish_report(&text, &md, &json, write_benchmarks.as_deref(), output)?;
         }
         BenchCommand::Frames {
             out,
@@ -947,12 +1047,7 @@ fn bench_command(which: BenchCommand) -> Result<()> {
             std::fs::write(&json, serde_json::to_string_pretty(&runs)?)
                 .with_context(|| format!("cannot write {}", json.display()))?;
             std::fs::write(&md, &text).with_context(|| format!("cannot write {}", md.display()))?;
-            print!("{text}");
-            println!("wrote {} and {}", md.display(), json.display());
-            if let Some(path) = write_benchmarks {
-                std::fs::write(&path, &text).with_context(|| format!("cannot write {}", path.display()))?;
-                println!("wrote {}", path.display());
-            }
+            finish_report(&text, &md, &json, write_benchmarks.as_deref(), output)?;
         }
         BenchCommand::Baselines { rollouts } => {
             let began = std::time::Instant::now();
@@ -960,6 +1055,17 @@ fn bench_command(which: BenchCommand) -> Result<()> {
             let rows = bench::baselines(rollouts, &replays);
             std::fs::remove_dir_all(&replays).ok();
             let rows = rows?;
+            if output.is_json() {
+                let rows: Vec<_> = rows
+                    .iter()
+                    .map(|(label, trials)| serde_json::json!({ "row": label, "trials": trials }))
+                    .collect();
+                println!(
+                    "{}",
+                    serde_json::json!({ "rollouts": rollouts, "machine": bench::machine(), "rows": rows })
+                );
+                return Ok(());
+            }
             println!(
                 "`policy bench baselines --rollouts {rollouts}`, commit {}, {}, {}, {:.0} s wall; \
                  success % with Wilson 95 % interval of n rollouts:\n",
@@ -977,6 +1083,18 @@ fn bench_command(which: BenchCommand) -> Result<()> {
         BenchCommand::Inference { checkpoint, iterations } => {
             let runner = PolicyRunner::load(&checkpoint)?;
             let l = bench::inference_latency(&runner, iterations)?;
+            if output.is_json() {
+                println!(
+                    "{}",
+                    serde_json::json!({
+                        "head": runner.meta().model.head.kind.as_str(),
+                        "horizon": runner.meta().model.head.horizon,
+                        "latency": l,
+                        "machine": bench::machine(),
+                    })
+                );
+                return Ok(());
+            }
             println!(
                 "observation → action chunk ({} head, H = {}): p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs over {} calls ({})",
                 runner.meta().model.head.kind.as_str(),
@@ -1011,6 +1129,10 @@ fn bench_command(which: BenchCommand) -> Result<()> {
             };
             let points = bench::data_efficiency(&cfg, &demos, &out, true)?;
             std::fs::write(out.join("curve.json"), serde_json::to_string_pretty(&points)?)?;
+            if output.is_json() {
+                println!("{}", serde_json::json!({ "wrote": [out.join("curve.json")] }));
+                return Ok(());
+            }
             println!(
                 "`{}`, commit {}, {}, {}, {:.0} min wall; {steps} steps per run, seeds {:?}, {rollouts} rollouts per task and level, executed as `policy run`; success % with Wilson 95 % interval, pooled over seeds and tasks:\n",
                 command_line(),
@@ -1025,10 +1147,21 @@ fn bench_command(which: BenchCommand) -> Result<()> {
         BenchCommand::Train { batch_size, steps } => {
             for head in [HeadKind::Mlp, HeadKind::Full] {
                 let rate = bench::training_throughput(head, 40, &[256, 256], batch_size, steps)?;
-                println!(
-                    "{:<8} batch {batch_size}: {rate:.1} steps/s ({})",
-                    head.as_str(),
-                    bench::machine()
+                emit(
+                    output,
+                    serde_json::json!({
+                        "head": head.as_str(),
+                        "batch_size": batch_size,
+                        "steps_per_s": rate,
+                        "machine": bench::machine(),
+                    }),
+                    || {
+                        format!(
+                            "{:<8} batch {batch_size}: {rate:.1} steps/s ({})",
+                            head.as_str(),
+                            bench::machine()
+                        )
+                    },
                 );
             }
         }
@@ -1036,6 +1169,10 @@ fn bench_command(which: BenchCommand) -> Result<()> {
     Ok(())
 }
 
+#[expect(
+    clippy::too_many_arguments,
+    reason = "one per command-line flag, and the output mode"
+)]
 fn run_node(
     checkpoint: &std::path::Path,
     task: Option<String>,
@@ -1044,6 +1181,7 @@ fn run_node(
     (rate_hz, command_rate_hz, ensemble_decay, rest_posture): (f64, f64, f64, policy::node::RestPosture),
     approach_speed_rad_s: Option<f64>,
     duration_secs: Option<f64>,
+    output: Output,
 ) -> Result<()> {
     use std::sync::atomic::Ordering;
     let runner = PolicyRunner::load(checkpoint).with_context(|| format!("cannot load {}", checkpoint.display()))?;
@@ -1078,7 +1216,7 @@ fn run_node(
                 "the robot node `{robot}` at {endpoint} did not answer for 2 minutes"
             ));
         }
-        eprintln!("policy: waiting for the robot node `{robot}` ({e})");
+        tracing::info!("waiting for the robot node `{robot}` ({e})");
     }
     let running = policy::node::start(runner, &session, config)?;
     let stop = running.stop_flag();
@@ -1086,9 +1224,15 @@ fn run_node(
         let stop = std::sync::Arc::clone(&stop);
         ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).context("cannot install the signal handler")?;
     }
-    eprintln!(
-        "policy: driving `{robot}` ({task}) at {rate_hz} Hz, commands at {command_rate_hz} Hz; request autonomous mode on the node to hand over; Ctrl-C stops"
+    tracing::info!(
+        "driving `{robot}` ({task}) at {rate_hz} Hz, commands at {command_rate_hz} Hz; request autonomous mode on the node to hand over; Ctrl-C stops"
     );
+    if output.is_json() {
+        println!(
+            "{}",
+            serde_json::json!({ "event": "started", "robot": robot, "task": task, "rate_hz": rate_hz, "command_rate_hz": command_rate_hz })
+        );
+    }
     let started = Instant::now();
     let mut last_report = Instant::now();
     while !stop.load(Ordering::SeqCst) && duration_secs.is_none_or(|d| started.elapsed().as_secs_f64() < d) {
@@ -1098,8 +1242,26 @@ fn run_node(
             let s = running.stats();
             let chunks = s.chunks.load(Ordering::Relaxed);
             let mean_ms = s.latency_sum_us.load(Ordering::Relaxed) as f64 / chunks.max(1) as f64 / 1e3;
-            eprintln!(
-                "policy: {chunks} chunks (latency mean {mean_ms:.1} ms, max {:.1} ms), {} toward the start posture, {} cut short by IK, {} commands, {} stale observations, {} failed steps{}",
+            if output.is_json() {
+                println!(
+                    "{}",
+                    serde_json::json!({
+                        "event": "status",
+                        "chunks": chunks,
+                        "latency_mean_ms": mean_ms,
+                        "latency_max_ms": s.latency_max_us.load(Ordering::Relaxed) as f64 / 1e3,
+                        "approach_chunks": s.approach_chunks.load(Ordering::Relaxed),
+                        "ik_truncated": s.ik_truncated.load(Ordering::Relaxed),
+                        "commands": s.commands.load(Ordering::Relaxed),
+                        "stale_observations": s.stale_observations.load(Ordering::Relaxed),
+                        "failed_steps": s.failed_steps.load(Ordering::Relaxed),
+                        "commanding": !running.failing(),
+                        "last_failure": running.last_failure(),
+                    })
+                );
+            }
+            tracing::info!(
+                "{chunks} chunks (latency mean {mean_ms:.1} ms, max {:.1} ms), {} toward the start posture, {} cut short by IK, {} commands, {} stale observations, {} failed steps{}",
                 s.latency_max_us.load(Ordering::Relaxed) as f64 / 1e3,
                 s.approach_chunks.load(Ordering::Relaxed),
                 s.ik_truncated.load(Ordering::Relaxed),
@@ -1115,6 +1277,9 @@ fn run_node(
         }
     }
     running.stop();
-    eprintln!("policy: stopped; the node holds the arms once the commands are older than its watchdog");
+    tracing::info!("stopped; the node holds the arms once the commands are older than its watchdog");
+    if output.is_json() {
+        println!("{}", serde_json::json!({ "event": "stopped" }));
+    }
     Ok(())
 }

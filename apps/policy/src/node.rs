@@ -396,8 +396,8 @@ impl TaskChoice {
         self.last_request_id = request.request_id;
         if tasks.iter().any(|t| t == &request.task) {
             if self.task != request.task {
-                eprintln!(
-                    "policy: task `{}` (asked by {})",
+                tracing::info!(
+                    "task `{}` (asked by {})",
                     request.task,
                     if request.requester.is_empty() {
                         "?"
@@ -486,7 +486,7 @@ pub fn start(runner: PolicyRunner, session: &Session, config: RunConfig) -> Resu
                         c.request(&m, &tasks);
                     }
                 }
-                Err(e) => eprintln!("policy: a task request that does not decode, ignored: {e}"),
+                Err(e) => tracing::warn!("a task request that does not decode, ignored: {e}"),
             })?,
         );
     }
@@ -705,7 +705,7 @@ impl Inference {
                     if let Ok(mut ex) = self.executor.lock() {
                         ex.clear();
                     }
-                    eprintln!("policy: at the start posture; the policy drives");
+                    tracing::info!("at the start posture; the policy drives");
                 }
                 if !arrived {
                     if q_now.iter().flatten().any(|q| !q.is_finite()) {
@@ -725,8 +725,8 @@ impl Inference {
                     // A failed policy step stopped the commands; the approach
                     // is a plan from the observed joints: commanding again.
                     if self.failing.swap(false, Ordering::SeqCst) {
-                        eprintln!(
-                            "policy: commanding again (the approach to the start posture), from the observed joints"
+                        tracing::info!(
+                            "commanding again (the approach to the start posture), from the observed joints"
                         );
                     }
                     let msg = PolicyTelemetry {
@@ -765,7 +765,7 @@ impl Inference {
                         // The node went to hold if the failure outlasted its
                         // watchdog; it stays there until autonomous is
                         // requested again.
-                        eprintln!("policy: commanding again, from the observed joints");
+                        tracing::info!("commanding again, from the observed joints");
                     }
                     let latency = read_at.elapsed();
                     let us = latency.as_micros() as u64;
@@ -791,7 +791,7 @@ impl Inference {
                     let reason = openarm_report::report(&e);
                     let first = self.failing.swap(true, Ordering::SeqCst);
                     if !first {
-                        eprintln!("policy: stopped commanding: {reason}");
+                        tracing::warn!("stopped commanding: {reason}");
                     }
                     self.publish_failure(chunk_index, &reason, choice);
                     if let Ok(mut f) = self.failure.lock() {

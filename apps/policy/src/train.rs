@@ -366,7 +366,7 @@ pub fn offline_error(
 }
 
 /// What a run did.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Serialize)]
 pub struct TrainReport {
     /// The checkpoint folder.
     pub checkpoint: PathBuf,

@@ -54,3 +54,50 @@ fn missing_inputs_are_explained() {
     assert!(!ok);
     assert!(err.contains("no finished episodes"), "{err}");
 }
+
+/// `--json`: one object per result, a failure as `{"error", "exit_code"}`
+/// on stdout.
+#[test]
+fn results_and_errors_as_json() {
+    let json = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_policy"))
+            .arg("--json")
+            .args(args)
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        let v: serde_json::Value = serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{e}: {text}"));
+        (out.status.code(), v)
+    };
+    let (code, v) = json(&["train", "--print-config"]);
+    assert_eq!(code, Some(0));
+    let (_, text, _) = policy(&["train", "--print-config"]);
+    assert_eq!(v["config_toml"], text.as_str(), "the same configuration as text");
+    let dir = tempfile::tempdir().unwrap();
+    let (code, v) = json(&[
+        "demos",
+        "--datasets",
+        dir.path().to_str().unwrap(),
+        "--name",
+        "j",
+        "--per-task",
+        "1",
+        "--tasks",
+        "reach",
+    ]);
+    assert_eq!(code, Some(0), "{v}");
+    assert_eq!(v["demonstrations"], 1);
+    assert!(dir.path().join("j").join("episode_000000.mcap").exists());
+    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/sim/reach");
+    let (code, v) = json(&["eval", shipped, "--rollouts", "1", "--perturbations", "nominal"]);
+    assert_eq!(code, Some(0), "{v}");
+    let rows = v["perturbations"].as_array().unwrap();
+    assert_eq!(rows.len(), 1);
+    assert_eq!(rows[0]["perturbation"], "nominal");
+    assert_eq!(rows[0]["rollouts"], 1);
+    assert_eq!(v["tasks"][0]["task"], "reach");
+    let (code, v) = json(&["eval", dir.path().to_str().unwrap()]);
+    assert_eq!(code, Some(1));
+    assert_eq!(v["exit_code"], 1);
+    assert!(v["error"].as_str().unwrap().contains("no checkpoint.json"), "{v}");
+}

@@ -10,6 +10,8 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use openarm_can::sim::{MotorFault, ScriptedOperator};
 use openarm_can::{MonotonicClock, SharedClock};
+use openarm_msgs::ModeState;
+use openarm_report::Output;
 use robot_node::config::{DEFAULT_CONFIG, RobotConfig};
 use robot_node::node::{Backend, RobotNode};
 
@@ -66,6 +68,8 @@ struct Args {
     /// Print the default configuration and exit.
     #[arg(long)]
     print_config: bool,
+    #[command(flatten)]
+    common: openarm_report::CommonArgs,
     #[command(subcommand)]
     command: Option<Client>,
 }
@@ -86,9 +90,9 @@ enum Client {
     },
 }
 
-/// Publish a mode request and wait for the node's answer.
-fn request_mode(robot: &str, mode: &str, endpoint: &str, timeout: Duration) -> Result<bool> {
-    use openarm_msgs::{Header, ModeRequest, ModeState};
+/// Publish a mode request, wait for the node's answer and print it.
+fn request_mode(robot: &str, mode: &str, endpoint: &str, timeout: Duration, output: Output) -> Result<bool> {
+    use openarm_msgs::{Header, ModeRequest};
     let code = match mode {
         "idle" => ModeRequest::IDLE,
         "hold" => ModeRequest::HOLD,
@@ -134,16 +138,26 @@ fn request_mode(robot: &str, mode: &str, endpoint: &str, timeout: Duration) -> R
         }
         match rx.recv_timeout(left.min(Duration::from_millis(100))) {
             Ok(m) if m.last_request_id == id => {
-                if m.last_request_accepted {
-                    println!(
-                        "accepted: mode {} (target {}, progress {:.0} %)",
-                        m.mode,
-                        m.target_mode,
-                        m.transition_progress * 100.0
-                    );
-                } else {
-                    println!("refused: {}", m.last_request_reason);
-                }
+                let value = serde_json::json!({
+                    "accepted": m.last_request_accepted,
+                    "request_id": id,
+                    "mode": ModeState::mode_name(m.mode),
+                    "target_mode": ModeState::mode_name(m.target_mode),
+                    "transition_progress": m.transition_progress,
+                    "reason": m.last_request_reason,
+                });
+                output.result(&value, || {
+                    if m.last_request_accepted {
+                        format!(
+                            "accepted: mode {} (target {}, progress {:.0} %)",
+                            m.mode,
+                            m.target_mode,
+                            m.transition_progress * 100.0
+                        )
+                    } else {
+                        format!("refused: {}", m.last_request_reason)
+                    }
+                });
                 return Ok(m.last_request_accepted);
             }
             _ => {}
@@ -152,6 +166,7 @@ fn request_mode(robot: &str, mode: &str, endpoint: &str, timeout: Duration) -> R
 }
 
 fn run(args: Args) -> Result<ExitCode> {
+    let output = args.common.output();
     if let Some(Client::Request {
         mode,
         node,
@@ -159,11 +174,14 @@ fn run(args: Args) -> Result<ExitCode> {
     }) = &args.command
     {
         let robot = args.robot.as_deref().unwrap_or("openarm");
-        let accepted = request_mode(robot, mode, node, Duration::from_secs_f64(*timeout_secs))?;
+        let accepted = request_mode(robot, mode, node, Duration::from_secs_f64(*timeout_secs), output)?;
         return Ok(if accepted { ExitCode::SUCCESS } else { ExitCode::from(3) });
     }
     if args.print_config {
-        print!("{DEFAULT_CONFIG}");
+        match output {
+            Output::Json => println!("{}", serde_json::json!({ "config_toml": DEFAULT_CONFIG })),
+            Output::Text => print!("{DEFAULT_CONFIG}"),
+        }
         return Ok(ExitCode::SUCCESS);
     }
     let mut config = match &args.config {
@@ -229,7 +247,7 @@ fn run(args: Args) -> Result<ExitCode> {
             for (arm, f) in drills {
                 std::thread::sleep(Duration::from_secs_f64(f.at_secs).saturating_sub(started.elapsed()));
                 arm.arm().inject_fault(f.motor, f.fault);
-                eprintln!("openarm-node: fault drill: {} {} {:?}", f.arm, f.motor_name, f.fault);
+                tracing::warn!(arm = %f.arm, motor = %f.motor_name, "fault drill: {} {} {:?}", f.arm, f.motor_name, f.fault);
             }
         });
     }
@@ -238,14 +256,27 @@ fn run(args: Args) -> Result<ExitCode> {
         let stop = Arc::clone(&stop);
         ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).context("cannot install the signal handler")?;
     }
-    eprintln!(
-        "openarm-node: robot `{}`, {} arms{}, {} Hz, Zenoh {:?}; Ctrl-C to stop",
+    tracing::info!(
+        "robot `{}`, {} arms{}, {} Hz, Zenoh {:?}; Ctrl-C to stop",
         config.robot,
         config.bus.len(),
         if args.sim { " (simulated)" } else { "" },
         config.rate_hz,
         config.zenoh.listen
     );
+    if output.is_json() {
+        println!(
+            "{}",
+            serde_json::json!({
+                "event": "started",
+                "robot": config.robot,
+                "arms": config.bus.iter().map(|b| b.name.as_str()).collect::<Vec<_>>(),
+                "simulated": args.sim,
+                "rate_hz": config.rate_hz,
+                "listen": config.zenoh.listen,
+            })
+        );
+    }
     if let Some(secs) = args.duration_secs {
         let stop = Arc::clone(&stop);
         std::thread::spawn(move || {
@@ -253,29 +284,48 @@ fn run(args: Args) -> Result<ExitCode> {
             stop.store(true, Ordering::SeqCst);
         });
     }
-    // A status line every 5 s, until the loop stops, and the totals at the end.
-    let status = |s: &robot_node::runtime::RuntimeStats, when: &str| {
-        eprintln!(
-            "openarm-node: {when}{} cycles, {} overruns, {} snapshots dropped, {} mode requests, {} commands refused, {} publish errors",
+    // A status line every 5 s, until the loop stops, and the totals at the
+    // end; with --json also as JSON lines on stdout.
+    let status = |s: &robot_node::runtime::RuntimeStats, event: &str| {
+        let (cycles, overruns, dropped, requests, refused, publish_errors) = (
             s.cycles.load(Ordering::Relaxed),
             s.overruns.load(Ordering::Relaxed),
             s.snapshots_dropped.load(Ordering::Relaxed),
             s.mode_requests.load(Ordering::Relaxed),
             s.commands_refused.load(Ordering::Relaxed),
-            s.publish_errors.load(Ordering::Relaxed)
+            s.publish_errors.load(Ordering::Relaxed),
         );
+        tracing::info!(
+            "{}{cycles} cycles, {overruns} overruns, {dropped} snapshots dropped, {requests} mode requests, \
+             {refused} commands refused, {publish_errors} publish errors",
+            if event == "stopped" { "in all: " } else { "" }
+        );
+        if output.is_json() {
+            println!(
+                "{}",
+                serde_json::json!({
+                    "event": event,
+                    "cycles": cycles,
+                    "overruns": overruns,
+                    "snapshots_dropped": dropped,
+                    "mode_requests": requests,
+                    "commands_refused": refused,
+                    "publish_errors": publish_errors,
+                })
+            );
+        }
     };
     let mut last = Instant::now();
     while !stop.load(Ordering::SeqCst) {
         std::thread::sleep(Duration::from_millis(100));
         if last.elapsed() >= Duration::from_secs(5) {
             last = Instant::now();
-            status(running.stats(), "");
+            status(running.stats(), "status");
         }
     }
     let stats = running.join();
-    status(&stats, "in all: ");
-    eprintln!("openarm-node: arms in a safe state and disabled; bye");
+    status(&stats, "stopped");
+    tracing::info!("arms in a safe state and disabled; bye");
     Ok(ExitCode::SUCCESS)
 }
 
@@ -330,12 +380,14 @@ fn parse_sim_fault(s: &str) -> Result<SimFault, String> {
 }
 
 fn main() -> ExitCode {
-    match run(Args::parse()) {
+    let args = Args::parse();
+    if let Err(code) = args.common.init_logging("openarm-node") {
+        return code;
+    }
+    let output = args.common.output();
+    match run(args) {
         Ok(code) => code,
-        Err(e) => {
-            eprintln!("error: {}", openarm_report::report(e.as_ref()));
-            ExitCode::FAILURE
-        }
+        Err(e) => output.fail("error: ", e.as_ref(), 1),
     }
 }
 

@@ -566,8 +566,8 @@ fn publish_loop(
                     } else {
                         format!(" (aligning for {})", ModeState::mode_name(info.target_mode))
                     };
-                    eprintln!(
-                        "openarm-node: mode {}{target}: {}",
+                    tracing::info!(
+                        "mode {}{target}: {}",
                         ModeState::mode_name(info.mode),
                         match (info.reason.as_str(), info.last_id) {
                             ("", 0) => "start-up".to_owned(),

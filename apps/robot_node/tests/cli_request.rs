@@ -72,6 +72,30 @@ fn request_prints_the_answer_and_sets_the_exit_code() {
     assert!(String::from_utf8_lossy(&o.stdout).contains("accepted: mode 4"));
     let o = ask("flying");
     assert!(String::from_utf8_lossy(&o.stderr).contains("unknown mode `flying`"));
+    // --json: the answer as one object, the exit codes as without it.
+    let ask_json = |mode: &str| {
+        let o = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
+            .args(["--robot", "cli_test", "--json", "request", mode, "--node", &endpoint])
+            .args(["--timeout-secs", "20"])
+            .output()
+            .unwrap();
+        let v: serde_json::Value =
+            serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&o.stdout)));
+        (o.status.code(), v)
+    };
+    let (code, v) = ask_json("autonomous");
+    assert_eq!(code, Some(3));
+    assert_eq!(v["accepted"], false);
+    assert_eq!(v["reason"], "e-stop is latched: send RESET first");
+    assert_eq!(v["mode"], "e-stop");
+    let (code, v) = ask_json("reset");
+    assert_eq!(code, Some(0), "{v}");
+    assert_eq!(v["accepted"], true, "{v}");
+    assert_ne!(v["mode"], "e-stop", "{v}");
+    let (code, v) = ask_json("flying");
+    assert_eq!(code, Some(1));
+    assert!(v["error"].as_str().unwrap().contains("unknown mode `flying`"), "{v}");
+    assert_eq!(v["exit_code"], 1);
     running.stop();
     // Nobody listening: a clear error, not a hang.
     let o = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
@@ -79,6 +103,58 @@ fn request_prints_the_answer_and_sets_the_exit_code() {
         .output()
         .unwrap();
     assert!(!o.status.success());
+}
+
+/// `--json` run: JSON lines of events on stdout; `--log-format json`: the
+/// log on stderr as JSON objects, the mode changes among them.
+#[test]
+fn the_node_prints_json_events_and_json_logs() {
+    let endpoint = endpoint("json");
+    let o = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
+        .args(["--sim", "--no-operator", "--robot", "json_test", "--listen", &endpoint])
+        .args(["--duration-secs", "1", "--json", "--log-format", "json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let parse = |bytes: &[u8]| -> Vec<serde_json::Value> {
+        String::from_utf8_lossy(bytes)
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+            .collect()
+    };
+    let events = parse(&o.stdout);
+    assert_eq!(
+        events.first().map(|e| &e["event"]),
+        Some(&"started".into()),
+        "{events:?}"
+    );
+    assert_eq!(events[0]["robot"], "json_test");
+    assert_eq!(events[0]["arms"].as_array().map(Vec::len), Some(4));
+    let last = events.last().unwrap();
+    assert_eq!(last["event"], "stopped");
+    assert!(last["cycles"].as_u64().is_some_and(|c| c > 0), "{last}");
+    let log = parse(&o.stderr);
+    assert!(
+        log.iter().any(|l| l["message"] == "mode hold: start-up"
+            && l["target"] == "robot_node::runtime"
+            && l["level"] == "INFO"),
+        "{log:?}"
+    );
+    // A log format that does not exist is a usage error with the choices.
+    let o = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
+        .args(["--log-format", "yaml", "--print-config"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("text or json"));
+    // So is a RUST_LOG that does not parse: named, not ignored.
+    let o = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
+        .env("RUST_LOG", "info,[")
+        .args(["--print-config"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("RUST_LOG=`info,[` does not parse"));
 }
 
 #[test]

@@ -205,7 +205,7 @@ impl Episode {
 }
 
 /// What `validate` found.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct ValidationReport {
     /// The file.
     pub path: PathBuf,

@@ -24,7 +24,7 @@ use crate::format::{self, EpisodeEnd, EpisodeStart, Label};
 use crate::stats::{StreamTracker, sequence_of};
 
 /// What [`recover()`] did.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct RecoverReport {
     /// The damaged file.
     pub input: PathBuf,

@@ -7,6 +7,12 @@
 //! own message already; a cause whose text is already in the line is not
 //! repeated.
 //!
+//! [`Output`]: `--json` or text results, and `{"error": …, "exit_code": N}`
+//! for a failure under `--json`.
+//!
+//! [`logging`]: the one log subscriber of a binary (`--log-format`,
+//! `RUST_LOG`).
+//!
 //! [`secs_arg`]: the check of every `--…-secs` argument, so that `nan`,
 //! `inf` or `1e30` is refused with the argument's name instead of panicking
 //! where it becomes a `Duration`.
@@ -17,6 +23,90 @@
 //! ```
 
 use std::error::Error;
+use std::process::ExitCode;
+
+pub mod logging;
+
+/// The options every binary of the stack takes: `--json` and
+/// `--log-format`. Flatten it into the binary's clap arguments.
+#[derive(Clone, Debug, Default, clap::Args)]
+pub struct CommonArgs {
+    /// Print each result as one JSON object on stdout (a stream: one per
+    /// line); a failure too, as {"error": "...", "exit_code": N}.
+    #[arg(long, global = true)]
+    pub json: bool,
+    /// How the log on stderr is written: text (a line per event) or json
+    /// (an object per line). Filter it with RUST_LOG (e.g. debug, or
+    /// warn,openarm_can=debug).
+    #[arg(long, global = true, value_name = "FORMAT", default_value_t = logging::LogFormat::Text)]
+    pub log_format: logging::LogFormat,
+}
+
+impl CommonArgs {
+    /// How results are printed.
+    pub fn output(&self) -> Output {
+        Output::from_flag(self.json)
+    }
+
+    /// Set up the log (see [`logging::init`]): first thing in `main`.
+    /// On failure, reports it the way results go and returns the exit code
+    /// (2, a usage error).
+    pub fn init_logging(&self, program: &'static str) -> Result<(), ExitCode> {
+        logging::init(program, self.log_format).map_err(|e| self.output().fail(&format!("{program}: error: "), &e, 2))
+    }
+}
+
+/// How a binary prints its results: text for a person, or `--json`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Output {
+    /// Lines for a person.
+    #[default]
+    Text,
+    /// One JSON object per result on stdout (JSON lines for a stream).
+    Json,
+}
+
+impl Output {
+    /// `--json` given or not.
+    pub fn from_flag(json: bool) -> Self {
+        if json { Self::Json } else { Self::Text }
+    }
+
+    /// Whether results are JSON.
+    pub fn is_json(self) -> bool {
+        self == Self::Json
+    }
+
+    /// Print one result: `value` as one line of JSON, or `text` (nothing
+    /// when empty).
+    pub fn result(self, value: &serde_json::Value, text: impl FnOnce() -> String) {
+        match self {
+            Self::Json => println!("{value}"),
+            Self::Text => {
+                let text = text();
+                if !text.is_empty() {
+                    println!("{text}");
+                }
+            }
+        }
+    }
+
+    /// End the process on an error: `{"error": "…", "exit_code": N}` on
+    /// stdout with `--json` (where a script reads the results), else
+    /// `{prefix}{report}` on stderr. Returns the exit code.
+    pub fn fail(self, prefix: &str, e: &(dyn Error + 'static), exit_code: u8) -> ExitCode {
+        match self {
+            Self::Json => println!("{}", error_json(e, exit_code)),
+            Self::Text => eprintln!("{prefix}{}", report(e)),
+        }
+        ExitCode::from(exit_code)
+    }
+}
+
+/// `{"error": report(e), "exit_code": exit_code}`.
+pub fn error_json(e: &(dyn Error + 'static), exit_code: u8) -> serde_json::Value {
+    serde_json::json!({ "error": report(e), "exit_code": exit_code })
+}
 
 /// `error: cause: cause ...`, each text once.
 pub fn report(e: &(dyn Error + 'static)) -> String {
@@ -90,6 +180,16 @@ mod tests {
         fn source(&self) -> Option<&(dyn Error + 'static)> {
             Some(&self.0)
         }
+    }
+
+    #[test]
+    fn json_errors_name_the_error_and_the_exit_code() {
+        let e = Outer(std::io::Error::other("disk full"), "cannot write x");
+        let v = error_json(&e, 3);
+        assert_eq!(v["error"], "cannot write x: disk full");
+        assert_eq!(v["exit_code"], 3);
+        assert_eq!(Output::from_flag(true), Output::Json);
+        assert!(!Output::from_flag(false).is_json());
     }
 
     #[test]

@@ -7,6 +7,9 @@ use openarm_cli::can_cli::{Cli, run};
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if let Err(code) = cli.common.init_logging("openarm-can") {
+        return code;
+    }
     match run(&cli) {
         Ok(out) => {
             if !out.is_empty() {
@@ -14,9 +17,6 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
-        Err(e) => {
-            eprintln!("error: {}", openarm_cli::report(&e));
-            ExitCode::FAILURE
-        }
+        Err(e) => cli.common.output().fail("error: ", e.as_ref(), 1),
     }
 }

@@ -1,0 +1,41 @@
+//! The `openarm-camera` binary's `--json` results and errors.
+#![allow(clippy::unwrap_used, reason = "test: a panic is a test failure")]
+
+use std::process::Command;
+
+fn json(args: &[&str]) -> (Option<i32>, serde_json::Value) {
+    let out = Command::new(env!("CARGO_BIN_EXE_openarm-camera"))
+        .arg("--json")
+        .args(args)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    let v = serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{e}: {text}"));
+    (out.status.code(), v)
+}
+
+#[test]
+fn rig_devices_and_errors_as_json() {
+    // The simulated lab's rig, as the shipped rig file describes it.
+    let rig = openarm_camera::rig::Rig::sim();
+    let (code, v) = json(&["--print-rig"]);
+    assert_eq!(code, Some(0));
+    let cameras = v["cameras"].as_array().unwrap();
+    assert_eq!(cameras.len(), rig.cameras.len());
+    for (c, j) in rig.cameras.iter().zip(cameras) {
+        assert_eq!(j["name"], c.name.as_str());
+        assert_eq!(j["width_px"], c.intrinsics.width_px);
+        assert_eq!(j["fx_px"].as_f64(), Some(c.intrinsics.fx_px));
+    }
+    let (code, v) = json(&["--print-rig", "--cameras", "scene"]);
+    assert_eq!(code, Some(0));
+    assert_eq!(v["cameras"].as_array().map(Vec::len), Some(1));
+    // This machine may have no camera at all: the list is then empty, not an error.
+    let (code, v) = json(&["--list-devices"]);
+    assert_eq!(code, Some(0));
+    assert!(v["devices"].is_array(), "{v}");
+    let (code, v) = json(&[]);
+    assert_eq!(code, Some(1));
+    assert!(v["error"].as_str().unwrap().contains("no camera source"), "{v}");
+    assert_eq!(v["exit_code"], 1);
+}
