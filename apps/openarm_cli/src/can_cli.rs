@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use openarm_can::codec::{self, Command, MotorLimits, MotorType, RegisterValue, Rid};
-use openarm_can::sim::{MotorFault, ScriptedOperator, SimArm, SimArmConfig, SimNode};
+use openarm_can::sim::{MotorFault, ScriptedOperator, SimArm, SimArmConfig, SimNode, SimulatedBus};
 use openarm_can::{
     Arm, ArmConfig, CanBus, CanFrame, FrameFormat, LimitsSource, MitCommand, MonotonicClock, SharedClock, SocketCanBus,
     VirtualBus,
@@ -517,7 +517,6 @@ fn open_bus(bus: &BusArgs, clock: &SharedClock) -> Result<OpenBus> {
         let version: ModelVersion = bus.sim_model.parse()?;
         let side: Side = bus.sim_side.parse().map_err(anyhow::Error::msg)?;
         let model = RobotModel::builtin(version).arm(side).clone();
-        let vbus = VirtualBus::new(&format!("sim_{side}"), fd, clock.clone());
         let mut sim_arm = SimArm::new(SimArmConfig::openarm(model, fd));
         if let Some(silent) = &bus.sim_silent {
             let index = openarm_can::openarm_motor_map()
@@ -526,11 +525,11 @@ fn open_bus(bus: &BusArgs, clock: &SharedClock) -> Result<OpenBus> {
                 .with_context(|| format!("--sim-silent: no motor `{silent}` (j1..j7, gripper)"))?;
             sim_arm.inject_fault(index, MotorFault::NoAnswer);
         }
-        let sim = SimNode::spawn(sim_arm, vbus.endpoint(), clock.clone());
+        let simulated = SimulatedBus::spawn(&format!("sim_{side}"), sim_arm, fd, clock.clone());
         return Ok(OpenBus {
-            bus: Box::new(vbus.endpoint()),
-            sim: Some(sim),
-            virtual_bus: Some(vbus),
+            bus: Box::new(simulated.endpoint()),
+            sim: Some(simulated.node),
+            virtual_bus: Some(simulated.bus),
         });
     }
     let Some(interface) = &bus.interface else {
@@ -763,11 +762,11 @@ fn discover(args: &BusArgs, max_id: u16, json: bool) -> Result<String> {
                 let limits = probe.read_motor_limits()?.remove(0);
                 let l = limits.limits;
                 let answered = limits.source != LimitsSource::Table;
-                let matching_types = MotorType::ALL
-                    .into_iter()
-                    .filter(|m| answered && limits_equal(&m.default_limits(), &l))
-                    .map(|m| m.to_string())
-                    .collect();
+                let matching_types = if answered {
+                    MotorType::matching(&l).iter().map(ToString::to_string).collect()
+                } else {
+                    Vec::new()
+                };
                 found.push(DiscoverOut {
                     send_id: format!("0x{send_id:02X}"),
                     recv_id: format!("0x{recv_id:02X}"),
@@ -801,12 +800,6 @@ fn discover(args: &BusArgs, max_id: u16, json: bool) -> Result<String> {
         );
     }
     Ok(s)
-}
-
-fn limits_equal(a: &MotorLimits, b: &MotorLimits) -> bool {
-    (a.p_max_rad - b.p_max_rad).abs() < 1e-3
-        && (a.v_max_rad_s - b.v_max_rad_s).abs() < 1e-3
-        && (a.t_max_nm - b.t_max_nm).abs() < 1e-3
 }
 
 fn registers(session: &mut Session, motor: &str, json: bool) -> Result<String> {

@@ -361,9 +361,7 @@ fn camera_previews(session: &Session, keys: &RobotKeys, inbox: &Inbox) -> Result
             due
         };
         if due {
-            let received_unix_ns = std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(0, |d| d.as_nanos() as u64);
+            let received_unix_ns = openarm_msgs::unix_now_ns();
             if let Ok(mut slots) = pending.0.lock() {
                 slots.insert(camera, (bytes.to_vec(), received_unix_ns));
                 pending.1.notify_one();

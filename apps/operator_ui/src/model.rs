@@ -7,7 +7,7 @@
 //! answer with its id arrives.
 
 use std::collections::{BTreeMap, VecDeque};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use openarm_kinematics::{JointVector, ModelVersion, RobotModel, Side};
 use openarm_msgs::keys::ARMS;
@@ -374,9 +374,7 @@ impl Console {
             .collect();
         // Request ids are unique across console restarts: the node and the
         // collector echo only the last one they saw.
-        let next_id = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(1, |d| d.as_nanos() as u64);
+        let next_id = openarm_msgs::unix_now_ns().max(1);
         Self {
             robot: robot.to_owned(),
             endpoint: endpoint.to_owned(),
@@ -896,14 +894,8 @@ fn limits(model: &RobotModel, side: Side, gripper: (f64, f64)) -> [(f64, f64); M
 
 /// A header stamped now (UNIX clock).
 pub fn now_header() -> Header {
-    let ns = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap_or(Duration::ZERO);
     Header {
-        stamp: openarm_msgs::Time {
-            sec: i32::try_from(ns.as_secs()).unwrap_or(i32::MAX),
-            nanosec: ns.subsec_nanos(),
-        },
+        stamp: openarm_msgs::Time::now(),
         frame_id: String::new(),
     }
 }

@@ -9,7 +9,7 @@
 //! * [`checkpoint`]: the checkpoint folder.
 //! * [`runner`]: one observation → one action chunk (+ telemetry).
 //! * [`analyze`]: the paper's diagnostics (Tables 3 and 4, appendices C, D).
-//! * [`bench`]: the kinematic bimanual benchmark and the speed figures.
+//! * [`bench`](mod@bench): the kinematic bimanual benchmark and the speed figures.
 //! * [`frames`]: the motion-frame suite (an insertion along a turned socket's axis).
 //! * [`stats`]: Wilson intervals and the paired bootstrap.
 

@@ -418,14 +418,8 @@ impl TaskChoice {
 }
 
 fn header_now() -> Header {
-    let d = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap_or_default();
     Header {
-        stamp: openarm_msgs::Time {
-            sec: i32::try_from(d.as_secs()).unwrap_or(i32::MAX),
-            nanosec: d.subsec_nanos(),
-        },
+        stamp: openarm_msgs::Time::now(),
         frame_id: String::new(),
     }
 }
@@ -589,7 +583,7 @@ const APPROACH_WAYPOINTS: usize = 8;
 
 /// The chunk that moves every arm from `q_now` straight toward `target`
 /// (joint space, every joint and the gripper arriving together) with no
-/// joint faster than `speed_rad_s`: [`APPROACH_WAYPOINTS`] waypoints
+/// joint faster than `speed_rad_s`: `APPROACH_WAYPOINTS` waypoints
 /// `dt_secs` apart from `start_secs`, ending at the target once there.
 pub fn approach_chunk(
     q_now: &[ArmJoints],

@@ -113,9 +113,7 @@ fn request_mode(robot: &str, mode: &str, endpoint: &str, timeout: Duration, outp
             tx.send(m).ok();
         }
     })?;
-    let id = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(1, |d| d.as_nanos() as u64);
+    let id = openarm_msgs::unix_now_ns().max(1);
     let publisher = session.publisher::<ModeRequest>(&keys.mode_request(), true)?;
     let deadline = Instant::now() + timeout;
     let mut next_send = Instant::now();

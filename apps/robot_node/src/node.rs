@@ -5,7 +5,7 @@
 
 use std::time::{Duration, Instant};
 
-use openarm_can::sim::{ScriptedOperator, SimArm, SimArmConfig, SimNode};
+use openarm_can::sim::{ScriptedOperator, SimArm, SimArmConfig, SimNode, SimulatedBus};
 use openarm_can::{
     Arm, ArmConfig, ArmResume, BusStatus, CanBus, ControllerState, LinkStats, LoggedFrame, MitCommand, MotorLimits,
     MotorResume, MotorState, MotorStatus, SharedClock, SocketCanBus, VirtualBus,
@@ -154,7 +154,6 @@ impl RobotNode {
                     Box::new(SocketCanBus::open(&bus.interface, bus.fd, clock.clone()).map_err(|e| err(e.into()))?)
                 }
                 Backend::Sim { operator } => {
-                    let vbus = VirtualBus::new(&bus.name, bus.fd, clock.clone());
                     let mut sim = SimArm::new(SimArmConfig::openarm(robot.arm(bus.side.into()).clone(), bus.fd));
                     if bus.role == Role::Leader {
                         sim.set_operator(operator.as_deref().cloned());
@@ -163,9 +162,10 @@ impl RobotNode {
                             sim.set_joint_positions(&home, op.home_rad[7]);
                         }
                     }
-                    sims.push(SimNode::spawn(sim, vbus.endpoint(), clock.clone()));
-                    let endpoint = vbus.endpoint();
-                    virtual_buses.push(vbus);
+                    let simulated = SimulatedBus::spawn(&bus.name, sim, bus.fd, clock.clone());
+                    let endpoint = simulated.endpoint();
+                    sims.push(simulated.node);
+                    virtual_buses.push(simulated.bus);
                     Box::new(endpoint)
                 }
             };
@@ -351,10 +351,7 @@ impl RobotNode {
             return Err(NodeError::TooManyBuses(config.bus.len()));
         }
         // UNIX time of the loop clock, fixed before the first frame.
-        let unix_now = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .unwrap_or_default();
-        let time_origin = (unix_now.as_nanos() as u64, clock.now());
+        let time_origin = (openarm_msgs::unix_now_ns(), clock.now());
         let mut arms = Vec::new();
         let mut startup_frames = Vec::new();
         for (bus, can) in config.bus.iter().zip(buses) {

@@ -5,7 +5,7 @@
 //! these build; the threads are in `runtime`).
 
 use std::sync::atomic::Ordering;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 use openarm_can::{BusEvent, ControllerState, FrameDirection, FrameFormat, LoggedFrame, MitCommand};
 use openarm_msgs::{
@@ -100,8 +100,7 @@ pub(crate) fn snapshot_on_wall(s: &mut openarm_msgs::ControllerSnapshot, wall: &
 
 impl WallClock {
     pub(crate) fn stamp_now(&self) -> Time {
-        let unix = SystemTime::now().duration_since(UNIX_EPOCH).unwrap_or_default();
-        Time::from_nanos(unix.as_nanos() as u64)
+        Time::now()
     }
 }
 

@@ -10,7 +10,7 @@
 //!   encoding `cdr`, schema encoding `ros2msg`, schemas from
 //!   [`openarm_msgs`]). Log time = receive time at the recorder, publish
 //!   time = the source's `header.stamp`, both UNIX nanoseconds.
-//! * Metadata records ([`format`]): `openarm.episode` (task, operator,
+//! * Metadata records ([`format`](mod@format)): `openarm.episode` (task, operator,
 //!   start, indices), `openarm.robot` (the robot node's configuration and
 //!   the limits read from its motors), `openarm.episode_end` (label, end,
 //!   per-stream counts, rates, gaps), `openarm.recovery` when repaired.
@@ -41,9 +41,5 @@ pub use stats::{StreamTracker, sequence_of, source_stamp_ns};
 pub use sync::{CameraSync, camera_sync};
 pub use writer::{EpisodeWriter, WriterOptions};
 
-/// UNIX time now, nanoseconds.
-pub fn unix_now_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
-}
+/// UNIX time now, nanoseconds (the contract's clock, re-exported).
+pub use openarm_msgs::unix_now_ns;

@@ -11,7 +11,7 @@
 //! OUT/videos/observation.images.<camera>/chunk-XXX/file-XXX.mp4
 //! ```
 //!
-//! Each episode is put on a constant `fps` grid ([`resample`]): the states
+//! Each episode is put on a constant `fps` grid ([`resample`](mod@resample)): the states
 //! and actions are the newest sample at or before each tick, each camera's
 //! frame the one captured nearest it, and how far each stream was from the
 //! grid is reported. Videos are H.264 (OpenH264) in MP4 at a constant rate,

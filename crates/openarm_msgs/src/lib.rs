@@ -35,6 +35,14 @@ pub use types::*;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
+/// UNIX time now, nanoseconds: the clock of every stamp on the wire
+/// (0 before 1970, a clock set wrong).
+pub fn unix_now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+}
+
 /// Version of this wire contract. Bump it on any change to a message
 /// layout: recorded episodes and peers compare it before trusting bytes.
 /// 2: `ModeState.cycle`; `EpisodeCommand`, `CollectorState`, `StreamStats`,

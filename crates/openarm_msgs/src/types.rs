@@ -52,6 +52,11 @@ impl Time {
         }
     }
 
+    /// The UNIX clock now ([`crate::unix_now_ns`]).
+    pub fn now() -> Self {
+        Self::from_nanos(crate::unix_now_ns())
+    }
+
     /// Nanoseconds since the epoch (negative times clamp to 0).
     pub fn as_nanos(&self) -> u64 {
         u64::try_from(self.sec).unwrap_or(0) * 1_000_000_000 + u64::from(self.nanosec)

@@ -789,7 +789,7 @@ impl<B: CanBus> Arm<B> {
                         v_max_rad_s: v,
                         t_max_nm: t,
                     };
-                    if limits_match(&regs, &table) {
+                    if regs.matches(&table) {
                         (regs, LimitsSource::RegistersMatchTable)
                     } else {
                         (regs, LimitsSource::RegistersDiffer { table })
@@ -799,10 +799,7 @@ impl<B: CanBus> Arm<B> {
             };
             slot.limits = limits;
             let matching_types = match source {
-                LimitsSource::RegistersDiffer { .. } => MotorType::ALL
-                    .into_iter()
-                    .filter(|m| limits_match(&m.default_limits(), &limits))
-                    .collect(),
+                LimitsSource::RegistersDiffer { .. } => MotorType::matching(&limits),
                 _ => Vec::new(),
             };
             reports.push(LimitsReport {
@@ -815,10 +812,4 @@ impl<B: CanBus> Arm<B> {
         }
         Ok(reports)
     }
-}
-
-/// Registers are f32; compare at f32 precision.
-fn limits_match(a: &MotorLimits, b: &MotorLimits) -> bool {
-    let eq = |x: f64, y: f64| (x - y).abs() <= 1e-4 * y.abs().max(1.0);
-    eq(a.p_max_rad, b.p_max_rad) && eq(a.v_max_rad_s, b.v_max_rad_s) && eq(a.t_max_nm, b.t_max_nm)
 }

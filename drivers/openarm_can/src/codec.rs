@@ -66,6 +66,15 @@ pub enum MotorType {
 }
 
 impl MotorType {
+    /// The motor types whose table ranges are `limits` (what a motor that
+    /// answered its PMAX/VMAX/TMAX registers can be).
+    pub fn matching(limits: &MotorLimits) -> Vec<MotorType> {
+        MotorType::ALL
+            .into_iter()
+            .filter(|m| m.default_limits().matches(limits))
+            .collect()
+    }
+
     /// Every model, in `openarm_can` enum order.
     pub const ALL: [MotorType; 13] = [
         MotorType::DM3507,
@@ -154,6 +163,17 @@ pub struct MotorLimits {
     pub v_max_rad_s: f64,
     /// Torque range ±TMAX.
     pub t_max_nm: f64,
+}
+
+impl MotorLimits {
+    /// The same ranges, to 1e-4 relative (registers hold `f32`; a motor's
+    /// PMAX/VMAX/TMAX read back as its type's table values to that).
+    pub fn matches(&self, other: &MotorLimits) -> bool {
+        let eq = |x: f64, y: f64| (x - y).abs() <= 1e-4 * y.abs().max(1.0);
+        eq(self.p_max_rad, other.p_max_rad)
+            && eq(self.v_max_rad_s, other.v_max_rad_s)
+            && eq(self.t_max_nm, other.t_max_nm)
+    }
 }
 
 /// Map a float onto `bits` bits exactly as the maker's encoder does:

@@ -200,7 +200,7 @@ pub struct ErrorFrameInfo {
 
 impl ErrorFrameInfo {
     /// Decode a SocketCAN error frame (linux/can/error.h): class bits in the
-    /// id, controller status in data[1], error counters in data[6..8].
+    /// id, controller status in `data[1]`, error counters in `data[6..8]`.
     pub fn decode(class_bits: u32, data: &[u8]) -> Self {
         const TX_TIMEOUT: u32 = 0x001;
         const CRTL: u32 = 0x004;

@@ -74,3 +74,25 @@ proptest! {
         }
     }
 }
+
+/// One rule decides which types a motor's PMAX/VMAX/TMAX registers fit
+/// (the driver's start-up check and `openarm-can discover` both use it):
+/// the table values as `f32` registers hold them match their own type, and
+/// a range off by 1 % matches none.
+#[test]
+fn register_ranges_match_their_motor_types_at_f32_precision() {
+    for m in MotorType::ALL {
+        let table = m.default_limits();
+        let as_f32 = codec::MotorLimits {
+            p_max_rad: f64::from(table.p_max_rad as f32),
+            v_max_rad_s: f64::from(table.v_max_rad_s as f32),
+            t_max_nm: f64::from(table.t_max_nm as f32),
+        };
+        assert!(MotorType::matching(&as_f32).contains(&m), "{m}: {as_f32:?}");
+        let off = codec::MotorLimits {
+            t_max_nm: table.t_max_nm * 1.01,
+            ..table
+        };
+        assert!(!MotorType::matching(&off).contains(&m), "{m}: 1 % off still matches");
+    }
+}
