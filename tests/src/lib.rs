@@ -12,13 +12,12 @@ use std::time::{Duration, Instant};
 
 use collector::recorder::{self, ControlClient, RecorderConfig};
 use openarm_can::sim::ScriptedOperator;
-use openarm_can::{MonotonicClock, SharedClock};
 use openarm_episode::WriterOptions;
 use openarm_msgs::keys::RobotKeys;
 use openarm_msgs::{ArmState, CollectorState, EpisodeCommand, Header, JointCommand, ModeRequest, ModeState};
-use openarm_transport::{Session, client_config, router_config};
+use openarm_transport::{Session, client_config};
 use robot_node::config::{RobotConfig, Role};
-use robot_node::node::{Backend, RobotNode};
+use robot_node::simulated::{SimulatedNode, SimulatedOptions};
 
 /// A thread that publishes, every 2 ms until `stop`, a command for each
 /// follower holding the pose it had when the thread started (its first
@@ -168,27 +167,20 @@ pub fn record_teleop_episode(dir: &Path, robot: &str, states: u64) -> Result<Pat
 /// Zenoh over a Unix socket, all in this process; `states` arm states per
 /// arm (1 kHz: milliseconds). Returns the episode file under `dir`.
 pub fn record_episode(dir: &Path, robot: &str, states: u64, drive: Drive) -> Result<PathBuf, String> {
-    let socket = std::env::temp_dir().join(format!("openarm-fixture-{}-{robot}.sock", std::process::id()));
-    std::fs::remove_file(&socket).ok();
-    let endpoint = format!("unixsock-stream/{}", socket.display());
+    let endpoint = openarm_transport::local_socket_endpoint(&format!("fixture-{robot}"));
     let mut config = RobotConfig::default_config();
     config.robot = robot.to_owned();
     // Simulated motors answer from threads of a busy machine: stale after
     // 250 ms, not the shipped 20 (stale detection has tests of its own).
     config.safety.stale_motor_ms = 250.0;
     let keys = RobotKeys::new(robot).map_err(ctx("robot name"))?;
-    let node_session = Session::open(router_config(&[&endpoint], &[]).map_err(ctx("zenoh"))?).map_err(ctx("zenoh"))?;
-    let clock: SharedClock = Arc::new(MonotonicClock::new());
-    let node = RobotNode::open(
-        config.clone(),
-        Backend::Sim {
-            operator: Some(Box::new(ScriptedOperator::pick_and_place())),
-        },
-        clock.clone(),
-        Duration::from_millis(5),
-    )
-    .map_err(ctx("node"))?;
-    let running = robot_node::runtime::spawn(node, node_session, clock).map_err(ctx("node"))?;
+    let options = SimulatedOptions {
+        operator: Some(ScriptedOperator::pick_and_place()),
+        ..SimulatedOptions::default()
+    };
+    let running = SimulatedNode::start(config.clone(), &endpoint, options)
+        .map_err(ctx("node"))?
+        .running;
     let rec_session = Session::open(client_config(&[&endpoint], None).map_err(ctx("zenoh"))?).map_err(ctx("zenoh"))?;
     let (rec, _) =
         recorder::spawn(rec_session, recorder_config(robot, dir, "fixture"), false).map_err(ctx("collector"))?;
@@ -274,7 +266,9 @@ pub fn record_episode(dir: &Path, robot: &str, states: u64, drive: Drive) -> Res
     }
     running.stop();
     rec.stop();
-    std::fs::remove_file(&socket).ok();
+    if let Some(path) = endpoint.strip_prefix("unixsock-stream/") {
+        std::fs::remove_file(path).ok();
+    }
     Ok(dir
         .join("fixture")
         .join(format!("episode_{:06}.mcap", started.episode_index)))

@@ -24,9 +24,7 @@ use robot_node::config::RobotConfig;
 use robot_node::node::{Backend, RobotNode};
 
 fn socket(name: &str) -> String {
-    let path = std::env::temp_dir().join(format!("openarm-session-{}-{name}.sock", std::process::id()));
-    std::fs::remove_file(&path).ok();
-    format!("unixsock-stream/{}", path.display())
+    openarm_transport::local_socket_endpoint(&format!("session-{name}"))
 }
 
 fn command(c: u8, task: &str) -> EpisodeCommand {

@@ -13,42 +13,24 @@ use camera::CameraAppError;
 use camera::sim::{SimCameras, SimOptions};
 use openarm_camera::rig::Rig;
 use openarm_camera::view::SimWorld;
-use openarm_can::sim::ScriptedOperator;
-use openarm_can::{MonotonicClock, SharedClock};
 use openarm_kinematics::RobotModel;
 use openarm_msgs::keys::RobotKeys;
 use openarm_msgs::{CameraInfo, CameraStatus, CompressedImage, Header, ModeRequest, ModeState};
 use openarm_transport::Session;
 use robot_node::config::RobotConfig;
-use robot_node::node::{Backend, RobotNode};
-use robot_node::runtime::{self, Running};
-
-fn socket(name: &str) -> String {
-    let path = std::env::temp_dir().join(format!("openarm-camera-{}-{name}.sock", std::process::id()));
-    std::fs::remove_file(&path).ok();
-    format!("unixsock-stream/{}", path.display())
-}
+use robot_node::runtime::Running;
+use robot_node::simulated::{SimulatedNode, SimulatedOptions};
 
 /// The node on four simulated arms, the scripted operator moving the leaders.
 fn start_node(name: &str) -> (Running, String, String) {
-    let endpoint = socket(name);
     let mut config = RobotConfig::default_config();
     config.robot = format!("cam_{name}");
     // Stale after 250 ms, not 20: a loaded machine's scheduling gaps are
     // not what this test is about (stale detection is robot_node's).
     config.safety.stale_motor_ms = 250.0;
-    let session = Session::open(openarm_transport::router_config(&[&endpoint], &[]).unwrap()).unwrap();
-    let clock: SharedClock = Arc::new(MonotonicClock::new());
-    let node = RobotNode::open(
-        config.clone(),
-        Backend::Sim {
-            operator: Some(Box::new(ScriptedOperator::gentle_motion())),
-        },
-        clock.clone(),
-        Duration::from_millis(5),
-    )
-    .unwrap();
-    (runtime::spawn(node, session, clock).unwrap(), endpoint, config.robot)
+    let endpoint = openarm_transport::local_socket_endpoint(&format!("camera-{name}"));
+    let node = SimulatedNode::start(config, &endpoint, SimulatedOptions::with_gentle_operator()).unwrap();
+    (node.running, node.endpoint, node.robot)
 }
 
 fn client(endpoint: &str) -> Session {
@@ -204,7 +186,7 @@ fn every_camera_publishes_valid_frames_that_follow_the_arms() {
 #[test]
 fn without_follower_states_the_cameras_name_what_is_missing() {
     // A router with no node behind it: nothing publishes arm states.
-    let endpoint = socket("empty");
+    let endpoint = openarm_transport::local_socket_endpoint("camera-empty");
     let _router = Session::open(openarm_transport::router_config(&[&endpoint], &[]).unwrap()).unwrap();
     let session = client(&endpoint);
     let keys = RobotKeys::new("nobody").unwrap();

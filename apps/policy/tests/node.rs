@@ -18,6 +18,7 @@ use policy::runner::PolicyRunner;
 use policy::train::TrainConfig;
 use robot_node::config::RobotConfig;
 use robot_node::node::{Backend, RobotNode};
+use robot_node::simulated::{SimulatedNode, SimulatedOptions};
 
 /// A tiny checkpoint trained on the task suite (v10, left/right followers).
 fn runner(dir: &std::path::Path) -> PolicyRunner {
@@ -54,17 +55,9 @@ fn unreachable_runner(dir: &std::path::Path) -> PolicyRunner {
 
 /// The robot node on simulated arms (no operator), serving Zenoh at `endpoint`.
 fn spawn_sim_node(config: &RobotConfig, endpoint: &str) -> robot_node::runtime::Running {
-    let session =
-        openarm_transport::Session::open(openarm_transport::router_config(&[endpoint], &[]).unwrap()).unwrap();
-    let clock: SharedClock = Arc::new(MonotonicClock::new());
-    let node = RobotNode::open(
-        config.clone(),
-        Backend::Sim { operator: None },
-        clock.clone(),
-        Duration::from_millis(5),
-    )
-    .unwrap();
-    robot_node::runtime::spawn(node, session, clock).unwrap()
+    SimulatedNode::start(config.clone(), endpoint, SimulatedOptions::default())
+        .unwrap()
+        .running
 }
 
 /// Counts the joint commands `session` sees for both followers.

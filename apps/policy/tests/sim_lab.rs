@@ -14,18 +14,14 @@ mod common;
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
-use std::sync::Arc;
 use std::sync::mpsc::{Receiver, channel};
 use std::time::{Duration, Instant};
 
 use common::*;
-use openarm_can::sim::ScriptedOperator;
-use openarm_can::{MonotonicClock, SharedClock};
 use openarm_msgs::keys::RobotKeys;
 use openarm_msgs::{JointCommand, ModeState};
-use openarm_transport::Session;
 use robot_node::config::RobotConfig;
-use robot_node::node::{Backend, RobotNode};
+use robot_node::simulated::{SimulatedNode, SimulatedOptions};
 
 /// Start `command` with its stderr read line by line into a channel (and
 /// echoed, for the test's log).
@@ -57,18 +53,9 @@ fn the_shipped_policy_reaches_the_targets_from_the_console() {
     config.safety.command_timeout_ms = 200.0;
     let robot = config.robot.clone();
     let keys = RobotKeys::new(&robot).unwrap();
-    let session = Session::open(openarm_transport::router_config(&[&endpoint], &[]).unwrap()).unwrap();
-    let clock: SharedClock = Arc::new(MonotonicClock::new());
-    let node = RobotNode::open(
-        config.clone(),
-        Backend::Sim {
-            operator: Some(Box::new(ScriptedOperator::gentle_motion())),
-        },
-        clock.clone(),
-        Duration::from_millis(5),
-    )
-    .unwrap();
-    let node = robot_node::runtime::spawn(node, session, clock).unwrap();
+    let node = SimulatedNode::start(config.clone(), &endpoint, SimulatedOptions::with_gentle_operator())
+        .unwrap()
+        .running;
 
     let checkpoint = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("sim/reach");
     // The node runs in this process, as the lab's real-time part; the policy

@@ -13,21 +13,18 @@
 mod common;
 
 use std::process::Stdio;
-use std::sync::Arc;
 use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use common::*;
 use openarm_can::sim::ScriptedOperator;
-use openarm_can::{MonotonicClock, SharedClock};
 use openarm_episode::{Dataset, WriterOptions};
 use openarm_kinematics::RobotModel;
 use openarm_msgs::keys::RobotKeys;
 use openarm_msgs::{ArmState, CollectorState, EpisodeCommand, JointCommand, ModeRequest, ModeState};
-use openarm_transport::Session;
 use operator_ui::model::Answer;
 use robot_node::config::RobotConfig;
-use robot_node::node::{Backend, RobotNode};
+use robot_node::simulated::{SimulatedNode, SimulatedOptions};
 
 /// The demonstrated motion: every joint with motion at one frequency, from
 /// `home` to `home + amplitude` and back; a demo is one rise.
@@ -67,18 +64,13 @@ fn demonstrate_train_hand_over_and_take_back() {
         frequency_hz: [FREQUENCY_HZ; 8],
         ..ScriptedOperator::gentle_motion()
     };
-    let session = Session::open(openarm_transport::router_config(&[&endpoint], &[]).unwrap()).unwrap();
-    let clock: SharedClock = Arc::new(MonotonicClock::new());
-    let node = RobotNode::open(
-        config.clone(),
-        Backend::Sim {
-            operator: Some(Box::new(operator)),
-        },
-        clock.clone(),
-        Duration::from_millis(5),
-    )
-    .unwrap();
-    let node = robot_node::runtime::spawn(node, session, clock).unwrap();
+    let options = SimulatedOptions {
+        operator: Some(operator),
+        ..SimulatedOptions::default()
+    };
+    let node = SimulatedNode::start(config.clone(), &endpoint, options)
+        .unwrap()
+        .running;
     let dir = tempfile::tempdir().unwrap();
     let recorder_config = collector::recorder::RecorderConfig {
         robot: robot.clone(),

@@ -7,6 +7,7 @@
 //! * [`safety`]: the safety layer, the only code that builds motor commands.
 //! * [`node`]: buses and arms, one control cycle.
 //! * [`runtime`]: the real-time loop and publisher threads, Zenoh subscriptions.
+//! * [`simulated`]: a node on simulated arms in this process (tests, demos).
 //! * `wire`: snapshots to messages and back (pure, unit-tested), the publishers.
 
 pub mod config;
@@ -14,4 +15,5 @@ pub mod control;
 pub mod node;
 pub mod runtime;
 pub mod safety;
+pub mod simulated;
 mod wire;

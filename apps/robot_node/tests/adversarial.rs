@@ -29,9 +29,7 @@ const MOTORS: usize = 8;
 type Positions = (Mutex<BTreeMap<String, Vec<f64>>>, Condvar);
 
 fn endpoint(name: &str) -> String {
-    let path = std::env::temp_dir().join(format!("openarm-{name}-{}.sock", std::process::id()));
-    std::fs::remove_file(&path).ok();
-    format!("unixsock-stream/{}", path.display())
+    openarm_transport::local_socket_endpoint(name)
 }
 
 /// What the check needs of one arm.

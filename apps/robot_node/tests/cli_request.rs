@@ -3,19 +3,15 @@
 #![allow(clippy::unwrap_used, reason = "test set-up: a panic is a test failure")]
 
 use std::process::Command;
-use std::sync::Arc;
 use std::time::Duration;
 
-use openarm_can::{MonotonicClock, SharedClock};
 use openarm_transport::Session;
 use robot_node::config::RobotConfig;
-use robot_node::node::{Backend, RobotNode};
+use robot_node::simulated::{SimulatedNode, SimulatedOptions};
 
 /// A Unix-socket endpoint of this test process's own.
 fn endpoint(name: &str) -> String {
-    let path = std::env::temp_dir().join(format!("openarm-{name}-{}.sock", std::process::id()));
-    std::fs::remove_file(&path).ok();
-    format!("unixsock-stream/{}", path.display())
+    openarm_transport::local_socket_endpoint(name)
 }
 
 /// `openarm-node --sim --robot <robot> --listen <endpoint> <extra>`.
@@ -35,20 +31,9 @@ fn request_prints_the_answer_and_sets_the_exit_code() {
     let mut config = RobotConfig::default_config();
     config.robot = "cli_test".into();
     config.rate_hz = 200.0;
-    let clock: SharedClock = Arc::new(MonotonicClock::new());
-    let node = RobotNode::open(
-        config,
-        Backend::Sim { operator: None },
-        clock.clone(),
-        Duration::from_millis(5),
-    )
-    .unwrap();
-    let running = robot_node::runtime::spawn(
-        node,
-        Session::open(openarm_transport::endpoints_config(&[&endpoint], &[]).unwrap()).unwrap(),
-        clock,
-    )
-    .unwrap();
+    let running = SimulatedNode::start(config, &endpoint, SimulatedOptions::default())
+        .unwrap()
+        .running;
     let ask = |mode: &str| {
         Command::new(env!("CARGO_BIN_EXE_openarm-node"))
             .args([

@@ -16,34 +16,22 @@ use openarm_transport::Session;
 use robot_node::config::RobotConfig;
 use robot_node::node::{Backend, RobotNode};
 use robot_node::runtime::{self, Running};
+use robot_node::simulated::{SimulatedNode, SimulatedOptions};
 
 fn socket(name: &str) -> String {
-    let path = std::env::temp_dir().join(format!("openarm-test-{}-{name}.sock", std::process::id()));
-    std::fs::remove_file(&path).ok();
-    format!("unixsock-stream/{}", path.display())
+    openarm_transport::local_socket_endpoint(&format!("test-{name}"))
 }
 
 /// The node on simulated arms, a client session, its keys, and handles to
 /// the simulated arms (fault injection).
 fn start_with_sims(name: &str, rate_hz: f64) -> (Running, Session, RobotKeys, Vec<openarm_can::sim::SimArmHandle>) {
-    let endpoint = socket(name);
     let mut config = RobotConfig::default_config();
     config.robot = format!("test_{name}");
     config.rate_hz = rate_hz;
     config.health_rate_hz = 10.0;
-    let node_session = Session::open(openarm_transport::router_config(&[&endpoint], &[]).unwrap()).unwrap();
-    let clock: SharedClock = Arc::new(MonotonicClock::new());
-    let node = RobotNode::open(
-        config.clone(),
-        Backend::Sim { operator: None },
-        clock.clone(),
-        Duration::from_millis(5),
-    )
-    .unwrap();
-    let sims = node.sims().iter().map(|s| s.handle()).collect();
-    let running = runtime::spawn(node, node_session, clock).unwrap();
-    let client = Session::open(openarm_transport::endpoints_config(&[], &[&endpoint]).unwrap()).unwrap();
-    (running, client, RobotKeys::new(&config.robot).unwrap(), sims)
+    let node = SimulatedNode::start(config, &socket(name), SimulatedOptions::default()).unwrap();
+    let client = Session::open(openarm_transport::endpoints_config(&[], &[&node.endpoint]).unwrap()).unwrap();
+    (node.running, client, RobotKeys::new(&node.robot).unwrap(), node.sims)
 }
 
 fn start(name: &str, rate_hz: f64) -> (Running, Session, RobotKeys) {

@@ -154,6 +154,16 @@ pub fn client_config(connect: &[&str], wait: Option<std::time::Duration>) -> Res
     Ok(config)
 }
 
+/// A Unix-socket endpoint of this process's own, `name` telling it apart
+/// (`unixsock-stream/<temp dir>/openarm-<name>-<pid>.sock`; a stale socket
+/// file of that name is removed): processes on one machine, nothing on the
+/// network, no port to collide with. What the tests and benches listen on.
+pub fn local_socket_endpoint(name: &str) -> String {
+    let path = std::env::temp_dir().join(format!("openarm-{name}-{}.sock", std::process::id()));
+    std::fs::remove_file(&path).ok();
+    format!("unixsock-stream/{}", path.display())
+}
+
 /// The robot node's default: a router listening on `tcp/127.0.0.1:7447` only.
 pub fn local_node_config() -> Result<zenoh::Config, TransportError> {
     router_config(&[DEFAULT_NODE_ENDPOINT], &[])

@@ -2,33 +2,20 @@
 //! process, real Zenoh over Unix sockets), and endpoints for a collector.
 #![allow(clippy::unwrap_used, dead_code, reason = "test helpers: a panic is a test failure")]
 
-use std::sync::Arc;
 use std::sync::mpsc::{Receiver, channel};
 use std::time::{Duration, Instant};
 
-use openarm_can::sim::ScriptedOperator;
-use openarm_can::{MonotonicClock, SharedClock};
 use openarm_msgs::{CollectorState, EpisodeCommand, Header};
 use openarm_transport::Session;
 use robot_node::config::RobotConfig;
-use robot_node::node::{Backend, RobotNode};
-use robot_node::runtime::{self, Running};
+use robot_node::simulated::{SimulatedNode, SimulatedOptions};
 
 pub fn socket(name: &str) -> String {
-    let path = std::env::temp_dir().join(format!("openarm-collector-{}-{name}.sock", std::process::id()));
-    std::fs::remove_file(&path).ok();
-    format!("unixsock-stream/{}", path.display())
-}
-
-pub struct Node {
-    pub running: Running,
-    pub endpoint: String,
-    pub robot: String,
+    openarm_transport::local_socket_endpoint(&format!("collector-{name}"))
 }
 
 /// The node on four simulated arms, the scripted operator moving the leaders.
-pub fn start_node(name: &str) -> Node {
-    let endpoint = socket(&format!("{name}-node"));
+pub fn start_node(name: &str) -> SimulatedNode {
     let mut config = RobotConfig::default_config();
     config.robot = format!("lab_{name}");
     // A motor is stale after 250 ms, not the shipped 20: on a loaded
@@ -36,24 +23,12 @@ pub fn start_node(name: &str) -> Node {
     // real stale motor and holds the node (the load test saw it hold a
     // replay here); stale detection has tests of its own (robot_node).
     config.safety.stale_motor_ms = 250.0;
-    // Zenoh first: the motors' comm watchdog (100 ms) runs from the node's start-up.
-    let session = Session::open(openarm_transport::router_config(&[&endpoint], &[]).unwrap()).unwrap();
-    let clock: SharedClock = Arc::new(MonotonicClock::new());
-    let node = RobotNode::open(
-        config.clone(),
-        Backend::Sim {
-            operator: Some(Box::new(ScriptedOperator::gentle_motion())),
-        },
-        clock.clone(),
-        Duration::from_millis(5),
+    SimulatedNode::start(
+        config,
+        &socket(&format!("{name}-node")),
+        SimulatedOptions::with_gentle_operator(),
     )
-    .unwrap();
-    let running = runtime::spawn(node, session, clock).unwrap();
-    Node {
-        running,
-        endpoint,
-        robot: config.robot,
-    }
+    .unwrap()
 }
 
 pub fn command(c: u8, task: &str) -> EpisodeCommand {

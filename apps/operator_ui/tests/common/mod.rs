@@ -8,33 +8,21 @@ use std::sync::mpsc::{Receiver, channel};
 use std::time::{Duration, Instant};
 
 use egui_kittest::Harness;
-use openarm_can::sim::ScriptedOperator;
-use openarm_can::{MonotonicClock, SharedClock};
 use openarm_msgs::Message;
 use openarm_transport::{Session, Subscription};
 use operator_ui::{Console, ConsoleUi, Keymap, Link, Settings};
 use robot_node::config::RobotConfig;
-use robot_node::node::{Backend, RobotNode};
-use robot_node::runtime::{self, Running};
+use robot_node::simulated::{SimulatedNode, SimulatedOptions};
 
 /// How long any awaited event may take (CI machines are slow and shared).
 pub const PATIENCE: Duration = Duration::from_secs(60);
 
 pub fn socket(name: &str) -> String {
-    let path = std::env::temp_dir().join(format!("openarm-console-{}-{name}.sock", std::process::id()));
-    std::fs::remove_file(&path).ok();
-    format!("unixsock-stream/{}", path.display())
-}
-
-pub struct Node {
-    pub running: Running,
-    pub endpoint: String,
-    pub robot: String,
+    openarm_transport::local_socket_endpoint(&format!("console-{name}"))
 }
 
 /// The node on four simulated arms, the scripted operator moving the leaders.
-pub fn start_node(name: &str) -> Node {
-    let endpoint = socket(&format!("{name}-node"));
+pub fn start_node(name: &str) -> SimulatedNode {
     let mut config = RobotConfig::default_config();
     config.robot = format!("console_{name}");
     // A motor is stale after 250 ms, not the shipped 20: on a loaded
@@ -42,21 +30,12 @@ pub fn start_node(name: &str) -> Node {
     // real stale motor and holds the node (the load test saw it hold a
     // replay here); stale detection has tests of its own (robot_node).
     config.safety.stale_motor_ms = 250.0;
-    let session = Session::open(openarm_transport::router_config(&[&endpoint], &[]).unwrap()).unwrap();
-    let clock: SharedClock = Arc::new(MonotonicClock::new());
-    let operator = Some(Box::new(ScriptedOperator::gentle_motion()) as Box<_>);
-    let node = RobotNode::open(
-        config.clone(),
-        Backend::Sim { operator },
-        clock.clone(),
-        Duration::from_millis(5),
+    SimulatedNode::start(
+        config,
+        &socket(&format!("{name}-node")),
+        SimulatedOptions::with_gentle_operator(),
     )
-    .unwrap();
-    Node {
-        running: runtime::spawn(node, session, clock).unwrap(),
-        endpoint,
-        robot: config.robot,
-    }
+    .unwrap()
 }
 
 pub fn client(endpoint: &str) -> Session {

@@ -16,9 +16,7 @@ use operator_ui::model::{Answer, Console};
 pub const PATIENCE: Duration = Duration::from_secs(90);
 
 pub fn socket(name: &str) -> String {
-    let path = std::env::temp_dir().join(format!("openarm-policy-{}-{name}.sock", std::process::id()));
-    std::fs::remove_file(&path).ok();
-    format!("unixsock-stream/{}", path.display())
+    openarm_transport::local_socket_endpoint(&format!("policy-{name}"))
 }
 
 pub fn client(endpoint: &str) -> Session {

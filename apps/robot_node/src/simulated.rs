@@ -1,0 +1,109 @@
+//! A robot node on simulated arms, serving Zenoh as a router on one
+//! endpoint, in this process: what the stack's tests, benches and demos
+//! start instead of hardware (the `openarm-node --sim` binary does the same
+//! from its command line).
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use openarm_can::sim::{ScriptedOperator, SimArmHandle};
+use openarm_can::{MonotonicClock, SharedClock};
+use openarm_transport::{Session, TransportError};
+
+use crate::config::RobotConfig;
+use crate::node::{Backend, NodeError, RobotNode};
+use crate::runtime::{self, Running};
+
+/// How [`SimulatedNode::start`] runs the node.
+#[derive(Clone, Debug)]
+pub struct SimulatedOptions {
+    /// The scripted operator moving the leaders (`None`: they rest).
+    pub operator: Option<ScriptedOperator>,
+    /// How long a half cycle waits for the motors' replies. 5 ms: the
+    /// simulated motors answer from threads that share the machine with
+    /// the test (the binary gives 40 % of the period).
+    pub reply_timeout: Duration,
+}
+
+impl Default for SimulatedOptions {
+    fn default() -> Self {
+        Self {
+            operator: None,
+            reply_timeout: Duration::from_millis(5),
+        }
+    }
+}
+
+impl SimulatedOptions {
+    /// With the scripted operator's gentle motion on the leaders.
+    pub fn with_gentle_operator() -> Self {
+        Self {
+            operator: Some(ScriptedOperator::gentle_motion()),
+            ..Self::default()
+        }
+    }
+}
+
+/// Why a simulated node did not start.
+#[derive(Debug, thiserror::Error)]
+pub enum SimulatedNodeError {
+    /// The Zenoh session on the endpoint.
+    #[error("cannot open the node's Zenoh session on {endpoint}: {source}")]
+    Session {
+        /// The listen endpoint.
+        endpoint: String,
+        /// Why.
+        source: TransportError,
+    },
+    /// The node (its configuration, its arms).
+    #[error(transparent)]
+    Node(#[from] NodeError),
+    /// Its publishers and subscriptions.
+    #[error("cannot declare the node on Zenoh: {0}")]
+    Declare(TransportError),
+}
+
+/// A running node on simulated arms.
+#[derive(Debug)]
+pub struct SimulatedNode {
+    /// The loop and its threads (stop or join it).
+    pub running: Running,
+    /// Where it listens (clients connect here).
+    pub endpoint: String,
+    /// Its robot name (Zenoh key prefix).
+    pub robot: String,
+    /// The simulated arms, in the configuration's bus order (fault drills).
+    pub sims: Vec<SimArmHandle>,
+}
+
+impl SimulatedNode {
+    /// Open the Zenoh router on `endpoint` first (the motors' comm watchdog
+    /// runs from the node's start-up, and the loop starts right after), then
+    /// the node on simulated arms, and start its loop.
+    pub fn start(config: RobotConfig, endpoint: &str, options: SimulatedOptions) -> Result<Self, SimulatedNodeError> {
+        let session_error = |source| SimulatedNodeError::Session {
+            endpoint: endpoint.to_owned(),
+            source,
+        };
+        let session = Session::open(openarm_transport::router_config(&[endpoint], &[]).map_err(session_error)?)
+            .map_err(session_error)?;
+        let clock: SharedClock = Arc::new(MonotonicClock::new());
+        let robot = config.robot.clone();
+        let node = RobotNode::open(
+            config,
+            Backend::Sim {
+                operator: options.operator.map(Box::new),
+            },
+            clock.clone(),
+            options.reply_timeout,
+        )?;
+        let sims = node.sims().iter().map(|s| s.handle()).collect();
+        let running = runtime::spawn(node, session, clock).map_err(SimulatedNodeError::Declare)?;
+        Ok(Self {
+            running,
+            endpoint: endpoint.to_owned(),
+            robot,
+            sims,
+        })
+    }
+}
