@@ -10,7 +10,7 @@
 //! on how well it was trained) and publishes the suite's `SceneState` the
 //! layout needs.
 //!
-//! `cargo bench -p policy --bench node [-- SECONDS [CHECKPOINT]]` (one
+//! `cargo bench -p policy --bench policy_node [-- SECONDS [CHECKPOINT]]` (one
 //! candle thread, as `policy run` runs: `RAYON_NUM_THREADS=1` unless set).
 #![allow(clippy::unwrap_used, clippy::expect_used, reason = "a benchmark")]
 

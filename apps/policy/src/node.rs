@@ -325,7 +325,7 @@ pub struct NodeStats {
     pub latency_sum_us: AtomicU64,
     /// Largest inference latency, µs.
     pub latency_max_us: AtomicU64,
-    /// Timing samples (for `cargo bench -p policy --bench node`).
+    /// Timing samples (for `cargo bench -p policy --bench policy_node`).
     pub timings: Mutex<Timings>,
 }
 

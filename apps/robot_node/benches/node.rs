@@ -6,7 +6,7 @@
 //! 3. a raw Zenoh ping-pong of the same payload size on the same machine;
 //! 4. CPU use of the node process at full rate.
 //!
-//! `cargo bench -p robot_node --bench node [-- SECONDS]`
+//! `cargo bench -p robot_node --bench robot_node [-- SECONDS]`
 
 use std::process::{Command, Stdio};
 use std::sync::Arc;

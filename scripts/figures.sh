@@ -1,0 +1,120 @@
+#!/usr/bin/env bash
+# Every speed figure the READMEs cite, measured again by the benchmarks in
+# the repo and written whole into docs/benchmarks.md, with the commit, the
+# date and the machine. The READMEs quote no speed figure of their own:
+# they link to the section of docs/benchmarks.md that holds it.
+#
+#   scripts/figures.sh            # everything (about 40 min on 2 cores, the
+#                                 # release build included)
+#   scripts/figures.sh --quick    # shorter runs of each (a check, not the figures)
+#
+# Run it on a quiet machine, from a clean checkout (the figures name the
+# commit they measured): nothing else may compete for the CPU.
+#
+# Not here: apps/policy/BENCHMARKS.md (success rates, not speed), written
+# whole by `policy bench suite` (90 min; see apps/policy/README.md).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+quick=false
+[[ ${1:-} == --quick ]] && quick=true
+if [[ -n $(git status --porcelain --untracked-files=no) ]]; then
+  echo "figures: commit your changes first: the figures name the commit they measured" >&2
+  exit 1
+fi
+out=docs/benchmarks.md
+secs=10 frames=300 kill_runs=10 collector_secs=10
+if $quick; then
+  secs=2 frames=30 kill_runs=2 collector_secs=2
+  out=$(mktemp --suffix=.md)
+fi
+commit=$(git rev-parse --short HEAD)
+date=$(date -u '+%Y-%m-%d %H:%M UTC')
+cpu=$(lscpu | sed -n 's/^Model name: *//p' | head -n 1)
+machine="$cpu, $(nproc) cores, $(free -g | awk '/^Mem:/ {print $2}') GiB, $(uname -sr)"
+began=$(date +%s)
+
+# Build once, with the workspace's features (a per-package build would
+# resolve other features and compile zenoh, candle and eframe again).
+echo "figures: building the benchmarks and the binaries (bench profile)" >&2
+cargo bench --workspace --no-run -q
+cargo build --profile bench --workspace --bins -q
+bin=target/release
+
+body=$(mktemp)
+trap 'rm -f "$body"' EXIT
+# section TITLE WHAT -- COMMAND...: its stdout into the document (the
+# title's GitHub anchor is what the READMEs link to).
+section() {
+  local title=$1 what=$2
+  shift 3
+  echo "figures: $title: $*" >&2
+  local started
+  started=$(date +%s)
+  {
+    echo "## $title"
+    echo
+    echo "$what"
+    echo
+    echo "\`$*\`"
+    echo
+    echo '```text'
+    "$@" | sed -e 's/[[:space:]]*$//'
+    echo '```'
+    echo
+    echo "($(($(date +%s) - started)) s)"
+    echo
+  } >>"$body"
+}
+criterion=(--output-format bencher)
+
+section "CAN driver" \
+  "The Damiao codec (encode and decode of every frame kind) and one arm's cycle on the in-memory virtual bus (criterion: time per iteration)." \
+  -- cargo bench -q --workspace --bench driver -- "${criterion[@]}" $($quick && echo --quick)
+section "Four arms at 1 kHz" \
+  "One driver thread per bus paced at 1 kHz, each arm simulated on its own virtual bus: CPU per cycle and the cycle latency distribution." \
+  -- cargo bench -q --workspace --bench four_arms -- "$secs"
+section "Kinematics" \
+  "Forward kinematics, the Jacobian and the active-set IK of one arm (criterion: time per iteration)." \
+  -- cargo bench -q --workspace --bench kinematics -- "${criterion[@]}" $($quick && echo --quick)
+section "Robot node" \
+  "Leader feedback to follower command in process; across processes CAN-feedback stamp to ArmState received (openarm-node --sim as a child, four arms at 1 kHz); a raw Zenoh ping-pong of the same payload; the node's CPU." \
+  -- cargo bench -q --workspace --bench robot_node -- "$secs"
+section "Collector" \
+  "The episode writer at full load (LZ4 chunks, fsync in the background), the listing of a 1000-episode dataset, and a live recording of the simulated robot." \
+  -- "$bin/collector" bench --seconds "$collector_secs"
+section "Collector crash loss" \
+  "collector record killed at random moments beside a CPU hog on every core; what the recovered file lacks against the bound the collector states." \
+  -- "$bin/collector" bench --kills "$kill_runs"
+section "Simulated cameras" \
+  "The simulated rig's software renderer and JPEG encoder per camera, the followers moving through postures." \
+  -- cargo bench -q --workspace --bench sim_camera -- "$frames"
+section "LeRobot export" \
+  "One episode of the simulated three-camera rig and both followers' states and actions, exported as LeRobot v3.0 (JPEG decode, H.264 encode, parquet)." \
+  -- cargo bench -q --workspace --bench export -- "$secs"
+section "Console" \
+  "Console::apply of the arm streams, and one full egui pass of each tab at 1280×800 (no GPU)." \
+  -- cargo bench -q --workspace --bench console
+section "Policy node" \
+  "policy run against the robot node on simulated arms over Zenoh: observation in to joint command out, the model step, IK per chunk step, the rates it kept." \
+  -- cargo bench -q --workspace --bench policy_node -- "$secs"
+section "Policy inference" \
+  "Observation to action chunk of the shipped reach checkpoint (candle, CPU, one thread)." \
+  -- "$bin/policy" bench inference apps/policy/sim/reach --iterations "$((frames * 10))"
+section "Policy training" \
+  "Optimiser steps per second of the MLP and the full MCF-Proto head at batch 256 (candle, CPU)." \
+  -- "$bin/policy" bench train --steps "$((frames / 3))"
+
+{
+  echo "# Benchmarks"
+  echo
+  echo "Written whole by \`scripts/figures.sh\` at commit $commit, $date, on $machine"
+  echo "($((($(date +%s) - began) / 60)) min wall). Every figure here is printed by the command above it;"
+  echo "rerun the script to refresh this file, do not edit it by hand. The READMEs"
+  echo "link here instead of quoting these figures."
+  echo
+  echo "Success rates of the learned policy are in \`apps/policy/BENCHMARKS.md\`,"
+  echo "written by \`policy bench suite\`."
+  echo
+  cat "$body"
+} >"$out"
+echo "figures: wrote $out" >&2
