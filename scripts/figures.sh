@@ -38,7 +38,7 @@ began=$(date +%s)
 echo "figures: building the benchmarks and the binaries (bench profile)" >&2
 cargo bench --workspace --no-run -q
 cargo build --profile bench --workspace --bins -q
-bin=target/release
+bin=${CARGO_TARGET_DIR:-target}/release
 
 body=$(mktemp)
 trap 'rm -f "$body"' EXIT
