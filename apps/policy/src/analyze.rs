@@ -332,10 +332,7 @@ pub fn write(a: &Analysis, dir: &Path) -> Result<Vec<std::path::PathBuf>, Policy
         Ok(())
     };
     put("analysis.md", markdown(a))?;
-    put(
-        "analysis.json",
-        serde_json::to_string_pretty(a).map_err(|e| PolicyError::Data(e.to_string()))?,
-    )?;
+    put("analysis.json", serde_json::to_string_pretty(a)?)?;
     let rows: Vec<String> = a.tasks.iter().map(|t| t.task.chars().take(18).collect()).collect();
     for (name, get) in [
         (

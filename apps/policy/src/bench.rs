@@ -83,9 +83,10 @@ pub(crate) fn record_successes(
     while ok < count {
         attempts += 1;
         if attempts > 10 * count + 10 {
-            return Err(PolicyError::Data(
-                "the scripted expert keeps failing; check the task suite".into(),
-            ));
+            return Err(PolicyError::ExpertFails {
+                attempts,
+                wanted: count,
+            });
         }
         let instance = sample(rng);
         let (path, success, _) = record_demo(dataset, &instance, noise, rng.random())?;
@@ -664,7 +665,7 @@ pub(crate) fn run_jobs<J: Sync, R: Send>(
     });
     results
         .into_inner()
-        .map_err(|_| PolicyError::Data("a benchmark job panicked".into()))?
+        .map_err(|_| PolicyError::JobPanicked)?
         .into_iter()
         .collect()
 }
@@ -796,11 +797,11 @@ pub fn run_suite(cfg: &SuiteConfig, out: &Path, progress: bool) -> Result<Vec<Ru
         if existing == 0 {
             generate_demos(&datasets, name, n, seed, &Perturbation::training(), &cfg.demo_noise)?;
         } else if existing != (n * TaskKind::ALL.len()) as u64 {
-            return Err(PolicyError::Data(format!(
-                "{}: holds {existing} episodes, this configuration makes {}; remove the folder or use another --out",
-                datasets.join(name).display(),
-                n * TaskKind::ALL.len()
-            )));
+            return Err(PolicyError::FolderHolds {
+                folder: datasets.join(name),
+                existing,
+                wanted: (n * TaskKind::ALL.len()) as u64,
+            });
         }
     }
     let heldout_files = data::episode_files(&[datasets.join("heldout")])?;

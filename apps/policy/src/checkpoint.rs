@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use crate::PolicyError;
 use crate::data::NormStats;
 use crate::features::DataSpec;
-use crate::train::TrainConfig;
+use crate::train_config::TrainConfig;
 
 /// Bumped when the layout of a checkpoint changes.
 pub const FORMAT_VERSION: u32 = 1;
@@ -121,7 +121,7 @@ pub fn load(dir: &Path) -> Result<Checkpoint, PolicyError> {
     let uniform = value.get("train").is_some_and(|t| t.get("sampling").is_none());
     let mut meta: CheckpointMeta = serde_json::from_value(value).map_err(bad)?;
     if uniform {
-        meta.train.sampling = crate::train::Sampling::Uniform;
+        meta.train.sampling = crate::train_config::Sampling::Uniform;
     }
     if meta.format_version != FORMAT_VERSION {
         return Err(PolicyError::Checkpoint(format!(

@@ -137,10 +137,7 @@ impl LoadedEpisode {
         match (source, &self.recorded) {
             (ActionLabels::Achieved, _) | (ActionLabels::Auto, None) => Ok(&self.achieved),
             (ActionLabels::Recorded | ActionLabels::Auto, Some(r)) => Ok(r),
-            (ActionLabels::Recorded, None) => Err(PolicyError::Data(format!(
-                "{}: no recorded action stream (openarm/<robot>/arm/<arm>/action) for every follower; train with action_labels = \"achieved\" (or \"auto\"), or record with a node that publishes it",
-                self.path.display()
-            ))),
+            (ActionLabels::Recorded, None) => Err(PolicyError::NoActionStream(self.path.clone())),
         }
     }
 
@@ -217,18 +214,12 @@ pub fn episode_files(inputs: &[PathBuf]) -> Result<Vec<PathBuf>, PolicyError> {
                 }
             }
             if out.len() == before {
-                return Err(PolicyError::Data(format!(
-                    "{}: no finished episodes in this folder",
-                    input.display()
-                )));
+                return Err(PolicyError::NoFinishedEpisodes(input.clone()));
             }
         } else if input.is_file() {
             out.push(input.clone());
         } else {
-            return Err(PolicyError::Data(format!(
-                "{}: no such file or dataset folder",
-                input.display()
-            )));
+            return Err(PolicyError::NoSuchInput(input.clone()));
         }
     }
     Ok(out)
@@ -252,7 +243,10 @@ impl<M> Stream<M> {
 /// `policy_hz` (the newest message at or before each tick), and the spec
 /// its layout implies.
 pub fn load_episode(path: &Path, policy_hz: f64) -> Result<(LoadedEpisode, DataSpec), PolicyError> {
-    let bad = |what: String| PolicyError::Data(format!("{}: {what}", path.display()));
+    let bad = |reason: String| PolicyError::BadEpisode {
+        path: path.to_owned(),
+        reason,
+    };
     let episode = Episode::open(path)?;
     let robot = episode
         .robot()?
@@ -426,11 +420,10 @@ pub fn load_episodes(
                 probe.tasks.clear();
                 let differences = s.incompatibilities(&probe);
                 if !differences.is_empty() {
-                    return Err(PolicyError::Data(format!(
-                        "{} does not share the layout of the episodes before it: {}",
-                        file.display(),
-                        differences.join("; ")
-                    )));
+                    return Err(PolicyError::LayoutDiffers {
+                        path: file.clone(),
+                        differences,
+                    });
                 }
                 if !s.tasks.contains(&episode.task) {
                     s.tasks.push(episode.task.clone());
@@ -439,7 +432,7 @@ pub fn load_episodes(
         }
         episodes.push(episode);
     }
-    let mut spec = spec.ok_or_else(|| PolicyError::Data("no usable episodes (all failures, or none given)".into()))?;
+    let mut spec = spec.ok_or(PolicyError::NoUsableEpisodes)?;
     spec.tasks.sort();
     Ok((episodes, spec, skipped))
 }
@@ -656,11 +649,11 @@ impl SampleSet {
             for (t, state) in states.iter().enumerate() {
                 let mut v = state.clone();
                 if v.len() != state_dim {
-                    return Err(PolicyError::Data(format!(
-                        "{}: state vector of {} values, the layout has {state_dim}",
-                        e.path.display(),
-                        v.len()
-                    )));
+                    return Err(PolicyError::StateLength {
+                        path: e.path.clone(),
+                        got: v.len(),
+                        expected: state_dim,
+                    });
                 }
                 stats.normalise_state(&mut v);
                 let index = set.tasks.len() as u32;

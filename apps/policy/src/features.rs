@@ -195,11 +195,9 @@ impl DataSpec {
             .iter()
             .position(|t| t == task)
             .map(|i| i as u32)
-            .ok_or_else(|| {
-                PolicyError::Data(format!(
-                    "task `{task}` is not one the checkpoint was trained on ({:?})",
-                    self.tasks
-                ))
+            .ok_or_else(|| PolicyError::UnknownTask {
+                task: task.to_owned(),
+                known: self.tasks.clone(),
             })
     }
 }
@@ -216,10 +214,11 @@ pub struct Kinematics {
 impl Kinematics {
     /// The arms of `spec`, from the shipped model.
     pub fn new(spec: &DataSpec) -> Result<Self, PolicyError> {
-        let version: ModelVersion = spec
-            .model
-            .parse()
-            .map_err(|_| PolicyError::Data(format!("unknown kinematic model `{}` (v10 or v20)", spec.model)))?;
+        let version: ModelVersion = spec.model.parse().map_err(|_| PolicyError::UnknownName {
+            what: "kinematic model",
+            name: spec.model.clone(),
+            known: "v10 or v20",
+        })?;
         let model = RobotModel::builtin(version);
         let arms = spec
             .sides
@@ -227,7 +226,11 @@ impl Kinematics {
             .map(|s| {
                 s.parse::<Side>()
                     .map(|side| model.arm(side).clone())
-                    .map_err(|_| PolicyError::Data(format!("arm side `{s}` is neither left nor right")))
+                    .map_err(|_| PolicyError::UnknownName {
+                        what: "arm side",
+                        name: s.clone(),
+                        known: "left or right",
+                    })
             })
             .collect::<Result<_, _>>()?;
         if !(1..=FEATURE_LAYOUT).contains(&spec.feature_layout) {
@@ -283,37 +286,41 @@ impl StepObservation {
         let mut positions = Vec::new();
         for (arm, state) in spec.arms.iter().zip(states) {
             if state.name != spec.joint_names {
-                return Err(PolicyError::Data(format!(
-                    "{arm}: joints {:?}, the layout needs {:?}",
-                    state.name, spec.joint_names
-                )));
+                return Err(PolicyError::JointNames {
+                    arm: arm.clone(),
+                    got: state.name.clone(),
+                    expected: spec.joint_names.clone(),
+                });
             }
             if state.position.len() != ARM_JOINTS {
-                return Err(PolicyError::Data(format!(
-                    "{arm}: {} positions, expected {ARM_JOINTS}",
-                    state.position.len()
-                )));
+                return Err(PolicyError::PositionCount {
+                    arm: arm.clone(),
+                    got: state.position.len(),
+                    expected: ARM_JOINTS,
+                });
             }
             positions.push(state.position.clone());
         }
         let mut poses = Vec::new();
         if !spec.scene_entries.is_empty() {
-            let scene =
-                scene.ok_or_else(|| PolicyError::Data("the layout needs a SceneState and there is none".into()))?;
+            let scene = scene.ok_or_else(|| PolicyError::SceneEntry {
+                entry: spec.scene_entries[0].clone(),
+                have: Vec::new(),
+            })?;
             for entry in &spec.scene_entries {
-                let i = scene.name.iter().position(|n| n == entry).ok_or_else(|| {
-                    PolicyError::Data(format!(
-                        "scene entry `{entry}` missing from SceneState {:?}",
-                        scene.name
-                    ))
-                })?;
+                let i = scene
+                    .name
+                    .iter()
+                    .position(|n| n == entry)
+                    .ok_or_else(|| PolicyError::SceneEntry {
+                        entry: entry.clone(),
+                        have: scene.name.clone(),
+                    })?;
                 let (Some(p), Some(q)) = (
                     scene.position_m.get(3 * i..3 * i + 3),
                     scene.orientation_xyzw.get(4 * i..4 * i + 4),
                 ) else {
-                    return Err(PolicyError::Data(format!(
-                        "SceneState entry `{entry}` has no full pose"
-                    )));
+                    return Err(PolicyError::SceneEntryPose(entry.clone()));
                 };
                 let rotation = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]));
                 poses.push(Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), rotation));

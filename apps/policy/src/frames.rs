@@ -210,10 +210,11 @@ fn demos(dir: &Path, name: &str, condition: Condition, n: usize, noise: &DemoNoi
         return Ok(());
     }
     if existing != 0 {
-        return Err(PolicyError::Data(format!(
-            "{}: holds {existing} episodes, this configuration makes {n}; remove the folder or use another --out",
-            dir.join(name).display()
-        )));
+        return Err(PolicyError::FolderHolds {
+            folder: dir.join(name),
+            existing,
+            wanted: n as u64,
+        });
     }
     let c = Condition::ALL.iter().position(|x| *x == condition).unwrap_or(0) as u64;
     let mut rng = SmallRng::seed_from_u64(0xF4A3_DE40 ^ (c << 40) ^ n as u64);

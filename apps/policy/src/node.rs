@@ -250,11 +250,10 @@ pub fn check_fit(runner: &PolicyRunner, info: &NodeInfo, task: &str) -> Result<(
     if problems.is_empty() {
         Ok(())
     } else {
-        Err(PolicyError::Robot(format!(
-            "the checkpoint does not fit robot `{}`: {}",
-            info.robot,
-            problems.join("; ")
-        )))
+        Err(PolicyError::RobotMismatch {
+            robot: info.robot.clone(),
+            problems,
+        })
     }
 }
 
@@ -265,20 +264,15 @@ pub fn gains(info: &NodeInfo, arm: &str) -> Result<([f64; 8], [f64; 8]), PolicyE
         .arms
         .iter()
         .find(|a| a.name == arm)
-        .ok_or_else(|| PolicyError::Robot(format!("the robot has no arm `{arm}`")))?;
-    let kp: [f64; 8] = a.kp.as_slice().try_into().map_err(|_| {
-        PolicyError::Robot(format!(
-            "the node gives {} kp and {} kd values for `{arm}`, 8 each expected",
-            a.kp.len(),
-            a.kd.len()
-        ))
-    })?;
-    let kd: [f64; 8] = a.kd.as_slice().try_into().map_err(|_| {
-        PolicyError::Robot(format!(
-            "the node gives {} kd values for `{arm}`, 8 expected",
-            a.kd.len()
-        ))
-    })?;
+        .ok_or_else(|| PolicyError::NoSuchArm(arm.to_owned()))?;
+    let count = || PolicyError::GainCount {
+        arm: arm.to_owned(),
+        kp: a.kp.len(),
+        kd: a.kd.len(),
+        expected: 8,
+    };
+    let kp: [f64; 8] = a.kp.as_slice().try_into().map_err(|_| count())?;
+    let kd: [f64; 8] = a.kd.as_slice().try_into().map_err(|_| count())?;
     Ok((kp, kd))
 }
 
@@ -541,7 +535,10 @@ pub fn start(runner: PolicyRunner, session: &Session, config: RunConfig) -> Resu
         std::thread::Builder::new()
             .name("policy-inference".into())
             .spawn(move || ctx.run())
-            .map_err(|e| PolicyError::Robot(format!("cannot start the inference thread: {e}")))?
+            .map_err(|source| PolicyError::Thread {
+                what: "inference",
+                source,
+            })?
     };
     let command = {
         let ctx = Commander {
@@ -565,7 +562,10 @@ pub fn start(runner: PolicyRunner, session: &Session, config: RunConfig) -> Resu
         std::thread::Builder::new()
             .name("policy-commands".into())
             .spawn(move || ctx.run())
-            .map_err(|e| PolicyError::Robot(format!("cannot start the command thread: {e}")))?
+            .map_err(|source| PolicyError::Thread {
+                what: "command",
+                source,
+            })?
     };
     Ok(RunningPolicy {
         stop,
@@ -832,9 +832,7 @@ impl Inference {
             .map(|s| std::array::from_fn(|j| s.position.get(j).copied().unwrap_or(f64::NAN)))
             .collect();
         if q_now.iter().flatten().any(|q| !q.is_finite()) {
-            return Err(PolicyError::Data(
-                "a follower state has missing or non-finite joints".into(),
-            ));
+            return Err(PolicyError::NonFiniteJoints);
         }
         let plan_started = Instant::now();
         let (chunk, cut) = self.planner.plan(&q_now, &actions, start_secs, dt_secs)?;

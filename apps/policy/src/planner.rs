@@ -89,10 +89,10 @@ impl ChunkPlanner {
     ) -> Result<(JointChunk, Option<String>), PolicyError> {
         let arms = self.sides.len();
         if q_now.len() != arms {
-            return Err(PolicyError::Data(format!(
-                "{} arms observed, {arms} expected",
-                q_now.len()
-            )));
+            return Err(PolicyError::ArmCount {
+                got: q_now.len(),
+                expected: arms,
+            });
         }
         let mut waypoints: Vec<Vec<ArmJoints>> = vec![Vec::with_capacity(arms); chunk.len()];
         let mut reachable = chunk.len();

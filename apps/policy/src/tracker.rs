@@ -144,7 +144,10 @@ impl LiveTracker {
                         std::thread::sleep(period);
                     }
                 })
-                .map_err(|e| PolicyError::Robot(format!("cannot start the tracker thread: {e}")))?
+                .map_err(|source| PolicyError::Thread {
+                    what: "tracker",
+                    source,
+                })?
         };
         Ok(Self {
             stop,

@@ -764,3 +764,49 @@ fn the_motion_frame_suite_runs_end_to_end_with_its_ceiling_and_is_deterministic(
     let e = bench::evaluate(bench::Actor::Policy(&insertion), 1, bench::Execution::like_policy_run()).unwrap_err();
     assert!(e.to_string().contains("policy bench frames"), "{e}");
 }
+
+/// An observation that does not fit the layout is refused with what is
+/// wrong as values: the arm, the counts, the missing scene entry.
+#[test]
+fn observations_that_do_not_fit_name_what_differs() {
+    use policy::PolicyError;
+    use policy::features::StepObservation;
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = demos(tmp.path(), "d", 1, 3);
+    let files = data::episode_files(&[dir]).unwrap();
+    let (_, spec) = data::load_episode(&files[0], 10.0).unwrap();
+    let inst = TaskInstance::sample(
+        TaskKind::Reach,
+        &mut SmallRng::seed_from_u64(3),
+        &Perturbation::default(),
+        true,
+    );
+    let scene = Scene::new(&inst);
+    let states = scene.arm_states(0);
+    let seen = scene.scene_state(0);
+    let mut short = states[1].clone();
+    short.position.pop();
+    match StepObservation::from_messages(&spec, &[&states[0], &short], Some(&seen)) {
+        Err(PolicyError::PositionCount { arm, got, expected }) => {
+            assert_eq!((arm.as_str(), got, expected), (spec.arms[1].as_str(), 7, 8));
+        }
+        other => panic!("{other:?}"),
+    }
+    match StepObservation::from_messages(&spec, &[&states[0], &states[1]], None) {
+        Err(PolicyError::SceneEntry { entry, have }) => {
+            assert_eq!(entry, spec.scene_entries[0]);
+            assert!(have.is_empty());
+        }
+        other => panic!("{other:?}"),
+    }
+    let e = policy::features::Kinematics::new(&policy::features::DataSpec {
+        model: "v30".into(),
+        ..spec.clone()
+    })
+    .unwrap_err();
+    assert!(
+        matches!(&e, PolicyError::UnknownName { name, .. } if name == "v30"),
+        "{e:?}"
+    );
+    assert_eq!(e.to_string(), "kinematic model `v30` is not known (v10 or v20)");
+}
