@@ -567,6 +567,9 @@ fn publish_loop(
                         format!(" (aligning for {})", ModeState::mode_name(info.target_mode))
                     };
                     tracing::info!(
+                        mode = ModeState::mode_name(info.mode),
+                        target_mode = ModeState::mode_name(info.target_mode),
+                        request_id = info.last_id,
                         "mode {}{target}: {}",
                         ModeState::mode_name(info.mode),
                         match (info.reason.as_str(), info.last_id) {

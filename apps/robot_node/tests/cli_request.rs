@@ -122,7 +122,9 @@ fn the_node_prints_json_events_and_json_logs() {
     assert!(
         log.iter().any(|l| l["message"] == "mode hold: start-up"
             && l["target"] == "robot_node::runtime"
-            && l["level"] == "INFO"),
+            && l["level"] == "INFO"
+            && l["mode"] == "hold"
+            && l["request_id"] == 0),
         "{log:?}"
     );
     // A log format that does not exist is a usage error with the choices.

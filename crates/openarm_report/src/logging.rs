@@ -5,14 +5,15 @@
 //! [`init`] once, first thing, with the `--log-format` it was given:
 //!
 //! - [`LogFormat::Text`] (the default): one line per event on stderr,
-//!   `program: message key=value …`, `warning:` / `error:` after the
-//!   program's name for those levels, and the event's target in brackets
-//!   when it comes from outside the stack (zenoh, …). The lines scripts
-//!   and tests read (`openarm-node: mode teleop: request 3 accepted`) are
-//!   exactly the event's message.
+//!   `program: message`, `warning:` / `error:` after the program's name for
+//!   those levels, and the event's target in brackets when it comes from
+//!   outside the stack (zenoh, …). The line is the event's message alone
+//!   (what a person needs is in it), so the lines scripts and tests read
+//!   (`openarm-node: mode teleop: request 3 accepted`) do not change when
+//!   an event gains a field.
 //! - [`LogFormat::Json`]: one JSON object per event on stderr, with
 //!   `timestamp`, `level`, `target` and the event's fields flattened
-//!   (`message`, `arm`, …), for a log shipper.
+//!   (`message`, `mode`, `episode`, …), for a log shipper.
 //!
 //! `RUST_LOG` filters as usual (`RUST_LOG=debug`,
 //! `RUST_LOG=info,openarm_can=debug`); without it, the stack logs at
@@ -48,7 +49,7 @@ pub const DEFAULT_FILTER: &str = "warn,zenoh=error,openarm=info,robot_node=info,
 /// How a binary writes its log (its `--log-format`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum LogFormat {
-    /// `program: message key=value`, a line per event.
+    /// `program: message`, a line per event (the fields go to the JSON log).
     #[default]
     Text,
     /// A JSON object per line.
@@ -131,10 +132,29 @@ where
     }
 }
 
-/// `program: [warning: |error: ]message key=value [target]`.
+/// `program: [warning: |error: ]message [target]`.
 #[derive(Debug)]
 struct TextLine {
     program: &'static str,
+}
+
+/// The `message` field of an event (the text line shows it alone; the
+/// other fields are for the JSON log).
+struct Message(String);
+
+impl tracing::field::Visit for Message {
+    fn record_str(&mut self, field: &tracing::field::Field, value: &str) {
+        if field.name() == "message" {
+            self.0.push_str(value);
+        }
+    }
+
+    fn record_debug(&mut self, field: &tracing::field::Field, value: &dyn fmt::Debug) {
+        if field.name() == "message" {
+            use fmt::Write;
+            write!(self.0, "{value:?}").ok();
+        }
+    }
 }
 
 impl<S, N> FormatEvent<S, N> for TextLine
@@ -142,7 +162,7 @@ where
     S: Subscriber + for<'a> LookupSpan<'a>,
     N: for<'a> FormatFields<'a> + 'static,
 {
-    fn format_event(&self, ctx: &FmtContext<'_, S, N>, mut writer: Writer<'_>, event: &Event<'_>) -> fmt::Result {
+    fn format_event(&self, _ctx: &FmtContext<'_, S, N>, mut writer: Writer<'_>, event: &Event<'_>) -> fmt::Result {
         write!(writer, "{}: ", self.program)?;
         match *event.metadata().level() {
             Level::ERROR => write!(writer, "error: ")?,
@@ -151,7 +171,9 @@ where
             Level::TRACE => write!(writer, "trace: ")?,
             Level::INFO => {}
         }
-        ctx.field_format().format_fields(writer.by_ref(), event)?;
+        let mut message = Message(String::new());
+        event.record(&mut message);
+        writer.write_str(&message.0)?;
         let target = event.metadata().target();
         if !OWN_TARGETS.iter().any(|own| target.starts_with(own)) {
             write!(writer, " [{target}]")?;
@@ -222,7 +244,7 @@ mod tests {
             logged(LogFormat::Text),
             [
                 "openarm-node: mode teleop: request 3 accepted",
-                "openarm-node: warning: the disk is full episode=4",
+                "openarm-node: warning: the disk is full",
                 "openarm-node: warning: a chunk is large [mcap::write]",
                 "openarm-node: error: link lost [zenoh_transport]",
             ]
