@@ -9,7 +9,7 @@
 #
 #   scripts/camera-bench.sh [--release] [--camera-nice N] [SECS]   (default 20 s per run)
 #
-# --release builds and runs release binaries (minutes the first time);
+# --release builds and runs optimised binaries (minutes the first time);
 # without it the test build's binaries run (the renderer and JPEG crates
 # are optimised there too). Figures go to stdout with the commit, date and
 # machine. --camera-nice N runs the camera process at nice N (the node at 0),
@@ -31,8 +31,10 @@ for arg in "$@"; do
   esac
 done
 if $release; then
-  cargo build -q --release -p robot_node -p collector -p camera --bins
-  bin=target/release
+  # The workspace's bins in the bench profile, as scripts/figures.sh builds
+  # them (one build for both; a per-package build resolves other features).
+  cargo build -q --profile bench --workspace --bins
+  bin=${CARGO_TARGET_DIR:-target}/release
   build=release
 else
   source scripts/lib/test-build.sh
