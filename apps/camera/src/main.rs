@@ -292,8 +292,9 @@ fn run(args: Args) -> Result<ExitCode> {
             .join(", "),
         keys.camera_image("*")
     );
+    started(&args, rig.cameras.iter().map(|c| c.name.as_str()));
     serve(args.duration_secs, &stop, || cameras.errors())?;
-    finish(cameras.errors(), cameras.stop())
+    finish(cameras.errors(), cameras.stop(), args.common.json)
 }
 
 /// The cameras of `--device`, with `--size`, `--fps`, `--pixel-format`.
@@ -381,8 +382,9 @@ fn run_devices(
         e.extend(tf.iter().flat_map(|t| t.errors()));
         e
     };
+    started(args, devices.iter().map(|d| d.name.as_str()));
     serve(args.duration_secs, stop, errors)?;
-    finish(errors(), cameras.stop())
+    finish(errors(), cameras.stop(), args.common.json)
 }
 
 /// Run until Ctrl-C / SIGTERM or `duration_secs`, or until a camera stops
@@ -404,7 +406,36 @@ fn serve(duration_secs: Option<f64>, stop: &AtomicBool, errors: impl Fn() -> Vec
 }
 
 /// Print each camera's totals; fail with the errors that stopped cameras.
-fn finish(errors: Vec<String>, status: Vec<openarm_msgs::CameraStatus>) -> Result<ExitCode> {
+/// With --json: the `started` event (the cameras publishing, the robot).
+fn started<'a>(args: &Args, cameras: impl Iterator<Item = &'a str>) {
+    if args.common.json {
+        let cameras: Vec<&str> = cameras.collect();
+        println!(
+            "{}",
+            serde_json::json!({ "event": "started", "robot": args.robot, "node": args.node, "cameras": cameras })
+        );
+    }
+}
+
+fn finish(errors: Vec<String>, status: Vec<openarm_msgs::CameraStatus>, json: bool) -> Result<ExitCode> {
+    if json {
+        let cameras: Vec<_> = status
+            .iter()
+            .map(|s| {
+                serde_json::json!({
+                    "camera": s.camera,
+                    "frames_captured": s.frames_captured,
+                    "frames_published": s.frames_published,
+                    "frames_dropped": s.frames_dropped,
+                    "last_frame_seq": s.last_frame_seq,
+                })
+            })
+            .collect();
+        println!(
+            "{}",
+            serde_json::json!({ "event": "stopped", "cameras": cameras, "errors": errors })
+        );
+    }
     for s in &status {
         tracing::info!(
             "in all: {}: {} frames captured, {} published, {} dropped (last frame sequence {})",

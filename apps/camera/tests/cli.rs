@@ -39,3 +39,38 @@ fn rig_devices_and_errors_as_json() {
     assert!(v["error"].as_str().unwrap().contains("no camera source"), "{v}");
     assert_eq!(v["exit_code"], 1);
 }
+
+/// A run with --json: a `started` event, then at the end a `stopped` one
+/// with each camera's counts (against a node on simulated arms).
+#[test]
+fn a_run_prints_its_events_as_json_lines() {
+    let mut config = robot_node::config::RobotConfig::default_config();
+    config.robot = "cam_json".into();
+    config.safety.stale_motor_ms = 250.0;
+    let endpoint = openarm_transport::local_socket_endpoint("camera-json");
+    let node = robot_node::simulated::SimulatedNode::start(
+        config,
+        &endpoint,
+        robot_node::simulated::SimulatedOptions::with_gentle_operator(),
+    )
+    .unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_openarm-camera"))
+        .args(["--json", "--sim", "--robot", "cam_json", "--node", &endpoint])
+        .args(["--cameras", "scene", "--rate-hz", "5", "--duration-secs", "2", "--tf-rate-hz", "0"])
+        .output()
+        .unwrap();
+    node.running.stop();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let events: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect();
+    assert_eq!(events.len(), 2, "{events:?}");
+    assert_eq!(events[0]["event"], "started");
+    assert_eq!(events[0]["cameras"], serde_json::json!(["scene"]));
+    assert_eq!(events[1]["event"], "stopped");
+    let scene = &events[1]["cameras"][0];
+    assert_eq!(scene["camera"], "scene");
+    assert!(scene["frames_published"].as_u64().is_some_and(|n| n > 0), "{scene}");
+    assert_eq!(events[1]["errors"], serde_json::json!([]));
+}

@@ -11,7 +11,9 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use openarm_episode::{Dataset, EpisodeEnd, EpisodeStart, EpisodeWriter, Label, RobotInfo, WriterOptions};
 use openarm_msgs::{ArmState, CanFrame, CanFrames, EpisodeCommand, Header, Time, encode};
+use openarm_report::Output;
 use rand::{Rng, SeedableRng, rngs::SmallRng};
+use serde_json::json;
 
 use collector::recorder::{ControlClient, RecorderConfig};
 
@@ -105,7 +107,7 @@ fn process_cpu_secs() -> f64 {
     (ticks(14 - 3) + ticks(15 - 3)) / 100.0
 }
 
-fn write_offline(dir: &Path, seconds: f64, fsync: bool) -> Result<()> {
+fn write_offline(dir: &Path, seconds: f64, fsync: bool, out: Output) -> Result<()> {
     let mut rng = SmallRng::seed_from_u64(1);
     let cycles = (seconds * 1000.0) as u64;
     let messages: Vec<Vec<(String, Vec<u8>)>> = (0..cycles).map(|c| cycle_messages(c, &mut rng)).collect();
@@ -146,7 +148,20 @@ fn write_offline(dir: &Path, seconds: f64, fsync: bool) -> Result<()> {
     let wall = t0.elapsed().as_secs_f64();
     let cpu = process_cpu_secs() - cpu0;
     let file = std::fs::metadata(&path).map_or(0, |m| m.len());
-    println!(
+    let value = json!({
+        "figure": "write",
+        "fsync": fsync,
+        "messages": count,
+        "wall_s": wall,
+        "messages_per_s": count as f64 / wall,
+        "payload_mb_per_s": payload as f64 / wall / 1e6,
+        "file_mb_per_s": file as f64 / wall / 1e6,
+        "cpu_s_per_recorded_s": cpu / seconds,
+        "write_p50_us": pct(0.5),
+        "write_p99_us": pct(0.99),
+        "write_max_us": pct(1.0),
+    });
+    out.result(&value, || format!(
         "write ({tag}, lz4, 1 s chunks): {count} msgs in {wall:.2} s = {:.0} msgs/s, payload {:.1} MB/s, file {:.1} MB/s \
          (file/payload {:.2}); {:.3} CPU-s per recorded second of full load; write() p50 {:.2} µs, p99 {:.2} µs, \
          max {:.0} µs (a chunk close: compress + write{})",
@@ -163,11 +178,11 @@ fn write_offline(dir: &Path, seconds: f64, fsync: bool) -> Result<()> {
         } else {
             ""
         }
-    );
+    ));
     Ok(())
 }
 
-fn listing(dir: &Path, episodes: u64) -> Result<()> {
+fn listing(dir: &Path, episodes: u64, out: Output) -> Result<()> {
     let ds = Dataset::open(dir, "listing")?;
     let mut rng = SmallRng::seed_from_u64(2);
     let batch = cycle_messages(0, &mut rng);
@@ -200,11 +215,19 @@ fn listing(dir: &Path, episodes: u64) -> Result<()> {
         }
     }
     times.sort_by(f64::total_cmp);
-    println!(
-        "ls of {episodes} episodes (warm cache): median {:.1} ms, max {:.1} ms",
-        times[2] * 1e3,
-        times[4] * 1e3
-    );
+    let value = json!({
+        "figure": "ls",
+        "episodes": episodes,
+        "median_ms": times[2] * 1e3,
+        "max_ms": times[4] * 1e3,
+    });
+    out.result(&value, || {
+        format!(
+            "ls of {episodes} episodes (warm cache): median {:.1} ms, max {:.1} ms",
+            times[2] * 1e3,
+            times[4] * 1e3
+        )
+    });
     Ok(())
 }
 
@@ -240,7 +263,7 @@ fn start_node(dir: &Path, hint: &str) -> Result<(KillOnDrop, String)> {
     Ok((node, node_ep))
 }
 
-fn live(dir: &Path, seconds: f64) -> Result<()> {
+fn live(dir: &Path, seconds: f64, out: Output) -> Result<()> {
     let (_node, node_ep) = start_node(dir, ", or run with --offline")?;
     let session = openarm_transport::Session::open(openarm_transport::client_config(&[&node_ep], None)?)?;
     let (recorder, _) = collector::recorder::spawn(
@@ -308,14 +331,32 @@ fn live(dir: &Path, seconds: f64) -> Result<()> {
             .copied()
             .unwrap_or(f64::NAN)
     };
+    let gaps: u64 = end.streams.iter().map(|s| s.gaps).sum();
+    let missing: u64 = end.streams.iter().map(|s| s.missing).sum();
+    if out.is_json() {
+        let value = json!({
+            "figure": "live",
+            "wall_s": wall,
+            "messages": end.messages,
+            "messages_per_s": end.messages as f64 / end.duration_s.max(1e-9),
+            "collector_cpu_percent": cpu / wall * 100.0,
+            "max_queue": max_queue,
+            "sequence_gaps": gaps,
+            "missing": missing,
+            "latency_p50_ms": lat(0.5),
+            "latency_p99_ms": lat(0.99),
+            "latency_max_ms": lat(1.0),
+            "streams": end.streams,
+        });
+        println!("{value}");
+        return Ok(());
+    }
     println!(
         "live: node stamp → collector receive, arm states: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
         lat(0.5),
         lat(0.99),
         lat(1.0)
     );
-    let gaps: u64 = end.streams.iter().map(|s| s.gaps).sum();
-    let missing: u64 = end.streams.iter().map(|s| s.missing).sum();
     println!(
         "live: simulated robot (4 arms, 1 kHz, states + CAN frames), {:.1} s: {} messages ({:.0} msgs/s), \
          collector CPU {:.1} % of one core, max queue {max_queue}, sequence gaps {gaps} ({missing} missing)",
@@ -384,7 +425,7 @@ fn quantile(v: &[f64], q: f64) -> f64 {
 /// Kill -9 `collector record` `kills` times, each after a random 1–4 s of
 /// recording (seeded), with `hog_threads` spinning threads beside it, and
 /// print what each recovered file lost against the promised bound.
-pub fn kills(kills: u32, hog_threads: usize, seed: u64) -> Result<()> {
+pub fn kills(kills: u32, hog_threads: usize, seed: u64, out: Output) -> Result<()> {
     let dir = tempfile::tempdir()?;
     let dir = dir.path();
     let exe = std::env::current_exe()?;
@@ -396,11 +437,14 @@ pub fn kills(kills: u32, hog_threads: usize, seed: u64) -> Result<()> {
     let mut lost = Vec::new();
     let mut reported = Vec::new();
     let mut bound = f64::NAN;
-    println!(
-        "kill -9 bench: {kills} kills after 1–4 s of recording (seed {seed}), {hog_threads} spinning threads beside \
-         the node and the collector on {} cores",
-        std::thread::available_parallelism().map_or(0, usize::from)
-    );
+    let cores = std::thread::available_parallelism().map_or(0, usize::from);
+    if !out.is_json() {
+        println!(
+            "kill -9 bench: {kills} kills after 1–4 s of recording (seed {seed}), {hog_threads} spinning threads beside \
+         the node and the collector on {cores} cores"
+        );
+    }
+    let mut each = Vec::new();
     for i in 0..kills {
         let mut child = KillOnDrop(
             Command::new(&exe)
@@ -441,17 +485,45 @@ pub fn kills(kills: u32, hog_threads: usize, seed: u64) -> Result<()> {
             .with_context(|| format!("kill {i}: cannot recover {}", part.display()))?;
         let last = report.last_log_time_ns;
         let loss_s = killed_at.saturating_sub(last) as f64 * 1e-9;
-        println!(
-            "  kill {i:>2} after {:>4.2} s: lost the last {loss_s:.3} s (the collector last reported {:.3} s at risk, \
+        each.push(json!({
+            "after_s": state.episode_duration_s,
+            "lost_s": loss_s,
+            "reported_unsaved_s": state.unsaved_s,
+            "reported_max_unsaved_s": state.max_unsaved_s,
+            "messages_kept": report.messages,
+        }));
+        if !out.is_json() {
+            println!(
+                "  kill {i:>2} after {:>4.2} s: lost the last {loss_s:.3} s (the collector last reported {:.3} s at risk, \
              worst {:.3} s; {} messages kept)",
-            state.episode_duration_s, state.unsaved_s, state.max_unsaved_s, report.messages
-        );
+                state.episode_duration_s, state.unsaved_s, state.max_unsaved_s, report.messages
+            );
+        }
         lost.push(loss_s);
         reported.push(state.max_unsaved_s);
     }
     lost.sort_by(f64::total_cmp);
     reported.sort_by(f64::total_cmp);
     let over = lost.iter().filter(|l| **l > bound).count();
+    if out.is_json() {
+        let value = json!({
+            "figure": "kills",
+            "kills": kills,
+            "seed": seed,
+            "hog_threads": hog_threads,
+            "cores": cores,
+            "lost_p50_s": quantile(&lost, 0.5),
+            "lost_p95_s": quantile(&lost, 0.95),
+            "lost_max_s": quantile(&lost, 1.0),
+            "bound_s": bound,
+            "bound_exceeded": over,
+            "reported_max_unsaved_p50_s": quantile(&reported, 0.5),
+            "reported_max_unsaved_max_s": quantile(&reported, 1.0),
+            "each": each,
+        });
+        println!("{value}");
+        return Ok(());
+    }
     println!(
         "kill -9 loss over {kills} kills: p50 {:.3} s, p95 {:.3} s, max {:.3} s; bound {bound:.2} s, exceeded {over} times",
         quantile(&lost, 0.5),
@@ -467,15 +539,15 @@ pub fn kills(kills: u32, hog_threads: usize, seed: u64) -> Result<()> {
 }
 
 /// Run every part; `offline` skips the live one.
-pub fn run(seconds: f64, episodes: u64, offline: bool) -> Result<()> {
+pub fn run(seconds: f64, episodes: u64, offline: bool, out: Output) -> Result<()> {
     let dir = tempfile::tempdir()?;
     // At least a minute of data for the writer (it is fast).
     let writer_seconds = seconds.max(60.0);
-    write_offline(dir.path(), writer_seconds, false)?;
-    write_offline(dir.path(), writer_seconds, true)?;
-    listing(dir.path(), episodes)?;
+    write_offline(dir.path(), writer_seconds, false, out)?;
+    write_offline(dir.path(), writer_seconds, true, out)?;
+    listing(dir.path(), episodes, out)?;
     if !offline {
-        live(dir.path(), seconds)?;
+        live(dir.path(), seconds, out)?;
     }
     Ok(())
 }

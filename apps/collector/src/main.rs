@@ -898,7 +898,7 @@ fn run(args: Args) -> Result<ExitCode> {
             ..
         } => {
             let hog = hog_threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(2, usize::from));
-            bench::kills(kills, hog, seed)?;
+            bench::kills(kills, hog, seed, out)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Bench {
@@ -908,7 +908,7 @@ fn run(args: Args) -> Result<ExitCode> {
             kills: None,
             ..
         } => {
-            bench::run(seconds, episodes, offline)?;
+            bench::run(seconds, episodes, offline, out)?;
             Ok(ExitCode::SUCCESS)
         }
     }
