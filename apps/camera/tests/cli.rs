@@ -56,7 +56,16 @@ fn a_run_prints_its_events_as_json_lines() {
     .unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_openarm-camera"))
         .args(["--json", "--sim", "--robot", "cam_json", "--node", &endpoint])
-        .args(["--cameras", "scene", "--rate-hz", "5", "--duration-secs", "2", "--tf-rate-hz", "0"])
+        .args([
+            "--cameras",
+            "scene",
+            "--rate-hz",
+            "5",
+            "--duration-secs",
+            "2",
+            "--tf-rate-hz",
+            "0",
+        ])
         .output()
         .unwrap();
     node.running.stop();

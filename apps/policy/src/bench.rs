@@ -280,10 +280,10 @@ pub fn rollout(actor: Actor<'_>, instance: &TaskInstance, execution: Execution) 
     if let Actor::Policy(runner) = actor
         && runner.spec().arms != ARM_NAMES
     {
-        return Err(PolicyError::Checkpoint(format!(
-            "the suite drives {ARM_NAMES:?}; the checkpoint's arms are {:?}",
-            runner.spec().arms
-        )));
+        return Err(PolicyError::ArmsDiffer {
+            expected: ARM_NAMES.iter().map(|a| (*a).to_owned()).collect(),
+            got: runner.spec().arms.clone(),
+        });
     }
     if let (Actor::Policy(runner), Execution::Ensembled { decay }) = (actor, execution) {
         return rollout_ensembled(runner, instance, decay);

@@ -106,10 +106,7 @@ pub struct Checkpoint {
 pub fn load(dir: &Path) -> Result<Checkpoint, PolicyError> {
     let meta_path = dir.join(META);
     let text = std::fs::read_to_string(&meta_path).map_err(|e| match e.kind() {
-        std::io::ErrorKind::NotFound => PolicyError::Checkpoint(format!(
-            "{}: no {META} here; a checkpoint is the folder `policy train` writes",
-            dir.display()
-        )),
+        std::io::ErrorKind::NotFound => PolicyError::NoCheckpoint(dir.to_owned()),
         _ => PolicyError::Io {
             path: meta_path.clone(),
             source: e,
@@ -124,11 +121,11 @@ pub fn load(dir: &Path) -> Result<Checkpoint, PolicyError> {
         meta.train.sampling = crate::train_config::Sampling::Uniform;
     }
     if meta.format_version != FORMAT_VERSION {
-        return Err(PolicyError::Checkpoint(format!(
-            "{}: checkpoint format {} (this program reads {FORMAT_VERSION})",
-            dir.display(),
-            meta.format_version
-        )));
+        return Err(PolicyError::CheckpointFormat {
+            dir: dir.to_owned(),
+            found: meta.format_version,
+            reads: FORMAT_VERSION,
+        });
     }
     let weights = candle_core::safetensors::load(dir.join(WEIGHTS), &Device::Cpu)
         .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", dir.join(WEIGHTS).display())))?;

@@ -234,10 +234,10 @@ impl Kinematics {
             })
             .collect::<Result<_, _>>()?;
         if !(1..=FEATURE_LAYOUT).contains(&spec.feature_layout) {
-            return Err(PolicyError::Checkpoint(format!(
-                "feature layout {} is newer than this build knows (1 to {FEATURE_LAYOUT}); use the policy build that trained it",
-                spec.feature_layout
-            )));
+            return Err(PolicyError::FeatureLayout {
+                layout: spec.feature_layout,
+                known: FEATURE_LAYOUT,
+            });
         }
         Ok(Self {
             arms,

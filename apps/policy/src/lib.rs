@@ -175,10 +175,57 @@ pub enum PolicyError {
     /// A benchmark job panicked (a bug: its message went to stderr).
     #[error("a benchmark job panicked")]
     JobPanicked,
-    /// A checkpoint is missing, damaged or does not fit.
+    /// No checkpoint in the folder.
+    #[error("checkpoint: {}: no checkpoint.json here; a checkpoint is the folder `policy train` writes", .0.display())]
+    NoCheckpoint(PathBuf),
+    /// A checkpoint of another format version.
+    #[error("checkpoint: {}: checkpoint format {found} (this program reads {reads})", dir.display())]
+    CheckpointFormat {
+        /// The checkpoint folder.
+        dir: PathBuf,
+        /// Its format.
+        found: u32,
+        /// The one this build reads.
+        reads: u32,
+    },
+    /// A checkpoint of a feature layout newer than this build.
+    #[error(
+        "checkpoint: feature layout {layout} is newer than this build knows (1 to {known}); use the policy build that trained it"
+    )]
+    FeatureLayout {
+        /// The checkpoint's layout.
+        layout: u32,
+        /// The newest this build knows.
+        known: u32,
+    },
+    /// A checkpoint whose layout does not fit the data or the suite.
+    #[error("checkpoint: does not fit this data: {}. Train a checkpoint on data of this layout", differences.join("; "))]
+    DataDiffers {
+        /// Each difference.
+        differences: Vec<String>,
+    },
+    /// A checkpoint for other arms than the suite drives.
+    #[error("checkpoint: the suite drives {expected:?}; the checkpoint's arms are {got:?}")]
+    ArmsDiffer {
+        /// The suite's arms.
+        expected: Vec<String>,
+        /// The checkpoint's.
+        got: Vec<String>,
+    },
+    /// A checkpoint is damaged (what its files say).
     #[error("checkpoint: {0}")]
     Checkpoint(String),
-    /// A configuration is invalid.
+    /// A number of the configuration outside its range.
+    #[error("configuration: {what} {value}: give {range}")]
+    OutOfRange {
+        /// Which setting.
+        what: &'static str,
+        /// The value given.
+        value: f64,
+        /// The accepted range, and what is usual.
+        range: &'static str,
+    },
+    /// A configuration is invalid (what is wrong with it).
     #[error("configuration: {0}")]
     Config(String),
     /// A figure could not be drawn.

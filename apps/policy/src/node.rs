@@ -152,29 +152,31 @@ impl RunConfig {
     }
 
     fn validate(&self) -> Result<(), PolicyError> {
-        let bad = |m: String| Err(PolicyError::Config(m));
+        let bad = |what, value, range| Err(PolicyError::OutOfRange { what, value, range });
         if !(self.rate_hz.is_finite() && (1.0..=200.0).contains(&self.rate_hz)) {
-            return bad(format!("rate {} Hz: give 1..200 (30-50 is usual)", self.rate_hz));
+            return bad("rate, Hz", self.rate_hz, "1..200 (30-50 is usual)");
         }
         if !(self.command_rate_hz.is_finite() && (20.0..=1000.0).contains(&self.command_rate_hz)) {
-            return bad(format!(
-                "command rate {} Hz: give 20..1000 (the node holds after 50 ms without a command)",
-                self.command_rate_hz
-            ));
+            return bad(
+                "command rate, Hz",
+                self.command_rate_hz,
+                "20..1000 (the node holds after 50 ms without a command)",
+            );
         }
         if !(self.ensemble_decay.is_finite() && self.ensemble_decay >= 0.0) {
-            return bad(format!("ensemble decay {}: give a number >= 0", self.ensemble_decay));
+            return bad("ensemble decay", self.ensemble_decay, "a number >= 0");
         }
         if let Some(v) = self.approach_speed_rad_s
             && !(v.is_finite() && v > 0.0 && v <= 2.0)
         {
-            return bad(format!("approach speed {v} rad/s: give more than 0 and at most 2"));
+            return bad("approach speed, rad/s", v, "more than 0 and at most 2");
         }
         if !(self.approach_tolerance_rad.is_finite() && self.approach_tolerance_rad > 0.0) {
-            return bad(format!(
-                "approach tolerance {} rad: give a positive number",
-                self.approach_tolerance_rad
-            ));
+            return bad(
+                "approach tolerance, rad",
+                self.approach_tolerance_rad,
+                "a positive number",
+            );
         }
         Ok(())
     }

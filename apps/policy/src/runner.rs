@@ -62,10 +62,7 @@ impl PolicyRunner {
         if differences.is_empty() {
             Ok(())
         } else {
-            Err(PolicyError::Checkpoint(format!(
-                "does not fit this data: {}. Train a checkpoint on data of this layout",
-                differences.join("; ")
-            )))
+            Err(PolicyError::DataDiffers { differences })
         }
     }
 

@@ -81,9 +81,11 @@ impl LiveTracker {
         rate_hz: f64,
     ) -> Result<Self, PolicyError> {
         if !(rate_hz > 0.0 && rate_hz.is_finite()) {
-            return Err(PolicyError::Config(format!(
-                "the tracker's rate must be a positive number, not {rate_hz}"
-            )));
+            return Err(PolicyError::OutOfRange {
+                what: "the tracker's rate, Hz",
+                value: rate_hz,
+                range: "a positive number (100 is usual)",
+            });
         }
         let latest: Latest = Arc::default();
         let mut subscriptions = Vec::new();
