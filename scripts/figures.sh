@@ -7,16 +7,26 @@
 #   scripts/figures.sh            # everything (about 40 min on 2 cores, the
 #                                 # release build included)
 #   scripts/figures.sh --quick    # shorter runs of each (a check, not the figures)
+#   scripts/figures.sh --with-policy-suite
+#                                 # also apps/policy/BENCHMARKS.md (the policy's
+#                                 # success rates: `policy bench suite`, 90 min more)
 #
 # Run it on a quiet machine, from a clean checkout (the figures name the
 # commit they measured): nothing else may compete for the CPU.
 #
-# Not here: apps/policy/BENCHMARKS.md (success rates, not speed), written
-# whole by `policy bench suite` (90 min; see apps/policy/README.md).
+# apps/policy/BENCHMARKS.md (success rates, not speed) is written whole by
+# `policy bench suite`; --with-policy-suite runs it too, last.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 quick=false
-[[ ${1:-} == --quick ]] && quick=true
+policy_suite=false
+for arg in "$@"; do
+  case "$arg" in
+    --quick) quick=true ;;
+    --with-policy-suite) policy_suite=true ;;
+    *) echo "figures: unknown argument '$arg' (--quick, --with-policy-suite)" >&2; exit 2 ;;
+  esac
+done
 if [[ -n $(git status --porcelain --untracked-files=no) ]]; then
   echo "figures: commit your changes first: the figures name the commit they measured" >&2
   exit 1
@@ -121,3 +131,11 @@ section "Policy training" \
   cat "$body"
 } >"$out"
 echo "figures: wrote $out" >&2
+if $policy_suite; then
+  suite=(bench suite --out "$(mktemp -d)" --write-benchmarks apps/policy/BENCHMARKS.md)
+  $quick && suite=(bench suite --quick --out "$(mktemp -d)")
+  echo "figures: policy ${suite[*]}" >&2
+  "$bin/policy" "${suite[@]}" >/dev/null
+  echo "figures: wrote apps/policy/BENCHMARKS.md" >&2
+fi
+

@@ -170,9 +170,10 @@ pub fn run(cli: &Cli) -> Result<(String, bool)> {
             let model = arm.arm()?;
             let q = joints(q)?;
             if !model.within_limits(&q) {
-                eprintln!(
-                    "warning: q is outside the joint limits of the {} {} arm",
-                    model.version, model.side
+                tracing::warn!(
+                    "q is outside the joint limits of the {} {} arm",
+                    model.version,
+                    model.side
                 );
             }
             let names: Vec<String> = match frame.as_deref() {
