@@ -453,7 +453,7 @@ fn finish(errors: Vec<String>, status: Vec<openarm_msgs::CameraStatus>, json: bo
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
+    let args: Args = openarm_report::parse_args();
     if let Err(code) = args.common.init_logging("openarm-camera") {
         return code;
     }

@@ -957,7 +957,7 @@ fn can_replay_json(report: &collector::can_replay::CanReplayReport) -> serde_jso
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
+    let args: Args = openarm_report::parse_args();
     if let Err(code) = args.common.init_logging("collector") {
         return code;
     }

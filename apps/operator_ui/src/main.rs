@@ -353,7 +353,7 @@ fn synthetic(args: &Args, rate_hz: f64, duration_secs: Option<f64>) -> Result<Ex
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
+    let args: Args = openarm_report::parse_args();
     if let Err(code) = args.common.init_logging("openarm-console") {
         return code;
     }

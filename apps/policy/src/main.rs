@@ -527,7 +527,7 @@ fn first_line(program: &str, args: &[&str]) -> String {
 }
 
 fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
+    let cli: Cli = openarm_report::parse_args();
     // `policy scene` is its own program in the log (the lines say whose they are).
     let program = if matches!(cli.command, Command::Scene { .. }) {
         "policy scene"

@@ -378,7 +378,7 @@ fn parse_sim_fault(s: &str) -> Result<SimFault, String> {
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
+    let args: Args = openarm_report::parse_args();
     if let Err(code) = args.common.init_logging("openarm-node") {
         return code;
     }

@@ -134,6 +134,15 @@ fn the_node_prints_json_events_and_json_logs() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("text or json"));
+    // With --json a usage error is JSON on stdout too, exit 2.
+    let o = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
+        .args(["--json", "--duration-secs", "nan", "--print-config"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["exit_code"], 2);
+    assert!(v["error"].as_str().unwrap().contains("--duration-secs"), "{v}");
     // So is a RUST_LOG that does not parse: named, not ignored.
     let o = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
         .env("RUST_LOG", "info,[")

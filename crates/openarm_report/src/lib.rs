@@ -103,6 +103,29 @@ impl Output {
     }
 }
 
+/// Parse the command line of a binary: as `P::parse()`, except that a
+/// usage error on a command line that asks for `--json` is printed as
+/// `{"error": "...", "exit_code": 2}` on stdout (where a script reads the
+/// results) instead of clap's text on stderr. `--help` and `--version`
+/// print as usual.
+pub fn parse_args<P: clap::Parser>() -> P {
+    match P::try_parse() {
+        Ok(args) => args,
+        Err(e) if e.use_stderr() && std::env::args_os().any(|a| a == "--json") => {
+            let text = e.to_string();
+            // clap's text: "error: <what>\n\n<usage>"; the first line is the error.
+            let first = text.lines().next().unwrap_or_default();
+            let message = first.strip_prefix("error: ").unwrap_or(first);
+            println!(
+                "{}",
+                serde_json::json!({ "error": message, "exit_code": e.exit_code() })
+            );
+            std::process::exit(e.exit_code());
+        }
+        Err(e) => e.exit(),
+    }
+}
+
 /// `{"error": report(e), "exit_code": exit_code}`.
 pub fn error_json(e: &(dyn Error + 'static), exit_code: u8) -> serde_json::Value {
     serde_json::json!({ "error": report(e), "exit_code": exit_code })

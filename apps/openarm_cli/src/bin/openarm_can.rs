@@ -2,11 +2,10 @@
 
 use std::process::ExitCode;
 
-use clap::Parser;
 use openarm_cli::can_cli::{Cli, run};
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli: Cli = openarm_report::parse_args();
     if let Err(code) = cli.common.init_logging("openarm-can") {
         return code;
     }
