@@ -2,7 +2,8 @@
 # Every speed figure the READMEs cite, measured again by the benchmarks in
 # the repo and written whole into docs/benchmarks.md, with the commit, the
 # date and the machine. The READMEs quote no speed figure of their own:
-# they link to the section of docs/benchmarks.md that holds it.
+# they link to the section of docs/benchmarks.md that holds it, and the
+# script dates those links ("Last run: DATE, commit C.").
 #
 #   scripts/figures.sh            # everything (about 40 min on 2 cores, the
 #                                 # release build included)
@@ -65,7 +66,11 @@ section() {
     echo
     echo "$what"
     echo
-    echo "\`$*\`"
+    if [[ $1 == criterion ]]; then
+      echo "\`cargo bench --workspace --bench $2 -- --noplot\` (criterion; its comparison with the previous run left out)"
+    else
+      echo "\`$*\`" | sed "s|$bin/|target/release/|g"
+    fi
     echo
     echo '```text'
     "$@" | sed -e 's/[[:space:]]*$//'
@@ -75,17 +80,23 @@ section() {
     echo
   } >>"$body"
 }
-criterion=(--output-format bencher)
+# A criterion bench: each benchmark's name and time [low estimate high],
+# without criterion's comparison with its previous run on this machine.
+criterion() {
+  cargo bench -q --workspace --bench "$1" -- --noplot $($quick && echo --quick) |
+    grep -vE '^ *(change:|No change in performance|Change within noise|Performance has|Found [0-9]+ outliers|[0-9]+ \([0-9.]+%\) (low|high) (mild|severe))' |
+    grep -v '^$'
+}
 
 section "CAN driver" \
   "The Damiao codec (encode and decode of every frame kind) and one arm's cycle on the in-memory virtual bus (criterion: time per iteration)." \
-  -- cargo bench -q --workspace --bench driver -- "${criterion[@]}" $($quick && echo --quick)
+  -- criterion driver
 section "Four arms at 1 kHz" \
   "One driver thread per bus paced at 1 kHz, each arm simulated on its own virtual bus: CPU per cycle and the cycle latency distribution." \
   -- cargo bench -q --workspace --bench four_arms -- "$secs"
 section "Kinematics" \
   "Forward kinematics, the Jacobian and the active-set IK of one arm (criterion: time per iteration)." \
-  -- cargo bench -q --workspace --bench kinematics -- "${criterion[@]}" $($quick && echo --quick)
+  -- criterion kinematics
 section "Robot node" \
   "Leader feedback to follower command in process; across processes CAN-feedback stamp to ArmState received (openarm-node --sim as a child, four arms at 1 kHz); a raw Zenoh ping-pong of the same payload; the node's CPU." \
   -- cargo bench -q --workspace --bench robot_node -- "$secs"
@@ -131,6 +142,12 @@ section "Policy training" \
   cat "$body"
 } >"$out"
 echo "figures: wrote $out" >&2
+if ! $quick; then
+  # The READMEs' links say which run they point to.
+  mapfile -t readmes < <(git grep -l "Last run: " -- '*README.md')
+  sed -i -E "s/Last run: [^,]*, commit [0-9a-z]+\./Last run: $date, commit $commit./" "${readmes[@]}"
+  echo "figures: dated the links in ${#readmes[@]} READMEs" >&2
+fi
 if $policy_suite; then
   suite=(bench suite --out "$(mktemp -d)" --write-benchmarks apps/policy/BENCHMARKS.md)
   $quick && suite=(bench suite --quick --out "$(mktemp -d)")
