@@ -84,7 +84,7 @@ section() {
 # without criterion's comparison with its previous run on this machine.
 criterion() {
   cargo bench -q --workspace --bench "$1" -- --noplot $($quick && echo --quick) |
-    grep -vE '^ *(change:|No change in performance|Change within noise|Performance has|Found [0-9]+ outliers|[0-9]+ \([0-9.]+%\) (low|high) (mild|severe))' |
+    grep -vE '^ *(change:|No change in performance|Change within noise|Performance has|Found [0-9]+ outliers|[0-9]+ \([0-9.]+%\) (low|high) (mild|severe))|%\]' |
     grep -v '^$'
 }
 
