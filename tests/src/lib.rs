@@ -135,7 +135,8 @@ pub fn recorder_config(robot: &str, dir: &Path, dataset: &str) -> RecorderConfig
     }
 }
 
-fn command(c: u8, task: &str) -> EpisodeCommand {
+/// An episode command from the session tests' scripted operator.
+pub fn command(c: u8, task: &str) -> EpisodeCommand {
     EpisodeCommand {
         header: Header::default(),
         request_id: 0,

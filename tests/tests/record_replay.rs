@@ -22,20 +22,10 @@ use openarm_msgs::{CanFrame, CanFrames, CollectorState, EpisodeCommand, Header, 
 use openarm_transport::{Session, client_config, router_config};
 use robot_node::config::RobotConfig;
 use robot_node::node::{Backend, RobotNode};
+use session_tests::command;
 
 fn socket(name: &str) -> String {
     openarm_transport::local_socket_endpoint(&format!("session-{name}"))
-}
-
-fn command(c: u8, task: &str) -> EpisodeCommand {
-    EpisodeCommand {
-        header: Header::default(),
-        request_id: 0,
-        command: c,
-        task: task.into(),
-        operator: "scripted hand".into(),
-        requester: "session test".into(),
-    }
 }
 
 /// Ask for `mode`; wait for the node's answer. `Err(reason)` when refused.

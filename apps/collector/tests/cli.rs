@@ -2,18 +2,14 @@
 //! replay --can's refusal, help and the errors a user meets.
 #![allow(clippy::unwrap_used, reason = "test: a panic is a test failure")]
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
+use std::path::Path;
+use std::process::Output;
+
+use common::collector;
 use openarm_episode::{Dataset, EpisodeEnd, EpisodeStart, EpisodeWriter, Label, RobotInfo, WriterOptions};
 use openarm_msgs::{ArmState, Header, Time};
-
-fn collector(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_collector"))
-        .args(args)
-        .output()
-        .unwrap()
-}
 
 fn text(o: &Output) -> String {
     format!(

@@ -11,13 +11,6 @@ use std::process::{Command, Output, Stdio};
 
 use common::*;
 
-fn collector(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_collector"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
 /// The one JSON object a command printed.
 fn object(o: &Output) -> serde_json::Value {
     let out = String::from_utf8_lossy(&o.stdout);

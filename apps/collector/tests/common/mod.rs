@@ -10,6 +10,14 @@ use openarm_transport::Session;
 use robot_node::config::RobotConfig;
 use robot_node::simulated::{SimulatedNode, SimulatedOptions};
 
+/// The `collector` binary with `args`, run to its end.
+pub fn collector(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_collector"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
 pub fn socket(name: &str) -> String {
     openarm_transport::local_socket_endpoint(&format!("collector-{name}"))
 }
