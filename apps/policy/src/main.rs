@@ -547,11 +547,6 @@ fn main() -> std::process::ExitCode {
     }
 }
 
-/// Print a result of `policy`: one JSON object, or the text.
-fn emit(output: Output, value: serde_json::Value, text: impl FnOnce() -> String) {
-    output.result(&value, text);
-}
-
 fn run(cli: Cli) -> Result<()> {
     let output = cli.common.output();
     match cli.command {
@@ -672,9 +667,8 @@ fn run(cli: Cli) -> Result<()> {
                 &demo_noise(clean),
             )?;
             let dataset = datasets.join(&name);
-            emit(
-                output,
-                serde_json::json!({
+            output.result(
+                &serde_json::json!({
                     "demonstrations": per_task * tasks.len(),
                     "attempts": attempts,
                     "dataset": dataset,
@@ -758,11 +752,9 @@ fn run(cli: Cli) -> Result<()> {
                     }
                 ));
             }
-            emit(
-                output,
-                serde_json::json!({ "perturbations": rows, "tasks": tasks }),
-                || text.join("\n"),
-            );
+            output.result(&serde_json::json!({ "perturbations": rows, "tasks": tasks }), || {
+                text.join("\n")
+            });
         }
         Command::Run {
             checkpoint,
@@ -1147,9 +1139,8 @@ fn bench_command(which: BenchCommand, output: Output) -> Result<()> {
         BenchCommand::Train { batch_size, steps } => {
             for head in [HeadKind::Mlp, HeadKind::Full] {
                 let rate = bench::training_throughput(head, 40, &[256, 256], batch_size, steps)?;
-                emit(
-                    output,
-                    serde_json::json!({
+                output.result(
+                    &serde_json::json!({
                         "head": head.as_str(),
                         "batch_size": batch_size,
                         "steps_per_s": rate,
