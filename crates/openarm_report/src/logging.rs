@@ -29,7 +29,8 @@ use tracing_subscriber::fmt::format::Writer;
 use tracing_subscriber::fmt::{FmtContext, FormatEvent, FormatFields, MakeWriter};
 use tracing_subscriber::registry::LookupSpan;
 
-/// The crates of the stack: their events show without a target.
+/// The crates of the stack (target prefixes): their events show without a
+/// target, and log at info by default.
 const OWN_TARGETS: &[&str] = &[
     "openarm",
     "robot_node",
@@ -44,7 +45,10 @@ const OWN_TARGETS: &[&str] = &[
 /// Without `RUST_LOG`: the stack at info, its dependencies at warn, zenoh
 /// at error (its warnings repeat what the stack reports, e.g. a connect
 /// timeout).
-pub const DEFAULT_FILTER: &str = "warn,zenoh=error,openarm=info,robot_node=info,collector=info,policy=info,operator_ui=info,camera=info,mcf_proto=info,session_tests=info";
+pub fn default_filter() -> String {
+    let own: Vec<String> = OWN_TARGETS.iter().map(|t| format!("{t}=info")).collect();
+    format!("warn,zenoh=error,{}", own.join(","))
+}
 
 /// How a binary writes its log (its `--log-format`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -89,7 +93,7 @@ impl fmt::Display for LogInitError {
 
 impl std::error::Error for LogInitError {}
 
-/// The filter: `RUST_LOG` when set, else [`DEFAULT_FILTER`].
+/// The filter: `RUST_LOG` when set, else [`default_filter`].
 fn filter() -> Result<EnvFilter, LogInitError> {
     match std::env::var("RUST_LOG") {
         Ok(spec) if !spec.trim().is_empty() => EnvFilter::builder().parse(&spec).map_err(|e| {
@@ -97,7 +101,7 @@ fn filter() -> Result<EnvFilter, LogInitError> {
                 "RUST_LOG=`{spec}` does not parse ({e}): give directives such as info or warn,openarm_can=debug"
             ))
         }),
-        _ => Ok(EnvFilter::new(DEFAULT_FILTER)),
+        _ => Ok(EnvFilter::new(default_filter())),
     }
 }
 
@@ -198,7 +202,7 @@ mod tests {
 
     #[test]
     fn the_default_filter_parses() {
-        assert!(EnvFilter::builder().parse(DEFAULT_FILTER).is_ok());
+        assert!(EnvFilter::builder().parse(default_filter()).is_ok());
     }
 
     /// A writer the test reads back.
@@ -224,7 +228,7 @@ mod tests {
 
     fn logged(format: LogFormat) -> Vec<String> {
         let buffer = Buffer::default();
-        let sub = subscriber("openarm-node", format, EnvFilter::new(DEFAULT_FILTER), buffer.clone());
+        let sub = subscriber("openarm-node", format, EnvFilter::new(default_filter()), buffer.clone());
         tracing::subscriber::with_default(sub, || {
             tracing::info!(target: "robot_node::runtime", "mode teleop: request 3 accepted");
             tracing::warn!(target: "collector::recorder", episode = 4, "the disk is full");
