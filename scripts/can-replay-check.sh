@@ -24,15 +24,8 @@ fail() {
     for log in "$work"/*.log; do echo "--- $log" >&2; tail -n 15 "$log" >&2; done
     exit 1
 }
-# Wait until FILE has a line matching PATTERN (at most SECS seconds).
-wait_for() {
-    local file=$1 pattern=$2 secs=$3
-    for _ in $(seq $((secs * 10))); do
-        grep -q "$pattern" "$file" 2>/dev/null && return 0
-        sleep 0.1
-    done
-    fail "no \"$pattern\" in $(basename "$file") within $secs s"
-}
+# wait_for FILE PATTERN SECS
+source scripts/lib/wait-for.sh
 # Wait until FILE has at least N lines matching PATTERN.
 wait_count() {
     local file=$1 pattern=$2 n=$3

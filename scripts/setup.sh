@@ -8,6 +8,8 @@
 # - the console's window under Xvfb (tests, screenshots): xvfb, Mesa's
 #   OpenGL (libgl1-mesa-dri, libegl-mesa0), libxkbcommon-x11-0 for winit
 # - stress-ng: the CPU hog that scripts/load-test.sh runs beside the suite
+# - iproute2: the network namespaces of the secure profile's check
+#   (scripts/secure-netns-check.sh)
 # - python3 with mcap-ros2-support, to decode the wire format independently,
 #   and Pillow, to decode recorded camera images; pyarrow, pandas, Hugging
 #   Face datasets and PyAV, to read the LeRobot export as LeRobot does
@@ -19,7 +21,7 @@ sudo=""
 [[ $(id -u) -ne 0 ]] && sudo="sudo"
 need=()
 for pkg in gcc g++ libclang-dev linux-libc-dev qemu-system-x86 xz-utils cpio xvfb libgl1-mesa-dri libegl-mesa0 libegl1 libgl1 libxkbcommon-x11-0 \
-  libx11-6 libx11-xcb1 libxcursor1 libxrandr2 libxi6 stress-ng nasm; do
+  libx11-6 libx11-xcb1 libxcursor1 libxrandr2 libxi6 stress-ng nasm iproute2; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
 done
 # The VM harness downloads the kernel package: the apt lists must know it.

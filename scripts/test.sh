@@ -53,6 +53,10 @@ scripts/lerobot-export-check.sh
 # bit for bit with `collector replay --can`; the episodes stay in
 # target/can-replay-episodes for the vcan replay below.
 scripts/can-replay-check.sh
+# The secure lab profile across two network namespaces: mutual TLS over
+# QUIC and the node's access rules, with the node, the collector, the
+# policy and the console each holding its own certificate.
+scripts/secure-netns-check.sh
 # The console's real window (eframe, OpenGL on Mesa llvmpipe) under Xvfb,
 # against the node, the collector and synthetic telemetry: screenshots checked.
 shots=$(mktemp -d)

@@ -15,7 +15,7 @@ use openarm_camera::view::SimWorld;
 use openarm_kinematics::{ModelVersion, RobotModel};
 use openarm_msgs::NodeInfo;
 use openarm_msgs::keys::RobotKeys;
-use openarm_transport::{DEFAULT_NODE_ENDPOINT, Session, client_config};
+use openarm_transport::{DEFAULT_NODE_ENDPOINT, Session};
 use openarm_v4l2::{CaptureConfig, PixelFormat};
 
 /// Publishes an OpenArm lab's cameras over Zenoh.
@@ -70,6 +70,12 @@ struct Args {
     /// The robot node's Zenoh endpoint.
     #[arg(long, default_value = DEFAULT_NODE_ENDPOINT)]
     node: String,
+    /// The secure lab profile: this machine's identity directory (made by
+    /// `openarm-node secure issue LAB NAME --role camera`). Connects over
+    /// mutual TLS over QUIC; the node's endpoint must then be quic/… (the default
+    /// becomes quic/127.0.0.1:7447).
+    #[arg(long, env = "OPENARM_SECURE", value_name = "DIR")]
+    secure: Option<PathBuf>,
     /// A rig file (TOML, see crates/openarm_camera/rigs/sim.toml): the
     /// cameras' intrinsics and mounts. With --sim the cameras to render
     /// (default: the simulated lab's rig); with --device the calibration
@@ -236,8 +242,12 @@ fn run(args: Args) -> Result<ExitCode> {
         ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).context("cannot install the signal handler")?;
     }
     tracing::info!("connecting to the robot node at {}", args.node);
-    let session = Session::open(client_config(&[&args.node], Some(wait))?)
-        .with_context(|| format!("cannot reach the robot node at {}: is openarm-node running?", args.node))?;
+    let session = Session::open(openarm_transport::secure::connect_config(
+        &args.node,
+        args.secure.as_deref(),
+        Some(wait),
+    )?)
+    .with_context(|| format!("cannot reach the robot node at {}: is openarm-node running?", args.node))?;
     // A query before the node has declared its queryable gets no answer at
     // once: ask again until the node answers or the wait is over.
     if let Some(mut devices) = devices {

@@ -17,7 +17,7 @@ use openarm_episode::reader::{quick_summary, validate};
 use openarm_episode::{Dataset, Episode, WriterOptions};
 use openarm_msgs::{CollectorState, EpisodeCommand, Header};
 use openarm_report::Output;
-use openarm_transport::{DEFAULT_NODE_ENDPOINT, Session, client_config, endpoints_config};
+use openarm_transport::{DEFAULT_NODE_ENDPOINT, Session, endpoints_config};
 
 /// Records OpenArm demonstrations as MCAP episodes, and inspects, repairs
 /// and replays them.
@@ -35,8 +35,19 @@ use openarm_transport::{DEFAULT_NODE_ENDPOINT, Session, client_config, endpoints
 struct Args {
     #[command(flatten)]
     common: openarm_report::CommonArgs,
+    /// The secure lab profile: this machine's identity directory (made by
+    /// `openarm-node secure issue LAB NAME --role collector|operator`).
+    /// Connects with mutual TLS over QUIC over QUIC; the node's endpoint must then be quic/…
+    /// (the default becomes quic/127.0.0.1:7447).
+    #[arg(long, global = true, env = "OPENARM_SECURE", value_name = "DIR")]
+    secure: Option<PathBuf>,
     #[command(subcommand)]
     command: Command,
+}
+
+/// The Zenoh client of the node at `node`, plain or in the secure profile.
+fn node_client(node: &str, secure: Option<&Path>, wait: Option<Duration>) -> Result<openarm_transport::zenoh::Config> {
+    Ok(openarm_transport::secure::connect_config(node, secure, wait)?)
 }
 
 #[derive(Debug, clap::Args)]
@@ -285,8 +296,15 @@ fn print_state(state: &CollectorState, out: Output) {
     }
 }
 
-fn control(args: &ControlArgs, command: u8, task: &str, operator: &str, out: Output) -> Result<ExitCode> {
-    let session = Session::open(client_config(&[&args.node], Some(Duration::from_secs(5)))?).with_context(|| {
+fn control(
+    args: &ControlArgs,
+    secure: Option<&Path>,
+    command: u8,
+    task: &str,
+    operator: &str,
+    out: Output,
+) -> Result<ExitCode> {
+    let session = Session::open(node_client(&args.node, secure, Some(Duration::from_secs(5)))?).with_context(|| {
         format!(
             "cannot reach the robot node at {} within 5 s: is openarm-node running?",
             args.node
@@ -325,6 +343,7 @@ fn record(
     robot: &str,
     node: &str,
     listen: Option<&str>,
+    secure: Option<&Path>,
     reset_secs: f64,
     chunk_secs: f64,
     no_fsync: bool,
@@ -342,10 +361,13 @@ fn record(
     Dataset::open(datasets_dir, dataset)?;
     // A client of the node (which routes); a peer when it also listens.
     let zenoh_config = match listen {
+        Some(_) if secure.is_some() => {
+            bail!("--listen and --secure do not go together: in the secure profile everything goes through the node")
+        }
         Some(l) => endpoints_config(&[l], &[node])?,
         None => {
             tracing::info!("connecting to the robot node at {node} (waiting for it to start)");
-            client_config(&[node], None)?
+            node_client(node, secure, None)?
         }
     };
     let session = Session::open(zenoh_config)
@@ -709,6 +731,7 @@ fn recover(input: &Path, output: Option<&Path>, out: Output) -> Result<ExitCode>
 
 fn run(args: Args) -> Result<ExitCode> {
     let out = args.common.output();
+    let secure = args.secure.as_deref();
     match args.command {
         Command::Record {
             dataset,
@@ -730,6 +753,7 @@ fn run(args: Args) -> Result<ExitCode> {
             &robot,
             &node,
             listen.as_deref(),
+            secure,
             reset_secs,
             chunk_secs,
             no_fsync,
@@ -744,21 +768,21 @@ fn run(args: Args) -> Result<ExitCode> {
             task,
             operator,
             control: c,
-        } => control(&c, EpisodeCommand::START, &task, &operator, out),
-        Command::Stop { control: c } => control(&c, EpisodeCommand::STOP, "", "", out),
-        Command::Discard { control: c } => control(&c, EpisodeCommand::DISCARD, "", "", out),
+        } => control(&c, secure, EpisodeCommand::START, &task, &operator, out),
+        Command::Stop { control: c } => control(&c, secure, EpisodeCommand::STOP, "", "", out),
+        Command::Discard { control: c } => control(&c, secure, EpisodeCommand::DISCARD, "", "", out),
         Command::Mark { label, control: c } => {
             let code = match label.as_str() {
                 "success" => EpisodeCommand::MARK_SUCCESS,
                 "failure" => EpisodeCommand::MARK_FAILURE,
                 other => bail!("unknown label `{other}`: use success or failure"),
             };
-            control(&c, code, "", "", out)
+            control(&c, secure, code, "", "", out)
         }
-        Command::ResetDone { control: c } => control(&c, EpisodeCommand::RESET_DONE, "", "", out),
+        Command::ResetDone { control: c } => control(&c, secure, EpisodeCommand::RESET_DONE, "", "", out),
         Command::Status { control: c } => {
             let session =
-                Session::open(client_config(&[&c.node], Some(Duration::from_secs(5)))?).with_context(|| {
+                Session::open(node_client(&c.node, secure, Some(Duration::from_secs(5)))?).with_context(|| {
                     format!(
                         "cannot reach the robot node at {} within 5 s: is openarm-node running?",
                         c.node
@@ -844,7 +868,7 @@ fn run(args: Args) -> Result<ExitCode> {
                 }
                 return Ok(ExitCode::from(code));
             }
-            let session = Session::open(client_config(&[&connect], Some(Duration::from_secs(5)))?)
+            let session = Session::open(node_client(&connect, secure, Some(Duration::from_secs(5)))?)
                 .with_context(|| format!("cannot reach {connect} within 5 s: is openarm-node running?"))?;
             let stop = stop_flag()?;
             if drive_followers {

@@ -36,6 +36,12 @@ struct Args {
     /// A Zenoh JSON5 configuration instead of --node (multi-machine setups).
     #[arg(long, conflicts_with = "node")]
     zenoh_config: Option<PathBuf>,
+    /// The secure lab profile: this machine's identity directory (made by
+    /// `openarm-node secure issue LAB NAME --role operator`). Connects over
+    /// mutual TLS over QUIC; the node's endpoint must then be quic/… (the default
+    /// becomes quic/127.0.0.1:7447).
+    #[arg(long, env = "OPENARM_SECURE", value_name = "DIR", conflicts_with = "zenoh_config")]
+    secure: Option<PathBuf>,
     /// Key bindings (TOML; --print-keymap prints the defaults to start from).
     #[arg(long)]
     keymap: Option<PathBuf>,
@@ -105,7 +111,7 @@ fn parse_size(s: &str) -> Result<(f32, f32), String> {
 fn zenoh_config(args: &Args) -> Result<openarm_transport::zenoh::Config> {
     Ok(match &args.zenoh_config {
         Some(path) => openarm_transport::config_from_file(path)?,
-        None => openarm_transport::client_config(&[&args.node], None)?,
+        None => openarm_transport::secure::connect_config(&args.node, args.secure.as_deref(), None)?,
     })
 }
 

@@ -112,8 +112,19 @@ pub fn load(dir: &Path) -> Result<Checkpoint, PolicyError> {
             source: e,
         },
     })?;
+    let weights = std::fs::read(dir.join(WEIGHTS)).map_err(|source| PolicyError::Io {
+        path: dir.join(WEIGHTS),
+        source,
+    })?;
+    from_bytes(dir, &text, &weights)
+}
+
+/// [`load`] on the two files' contents already read (`dir` names them in
+/// errors).
+pub fn from_bytes(dir: &Path, meta_json: &str, weights: &[u8]) -> Result<Checkpoint, PolicyError> {
+    let meta_path = dir.join(META);
     let bad = |e: serde_json::Error| PolicyError::Checkpoint(format!("{}: {e}", meta_path.display()));
-    let value: serde_json::Value = serde_json::from_str(&text).map_err(bad)?;
+    let value: serde_json::Value = serde_json::from_str(meta_json).map_err(bad)?;
     // Checkpoints from before the `sampling` key were trained uniform.
     let uniform = value.get("train").is_some_and(|t| t.get("sampling").is_none());
     let mut meta: CheckpointMeta = serde_json::from_value(value).map_err(bad)?;
@@ -127,7 +138,7 @@ pub fn load(dir: &Path) -> Result<Checkpoint, PolicyError> {
             reads: FORMAT_VERSION,
         });
     }
-    let weights = candle_core::safetensors::load(dir.join(WEIGHTS), &Device::Cpu)
+    let weights = candle_core::safetensors::load_buffer(weights, &Device::Cpu)
         .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", dir.join(WEIGHTS).display())))?;
     Ok(Checkpoint {
         dir: dir.to_owned(),

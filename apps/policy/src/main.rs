@@ -32,6 +32,12 @@ struct Cli {
     threads: usize,
     #[command(flatten)]
     common: openarm_report::CommonArgs,
+    /// `run` and `scene` in the secure lab profile: this machine's identity
+    /// directory (made by `openarm-node secure issue LAB NAME --role
+    /// policy`). Connects with mutual TLS over QUIC over QUIC; the node's endpoint must then be
+    /// quic/… (the default becomes quic/127.0.0.1:7447).
+    #[arg(long, global = true, env = "OPENARM_SECURE", value_name = "DIR")]
+    secure: Option<std::path::PathBuf>,
     #[command(subcommand)]
     command: Command,
 }
@@ -772,7 +778,7 @@ fn run(cli: Cli) -> Result<()> {
             &checkpoint,
             task,
             &robot,
-            &node,
+            (&node, cli.secure.as_deref()),
             (rate_hz, command_rate_hz, ensemble_decay, rest_posture),
             (!no_approach).then_some(approach_speed_rad_s),
             duration_secs,
@@ -785,7 +791,15 @@ fn run(cli: Cli) -> Result<()> {
             node,
             rate_hz,
             duration_secs,
-        } => scene_command(task, instance_seed, &robot, &node, rate_hz, duration_secs, output)?,
+        } => scene_command(
+            task,
+            instance_seed,
+            &robot,
+            (&node, cli.secure.as_deref()),
+            rate_hz,
+            duration_secs,
+            output,
+        )?,
         Command::Bench { which } => bench_command(which, output)?,
     }
     Ok(())
@@ -795,7 +809,7 @@ fn scene_command(
     task: openarm_tasks::TaskKind,
     instance_seed: Option<u64>,
     robot: &str,
-    endpoint: &str,
+    (endpoint, secure): (&str, Option<&std::path::Path>),
     rate_hz: f64,
     duration_secs: Option<f64>,
     output: Output,
@@ -815,10 +829,11 @@ fn scene_command(
     };
     let keys = openarm_msgs::keys::RobotKeys::new(robot).map_err(|e| anyhow::anyhow!("--robot {robot:?}: {e}"))?;
     let wait = std::time::Duration::from_secs(10);
-    let session = openarm_transport::Session::open(openarm_transport::client_config(&[endpoint], Some(wait))?)
-        .with_context(|| {
-            format!("cannot reach the robot node at {endpoint} within {wait:?}: is openarm-node running?")
-        })?;
+    let session =
+        openarm_transport::Session::open(openarm_transport::secure::connect_config(endpoint, secure, Some(wait))?)
+            .with_context(|| {
+                format!("cannot reach the robot node at {endpoint} within {wait:?}: is openarm-node running?")
+            })?;
     let tracker = policy::tracker::LiveTracker::start(&session, &keys, &instance, rate_hz)?;
     let stop = Arc::new(AtomicBool::new(false));
     {
@@ -1168,7 +1183,7 @@ fn run_node(
     checkpoint: &std::path::Path,
     task: Option<String>,
     robot: &str,
-    endpoint: &str,
+    (endpoint, secure): (&str, Option<&std::path::Path>),
     (rate_hz, command_rate_hz, ensemble_decay, rest_posture): (f64, f64, f64, policy::node::RestPosture),
     approach_speed_rad_s: Option<f64>,
     duration_secs: Option<f64>,
@@ -1193,10 +1208,11 @@ fn run_node(
     config.rest_posture = rest_posture;
     config.approach_speed_rad_s = approach_speed_rad_s;
     let wait = config.node_info_timeout;
-    let session = openarm_transport::Session::open(openarm_transport::client_config(&[endpoint], Some(wait))?)
-        .with_context(|| {
-            format!("cannot reach the robot node at {endpoint} within {wait:?}: is openarm-node running?")
-        })?;
+    let session =
+        openarm_transport::Session::open(openarm_transport::secure::connect_config(endpoint, secure, Some(wait))?)
+            .with_context(|| {
+                format!("cannot reach the robot node at {endpoint} within {wait:?}: is openarm-node running?")
+            })?;
     // The node may still be starting (scripts/run-sim.sh starts everything
     // at once): ask until it answers, for a while.
     let keys = openarm_msgs::keys::RobotKeys::new(robot).map_err(|e| anyhow::anyhow!("--robot {robot:?}: {e}"))?;

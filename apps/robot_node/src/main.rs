@@ -68,6 +68,14 @@ struct Args {
     /// Print the default configuration and exit.
     #[arg(long)]
     print_config: bool,
+    /// The secure lab profile (mutual TLS, access control, default deny):
+    /// the node's identity directory, LAB/node, made by `openarm-node
+    /// secure init`. The node then listens on QUIC (mutual TLS) only (the default
+    /// endpoint becomes quic/127.0.0.1:7447; give --listen quic/ADDR:7447 for
+    /// the lab network), and lets only the members named in its
+    /// access.toml in; with `request`, this machine's identity (operator).
+    #[arg(long, global = true, env = "OPENARM_SECURE", value_name = "DIR")]
+    secure: Option<PathBuf>,
     #[command(flatten)]
     common: openarm_report::CommonArgs,
     #[command(subcommand)]
@@ -88,10 +96,140 @@ enum Client {
         #[arg(long, value_parser = openarm_report::secs_arg, default_value_t = 5.0)]
         timeout_secs: f64,
     },
+    /// The secure lab profile's certificates: a lab CA and one identity
+    /// directory per machine (see crates/openarm_transport/README.md).
+    #[command(subcommand)]
+    Secure(SecureCommand),
+}
+
+/// Manage a lab directory (keep it on an offline admin machine).
+#[derive(Debug, clap::Subcommand)]
+enum SecureCommand {
+    /// Create a lab: its CA, its roster and the node's identity (LAB/node).
+    Init {
+        /// The lab directory to create.
+        lab: PathBuf,
+        /// Host names or IP addresses clients dial to reach the robot PC
+        /// (repeatable; localhost and 127.0.0.1 are always included).
+        #[arg(long = "node-host", value_name = "HOST")]
+        node_hosts: Vec<String>,
+        /// The lab's name, in the CA's name.
+        #[arg(long, default_value = "openarm")]
+        name: String,
+        /// Validity of the node's certificate, days.
+        #[arg(long, default_value_t = 365)]
+        days: u32,
+    },
+    /// Issue a machine's identity (LAB/NAME): copy that directory to the
+    /// machine and pass it as --secure; then copy LAB/node/access.toml to
+    /// the robot PC and restart the node.
+    Issue {
+        /// The lab directory.
+        lab: PathBuf,
+        /// The member's name (its certificate's common name).
+        name: String,
+        /// operator (console, CLI: modes, tasks, recording control), policy
+        /// (joint commands, telemetry, scene), collector (its state,
+        /// recording control), camera (images, calibration, transforms) or
+        /// viewer (reads only).
+        #[arg(long)]
+        role: String,
+        /// Validity, days.
+        #[arg(long, default_value_t = 365)]
+        days: u32,
+    },
+    /// Revoke a member: it leaves the node's access.toml (copy it to the
+    /// robot PC and restart the node) and its identity directory is deleted.
+    Revoke {
+        /// The lab directory.
+        lab: PathBuf,
+        /// The member's name.
+        name: String,
+    },
+    /// List the roster.
+    List {
+        /// The lab directory.
+        lab: PathBuf,
+    },
+}
+
+fn secure_command(command: &SecureCommand, output: Output) -> Result<()> {
+    use openarm_transport::secure::{Lab, Role, Validity};
+    match command {
+        SecureCommand::Init {
+            lab,
+            node_hosts,
+            name,
+            days,
+        } => {
+            let made = Lab::init(lab, name, node_hosts, Validity::days_from_now(*days))?;
+            let node = made.identity_dir("node");
+            output.result(
+                &serde_json::json!({ "lab": lab, "node_identity": node, "node_hosts": made.roster().node_hosts }),
+                || {
+                    format!(
+                        "lab CA in {}/ca (keep ca.key.pem offline); node identity in {} for {:?}",
+                        lab.display(),
+                        node.display(),
+                        made.roster().node_hosts
+                    )
+                },
+            );
+        }
+        SecureCommand::Issue { lab, name, role, days } => {
+            let role: Role = role.parse()?;
+            let mut opened = Lab::open(lab)?;
+            let dir = opened.issue(name, role, Validity::days_from_now(*days))?;
+            output.result(
+                &serde_json::json!({ "name": name, "role": role.as_str(), "identity": dir }),
+                || {
+                    format!(
+                        "{name} ({role}) in {}: copy it to that machine (--secure DIR); copy {}/node/access.toml to the robot PC and restart the node",
+                        dir.display(),
+                        lab.display()
+                    )
+                },
+            );
+        }
+        SecureCommand::Revoke { lab, name } => {
+            let mut opened = Lab::open(lab)?;
+            opened.revoke(name)?;
+            output.result(&serde_json::json!({ "revoked": name }), || {
+                format!(
+                    "{name} revoked: copy {}/node/access.toml to the robot PC and restart the node",
+                    lab.display()
+                )
+            });
+        }
+        SecureCommand::List { lab } => {
+            let opened = Lab::open(lab)?;
+            let roster = opened.roster();
+            output.result(&serde_json::to_value(roster)?, || {
+                let mut lines = vec![format!("node hosts: {:?}", roster.node_hosts)];
+                for m in &roster.member {
+                    lines.push(format!(
+                        "{:<20} {:<10} until {}{}",
+                        m.name,
+                        m.role.as_str(),
+                        m.not_after,
+                        if m.revoked { "  REVOKED" } else { "" }
+                    ));
+                }
+                lines.join("\n")
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Publish a mode request, wait for the node's answer and print it.
-fn request_mode(robot: &str, mode: &str, endpoint: &str, timeout: Duration, output: Output) -> Result<bool> {
+fn request_mode(
+    robot: &str,
+    mode: &str,
+    (endpoint, secure): (&str, Option<&std::path::Path>),
+    timeout: Duration,
+    output: Output,
+) -> Result<bool> {
     use openarm_msgs::{Header, ModeRequest};
     let code = match mode {
         "idle" => ModeRequest::IDLE,
@@ -103,10 +241,14 @@ fn request_mode(robot: &str, mode: &str, endpoint: &str, timeout: Duration, outp
         other => anyhow::bail!("unknown mode `{other}`: idle, hold, teleop, autonomous, estop or reset"),
     };
     let keys = openarm_msgs::keys::RobotKeys::new(robot)?;
-    let session = openarm_transport::Session::open(openarm_transport::client_config(&[endpoint], Some(timeout))?)
-        .with_context(|| {
-            format!("cannot reach the robot node at {endpoint} within {timeout:?}: is openarm-node running?")
-        })?;
+    let session = openarm_transport::Session::open(openarm_transport::secure::connect_config(
+        endpoint,
+        secure,
+        Some(timeout),
+    )?)
+    .with_context(|| {
+        format!("cannot reach the robot node at {endpoint} within {timeout:?}: is openarm-node running?")
+    })?;
     let (tx, rx) = std::sync::mpsc::channel();
     let _sub = session.subscribe::<ModeState, _>(&keys.mode_state(), move |_, m| {
         if let Ok(m) = m {
@@ -165,6 +307,10 @@ fn request_mode(robot: &str, mode: &str, endpoint: &str, timeout: Duration, outp
 
 fn run(args: Args) -> Result<ExitCode> {
     let output = args.common.output();
+    if let Some(Client::Secure(command)) = &args.command {
+        secure_command(command, output)?;
+        return Ok(ExitCode::SUCCESS);
+    }
     if let Some(Client::Request {
         mode,
         node,
@@ -172,7 +318,13 @@ fn run(args: Args) -> Result<ExitCode> {
     }) = &args.command
     {
         let robot = args.robot.as_deref().unwrap_or("openarm");
-        let accepted = request_mode(robot, mode, node, Duration::from_secs_f64(*timeout_secs), output)?;
+        let accepted = request_mode(
+            robot,
+            mode,
+            (node, args.secure.as_deref()),
+            Duration::from_secs_f64(*timeout_secs),
+            output,
+        )?;
         return Ok(if accepted { ExitCode::SUCCESS } else { ExitCode::from(3) });
     }
     if args.print_config {
@@ -203,9 +355,27 @@ fn run(args: Args) -> Result<ExitCode> {
         config.zenoh.connect = args.connect.clone();
         config.zenoh.config_file = None;
     }
-    let zenoh_config = match &config.zenoh.config_file {
-        Some(file) => openarm_transport::config_from_file(file)?,
-        None => {
+    let zenoh_config = match (&config.zenoh.config_file, &args.secure) {
+        (Some(_), Some(_)) => anyhow::bail!(
+            "--secure builds the Zenoh configuration itself: remove [zenoh] config_file from the configuration"
+        ),
+        (None, Some(dir)) => {
+            if !config.zenoh.connect.is_empty() {
+                anyhow::bail!(
+                    "--secure: the node connects nowhere in the secure profile; remove the connect endpoints"
+                );
+            }
+            let identity = openarm_transport::secure::Identity::load(dir)?;
+            identity.check_valid_now()?;
+            let listen: Vec<&str> = config.zenoh.listen.iter().map(String::as_str).collect();
+            // The role is checked first: another machine's identity is named as such.
+            let zenoh = openarm_transport::secure::secure_router_config(&identity, &listen)?;
+            let members = identity.access()?.active().count();
+            tracing::info!("secure profile: mutual TLS, access control for {members} members");
+            zenoh
+        }
+        (Some(file), None) => openarm_transport::config_from_file(file)?,
+        (None, None) => {
             let listen: Vec<&str> = config.zenoh.listen.iter().map(String::as_str).collect();
             let connect: Vec<&str> = config.zenoh.connect.iter().map(String::as_str).collect();
             // A router: every other process connects to the node alone and
@@ -293,6 +463,10 @@ fn run(args: Args) -> Result<ExitCode> {
             s.commands_refused.load(Ordering::Relaxed),
             s.publish_errors.load(Ordering::Relaxed),
         );
+        let (requests_received, commands_received) = (
+            s.mode_requests_received.load(Ordering::Relaxed),
+            s.commands_received.load(Ordering::Relaxed),
+        );
         tracing::info!(
             "{}{cycles} cycles, {overruns} overruns, {dropped} snapshots dropped, {requests} mode requests, \
              {refused} commands refused, {publish_errors} publish errors",
@@ -307,6 +481,8 @@ fn run(args: Args) -> Result<ExitCode> {
                     "overruns": overruns,
                     "snapshots_dropped": dropped,
                     "mode_requests": requests,
+                    "mode_requests_received": requests_received,
+                    "commands_received": commands_received,
                     "commands_refused": refused,
                     "publish_errors": publish_errors,
                 })

@@ -32,8 +32,14 @@ pub struct RuntimeStats {
     /// Cycle snapshots and taken commands the publisher could not take
     /// (channel full).
     pub snapshots_dropped: AtomicU64,
+    /// Mode requests that arrived from Zenoh (before any check).
+    pub mode_requests_received: AtomicU64,
     /// Mode requests handled.
     pub mode_requests: AtomicU64,
+    /// Joint commands that arrived from Zenoh on a follower's command key
+    /// (before any check): in the secure profile, only the commands of
+    /// subjects the access rules let through.
+    pub commands_received: AtomicU64,
     /// Inputs refused by the wire check: joint commands of the wrong length
     /// and mode requests or commands that do not decode.
     pub commands_refused: AtomicU64,
@@ -244,12 +250,15 @@ pub fn prepare(node: RobotNode, session: Session, clock: SharedClock) -> Result<
     let mut subscriptions = Vec::new();
     subscriptions.push(session.subscribe::<ModeRequest, _>(&keys.mode_request(), {
         let stats = Arc::clone(&stats);
-        move |_, msg| match msg {
-            Ok(req) => {
-                mode_tx.try_send(req).ok();
-            }
-            Err(_) => {
-                stats.commands_refused.fetch_add(1, Ordering::Relaxed);
+        move |_, msg| {
+            stats.mode_requests_received.fetch_add(1, Ordering::Relaxed);
+            match msg {
+                Ok(req) => {
+                    mode_tx.try_send(req).ok();
+                }
+                Err(_) => {
+                    stats.commands_refused.fetch_add(1, Ordering::Relaxed);
+                }
             }
         }
     })?);
@@ -261,19 +270,21 @@ pub fn prepare(node: RobotNode, session: Session, clock: SharedClock) -> Result<
         }
         let slot = Arc::clone(&command_slots[i]);
         let stats = Arc::clone(&stats);
-        subscriptions.push(session.subscribe::<JointCommand, _>(
-            &keys.command(&bus.name),
-            move |_, msg| match msg {
-                Ok(cmd) if command_fits(&cmd) => {
-                    if let Ok(mut s) = slot.lock() {
-                        *s = Some(cmd);
+        subscriptions.push(
+            session.subscribe::<JointCommand, _>(&keys.command(&bus.name), move |_, msg| {
+                stats.commands_received.fetch_add(1, Ordering::Relaxed);
+                match msg {
+                    Ok(cmd) if command_fits(&cmd) => {
+                        if let Ok(mut s) = slot.lock() {
+                            *s = Some(cmd);
+                        }
+                    }
+                    _ => {
+                        stats.commands_refused.fetch_add(1, Ordering::Relaxed);
                     }
                 }
-                _ => {
-                    stats.commands_refused.fetch_add(1, Ordering::Relaxed);
-                }
-            },
-        )?);
+            })?,
+        );
     }
     // Remote leaders: their state streams, latest message kept (stamped on arrival).
     let remote_slots: Vec<Arc<Mutex<Option<RemoteState>>>> = config

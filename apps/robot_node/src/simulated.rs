@@ -81,12 +81,44 @@ impl SimulatedNode {
     /// runs from the node's start-up, and the loop starts right after), then
     /// the node on simulated arms, and start its loop.
     pub fn start(config: RobotConfig, endpoint: &str, options: SimulatedOptions) -> Result<Self, SimulatedNodeError> {
-        let session_error = |source| SimulatedNodeError::Session {
+        let zenoh =
+            openarm_transport::router_config(&[endpoint], &[]).map_err(|source| SimulatedNodeError::Session {
+                endpoint: endpoint.to_owned(),
+                source,
+            })?;
+        Self::start_on(config, zenoh, endpoint, options)
+    }
+
+    /// [`SimulatedNode::start`] in the secure profile: a router on the TLS
+    /// endpoint `endpoint` with the node identity's mutual TLS and access
+    /// rules.
+    pub fn start_secure(
+        config: RobotConfig,
+        identity: &openarm_transport::secure::Identity,
+        endpoint: &str,
+        options: SimulatedOptions,
+    ) -> Result<Self, SimulatedNodeError> {
+        let zenoh = openarm_transport::secure::secure_router_config(identity, &[endpoint]).map_err(|source| {
+            SimulatedNodeError::Session {
+                endpoint: endpoint.to_owned(),
+                source,
+            }
+        })?;
+        Self::start_on(config, zenoh, endpoint, options)
+    }
+
+    /// [`SimulatedNode::start`] with a Zenoh configuration of the caller's
+    /// (`endpoint`: where it listens, for clients).
+    pub fn start_on(
+        config: RobotConfig,
+        zenoh: openarm_transport::zenoh::Config,
+        endpoint: &str,
+        options: SimulatedOptions,
+    ) -> Result<Self, SimulatedNodeError> {
+        let session = Session::open(zenoh).map_err(|source| SimulatedNodeError::Session {
             endpoint: endpoint.to_owned(),
             source,
-        };
-        let session = Session::open(openarm_transport::router_config(&[endpoint], &[]).map_err(session_error)?)
-            .map_err(session_error)?;
+        })?;
         let clock: SharedClock = Arc::new(MonotonicClock::new());
         let robot = config.robot.clone();
         let node = RobotNode::open(

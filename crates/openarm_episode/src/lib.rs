@@ -29,13 +29,14 @@ pub mod format;
 pub mod reader;
 pub mod recover;
 pub mod stats;
+mod structure;
 pub mod sync;
 pub mod writer;
 
 pub use dataset::{Dataset, DatasetConfig, EpisodeListing};
 pub use error::EpisodeError;
 pub use format::{Compat, EpisodeEnd, EpisodeStart, Exposure, Label, RobotInfo};
-pub use reader::{Episode, RecordedMessage, ValidationReport};
+pub use reader::{Episode, RecordedMessage, ValidationReport, validate_bytes};
 pub use recover::{RecoverReport, recover};
 pub use stats::{StreamTracker, sequence_of, source_stamp_ns};
 pub use sync::{CameraSync, camera_sync};

@@ -97,6 +97,27 @@ impl Episode {
     /// first.
     pub fn open(path: &Path) -> Result<Self, EpisodeError> {
         let bytes = std::fs::read(path).map_err(EpisodeError::io(path))?;
+        Self::from_bytes(path, bytes)
+    }
+
+    /// [`Episode::open`] on bytes already read (`path` names them in
+    /// errors).
+    pub fn from_bytes(path: &Path, bytes: Vec<u8>) -> Result<Self, EpisodeError> {
+        match crate::structure::check(&bytes) {
+            Err(broken) => {
+                return Err(EpisodeError::Incomplete {
+                    path: path.to_owned(),
+                    reason: format!("{}; `collector recover` keeps what precedes it", broken.reason),
+                });
+            }
+            Ok(end) if end < bytes.len() => {
+                return Err(EpisodeError::Incomplete {
+                    path: path.to_owned(),
+                    reason: format!("it ends inside a record at byte {end}"),
+                });
+            }
+            Ok(_) => {}
+        }
         let summary = match mcap::Summary::read(&bytes) {
             Ok(Some(s)) => s,
             Ok(None) => {
@@ -180,11 +201,11 @@ impl Episode {
 
     /// Every message in file order (= receive order within a chunk).
     pub fn messages(&self) -> impl Iterator<Item = Result<RecordedMessage<'_>, EpisodeError>> + '_ {
-        let stream = mcap::MessageStream::new_with_options(&self.bytes, options(false, false));
         let path = self.path.clone();
-        let (stream, first_error) = match stream {
+        // `from_bytes` checked the structure: mcap may stream it.
+        let (stream, first_error) = match mcap::MessageStream::new_with_options(&self.bytes, options(false, false)) {
             Ok(s) => (Some(s), None),
-            Err(e) => (None, Some(e)),
+            Err(e) => (None, Some(EpisodeError::mcap(&path, "cannot read the messages")(e))),
         };
         let p1 = path.clone();
         stream
@@ -200,7 +221,7 @@ impl Episode {
                 })
                 .map_err(EpisodeError::mcap(&p1, "cannot read a message"))
             })
-            .chain(first_error.map(move |e| Err(EpisodeError::mcap(&path, "cannot read the messages")(e))))
+            .chain(first_error.map(Err))
     }
 }
 
@@ -239,11 +260,30 @@ fn decodes(type_name: &str, data: &[u8]) -> bool {
 /// the counts agree with the summary. Never panics on a broken file.
 pub fn validate(path: &Path) -> Result<ValidationReport, EpisodeError> {
     let bytes = std::fs::read(path).map_err(EpisodeError::io(path))?;
+    validate_bytes(path, &bytes)
+}
+
+/// [`validate`] on bytes already read (`path` names them in the report).
+pub fn validate_bytes(path: &Path, bytes: &[u8]) -> Result<ValidationReport, EpisodeError> {
     let mut report = ValidationReport {
         path: path.to_owned(),
         ..ValidationReport::default()
     };
-    let summary = match mcap::Summary::read(&bytes) {
+    // mcap trusts the lengths inside records: check them before it parses,
+    // and give it only the whole records.
+    let whole = match crate::structure::check(bytes) {
+        Ok(end) => end,
+        Err(broken) => {
+            report.problems.push(format!(
+                "{}: run `collector recover` on it to keep what precedes",
+                broken.reason
+            ));
+            return Ok(report);
+        }
+    };
+    let cut = whole < bytes.len();
+    let bytes = &bytes[..whole];
+    let summary = match mcap::Summary::read(bytes) {
         Ok(Some(s)) => Some(s),
         Ok(None) => {
             report.problems.push("no summary section".into());
@@ -257,8 +297,13 @@ pub fn validate(path: &Path) -> Result<ValidationReport, EpisodeError> {
         }
     };
     report.complete = summary.is_some();
+    if cut {
+        report
+            .problems
+            .push(format!("the file ends inside a record at byte {whole}"));
+    }
     // Chunks, each CRC checked by the stream below.
-    match mcap::read::LinearReader::new_with_options(&bytes, options(false, !report.complete)) {
+    match mcap::read::LinearReader::new_with_options(bytes, options(false, !report.complete)) {
         Ok(records) => {
             for r in records {
                 match r {
@@ -274,7 +319,8 @@ pub fn validate(path: &Path) -> Result<ValidationReport, EpisodeError> {
         Err(e) => report.problems.push(format!("cannot scan records: {e}")),
     }
     let mut trackers: BTreeMap<String, StreamTracker> = BTreeMap::new();
-    match mcap::MessageStream::new_with_options(&bytes, options(true, !report.complete)) {
+    let stream = mcap::MessageStream::new_with_options(bytes, options(true, !report.complete));
+    match stream {
         Ok(stream) => {
             for m in stream {
                 match m {

@@ -181,10 +181,18 @@ fn scan(
     mut on_metadata: impl FnMut(Metadata) -> Option<Metadata>,
     metadata_seen: &mut Vec<String>,
 ) -> Result<Scan, EpisodeError> {
+    // mcap trusts the lengths inside records: only the part of the file
+    // before the first record that does not hold together is read.
+    let input_bytes = bytes.len() as u64;
+    let (bytes, broken) = match crate::structure::check(bytes) {
+        // A record cut by the end is lost whole, as before.
+        Ok(end) => (&bytes[..end], None),
+        Err(b) => (&bytes[..b.offset], Some(b)),
+    };
     let mut report = RecoverReport {
         input: input.to_owned(),
-        input_bytes: bytes.len() as u64,
-        was_complete: matches!(mcap::Summary::read(bytes), Ok(Some(_))),
+        input_bytes,
+        was_complete: broken.is_none() && matches!(mcap::Summary::read(bytes), Ok(Some(_))),
         ..RecoverReport::default()
     };
     let mut options = enumset::EnumSet::new();
@@ -236,6 +244,11 @@ fn scan(
             }
             _ => {}
         }
+    }
+    if let Some(b) = broken
+        && report.stopped_because.is_empty()
+    {
+        report.stopped_because = b.reason;
     }
     report.messages = copier.messages;
     report.last_log_time_ns = copier.last_log_time_ns;

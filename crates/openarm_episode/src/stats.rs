@@ -95,11 +95,12 @@ impl StreamTracker {
         self.first_ns.get_or_insert(log_time_ns);
         self.last_ns = Some(log_time_ns);
         if let Some(seq) = seq {
+            // Checked: a publisher's seq may be anything, u64::MAX included.
             match s.last_seq {
-                Some(last) if seq == last + 1 => {}
-                Some(last) if seq > last + 1 => {
+                Some(last) if last.checked_add(1) == Some(seq) => {}
+                Some(last) if seq > last => {
                     s.gaps += 1;
-                    s.missing += seq - last - 1;
+                    s.missing = s.missing.saturating_add(seq - last - 1);
                 }
                 Some(_) => s.out_of_order += 1,
                 None => s.first_seq = Some(seq),
@@ -135,6 +136,26 @@ impl StreamTracker {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Found by the decoders' fuzz harness (tests/fuzz): a seq of u64::MAX
+    /// overflowed `last + 1` and panicked the recorder.
+    #[test]
+    fn any_sequence_number_is_counted_without_overflow() {
+        let mut t = StreamTracker::new("t", "x");
+        t.observe(1, Some(u64::MAX));
+        t.observe(2, Some(0));
+        t.observe(3, Some(u64::MAX));
+        t.observe(4, Some(u64::MAX - 1));
+        let s = t.summary();
+        assert_eq!(s.messages, 4);
+        assert_eq!(s.out_of_order, 3);
+        assert_eq!(s.last_seq, Some(u64::MAX));
+        let mut t = StreamTracker::new("t", "x");
+        t.observe(1, Some(0));
+        t.observe(2, Some(u64::MAX));
+        t.observe(3, Some(1));
+        assert_eq!((t.summary().gaps, t.summary().missing), (1, u64::MAX - 1));
+    }
 
     #[test]
     fn gaps_and_rate() {

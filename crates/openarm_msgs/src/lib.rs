@@ -28,6 +28,7 @@
 #![deny(missing_docs)]
 
 pub mod keys;
+pub mod samples;
 mod types;
 
 pub use types::*;

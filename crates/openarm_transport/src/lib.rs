@@ -20,8 +20,12 @@
 //! * [`config_from_file`]: a Zenoh JSON5 config for multi-machine use
 //!   (example: `config/zenoh-multi-machine.json5`).
 //!
-//! Compiled transports: TCP and Unix stream sockets (the crate features of
-//! `zenoh` are trimmed to these).
+//! * [`secure`]: the secure lab profile (mutual TLS, access control by
+//!   certificate name, default deny) and the lab CA that issues its
+//!   certificates.
+//!
+//! Compiled transports: TCP, TLS and Unix stream sockets (the crate
+//! features of `zenoh` are trimmed to these).
 
 use std::marker::PhantomData;
 use std::path::Path;
@@ -34,6 +38,8 @@ use zenoh::qos::CongestionControl;
 
 pub use openarm_msgs;
 pub use zenoh;
+
+pub mod secure;
 
 /// Default endpoint of the robot node.
 pub const DEFAULT_NODE_ENDPOINT: &str = "tcp/127.0.0.1:7447";
@@ -89,6 +95,9 @@ pub enum TransportError {
         /// What went wrong.
         reason: String,
     },
+    /// The secure profile's files or endpoints.
+    #[error(transparent)]
+    Secure(#[from] secure::SecureError),
     /// A put failed.
     #[error("cannot publish on `{key}`: {source}")]
     Put {
