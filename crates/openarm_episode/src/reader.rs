@@ -33,6 +33,44 @@ mod enumset_shim {
     }
 }
 
+/// The summary section of an open file, read alone and walked by
+/// [`crate::structure::check_records`] before `mcap`'s summary reader
+/// parses it (that reader allocates every string's claimed length). A file
+/// without a footer passes: the summary reader refuses it itself.
+fn check_summary_section(path: &Path, file: &mut File) -> Result<(), EpisodeError> {
+    const MAGIC_BYTES: u64 = 8;
+    const FOOTER_BYTES: u64 = 9 + 20;
+    /// A summary larger than this is not one the recorder writes.
+    const MAX_SUMMARY_BYTES: u64 = 256 << 20;
+    let len = file.seek(SeekFrom::End(0)).map_err(EpisodeError::io(path))?;
+    if len < MAGIC_BYTES * 2 + FOOTER_BYTES {
+        return Ok(());
+    }
+    let footer_at = len - MAGIC_BYTES - FOOTER_BYTES;
+    let mut footer = [0u8; FOOTER_BYTES as usize];
+    file.seek(SeekFrom::Start(footer_at)).map_err(EpisodeError::io(path))?;
+    file.read_exact(&mut footer).map_err(EpisodeError::io(path))?;
+    let summary_start = u64::from_le_bytes(footer[9..17].try_into().unwrap_or([0; 8]));
+    if footer[0] != 0x02 || summary_start == 0 || summary_start >= footer_at {
+        return Ok(());
+    }
+    let size = footer_at - summary_start;
+    let broken = |reason: String| EpisodeError::Incomplete {
+        path: path.to_owned(),
+        reason,
+    };
+    if size > MAX_SUMMARY_BYTES {
+        return Err(broken(format!("its footer claims a summary of {size} bytes")));
+    }
+    let mut summary = vec![0u8; size as usize];
+    file.seek(SeekFrom::Start(summary_start))
+        .map_err(EpisodeError::io(path))?;
+    file.read_exact(&mut summary).map_err(EpisodeError::io(path))?;
+    crate::structure::check_records(&summary).map_err(|b| broken(b.reason))?;
+    file.seek(SeekFrom::Start(0)).map_err(EpisodeError::io(path))?;
+    Ok(())
+}
+
 /// One message of an episode.
 #[derive(Clone, Debug)]
 pub struct RecordedMessage<'a> {
@@ -391,6 +429,7 @@ pub struct QuickSummary {
 /// Read the summary and the start/end metadata of a finished file.
 pub fn quick_summary(path: &Path) -> Result<QuickSummary, EpisodeError> {
     let mut file = File::open(path).map_err(EpisodeError::io(path))?;
+    check_summary_section(path, &mut file)?;
     let mut reader = SummaryReader::new();
     while let Some(event) = reader.next_event() {
         match event.map_err(|e| EpisodeError::Incomplete {
@@ -429,6 +468,13 @@ pub fn quick_summary(path: &Path) -> Result<QuickSummary, EpisodeError> {
         // Record: opcode (1), length (8), body.
         if buf.len() < 9 {
             continue;
+        }
+        if buf[0] != 0x0C || crate::structure::check_record(buf[0], &buf[9..]).is_err() {
+            return Err(EpisodeError::Metadata {
+                path: path.to_owned(),
+                record: index.name.clone(),
+                reason: "the metadata index points at something else, or the record does not hold together".into(),
+            });
         }
         match mcap::parse_record(buf[0], &buf[9..]) {
             Ok(mcap::records::Record::Metadata(m)) => {

@@ -86,6 +86,42 @@ pub(crate) fn check(bytes: &[u8]) -> Result<usize, Broken> {
     Ok(end)
 }
 
+/// Walk a run of whole records that starts at byte 0 of `bytes` (a file's
+/// summary section, read alone): each record's length fields must fit.
+pub(crate) fn check_records(bytes: &[u8]) -> Result<(), Broken> {
+    let mut offset = 0;
+    let mut pointers = Vec::new();
+    while offset < bytes.len() {
+        if bytes.len() - offset < 9 {
+            return Err(Broken {
+                offset,
+                reason: format!("a record cut short at byte {offset} of the summary"),
+            });
+        }
+        let opcode = bytes[offset];
+        let len = u64::from_le_bytes(bytes[offset + 1..offset + 9].try_into().unwrap_or([0; 8]));
+        let available = (bytes.len() - offset - 9) as u64;
+        if len > available {
+            return Err(Broken {
+                offset,
+                reason: format!("a summary record claims {len} bytes where {available} are left"),
+            });
+        }
+        let body = &bytes[offset + 9..offset + 9 + len as usize];
+        record(opcode, body, true, &mut pointers).map_err(|reason| Broken {
+            offset,
+            reason: format!("summary record at byte {offset} (opcode {opcode:#04x}): {reason}"),
+        })?;
+        offset += 9 + len as usize;
+    }
+    Ok(())
+}
+
+/// One record's body, checked as [`check`] checks it (`opcode` its type).
+pub(crate) fn check_record(opcode: u8, body: &[u8]) -> Result<(), String> {
+    record(opcode, body, true, &mut Vec::new())
+}
+
 /// A cursor over a record's body that refuses lengths beyond it.
 struct Fields<'a> {
     rest: &'a [u8],

@@ -189,6 +189,7 @@ fn episodes(scratch: &Path) -> Result<Vec<Target>, String> {
     let read_label = label.clone();
     let validate_label = label.clone();
     let recover_dir = scratch.to_owned();
+    let summary_file = scratch.join("quick-summary.mcap");
     Ok(vec![
         target("mcap/open+read", vec![sample.clone()], move |b| {
             let episode = openarm_episode::Episode::from_bytes(&read_label, b.to_vec()).map_err(|e| e.to_string())?;
@@ -211,6 +212,14 @@ fn episodes(scratch: &Path) -> Result<Vec<Target>, String> {
             } else {
                 Err(report.problems.join("; "))
             }
+        }),
+        target("mcap/quick_summary", vec![sample.clone()], move |b| {
+            // What `collector ls` reads of each episode: the summary and
+            // two metadata records, through the file.
+            std::fs::write(&summary_file, b).map_err(|e| format!("scratch: {e}"))?;
+            openarm_episode::reader::quick_summary(&summary_file)
+                .map(|_| ())
+                .map_err(|e| e.to_string())
         }),
         target("mcap/recover", vec![cut, sample], move |b| {
             let input = recover_dir.join("recover-in.mcap.part");

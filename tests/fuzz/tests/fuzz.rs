@@ -25,8 +25,8 @@ fn no_decoder_panics_allocates_without_bound_or_refuses_without_a_name() {
     }
     .unwrap();
     let targets = targets(scratch.path()).unwrap();
-    // 24 top-level message types, 3 Damiao, 3 MCAP, 3 TOML, 2 checkpoint.
-    assert!(targets.len() >= 24 + 3 + 3 + 3 + 2, "{} targets", targets.len());
+    // 24 top-level message types, 3 Damiao, 4 MCAP, 3 TOML, 2 checkpoint.
+    assert!(targets.len() >= 24 + 3 + 4 + 3 + 2, "{} targets", targets.len());
     let mut failures = Vec::new();
     for (i, t) in targets.iter().enumerate() {
         let n = if decoder_fuzz::is_slow(&t.name) {
