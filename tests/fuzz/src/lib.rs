@@ -5,7 +5,7 @@
 //! wire contract), Damiao CAN frames, MCAP episodes (open and read,
 //! validate, recover), TOML configurations and policy checkpoints.
 //!
-//! Each [`Target`] has real samples as seeds ([`targets`]); the
+//! Each [`Target`] has real samples as seeds ([`targets()`]); the
 //! [`Mutator`] derives inputs from them (bit flips, random and boundary
 //! bytes, 32-bit length fields set to 0, 2³¹ or 2³²−1, insertions,
 //! deletions, truncations, splices of two seeds), deterministically from a
