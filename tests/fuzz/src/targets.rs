@@ -227,11 +227,13 @@ fn episodes(scratch: &Path) -> Result<Vec<Target>, String> {
             std::fs::write(&input, b).map_err(|e| format!("scratch: {e}"))?;
             std::fs::remove_file(&output).ok();
             let report = openarm_episode::recover(&input, &output).map_err(|e| e.to_string())?;
-            // What recover promises: a valid file with every complete chunk.
+            // What recover promises: a complete file that opens, with every
+            // complete chunk. (Its messages are the input's: a mutated
+            // schema name or payload stays one, and validate says so.)
             let recovered = openarm_episode::reader::validate(&output).map_err(|e| e.to_string())?;
             assert!(
-                recovered.is_valid(),
-                "recover wrote an invalid file: {:?}",
+                recovered.complete && openarm_episode::Episode::open(&output).is_ok(),
+                "recover wrote a file that is not complete or does not open: {:?}",
                 recovered.problems
             );
             if report.stopped_because.is_empty() {
