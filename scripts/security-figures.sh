@@ -27,30 +27,28 @@ machine="$cpu, $(nproc) cores, $(free -g | awk '/^Mem:/ {print $2}') GiB, $(unam
 echo "security-figures: building (bench profile, shared with scripts/figures.sh)" >&2
 cargo bench --workspace --no-run -q
 began=$(date +%s)
-# The recover target writes, syncs, recovers and validates a file per
-# input (a few hundred inputs/s): it gets a tenth of the budget. Two runs
-# side by side, one per core.
-slow=$((inputs / 10))
-echo "security-figures: fuzzing every decoder, $inputs inputs each (mcap/recover $slow)" >&2
+# Two runs side by side, one per core, of about the same length.
+echo "security-figures: fuzzing every decoder, $inputs inputs each" >&2
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 run() { cargo bench -q --workspace --bench decoders -- "$@" | grep '^| `\|^    panic'; }
 (
-  for t in mcap/open mcap/validate mcap/quick_summary; do run "$inputs" "$t"; done >"$work/a"
+  for t in mcap/open mcap/validate mcap/quick_summary; do run "$inputs" "$t"; done >"$work/a1"
+  run "$inputs" checkpoint/json >"$work/a2"
 ) &
 a=$!
 (
   for t in cdr/ damiao/; do run "$inputs" "$t"; done >"$work/b1"
-  run "$slow" mcap/recover >"$work/b2"
-  for t in toml/ checkpoint/; do run "$inputs" "$t"; done >"$work/b3"
+  run "$inputs" mcap/recover >"$work/b2"
+  for t in toml/ checkpoint/safetensors; do run "$inputs" "$t"; done >"$work/b3"
 ) &
 b=$!
-wait "$a" || { echo "security-figures: a decoder panicked:" >&2; cat "$work/a" >&2; exit 1; }
+wait "$a" || { echo "security-figures: a decoder panicked:" >&2; cat "$work"/a* >&2; exit 1; }
 wait "$b" || { echo "security-figures: a decoder panicked:" >&2; cat "$work"/b* >&2; exit 1; }
 fuzz=$(
   echo "| decoder | inputs | accepted | refused | panics | largest allocation | largest seed | inputs/s |"
   echo "|---|---:|---:|---:|---:|---:|---:|---:|"
-  cat "$work/b1" "$work/a" "$work/b2" "$work/b3"
+  cat "$work/b1" "$work/a1" "$work/b2" "$work/b3" "$work/a2"
 )
 fuzz_secs=$(($(date +%s) - began))
 echo "security-figures: the access-control matrix" >&2
@@ -64,8 +62,7 @@ matrix=$(cargo test -q -p robot_node --test secure -- --nocapture 2>/dev/null | 
   echo
   echo "## Decoders under mutation"
   echo
-  echo "\`cargo bench --workspace --bench decoders -- $inputs [NAME]\` (tests/fuzz; two runs side by side, $fuzz_secs s;"
-  echo "\`mcap/recover\`, which writes, syncs, recovers and validates a file per input, $slow inputs): each decoder fed"
+  echo "\`cargo bench --workspace --bench decoders -- $inputs NAME\` (tests/fuzz; two runs side by side, $fuzz_secs s): each decoder fed"
   echo "its real samples, then mutations of them (bit flips, random and boundary bytes, 32-bit"
   echo "length fields set to 0, 2^31 or 2^32-1, insertions, deletions, truncations, splices), from"
   echo "a fixed seed. *Refused* means a named error; *largest allocation* is the largest single"

@@ -137,9 +137,9 @@ impl Visit for EpisodeMessages {
     }
 }
 
-/// A small recorded episode (three chunks, a few hundred messages of
-/// eight types) written by the collector's own writer.
-pub fn sample_episode(dir: &Path) -> Result<Vec<u8>, String> {
+/// A small recorded episode (`steps` steps of eight message types, a chunk
+/// every 20 ms of log time) written by the collector's own writer.
+pub fn sample_episode(dir: &Path, steps: u64) -> Result<Vec<u8>, String> {
     let start = EpisodeStart {
         dataset: "fuzz".into(),
         episode_index: 0,
@@ -167,7 +167,7 @@ pub fn sample_episode(dir: &Path) -> Result<Vec<u8>, String> {
     let done = dir.join("sample.mcap");
     let mut writer = EpisodeWriter::create(&dir.join("sample.mcap.part"), &done, &start, &robot, options)
         .map_err(|e| e.to_string())?;
-    for step in 0..40u64 {
+    for step in 0..steps {
         let t = start.start_time_unix_ns + step * 1_000_000;
         let mut messages = EpisodeMessages(Vec::new(), step);
         visit_all(&mut messages);
@@ -182,9 +182,14 @@ pub fn sample_episode(dir: &Path) -> Result<Vec<u8>, String> {
 }
 
 fn episodes(scratch: &Path) -> Result<Vec<Target>, String> {
-    let sample = sample_episode(scratch)?;
-    // The sample cut where a kill -9 would leave it: what recover reads.
-    let cut = sample[..sample.len() * 2 / 3].to_vec();
+    let sample = sample_episode(scratch, 40)?;
+    // For recover, which writes, syncs and validates a file per input, a
+    // shorter one (still several chunks), whole and cut where a kill -9
+    // would leave it.
+    let short_dir = scratch.join("short");
+    std::fs::create_dir_all(&short_dir).map_err(|e| format!("scratch: {e}"))?;
+    let short = sample_episode(&short_dir, 12)?;
+    let cut = short[..short.len() * 2 / 3].to_vec();
     let label = PathBuf::from("fuzzed.mcap");
     let read_label = label.clone();
     let validate_label = label.clone();
@@ -221,7 +226,7 @@ fn episodes(scratch: &Path) -> Result<Vec<Target>, String> {
                 .map(|_| ())
                 .map_err(|e| e.to_string())
         }),
-        target("mcap/recover", vec![cut, sample], move |b| {
+        target("mcap/recover", vec![cut, short], move |b| {
             let input = recover_dir.join("recover-in.mcap.part");
             let output = recover_dir.join("recover-out.mcap");
             std::fs::write(&input, b).map_err(|e| format!("scratch: {e}"))?;
