@@ -82,7 +82,8 @@ struct Args {
     command: Option<Client>,
 }
 
-/// Talk to a running node instead of being one.
+/// Talk to a running node, or manage the secure profile's certificates,
+/// instead of being one.
 #[derive(Debug, clap::Subcommand)]
 enum Client {
     /// Ask a running node for a mode and print its answer (exit 3 if refused).

@@ -35,7 +35,7 @@ pub(crate) fn check(bytes: &[u8]) -> Result<usize, Broken> {
         // Not MCAP: mcap refuses it at the magic, allocating nothing.
         return Ok(bytes.len());
     }
-    let mut complete = false;
+    let mut last_opcode = None;
     // Where records start, and the offsets the summary points at (mcap
     // parses a record wherever an index or the footer says one starts).
     let mut starts = Vec::new();
@@ -55,12 +55,13 @@ pub(crate) fn check(bytes: &[u8]) -> Result<usize, Broken> {
             reason: format!("record at byte {offset} (opcode {opcode:#04x}): {reason}"),
         })?;
         offset += 9 + len as usize;
-        if opcode == 0x02 {
-            // The footer: only the end magic follows.
-            complete = true;
-            break;
-        }
+        // Not stopped at a footer: a footer opcode in the middle (a flipped
+        // byte) would leave unwalked records that mcap's summary reader
+        // parses. A whole file ends with its footer and the end magic,
+        // which is too short to be taken for a record.
+        last_opcode = Some(opcode);
     }
+    let complete = last_opcode == Some(0x02) && offset + MAGIC.len() == bytes.len() && bytes.ends_with(MAGIC);
     let end = if complete { bytes.len() } else { offset };
     // The footer mcap reads: the last record before the end magic.
     const FOOTER_BYTES: usize = 9 + 20;
@@ -372,6 +373,14 @@ mod tests {
             err.reason.contains("claims 1125899906842624 bytes uncompressed"),
             "{err:?}"
         );
+        // A footer opcode in the middle does not end the walk: the records
+        // after it are checked too.
+        let mut fake_footer = vec![0u8; 20];
+        fake_footer[..8].copy_from_slice(&0u64.to_le_bytes());
+        let mut bad_after = [string(b"x"), string(b"y")].concat();
+        bad_after[..4].copy_from_slice(&u32::MAX.to_le_bytes());
+        let err = check(&file(&[(0x02, fake_footer), (0x01, bad_after)])).unwrap_err();
+        assert!(err.reason.contains("profile claims 4294967295 bytes"), "{err:?}");
         // A record cut by the end of the file is not this check's error:
         // it says where the whole records end.
         let mut cut = file(&[(0x01, [string(b"a"), string(b"b")].concat())]);
