@@ -200,8 +200,11 @@ fn scan(
     let records = match mcap::read::LinearReader::new_with_options(bytes, options) {
         Ok(r) => r,
         Err(e) => {
-            report.stopped_because = format!("not an MCAP file: {e}");
-            report.bytes_lost = bytes.len() as u64;
+            report.stopped_because = match &broken {
+                Some(b) => b.reason.clone(),
+                None => format!("not an MCAP file: {e}"),
+            };
+            report.bytes_lost = input_bytes;
             return Ok(Scan { report });
         }
     };

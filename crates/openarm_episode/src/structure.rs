@@ -32,8 +32,13 @@ const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 /// sizes it claims).
 pub(crate) fn check(bytes: &[u8]) -> Result<usize, Broken> {
     if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
-        // Not MCAP: mcap refuses it at the magic, allocating nothing.
-        return Ok(bytes.len());
+        // Refused here: mcap's linear readers check the start magic, but
+        // its summary reader reads from the footer at the end whatever
+        // the start holds (found by the 10^6-input run).
+        return Err(Broken {
+            offset: 0,
+            reason: "not an MCAP file: it does not start with the MCAP magic".into(),
+        });
     }
     let mut last_opcode = None;
     // Where records start, and the offsets the summary points at (mcap
@@ -354,6 +359,8 @@ mod tests {
     #[test]
     fn lengths_beyond_their_record_are_refused_before_anything_is_allocated() {
         let good = [string(b"ros2msg"), string(b"openarm")].concat();
+        // Not MCAP at all: mcap's summary reader would read from the end.
+        assert_eq!(check(b"not an mcap file at all").unwrap_err().offset, 0);
         let whole = file(&[(0x01, good.clone())]);
         assert_eq!(check(&whole), Ok(whole.len()));
         let mut bad = good;
