@@ -462,6 +462,40 @@ fn quic_endpoint(endpoint: &str) -> Result<String, SecureError> {
     }
 }
 
+fn quic_endpoints(endpoints: &[&str]) -> Result<Vec<String>, SecureError> {
+    endpoints.iter().map(|e| quic_endpoint(e)).collect()
+}
+
+/// A JSON string of a path: quotes, backslashes and control characters
+/// escaped as JSON does. (Rust's `{:?}` writes some characters, e.g. a
+/// zero-width space, as `\u{200b}`, which JSON5 refuses.)
+fn json_string(s: &str) -> String {
+    let mut out = String::with_capacity(s.len() + 2);
+    out.push('"');
+    for c in s.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            c if u32::from(c) < 0x20 => out.push_str(&format!("\\u{:04x}", u32::from(c))),
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
+}
+
+/// `transport/link/tls` of this identity: the lab CA, this machine's key
+/// and certificate on the `side` (`listen` or `connect`), mutual TLS,
+/// links closed when a certificate expires, and `extra` keys.
+fn tls_json(identity: &Identity, side: &str, extra: &str) -> String {
+    format!(
+        "{{root_ca_certificate:{},{side}_private_key:{},{side}_certificate:{},enable_mtls:true,close_link_on_expiration:true{extra}}}",
+        json_string(&identity.file(CA_FILE)),
+        json_string(&identity.file(KEY_FILE)),
+        json_string(&identity.file(CERT_FILE))
+    )
+}
+
 /// Zenoh `access_control` rules for `access` (JSON5): default deny; every
 /// active member may subscribe, query and receive under `openarm/**`; each
 /// role may put on [`Role::put_keys`].
@@ -521,16 +555,10 @@ pub fn secure_router_config(identity: &Identity, listen: &[&str]) -> Result<zeno
         .into());
     }
     let access = identity.access()?;
-    let listen = listen.iter().map(|e| quic_endpoint(e)).collect::<Result<Vec<_>, _>>()?;
+    let listen = quic_endpoints(listen)?;
     let listen: Vec<&str> = listen.iter().map(String::as_str).collect();
     let mut config = crate::router_config(&listen, &[])?;
-    let tls = format!(
-        "{{root_ca_certificate:{:?},listen_private_key:{:?},listen_certificate:{:?},enable_mtls:true,close_link_on_expiration:true}}",
-        identity.file(CA_FILE),
-        identity.file(KEY_FILE),
-        identity.file(CERT_FILE)
-    );
-    insert(&mut config, "transport/link/tls", &tls)?;
+    insert(&mut config, "transport/link/tls", &tls_json(identity, "listen", ""))?;
     insert(&mut config, "access_control", &access_control_json(&access))?;
     Ok(config)
 }
@@ -545,19 +573,14 @@ pub fn secure_client_config(
     connect: &[&str],
     wait: Option<Duration>,
 ) -> Result<zenoh::Config, TransportError> {
-    let connect = connect
-        .iter()
-        .map(|e| quic_endpoint(e))
-        .collect::<Result<Vec<_>, _>>()?;
+    let connect = quic_endpoints(connect)?;
     let connect: Vec<&str> = connect.iter().map(String::as_str).collect();
     let mut config = crate::client_config(&connect, wait)?;
-    let tls = format!(
-        "{{root_ca_certificate:{:?},connect_private_key:{:?},connect_certificate:{:?},enable_mtls:true,verify_name_on_connect:true,close_link_on_expiration:true}}",
-        identity.file(CA_FILE),
-        identity.file(KEY_FILE),
-        identity.file(CERT_FILE)
-    );
-    insert(&mut config, "transport/link/tls", &tls)?;
+    insert(
+        &mut config,
+        "transport/link/tls",
+        &tls_json(identity, "connect", ",verify_name_on_connect:true"),
+    )?;
     Ok(config)
 }
 
@@ -827,6 +850,17 @@ mod tests {
         // A lab reopened sees the same roster.
         let reopened = Lab::open(lab.dir.as_path()).unwrap();
         assert_eq!(reopened.roster(), lab.roster());
+    }
+
+    #[test]
+    fn paths_go_into_the_zenoh_config_as_json_strings() {
+        assert_eq!(json_string("/lab/é \"x\"\\y"), "\"/lab/é \\\"x\\\"\\\\y\"");
+        let dir = tempfile::tempdir().unwrap();
+        let lab_dir = dir.path().join("labé \"q\"\u{200b}");
+        let lab = Lab::init(&lab_dir, "t", &[], Validity::days_from_now(1)).unwrap();
+        let node = Identity::load(&lab.identity_dir(NODE_NAME)).unwrap();
+        // Zenoh parses it (written with `{:?}`, the zero-width space broke it).
+        secure_router_config(&node, &[DEFAULT_NODE_ENDPOINT]).unwrap();
     }
 
     #[test]
