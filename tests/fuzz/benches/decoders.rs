@@ -13,12 +13,7 @@ fn main() {
         .skip(1)
         .find_map(|a| a.parse().ok())
         .unwrap_or(1_000_000);
-    let scratch = if std::path::Path::new("/dev/shm").is_dir() {
-        tempfile::tempdir_in("/dev/shm")
-    } else {
-        tempfile::tempdir()
-    }
-    .expect("a scratch folder");
+    let scratch = decoder_fuzz::scratch_dir().expect("a scratch folder");
     let only = std::env::args()
         .skip(1)
         .rfind(|a| a.parse::<u64>().is_err() && !a.starts_with('-'));

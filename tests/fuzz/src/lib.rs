@@ -86,6 +86,16 @@ unsafe impl GlobalAlloc for CountingAlloc {
     }
 }
 
+/// A scratch folder for the sample episode and the file targets' inputs: on
+/// a tmpfs where there is one (`recover` writes and syncs a file per input).
+pub fn scratch_dir() -> std::io::Result<tempfile::TempDir> {
+    if std::path::Path::new("/dev/shm").is_dir() {
+        tempfile::tempdir_in("/dev/shm")
+    } else {
+        tempfile::tempdir()
+    }
+}
+
 /// The targets that get a tenth of the budget: each input builds the whole
 /// network (checkpoints) or writes, syncs and validates a file (recover).
 pub fn is_slow(name: &str) -> bool {

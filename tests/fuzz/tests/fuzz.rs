@@ -18,12 +18,7 @@ fn no_decoder_panics_allocates_without_bound_or_refuses_without_a_name() {
         .unwrap_or(2_000);
     // A tmpfs where there is one: the recover target writes (and syncs)
     // a file per input.
-    let scratch = if std::path::Path::new("/dev/shm").is_dir() {
-        tempfile::tempdir_in("/dev/shm")
-    } else {
-        tempfile::tempdir()
-    }
-    .unwrap();
+    let scratch = decoder_fuzz::scratch_dir().unwrap();
     let targets = targets(scratch.path()).unwrap();
     // 24 top-level message types, 3 Damiao, 4 MCAP, 3 TOML, 2 checkpoint.
     assert!(targets.len() >= 24 + 3 + 4 + 3 + 2, "{} targets", targets.len());
