@@ -68,13 +68,20 @@ pub(crate) fn check(bytes: &[u8]) -> Result<usize, Broken> {
     }
     let complete = last_opcode == Some(0x02) && offset + MAGIC.len() == bytes.len() && bytes.ends_with(MAGIC);
     let end = if complete { bytes.len() } else { offset };
-    // The footer mcap reads: the last record before the end magic.
+    // The footer mcap reads: the 29 bytes before the end magic of what the
+    // callers hand it, `bytes[..end]`. For a cut file that is the end of
+    // the last whole record, and a record whose body ends with a footer
+    // and the magic (spliced bytes) reads as one (found by the 10^6-input
+    // run: mcap parsed a "summary" where that footer pointed, and asked
+    // for 2 GB).
     const FOOTER_BYTES: usize = 9 + 20;
-    if bytes.len() >= MAGIC.len() * 2 + FOOTER_BYTES && bytes.ends_with(MAGIC) {
-        let footer = &bytes[bytes.len() - MAGIC.len() - FOOTER_BYTES..bytes.len() - MAGIC.len()];
+    let given = &bytes[..end];
+    if given.len() >= MAGIC.len() * 2 + FOOTER_BYTES && given.ends_with(MAGIC) {
+        let footer_at = given.len() - MAGIC.len() - FOOTER_BYTES;
+        let footer = &given[footer_at..given.len() - MAGIC.len()];
         if footer[0] == 0x02 {
             record(0x02, &footer[9..], true, &mut pointers).map_err(|reason| Broken {
-                offset: bytes.len() - MAGIC.len() - FOOTER_BYTES,
+                offset: footer_at,
                 reason: format!("the footer: {reason}"),
             })?;
         }
@@ -393,5 +400,48 @@ mod tests {
         let mut cut = file(&[(0x01, [string(b"a"), string(b"b")].concat())]);
         cut.truncate(cut.len() - 3);
         assert_eq!(check(&cut), Ok(8));
+    }
+
+    #[test]
+    fn a_footer_at_the_end_of_the_whole_records_of_a_cut_file_is_checked() {
+        // A record (of an opcode mcap skips) whose body ends with a footer
+        // and the end magic, then a record cut by the end of the file: the
+        // readers hand mcap the bytes up to the cut, which end like a whole
+        // file, and mcap reads the summary where that footer points.
+        let header = [string(b"ros2msg"), string(b"openarm")].concat();
+        let header_bytes = 9 + header.len();
+        let mut body = vec![0u8; 40];
+        // Where the footer points: 20 bytes into this record's body, a
+        // "record" that claims a 2 GB string.
+        let bogus_at = (MAGIC.len() + header_bytes + 9 + 20) as u64;
+        body[20] = 0x01;
+        body[21..29].copy_from_slice(&10u64.to_le_bytes());
+        body[29..33].copy_from_slice(&0x7A75_0003u32.to_le_bytes());
+        body.push(0x02);
+        body.extend_from_slice(&20u64.to_le_bytes());
+        body.extend_from_slice(&bogus_at.to_le_bytes());
+        body.extend_from_slice(&0u64.to_le_bytes());
+        body.extend_from_slice(&0u32.to_le_bytes());
+        body.extend_from_slice(MAGIC);
+        let mut bytes = file(&[(0x01, header), (0x80, body)]);
+        let whole = bytes.len();
+        // The cut record: 9 bytes that claim more than follows.
+        bytes.push(0x05);
+        bytes.extend_from_slice(&1000u64.to_le_bytes());
+        bytes.extend_from_slice(&[0; 4]);
+        let err = check(&bytes).unwrap_err();
+        assert!(
+            err.reason.contains(&format!("summary start points at byte {bogus_at}")),
+            "{err:?}"
+        );
+        // The record that holds it is where the readers stop.
+        assert_eq!(err.offset, MAGIC.len() + header_bytes);
+        // Without the cut, the same bytes are refused the same way.
+        assert!(check(&bytes[..whole]).is_err());
+        // A footer that points at a record start is a footer like another.
+        let mut fine = bytes.clone();
+        let at = whole - MAGIC.len() - 20;
+        fine[at..at + 8].copy_from_slice(&(MAGIC.len() as u64).to_le_bytes());
+        assert_eq!(check(&fine), Ok(whole));
     }
 }

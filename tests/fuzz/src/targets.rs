@@ -176,7 +176,12 @@ pub fn sample_episode(dir: &Path, steps: u64) -> Result<Vec<u8>, String> {
         }
         writer.tick(t).map_err(|e| e.to_string())?;
     }
-    let end = writer.end_now(openarm_episode::Label::Success, "fuzz");
+    // The same bytes in every run (a crash found is found again): the end
+    // at the last step's log time, without the wall-clock exposure.
+    let mut end = writer.end_now(openarm_episode::Label::Success, "fuzz");
+    end.end_time_unix_ns = start.start_time_unix_ns + steps * 1_000_000;
+    end.duration_s = steps as f64 * 1e-3;
+    end.exposure = None;
     writer.finish(&end).map_err(|e| e.to_string())?;
     std::fs::read(&done).map_err(|e| e.to_string())
 }

@@ -64,3 +64,17 @@ fn no_decoder_panics_allocates_without_bound_or_refuses_without_a_name() {
     }
     assert!(failures.is_empty(), "{failures:#?}");
 }
+
+/// The inputs are the same in every run (what a run found, the next finds
+/// again): the seeds hold no wall-clock time and no per-process ordering.
+#[test]
+fn the_sample_episode_is_the_same_bytes_every_time_it_is_written() {
+    let a = decoder_fuzz::scratch_dir().unwrap();
+    let first = decoder_fuzz::targets::sample_episode(a.path(), 12).unwrap();
+    // Long enough for a wall clock's milliseconds to move on.
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    let b = decoder_fuzz::scratch_dir().unwrap();
+    let second = decoder_fuzz::targets::sample_episode(b.path(), 12).unwrap();
+    assert_eq!(first.len(), second.len());
+    assert!(first == second, "two writes of the sample episode differ");
+}
