@@ -26,11 +26,20 @@ cpu=$(lscpu | sed -n 's/^Model name: *//p' | head -n 1)
 machine="$cpu, $(nproc) cores, $(free -g | awk '/^Mem:/ {print $2}') GiB, $(uname -sr)"
 echo "security-figures: building (bench profile, shared with scripts/figures.sh)" >&2
 cargo bench --workspace --no-run -q
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+# The matrix first: a failure there costs seconds, not the fuzz run.
+echo "security-figures: the access-control matrix" >&2
+if ! cargo test -q -p robot_node --test secure -- --nocapture >"$work/secure.log" 2>&1; then
+  echo "security-figures: the secure profile's test failed:" >&2
+  tail -n 40 "$work/secure.log" >&2
+  exit 1
+fi
+matrix=$(grep '^|' "$work/secure.log" || true)
+[[ -n $matrix ]] || { echo "security-figures: the secure profile's test printed no matrix" >&2; exit 1; }
 began=$(date +%s)
 # Two runs side by side, one per core, of about the same length.
 echo "security-figures: fuzzing every decoder, $inputs inputs each" >&2
-work=$(mktemp -d)
-trap 'rm -rf "$work"' EXIT
 run() { cargo bench -q --workspace --bench decoders -- "$@" | grep '^| `\|^    panic'; }
 (
   for t in mcap/open mcap/validate mcap/quick_summary; do run "$inputs" "$t"; done >"$work/a1"
@@ -51,9 +60,6 @@ fuzz=$(
   cat "$work/b1" "$work/a1" "$work/b2" "$work/b3" "$work/a2"
 )
 fuzz_secs=$(($(date +%s) - began))
-echo "security-figures: the access-control matrix" >&2
-matrix=$(cargo test -q -p robot_node --test secure -- --nocapture 2>/dev/null | grep '^|')
-[[ -n $matrix ]] || { echo "security-figures: the secure profile's test printed no matrix" >&2; exit 1; }
 {
   echo "# Security figures"
   echo
