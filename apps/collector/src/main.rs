@@ -37,7 +37,7 @@ struct Args {
     common: openarm_report::CommonArgs,
     /// The secure lab profile: this machine's identity directory (made by
     /// `openarm-node secure issue LAB NAME --role collector|operator`).
-    /// Connects with mutual TLS over QUIC over QUIC; the node's endpoint must then be quic/…
+    /// Connects with mutual TLS over QUIC; the node's endpoint must then be quic/…
     /// (the default becomes quic/127.0.0.1:7447).
     #[arg(long, global = true, env = "OPENARM_SECURE", value_name = "DIR")]
     secure: Option<PathBuf>,
