@@ -12,6 +12,13 @@ use openarm_report::Output;
 use policy::bench::{self, SuiteConfig, Variant};
 use policy::features::ActionFrame;
 use policy::runner::PolicyRunner;
+
+/// candle allocates a fresh buffer for every tensor of every step; glibc's
+/// malloc hands buffers over 128 KiB back to the kernel on free, so each
+/// step paid page faults and page zeroing again (a quarter of a training
+/// step in `perf`). mimalloc keeps them.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use policy::train::{self, Sampling, TrainConfig};
 use policy::{analyze, data};
 
@@ -34,7 +41,7 @@ struct Cli {
     common: openarm_report::CommonArgs,
     /// `run` and `scene` in the secure lab profile: this machine's identity
     /// directory (made by `openarm-node secure issue LAB NAME --role
-    /// policy`). Connects with mutual TLS over QUIC over QUIC; the node's endpoint must then be
+    /// policy`). Connects with mutual TLS over QUIC; the node's endpoint must then be
     /// quic/… (the default becomes quic/127.0.0.1:7447).
     #[arg(long, global = true, env = "OPENARM_SECURE", value_name = "DIR")]
     secure: Option<std::path::PathBuf>,

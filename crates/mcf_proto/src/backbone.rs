@@ -1,7 +1,9 @@
 //! The policy backbone: observation → h_t.
 
 use candle_core::{D, Tensor};
-use candle_nn::{Embedding, Linear, Module, VarBuilder};
+use candle_nn::{Embedding, Module, VarBuilder};
+
+use crate::linear::Linear;
 
 use crate::{ModelConfig, ModelError};
 
@@ -43,7 +45,7 @@ impl StateMlpBackbone {
         let mut layers = Vec::new();
         let mut width = config.state_dim + config.task_embedding_dim;
         for (i, &out) in config.hidden.iter().enumerate() {
-            layers.push(candle_nn::linear(width, out, vb.pp(format!("layer{i}")))?);
+            layers.push(crate::linear::linear(width, out, vb.pp(format!("layer{i}")))?);
             width = out;
         }
         Ok(Self {
@@ -73,7 +75,7 @@ impl Backbone for StateMlpBackbone {
         let task = self.task_embedding.forward(&obs.task)?;
         let mut x = Tensor::cat(&[&obs.state, &task], D::Minus1)?;
         for layer in &self.layers {
-            x = layer.forward(&x)?.relu()?;
+            x = crate::kernels::relu(&layer.forward(&x)?)?;
         }
         Ok(x)
     }

@@ -1,7 +1,9 @@
 //! The action heads.
 
 use candle_core::{D, Tensor};
-use candle_nn::{Linear, Module, VarBuilder};
+use candle_nn::{Module, VarBuilder};
+
+use crate::linear::Linear;
 
 use crate::config::{HeadConfig, HeadKind};
 use crate::{ModelError, frame};
@@ -57,8 +59,8 @@ impl Prototypes {
         let steps = cfg.horizon * cfg.arms;
         let stdev = (1.0 / 3.0_f64).sqrt();
         Ok(Self {
-            gates: candle_nn::linear(feature_dim, steps * k, vb.pp("gates"))?,
-            scales: candle_nn::linear(feature_dim, steps * cfg.latent_dim, vb.pp("scales"))?,
+            gates: crate::linear::linear(feature_dim, steps * k, vb.pp("gates"))?,
+            scales: crate::linear::linear(feature_dim, steps * cfg.latent_dim, vb.pp("scales"))?,
             dictionary: vb.get_with_hints(
                 (k, 3, cfg.latent_dim),
                 "dictionary",
@@ -106,20 +108,20 @@ impl ActionHead {
         let (hz, arms) = (config.horizon, config.arms);
         let kind = config.kind;
         let direct = match kind {
-            HeadKind::Mlp => Some(candle_nn::linear(
+            HeadKind::Mlp => Some(crate::linear::linear(
                 feature_dim,
                 hz * arms * config.arm_action_dims(),
                 vb.pp("direct"),
             )?),
-            HeadKind::McfOnly => Some(candle_nn::linear(feature_dim, hz * arms * 6, vb.pp("direct"))?),
+            HeadKind::McfOnly => Some(crate::linear::linear(feature_dim, hz * arms * 6, vb.pp("direct"))?),
             _ => None,
         };
         let frame = if kind.has_frame() {
             let vbf = vb.pp("frame");
             let identity: Vec<f32> = (0..arms).flat_map(|_| [1.0, 0.0, 0.0, 0.0, 1.0, 0.0]).collect();
             Some(FrameMlp {
-                hidden: candle_nn::linear(feature_dim, config.frame_hidden, vbf.pp("hidden"))?,
-                out: candle_nn::linear(config.frame_hidden, arms * 6, vbf.pp("out"))?,
+                hidden: crate::linear::linear(feature_dim, config.frame_hidden, vbf.pp("hidden"))?,
+                out: crate::linear::linear(config.frame_hidden, arms * 6, vbf.pp("out"))?,
                 identity_6d: Tensor::from_vec(identity, arms * 6, vb.device())?,
             })
         } else {
@@ -144,7 +146,7 @@ impl ActionHead {
             (None, None)
         };
         let rest = (kind != HeadKind::Mlp && config.rest_dims > 0)
-            .then(|| candle_nn::linear(feature_dim, hz * arms * config.rest_dims, vb.pp("rest")))
+            .then(|| crate::linear::linear(feature_dim, hz * arms * config.rest_dims, vb.pp("rest")))
             .transpose()?;
         Ok(Self {
             config: config.clone(),
@@ -175,7 +177,7 @@ impl ActionHead {
         let batch = h.dim(0)?;
         let six = f
             .out
-            .forward(&f.hidden.forward(h)?.relu()?)?
+            .forward(&crate::kernels::relu(&f.hidden.forward(h)?)?)?
             .broadcast_add(&f.identity_6d)?;
         Ok(Some(frame::rotation_from_6d(&six.reshape((
             batch,

@@ -31,6 +31,8 @@ mod error;
 pub mod frame;
 pub mod head;
 pub mod init;
+pub mod kernels;
+pub mod linear;
 pub mod loss;
 pub mod model;
 pub mod optim;

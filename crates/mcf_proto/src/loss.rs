@@ -72,6 +72,14 @@ pub fn action_loss(pred: &Tensor, target: &Tensor, beta: f64) -> Result<Tensor, 
             "an action needs at least 6 dimensions, got {dims}"
         )));
     }
+    // One fused loop forward and one backward (`kernels`); the same values
+    // as `composite_action_loss`, which the kernel's test holds it to.
+    Ok(crate::kernels::action_loss(pred, target, beta)?)
+}
+
+/// L_act written with candle's own ops: the reference of the fused kernel.
+pub fn composite_action_loss(pred: &Tensor, target: &Tensor, beta: f64) -> Result<Tensor, ModelError> {
+    let dims = pred.dims().last().copied().unwrap_or(0);
     let abs = (pred - target)?.abs()?;
     let mut per_arm = abs.narrow(D::Minus1, 0, 3)?.sum(D::Minus1)?;
     per_arm = (per_arm + smooth_l1(&abs.narrow(D::Minus1, 3, 3)?, beta)?.sum(D::Minus1)?)?;

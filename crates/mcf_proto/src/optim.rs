@@ -5,12 +5,14 @@
 //! Written here rather than taken from `candle_nn::AdamW` for two reasons:
 //! its moments are private, so a run could not resume exactly from a
 //! checkpoint; and it builds each update from a dozen allocating tensor
-//! ops per variable (crates.md measured 13 ms for 600 k parameters), where
-//! one loop over the buffer does the same work.
+//! ops per variable (13 ms for 600 k parameters, measured), where one loop
+//! over the buffer does the same work: here a candle in-place op on the
+//! variable's own storage, with no copy and no allocation per step.
 
+use std::cell::RefCell;
 use std::collections::HashMap;
 
-use candle_core::{Tensor, Var, backprop::GradStore};
+use candle_core::{CpuStorage, Layout, Tensor, Var, backprop::GradStore};
 use candle_nn::VarMap;
 use serde::{Deserialize, Serialize};
 
@@ -77,6 +79,58 @@ struct Slot {
     v: Vec<f32>,
 }
 
+/// One variable's update, run by candle on the variable's storage in place
+/// (its moments borrowed for the call).
+struct Update<'a> {
+    moments: RefCell<(&'a mut Vec<f32>, &'a mut Vec<f32>)>,
+    b1: f32,
+    b2: f32,
+    step_size: f32,
+    inv_sqrt_bias2: f32,
+    decay: f32,
+    eps: f32,
+}
+
+impl candle_core::InplaceOp2 for Update<'_> {
+    fn name(&self) -> &'static str {
+        "adamw-update"
+    }
+
+    fn cpu_fwd(
+        &self,
+        param: &mut CpuStorage,
+        param_layout: &Layout,
+        grad: &CpuStorage,
+        grad_layout: &Layout,
+    ) -> candle_core::Result<()> {
+        let (CpuStorage::F32(p), CpuStorage::F32(g)) = (param, grad) else {
+            candle_core::bail!("AdamW updates f32 variables with f32 gradients");
+        };
+        let (Some((p0, p1)), Some((g0, g1))) = (param_layout.contiguous_offsets(), grad_layout.contiguous_offsets())
+        else {
+            candle_core::bail!("AdamW needs a contiguous variable and gradient");
+        };
+        let (p, g) = (&mut p[p0..p1], &g[g0..g1]);
+        let mut moments = self.moments.borrow_mut();
+        let (ms, vs) = &mut *moments;
+        if p.len() != g.len() || p.len() != ms.len() || p.len() != vs.len() {
+            candle_core::bail!(
+                "AdamW: a variable of {} values, its gradient {}, its moments {}",
+                p.len(),
+                g.len(),
+                ms.len()
+            );
+        }
+        let (b1, b2) = (self.b1, self.b2);
+        for (((p, &g), m), v) in p.iter_mut().zip(g).zip(ms.iter_mut()).zip(vs.iter_mut()) {
+            *m = b1 * *m + (1.0 - b1) * g;
+            *v = b2 * *v + (1.0 - b2) * g * g;
+            *p = *p * self.decay - self.step_size * *m / (v.sqrt() * self.inv_sqrt_bias2 + self.eps);
+        }
+        Ok(())
+    }
+}
+
 /// The optimiser: one slot per variable, in name order.
 #[derive(Debug)]
 pub struct AdamW {
@@ -130,17 +184,18 @@ impl AdamW {
             let Some(grad) = grads.get(slot.var.as_tensor()) else {
                 continue;
             };
-            let g = grad.flatten_all()?.to_vec1::<f32>()?;
-            let mut p = slot.var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
-            for i in 0..p.len() {
-                let m = b1 * slot.m[i] + (1.0 - b1) * g[i];
-                let v = b2 * slot.v[i] + (1.0 - b2) * g[i] * g[i];
-                slot.m[i] = m;
-                slot.v[i] = v;
-                p[i] = p[i] * decay - step_size * m / (v.sqrt() * inv_sqrt_bias2 + eps);
-            }
-            let shape = slot.var.shape().clone();
-            slot.var.set(&Tensor::from_vec(p, shape, slot.var.device())?)?;
+            let update = Update {
+                moments: RefCell::new((&mut slot.m, &mut slot.v)),
+                b1,
+                b2,
+                step_size,
+                inv_sqrt_bias2,
+                decay,
+                eps,
+            };
+            // In place on the variable's own buffer: no copy of the
+            // weights out and back, no allocation per step.
+            slot.var.as_tensor().inplace_op2(&grad.contiguous()?, &update)?;
         }
         Ok(())
     }
