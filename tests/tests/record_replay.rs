@@ -172,7 +172,11 @@ fn record_session(dir: &Path) -> [PathBuf; 2] {
     request(&requests, &modes, 1000, ModeRequest::HOLD).unwrap();
     wait_states(1, 1500);
     request(&requests, &modes, 1001, ModeRequest::TELEOP).unwrap();
-    wait_states(1, 2500);
+    // A margin over the 2 500 cycles the replay must cover: the states the
+    // node published before the controller snapshot it takes at the cycle
+    // boundary after the START are in this count but not in the replay
+    // (on a loaded machine, a few: 2 496 of 2 500 once).
+    wait_states(1, 2600);
     let stopped = client.send(command(EpisodeCommand::STOP, ""), t).unwrap();
     assert!(stopped.last_request_accepted);
     running.stop();

@@ -4,8 +4,9 @@
 //!
 //! candle-nn adds the bias with `broadcast_add`, whose backward pass sums
 //! the output gradient over the batch with candle's general reduction (an
-//! integer division per element for a reduction over the first axis): a
-//! tenth of a training step here. Adding it as `1 bᵀ` (a rank-1 matrix
+//! integer division per element for a reduction over the first axis),
+//! which `perf` showed among a training step's largest costs. Adding it as
+//! `1 bᵀ` (a rank-1 matrix
 //! product) gives the same forward values, and its backward pass is one
 //! matrix product (`1ᵀ ∂y`).
 
