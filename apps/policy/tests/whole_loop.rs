@@ -244,7 +244,10 @@ fn demonstrate_train_hand_over_and_take_back() {
 
     // Hand over (the policy approaches its start posture, then drives).
     console.hand_over();
-    let deadline = Instant::now() + Duration::from_secs(45);
+    // Generous: on a loaded two-core machine the node's stale-command
+    // watchdog may hold the arms several times, and each hand-over again
+    // starts from the approach (45 s ran out once, 4 holds, 11 mm short).
+    let deadline = Instant::now() + Duration::from_secs(90);
     let mut best = [f64::INFINITY; 2];
     let mut watchdog_holds = 0;
     loop {
