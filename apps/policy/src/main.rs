@@ -12,15 +12,15 @@ use openarm_report::Output;
 use policy::bench::{self, SuiteConfig, Variant};
 use policy::features::ActionFrame;
 use policy::runner::PolicyRunner;
+use policy::train::{self, Sampling, TrainConfig};
+use policy::{analyze, data};
 
 /// candle allocates a fresh buffer for every tensor of every step; glibc's
 /// malloc hands buffers over 128 KiB back to the kernel on free, so each
-/// step paid page faults and page zeroing again (a quarter of a training
-/// step in `perf`). mimalloc keeps them.
+/// step paid page faults and page zeroing again (`perf`; with glibc told to
+/// keep them the MLP head trained about 1.5× faster). mimalloc keeps them.
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
-use policy::train::{self, Sampling, TrainConfig};
-use policy::{analyze, data};
 
 #[derive(Parser, Debug)]
 #[command(

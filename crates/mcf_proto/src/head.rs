@@ -3,9 +3,8 @@
 use candle_core::{D, Tensor};
 use candle_nn::{Module, VarBuilder};
 
-use crate::linear::Linear;
-
 use crate::config::{HeadConfig, HeadKind};
+use crate::linear::Linear;
 use crate::{ModelError, frame};
 
 /// What one forward pass of the head gives.
