@@ -1,13 +1,13 @@
 //! Fused CPU kernels for the training step, where candle's composite
 //! backward pass allocates several tensors for one operation.
 //!
-//! [`relu`]: candle 0.11 computes ReLU's gradient as
+//! [`relu`]. Candle 0.11 computes ReLU's gradient as
 //! `grad · (x ≥ 0).to_dtype()`, with `zeros_like`, a comparison, a
 //! conversion and a product (four batch-sized tensors per layer and step).
 //! Here the forward pass and the gradient are one loop each, with the same
 //! values (the gradient passes where `x ≥ 0`, as candle's does).
 //!
-//! [`action_loss`]: L_act (L1 + SmoothL1 + L1 over slices of the last axis)
+//! [`action_loss`]. L_act (L1 + SmoothL1 + L1 over slices of the last axis)
 //! takes about fifteen candle ops forward and as many backward, each
 //! allocating a tensor of the batch's actions; here one loop forward and
 //! one for the gradient.
