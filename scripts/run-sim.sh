@@ -30,9 +30,12 @@ case "${1:-}" in
   -h | --help) sed -n '2,/^set -euo/p' "$0" | sed '$d'; exit 0 ;;
   *) echo "run-sim: unknown option $1 (--synthetic-policy or nothing; --help)" >&2; exit 2 ;;
 esac
-echo "run-sim: building the node, the collector, the cameras, the policy and the console (the first build takes minutes)"
-cargo build -q -p robot_node -p collector -p camera -p operator_ui -p policy --bins
-bin=target/debug
+# One build serves this command and scripts/test.sh: the binaries of the
+# test build (`cargo test --workspace --no-run`, the dev profile with the
+# control loop's crates optimised: Cargo.toml). `cargo build -p ... --bins`
+# would resolve other features and compile zenoh, eframe and candle again.
+echo "run-sim: building the workspace as scripts/test.sh does (the first build takes minutes; then nothing)"
+source scripts/lib/test-build.sh
 pids=()
 cleanup() {
   # SIGTERM: the node and the collector shut down safely on it, like on Ctrl-C.

@@ -80,17 +80,8 @@ echo
 echo "$table"
 if $write; then
   readme=apps/policy/README.md
-  "$python" - "$readme" "$header" "$table" <<'EOF'
-import sys
-path, header, table = sys.argv[1:4]
-text = open(path).read()
-begin, end = "<!-- train-vs-pytorch: begin -->", "<!-- train-vs-pytorch: end -->"
-if begin not in text or end not in text:
-    sys.exit(f"{path} has no {begin} ... {end} block to write into")
-head, rest = text.split(begin, 1)
-_, tail = rest.split(end, 1)
-open(path + ".tmp", "w").write(f"{head}{begin}\n{header}\n\n{table}\n{end}{tail}")
-EOF
-  mv "$readme.tmp" "$readme"
+  "$python" scripts/lib/write-block.py "$readme" train-vs-pytorch "$header
+
+$table"
   echo "train-vs-pytorch: wrote the figures into $readme" >&2
 fi

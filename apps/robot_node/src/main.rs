@@ -65,6 +65,18 @@ struct Args {
     /// Stop by itself after this long (default: until Ctrl-C / SIGTERM).
     #[arg(long, value_parser = openarm_report::secs_arg)]
     duration_secs: Option<f64>,
+    /// Run the control thread under SCHED_FIFO at this priority (1..99;
+    /// 50 suits a loop beside the kernel's IRQ threads). Needs CAP_SYS_NICE
+    /// or an rtprio limit; if the system refuses, the node says how to
+    /// allow it and exits before it enables any motor.
+    #[arg(long, value_name = "PRIORITY")]
+    realtime_priority: Option<i32>,
+    /// Lock the node's memory (mlockall, now and later), so the loop never
+    /// waits on a page brought back from disk. Needs an unlimited
+    /// locked-memory limit or CAP_IPC_LOCK; refused otherwise, with how to
+    /// allow it, before any motor is enabled.
+    #[arg(long)]
+    lock_memory: bool,
     /// Print the default configuration and exit.
     #[arg(long)]
     print_config: bool,
@@ -391,14 +403,39 @@ fn run(args: Args) -> Result<ExitCode> {
     } else {
         Backend::Hardware
     };
+    // The real-time settings are checked before any motor is enabled: a
+    // refusal exits here, with the fix, and the arms stay off.
+    if let Some(priority) = args.realtime_priority {
+        robot_node::realtime::probe_fifo(priority)?;
+    }
+    if args.lock_memory {
+        robot_node::realtime::lock_memory()?;
+    }
+    if args.realtime_priority.is_some() || args.lock_memory {
+        tracing::info!(
+            "control thread: {}; memory {}",
+            args.realtime_priority.map_or_else(
+                || "ordinary scheduling".to_owned(),
+                |p| format!("SCHED_FIFO priority {p}")
+            ),
+            if args.lock_memory { "locked" } else { "not locked" }
+        );
+    }
     let clock: SharedClock = Arc::new(MonotonicClock::new());
     // Each half cycle (leaders, then followers) gets 40 % of the period.
     let reply_timeout = config.period().mul_f64(0.4);
     // Zenoh first: once the motors are enabled their comm watchdog runs,
     // and the loop must start right after.
     let session = openarm_transport::Session::open(zenoh_config)?;
-    let node =
-        RobotNode::open(config.clone(), backend, clock.clone(), reply_timeout).context("cannot start the robot")?;
+    let open = || RobotNode::open(config.clone(), backend, clock.clone(), reply_timeout);
+    let node = match args.realtime_priority {
+        // The simulated motors stand in for hardware, which answers whatever
+        // the host's load: their threads (started by `open`) run just below
+        // the control thread.
+        Some(priority) if args.sim => robot_node::realtime::spawning_at_fifo((priority - 1).max(1), open)?,
+        _ => open(),
+    }
+    .context("cannot start the robot")?;
     let mut drills = Vec::new();
     for f in &args.sim_fault {
         let i = config
@@ -408,7 +445,9 @@ fn run(args: Args) -> Result<ExitCode> {
             .with_context(|| format!("--sim-fault: no arm `{}` in the configuration", f.arm))?;
         drills.push((node.sims()[i].handle(), f.clone()));
     }
-    let running = robot_node::runtime::spawn(node, session, clock)?;
+    let running = robot_node::runtime::prepare(node, session, clock)?.start_with(robot_node::runtime::LoopOptions {
+        realtime_priority: args.realtime_priority,
+    });
     if !drills.is_empty() {
         let started = Instant::now();
         drills.sort_by(|a, b| a.1.at_secs.total_cmp(&b.1.at_secs));
@@ -468,10 +507,16 @@ fn run(args: Args) -> Result<ExitCode> {
             s.mode_requests_received.load(Ordering::Relaxed),
             s.commands_received.load(Ordering::Relaxed),
         );
+        let (period, work) = (s.cycle_times.period.percentiles(), s.cycle_times.work.percentiles());
+        let shown = |p: Option<robot_node::cycle_times::Percentiles>| {
+            p.map_or_else(|| "none yet".to_owned(), |p| p.to_string())
+        };
         tracing::info!(
             "{}{cycles} cycles, {overruns} overruns, {dropped} snapshots dropped, {requests} mode requests, \
-             {refused} commands refused, {publish_errors} publish errors",
-            if event == "stopped" { "in all: " } else { "" }
+             {refused} commands refused, {publish_errors} publish errors; cycle period {}; cycle work {}",
+            if event == "stopped" { "in all: " } else { "" },
+            shown(period),
+            shown(work),
         );
         if output.is_json() {
             println!(
@@ -486,6 +531,8 @@ fn run(args: Args) -> Result<ExitCode> {
                     "commands_received": commands_received,
                     "commands_refused": refused,
                     "publish_errors": publish_errors,
+                    "cycle_period_us": period,
+                    "cycle_work_us": work,
                 })
             );
         }

@@ -45,6 +45,8 @@ pub struct RuntimeStats {
     pub commands_refused: AtomicU64,
     /// Puts that failed.
     pub publish_errors: AtomicU64,
+    /// The loop's period and work over the whole run.
+    pub cycle_times: crate::cycle_times::CycleTimes,
 }
 
 enum Item {
@@ -131,6 +133,15 @@ pub fn spawn(node: RobotNode, session: Session, clock: SharedClock) -> Result<Ru
     Ok(prepare(node, session, clock)?.start())
 }
 
+/// How the control thread runs.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LoopOptions {
+    /// `SCHED_FIFO` at this priority (check it first with
+    /// [`crate::realtime::probe_fifo`]: the thread logs a refusal and runs
+    /// on as an ordinary thread).
+    pub realtime_priority: Option<i32>,
+}
+
 /// A node with everything declared on Zenoh (publishers, subscriptions,
 /// the schema and node-info queryables) whose loop has not started yet:
 /// a recorder can start an episode (it reads the node's info) and be
@@ -175,6 +186,12 @@ impl Prepared {
 
     /// Start the control and publisher threads.
     pub fn start(self) -> Running {
+        self.start_with(LoopOptions::default())
+    }
+
+    /// Start the control and publisher threads, the control thread as
+    /// `options` say.
+    pub fn start_with(self, options: LoopOptions) -> Running {
         let Prepared {
             mut node,
             clock,
@@ -198,6 +215,9 @@ impl Prepared {
             let config = config.clone();
             std::thread::Builder::new()
                 .name("node-publisher".into())
+                // An ordinary thread even with --realtime-priority: under
+                // SCHED_FIFO it kept Zenoh's own (ordinary) sending thread
+                // off the cores and the states' p99 went from 0.34 to 1.4 ms.
                 .spawn(move || publish_loop(rx, &pool_tx, &config, &outputs, &stats))
                 .ok()
         };
@@ -211,6 +231,12 @@ impl Prepared {
             std::thread::Builder::new()
                 .name("node-control".into())
                 .spawn(move || {
+                    crate::realtime::tighten_timer_slack();
+                    if let Some(priority) = options.realtime_priority
+                        && let Err(e) = crate::realtime::set_current_thread_fifo(priority)
+                    {
+                        tracing::error!("control thread: {e}");
+                    }
                     let inputs = Inputs {
                         mode_rx: &inputs.mode_rx,
                         commands: &inputs.command_slots,
@@ -507,6 +533,10 @@ fn control_loop(
         let snapshot = node.cycle();
         let cycle_start = snapshot.started_at;
         stats.cycles.fetch_add(1, Ordering::Relaxed);
+        if snapshot.period_us > 0.0 {
+            stats.cycle_times.period.record(snapshot.period_us);
+        }
+        stats.cycle_times.work.record(snapshot.busy_us);
         let boxed = match pool.try_recv() {
             Ok(mut b) => {
                 *b = snapshot;

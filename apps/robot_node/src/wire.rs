@@ -417,17 +417,28 @@ impl Publishers {
     ) {
         let divisor = u64::from(config.publish_divisor);
         let publish_states = snapshot.cycle.is_multiple_of(divisor);
-        for (i, bus) in config.bus.iter().enumerate() {
-            let Some(arm) = snapshot.arms.get(i).copied().flatten() else {
-                continue;
-            };
-            if publish_states {
+        let arms = || {
+            config
+                .bus
+                .iter()
+                .enumerate()
+                .filter_map(|(i, bus)| Some((i, bus, snapshot.arms.get(i).copied().flatten()?)))
+        };
+        // Every arm's state first (what the subscribers wait on), then the
+        // commands, then the CAN frames: the last arm's state is not held up
+        // behind the other arms' frame logs.
+        if publish_states {
+            for (i, bus, arm) in arms() {
                 report(self.states[i].put(&arm_state(&bus.name, snapshot.cycle / divisor, &arm, &self.wall)));
+            }
+            for (i, bus, arm) in arms() {
                 if let (Some(publisher), Some(commanded)) = (&self.actions[i], &arm.commanded) {
                     let stamp = self.wall.stamp(snapshot.started_at);
                     report(publisher.put(&action(&bus.name, snapshot.cycle / divisor, commanded, stamp)));
                 }
             }
+        }
+        for (i, bus, arm) in arms() {
             let log = arm.frames.iter().flatten();
             report(self.frames[i].put(&can_frames(
                 &bus.name,

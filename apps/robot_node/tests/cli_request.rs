@@ -118,6 +118,17 @@ fn the_node_prints_json_events_and_json_logs() {
     let last = events.last().unwrap();
     assert_eq!(last["event"], "stopped");
     assert!(last["cycles"].as_u64().is_some_and(|c| c > 0), "{last}");
+    // The loop's timing over the whole run: ordered percentiles, a period
+    // near the configured 1 ms at the median.
+    for key in ["cycle_period_us", "cycle_work_us"] {
+        let p = |q: &str| last[key][q].as_u64().unwrap_or_else(|| panic!("{key}.{q} in {last}"));
+        assert!(
+            p("p50_us") <= p("p99_us") && p("p99_us") <= p("p999_us") && p("p999_us") <= p("max_us"),
+            "{last}"
+        );
+    }
+    let period_p50 = last["cycle_period_us"]["p50_us"].as_u64().unwrap();
+    assert!((900..=1100).contains(&period_p50), "{last}");
     let log = parse(&o.stderr);
     assert!(
         log.iter().any(|l| l["message"] == "mode hold: start-up"
@@ -273,4 +284,106 @@ fn bad_numbers_on_the_command_line_are_refused_with_the_option_named() {
             "{ms}: {stderr}"
         );
     }
+}
+
+/// `openarm-node --sim ARGS` run where the system refuses real-time
+/// scheduling and locked memory: the locked-memory and rtprio limits
+/// lowered (prlimit), and as root the capabilities that lift them dropped
+/// (setpriv).
+fn node_without_realtime_rights(args: &[&str]) -> std::process::Output {
+    let root = Command::new("id").arg("-u").output().unwrap().stdout == b"0\n";
+    let mut cmd = Command::new("prlimit");
+    cmd.args(["--rtprio=0:0", "--memlock=65536:65536"]);
+    if root {
+        cmd.args([
+            "setpriv",
+            "--bounding-set=-sys_nice,-ipc_lock",
+            "--inh-caps=-sys_nice,-ipc_lock",
+        ]);
+    }
+    cmd.arg(env!("CARGO_BIN_EXE_openarm-node"))
+        .args(["--sim", "--robot", "rt_refused", "--listen", &endpoint("rt_refused")])
+        .args(["--duration-secs", "5"])
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn refused_realtime_settings_stop_the_node_before_any_motor_is_enabled_and_name_the_fix() {
+    for (args, fix) in [
+        (&["--realtime-priority", "50"][..], "CAP_SYS_NICE"),
+        (&["--lock-memory"][..], "memlock unlimited"),
+    ] {
+        let o = node_without_realtime_rights(args);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {stderr}");
+        assert!(stderr.contains(fix), "{args:?}: {stderr}");
+        // Refused before the robot opened: no start, no loop, no motor
+        // enabled (the log's first line would be the start-up's).
+        assert!(stderr.starts_with("error: "), "{args:?}: {stderr}");
+        assert!(
+            !stderr.contains("started") && !stderr.contains("cycles"),
+            "{args:?}: {stderr}"
+        );
+    }
+}
+
+/// `/proc` of a thread named `name` in process `pid`: (policy, rt_priority).
+fn thread_scheduling(pid: u32, name: &str) -> Option<(u64, u64)> {
+    std::fs::read_dir(format!("/proc/{pid}/task"))
+        .ok()?
+        .flatten()
+        .find_map(|task| {
+            let comm = std::fs::read_to_string(task.path().join("comm")).ok()?;
+            if comm.trim() != name {
+                return None;
+            }
+            let stat = std::fs::read_to_string(task.path().join("stat")).ok()?;
+            // Fields after the command's closing parenthesis start at field 3;
+            // rt_priority is field 40 and policy field 41.
+            let fields: Vec<&str> = stat.rsplit_once(')')?.1.split_whitespace().collect();
+            Some((fields.get(38)?.parse().ok()?, fields.get(37)?.parse().ok()?))
+        })
+}
+
+#[test]
+fn where_allowed_the_control_thread_runs_under_sched_fifo_and_nothing_else_does() {
+    if let Err(e) = robot_node::realtime::probe_fifo(50) {
+        // The other test covers the refusal; here the system must allow it.
+        eprintln!("SCHED_FIFO not allowed on this machine ({e}): the refusal test covers it");
+        return;
+    }
+    let endpoint = endpoint("rt_allowed");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
+        .args(["--sim", "--robot", "rt_allowed", "--listen", &endpoint, "--json"])
+        .args(["--duration-secs", "30", "--realtime-priority", "50"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait for the "started" event: the control thread exists from then on.
+    let mut lines = std::io::BufRead::lines(std::io::BufReader::new(child.stdout.take().unwrap()));
+    let started = lines.next().and_then(Result::ok).unwrap_or_default();
+    assert!(started.contains("\"started\""), "{started}");
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let control = loop {
+        if let Some(s) = thread_scheduling(child.id(), "node-control") {
+            break Some(s);
+        }
+        if std::time::Instant::now() > deadline {
+            break None;
+        }
+        std::thread::yield_now();
+    };
+    let publisher = thread_scheduling(child.id(), "node-publisher");
+    child.kill().ok();
+    child.wait().ok();
+    const SCHED_FIFO: u64 = 1;
+    assert_eq!(control, Some((SCHED_FIFO, 50)), "the control thread");
+    assert_eq!(
+        publisher.map(|p| p.0),
+        Some(0),
+        "the publisher thread stays SCHED_OTHER"
+    );
 }
