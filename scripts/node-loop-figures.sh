@@ -27,13 +27,8 @@ if [[ ${1:-} == --write ]]; then
 fi
 secs=${1:-100}
 [[ $secs =~ ^[0-9]+$ && $secs -ge 5 ]] || { echo "node-loop-figures: SECONDS must be a whole number, at least 5 (got '$secs')" >&2; exit 2; }
-if $write && [[ -n $(git status --porcelain --untracked-files=no) ]]; then
-  echo "node-loop-figures: commit your changes first: the figures name the commit they measured" >&2
-  exit 1
-fi
-commit=$(git rev-parse --short HEAD)
-date=$(date -u '+%Y-%m-%d %H:%M UTC')
-machine="$(lscpu | sed -n 's/^Model name: *//p' | head -n 1), $(nproc) cores, $(uname -sr)"
+name=node-loop-figures
+source scripts/lib/figures-stamp.sh
 
 echo "node-loop-figures: building the release node and the benchmark, then the dev build (the tests' and the main command's)" >&2
 cargo bench -q -p robot_node --bench robot_node --no-run

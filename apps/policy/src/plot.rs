@@ -29,6 +29,20 @@ fn centre(v: &SegmentValue<usize>) -> Option<usize> {
     }
 }
 
+/// Write an RGB canvas as a PNG (plotters draws into memory; the png crate,
+/// which the workspace already builds, encodes: plotters' own encoder
+/// would compile a second `image` version).
+fn write_png(path: &Path, (width, height): (u32, u32), rgb: &[u8]) -> Result<(), PolicyError> {
+    let e = err(path);
+    let file = std::fs::File::create(path).map_err(|x| e(x.to_string()))?;
+    let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), width, height);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder.write_header().map_err(|x| e(x.to_string()))?;
+    writer.write_image_data(rgb).map_err(|x| e(x.to_string()))?;
+    writer.finish().map_err(|x| e(x.to_string()))
+}
+
 fn err(path: &Path) -> impl Fn(String) -> PolicyError + '_ {
     move |e| PolicyError::Plot(format!("{}: {e}", path.display()))
 }
@@ -37,56 +51,61 @@ fn err(path: &Path) -> impl Fn(String) -> PolicyError + '_ {
 pub fn lines(path: &Path, title: &str, x_label: &str, series: &[(&str, Vec<(f64, f64)>)]) -> Result<(), PolicyError> {
     fonts();
     let e = err(path);
-    let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
-    let points: Vec<(f64, f64)> = series.iter().flat_map(|(_, s)| s.iter().copied()).collect();
-    let (x0, x1) = points
-        .iter()
-        .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.0), b.max(p.0)));
-    let positive: Vec<f64> = points
-        .iter()
-        .map(|p| p.1)
-        .filter(|y| *y > 0.0 && y.is_finite())
-        .collect();
-    let (y0, y1) = positive
-        .iter()
-        .fold((f64::MAX, f64::MIN), |(a, b), &y| (a.min(y), b.max(y)));
-    if points.is_empty() || positive.is_empty() {
-        return Err(e("nothing to plot".into()));
-    }
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, (FONT, 22))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(x0..x1.max(x0 + 1.0), (y0 * 0.8..y1 * 1.25).log_scale())
-        .map_err(|x| e(x.to_string()))?;
-    chart
-        .configure_mesh()
-        .x_desc(x_label)
-        .label_style((FONT, 14))
-        .draw()
-        .map_err(|x| e(x.to_string()))?;
-    let palette = [RED, BLUE, GREEN, MAGENTA, CYAN, BLACK];
-    for (i, (name, s)) in series.iter().enumerate() {
-        let color = palette[i % palette.len()];
+    let size = (900, 500);
+    let mut rgb = vec![0u8; size.0 as usize * size.1 as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+        let points: Vec<(f64, f64)> = series.iter().flat_map(|(_, s)| s.iter().copied()).collect();
+        let (x0, x1) = points
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.0), b.max(p.0)));
+        let positive: Vec<f64> = points
+            .iter()
+            .map(|p| p.1)
+            .filter(|y| *y > 0.0 && y.is_finite())
+            .collect();
+        let (y0, y1) = positive
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), &y| (a.min(y), b.max(y)));
+        if points.is_empty() || positive.is_empty() {
+            return Err(e("nothing to plot".into()));
+        }
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, (FONT, 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x0..x1.max(x0 + 1.0), (y0 * 0.8..y1 * 1.25).log_scale())
+            .map_err(|x| e(x.to_string()))?;
         chart
-            .draw_series(LineSeries::new(
-                s.iter().copied().filter(|p| p.1 > 0.0),
-                color.stroke_width(2),
-            ))
-            .map_err(|x| e(x.to_string()))?
-            .label(*name)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            .configure_mesh()
+            .x_desc(x_label)
+            .label_style((FONT, 14))
+            .draw()
+            .map_err(|x| e(x.to_string()))?;
+        let palette = [RED, BLUE, GREEN, MAGENTA, CYAN, BLACK];
+        for (i, (name, s)) in series.iter().enumerate() {
+            let color = palette[i % palette.len()];
+            chart
+                .draw_series(LineSeries::new(
+                    s.iter().copied().filter(|p| p.1 > 0.0),
+                    color.stroke_width(2),
+                ))
+                .map_err(|x| e(x.to_string()))?
+                .label(*name)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .label_font((FONT, 14))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|x| e(x.to_string()))?;
+        root.present().map_err(|x| e(x.to_string()))?;
     }
-    chart
-        .configure_series_labels()
-        .label_font((FONT, 14))
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|x| e(x.to_string()))?;
-    root.present().map_err(|x| e(x.to_string()))?;
+    write_png(path, size, &rgb)?;
     Ok(())
 }
 
@@ -99,37 +118,42 @@ pub fn heatmap(path: &Path, title: &str, rows: &[String], values: &[Vec<f64>]) -
     if rows.is_empty() || cols == 0 {
         return Err(e("nothing to plot".into()));
     }
-    let root = BitMapBackend::new(path, (160 + 40 * cols as u32, 90 + 40 * rows.len() as u32)).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
-    let max = values.iter().flatten().copied().fold(0.0, f64::max).max(1e-12);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, (FONT, 18))
-        .margin(10)
-        .x_label_area_size(30)
-        .y_label_area_size(120)
-        .build_cartesian_2d((0..cols - 1).into_segmented(), (0..rows.len() - 1).into_segmented())
-        .map_err(|x| e(x.to_string()))?;
-    chart
-        .configure_mesh()
-        .disable_mesh()
-        .x_labels(cols)
-        .y_labels(rows.len())
-        .x_label_formatter(&|k| centre(k).map(|k| k.to_string()).unwrap_or_default())
-        .y_label_formatter(&|r| centre(r).and_then(|r| rows.get(r).cloned()).unwrap_or_default())
-        .label_style((FONT, 12))
-        .x_desc("prototype k")
-        .draw()
-        .map_err(|x| e(x.to_string()))?;
-    chart
-        .draw_series(values.iter().enumerate().flat_map(|(r, row)| {
-            row.iter().enumerate().map(move |(c, v)| {
-                let t = v / max;
-                let color = RGBColor((255.0 * (1.0 - t)) as u8, (255.0 * (1.0 - 0.7 * t)) as u8, 255);
-                Rectangle::new([(Exact(c), Exact(r)), (Exact(c + 1), Exact(r + 1))], color.filled())
-            })
-        }))
-        .map_err(|x| e(x.to_string()))?;
-    root.present().map_err(|x| e(x.to_string()))?;
+    let size = (160 + 40 * cols as u32, 90 + 40 * rows.len() as u32);
+    let mut rgb = vec![0u8; size.0 as usize * size.1 as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+        let max = values.iter().flatten().copied().fold(0.0, f64::max).max(1e-12);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, (FONT, 18))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(120)
+            .build_cartesian_2d((0..cols - 1).into_segmented(), (0..rows.len() - 1).into_segmented())
+            .map_err(|x| e(x.to_string()))?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_labels(cols)
+            .y_labels(rows.len())
+            .x_label_formatter(&|k| centre(k).map(|k| k.to_string()).unwrap_or_default())
+            .y_label_formatter(&|r| centre(r).and_then(|r| rows.get(r).cloned()).unwrap_or_default())
+            .label_style((FONT, 12))
+            .x_desc("prototype k")
+            .draw()
+            .map_err(|x| e(x.to_string()))?;
+        chart
+            .draw_series(values.iter().enumerate().flat_map(|(r, row)| {
+                row.iter().enumerate().map(move |(c, v)| {
+                    let t = v / max;
+                    let color = RGBColor((255.0 * (1.0 - t)) as u8, (255.0 * (1.0 - 0.7 * t)) as u8, 255);
+                    Rectangle::new([(Exact(c), Exact(r)), (Exact(c + 1), Exact(r + 1))], color.filled())
+                })
+            }))
+            .map_err(|x| e(x.to_string()))?;
+        root.present().map_err(|x| e(x.to_string()))?;
+    }
+    write_png(path, size, &rgb)?;
     Ok(())
 }
 
@@ -142,36 +166,41 @@ pub fn axis_strips(path: &Path, title: &str, strips: &[(String, Vec<u8>)]) -> Re
     if len == 0 {
         return Err(e("nothing to plot".into()));
     }
-    let root = BitMapBackend::new(path, (1000, 120 + 60 * strips.len() as u32)).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, (FONT, 18))
-        .margin(10)
-        .x_label_area_size(35)
-        .y_label_area_size(120)
-        .build_cartesian_2d(0..len, (0..strips.len() - 1).into_segmented())
-        .map_err(|x| e(x.to_string()))?;
-    let names: Vec<String> = strips.iter().map(|s| s.0.clone()).collect();
-    chart
-        .configure_mesh()
-        .disable_mesh()
-        .y_labels(strips.len())
-        .y_label_formatter(&|r| centre(r).and_then(|r| names.get(r).cloned()).unwrap_or_default())
-        .x_desc("policy step (red: MCF-X, green: MCF-Y, blue: MCF-Z)")
-        .label_style((FONT, 12))
-        .draw()
-        .map_err(|x| e(x.to_string()))?;
-    let colors = [RED, GREEN, BLUE];
-    chart
-        .draw_series(strips.iter().enumerate().flat_map(|(r, (_, axes))| {
-            axes.iter().enumerate().map(move |(t, &a)| {
-                Rectangle::new(
-                    [(t, Exact(r)), (t + 1, Exact(r + 1))],
-                    colors[usize::from(a.min(2))].filled(),
-                )
-            })
-        }))
-        .map_err(|x| e(x.to_string()))?;
-    root.present().map_err(|x| e(x.to_string()))?;
+    let size = (1000, 120 + 60 * strips.len() as u32);
+    let mut rgb = vec![0u8; size.0 as usize * size.1 as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, (FONT, 18))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(120)
+            .build_cartesian_2d(0..len, (0..strips.len() - 1).into_segmented())
+            .map_err(|x| e(x.to_string()))?;
+        let names: Vec<String> = strips.iter().map(|s| s.0.clone()).collect();
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .y_labels(strips.len())
+            .y_label_formatter(&|r| centre(r).and_then(|r| names.get(r).cloned()).unwrap_or_default())
+            .x_desc("policy step (red: MCF-X, green: MCF-Y, blue: MCF-Z)")
+            .label_style((FONT, 12))
+            .draw()
+            .map_err(|x| e(x.to_string()))?;
+        let colors = [RED, GREEN, BLUE];
+        chart
+            .draw_series(strips.iter().enumerate().flat_map(|(r, (_, axes))| {
+                axes.iter().enumerate().map(move |(t, &a)| {
+                    Rectangle::new(
+                        [(t, Exact(r)), (t + 1, Exact(r + 1))],
+                        colors[usize::from(a.min(2))].filled(),
+                    )
+                })
+            }))
+            .map_err(|x| e(x.to_string()))?;
+        root.present().map_err(|x| e(x.to_string()))?;
+    }
+    write_png(path, size, &rgb)?;
     Ok(())
 }

@@ -153,6 +153,16 @@ fn same_seed_same_weights_and_a_resumed_run_ends_where_a_straight_one_does() {
     }
     let png = std::fs::read(a.join("loss.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    // A whole 900 × 500 RGB chart with something drawn on its white ground.
+    let mut reader = png::Decoder::new(std::io::Cursor::new(&png)).read_info().unwrap();
+    let mut rgb = vec![0; reader.output_buffer_size().unwrap()];
+    let frame = reader.next_frame(&mut rgb).unwrap();
+    assert_eq!(
+        (frame.width, frame.height, frame.color_type),
+        (900, 500, png::ColorType::Rgb)
+    );
+    let drawn = rgb.chunks_exact(3).filter(|px| px != &[255, 255, 255]).count();
+    assert!(drawn > 900 * 500 / 100, "{drawn} pixels drawn");
 
     // The batches follow `sampling`: uniform draws other batches than the
     // square-root default, and the checkpoint records which.
