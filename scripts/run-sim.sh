@@ -48,7 +48,21 @@ trap 'exit 130' INT TERM
 # console's software renderer: a late answer is not a silent motor, so a
 # motor counts as stale after 250 ms here (the shipped 20 ms is for real
 # motors; see openarm-node --help).
-"$bin/openarm-node" --sim --stale-motor-ms 250 &
+# The control loop under SCHED_FIFO where this user may have it (root,
+# CAP_SYS_NICE or an rtprio limit): the whole stack shares the cores, and
+# under ordinary scheduling the loop overruns far more often (see
+# apps/robot_node/README.md; the niced cameras then drop a few frames,
+# each counted). A short run of the node says whether it may.
+node_rt=()
+probe_sock=$(mktemp -u /tmp/openarm-rt-probe-XXXXXX.sock)
+if "$bin/openarm-node" --sim --no-operator --robot rt_probe --listen "unixsock-stream/$probe_sock" \
+  --duration-secs 0.1 --realtime-priority 50 >/dev/null 2>&1; then
+  node_rt=(--realtime-priority 50)
+  echo "run-sim: the node's control loop runs under SCHED_FIFO (--realtime-priority 50)"
+else
+  echo "run-sim: the node's control loop runs with ordinary scheduling (SCHED_FIFO is not allowed here; openarm-node --help, --realtime-priority)"
+fi
+"$bin/openarm-node" --sim --stale-motor-ms 250 "${node_rt[@]}" &
 pids+=($!)
 "$bin/collector" record --dataset sim &
 pids+=($!)
