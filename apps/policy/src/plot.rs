@@ -29,17 +29,27 @@ fn centre(v: &SegmentValue<usize>) -> Option<usize> {
     }
 }
 
-/// Write an RGB canvas as a PNG (plotters draws into memory; the png crate,
-/// which the workspace already builds, encodes: plotters' own encoder
-/// would compile a second `image` version).
-fn write_png(path: &Path, (width, height): (u32, u32), rgb: &[u8]) -> Result<(), PolicyError> {
+/// Draw a `size` figure with `draw` on an in-memory RGB canvas, then write
+/// it to `path` as a PNG. The png crate encodes, which the workspace already
+/// builds: plotters' own encoder would compile a second `image` version.
+fn draw_png(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>) -> Result<(), PolicyError>,
+) -> Result<(), PolicyError> {
     let e = err(path);
+    let mut rgb = vec![0u8; size.0 as usize * size.1 as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
+        draw(&root)?;
+        root.present().map_err(|x| e(x.to_string()))?;
+    }
     let file = std::fs::File::create(path).map_err(|x| e(x.to_string()))?;
-    let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), width, height);
+    let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), size.0, size.1);
     encoder.set_color(png::ColorType::Rgb);
     encoder.set_depth(png::BitDepth::Eight);
     let mut writer = encoder.write_header().map_err(|x| e(x.to_string()))?;
-    writer.write_image_data(rgb).map_err(|x| e(x.to_string()))?;
+    writer.write_image_data(&rgb).map_err(|x| e(x.to_string()))?;
     writer.finish().map_err(|x| e(x.to_string()))
 }
 
@@ -51,10 +61,7 @@ fn err(path: &Path) -> impl Fn(String) -> PolicyError + '_ {
 pub fn lines(path: &Path, title: &str, x_label: &str, series: &[(&str, Vec<(f64, f64)>)]) -> Result<(), PolicyError> {
     fonts();
     let e = err(path);
-    let size = (900, 500);
-    let mut rgb = vec![0u8; size.0 as usize * size.1 as usize * 3];
-    {
-        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
+    draw_png(path, (900, 500), |root| {
         root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
         let points: Vec<(f64, f64)> = series.iter().flat_map(|(_, s)| s.iter().copied()).collect();
         let (x0, x1) = points
@@ -103,10 +110,8 @@ pub fn lines(path: &Path, title: &str, x_label: &str, series: &[(&str, Vec<(f64,
             .border_style(BLACK)
             .draw()
             .map_err(|x| e(x.to_string()))?;
-        root.present().map_err(|x| e(x.to_string()))?;
-    }
-    write_png(path, size, &rgb)?;
-    Ok(())
+        Ok(())
+    })
 }
 
 /// A rows × columns heatmap with row labels (white 0 to blue at the
@@ -118,10 +123,7 @@ pub fn heatmap(path: &Path, title: &str, rows: &[String], values: &[Vec<f64>]) -
     if rows.is_empty() || cols == 0 {
         return Err(e("nothing to plot".into()));
     }
-    let size = (160 + 40 * cols as u32, 90 + 40 * rows.len() as u32);
-    let mut rgb = vec![0u8; size.0 as usize * size.1 as usize * 3];
-    {
-        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
+    draw_png(path, (160 + 40 * cols as u32, 90 + 40 * rows.len() as u32), |root| {
         root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
         let max = values.iter().flatten().copied().fold(0.0, f64::max).max(1e-12);
         let mut chart = ChartBuilder::on(&root)
@@ -151,10 +153,8 @@ pub fn heatmap(path: &Path, title: &str, rows: &[String], values: &[Vec<f64>]) -
                 })
             }))
             .map_err(|x| e(x.to_string()))?;
-        root.present().map_err(|x| e(x.to_string()))?;
-    }
-    write_png(path, size, &rgb)?;
-    Ok(())
+        Ok(())
+    })
 }
 
 /// The dominant axis (0 = x red, 1 = y green, 2 = z blue) per time step,
@@ -166,10 +166,7 @@ pub fn axis_strips(path: &Path, title: &str, strips: &[(String, Vec<u8>)]) -> Re
     if len == 0 {
         return Err(e("nothing to plot".into()));
     }
-    let size = (1000, 120 + 60 * strips.len() as u32);
-    let mut rgb = vec![0u8; size.0 as usize * size.1 as usize * 3];
-    {
-        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
+    draw_png(path, (1000, 120 + 60 * strips.len() as u32), |root| {
         root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
         let mut chart = ChartBuilder::on(&root)
             .caption(title, (FONT, 18))
@@ -199,8 +196,6 @@ pub fn axis_strips(path: &Path, title: &str, strips: &[(String, Vec<u8>)]) -> Re
                 })
             }))
             .map_err(|x| e(x.to_string()))?;
-        root.present().map_err(|x| e(x.to_string()))?;
-    }
-    write_png(path, size, &rgb)?;
-    Ok(())
+        Ok(())
+    })
 }
