@@ -18,7 +18,8 @@ write=false
 case "${1:-}" in
   "") ;;
   --write) write=true ;;
-  *) echo "build-timings: unknown argument '$1' (--write or nothing)" >&2; exit 2 ;;
+  -h | --help) sed -n '2,/^set -euo/p' "$0" | sed '$d'; exit 0 ;;
+  *) echo "build-timings: unknown argument '$1' (--write, --help or nothing)" >&2; exit 2 ;;
 esac
 name=build-timings
 source scripts/lib/figures-stamp.sh

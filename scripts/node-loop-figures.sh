@@ -20,6 +20,7 @@
 # of what else runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+case "${1:-}" in -h | --help) sed -n '2,/^set -euo/p' "$0" | sed '$d'; exit 0 ;; esac
 write=false
 if [[ ${1:-} == --write ]]; then
   write=true

@@ -137,6 +137,7 @@ fn main() {
         .stderr(Stdio::null())
         .spawn()
         .expect("openarm-node starts");
+    let spawned = Instant::now();
     let report = {
         let stdout = child.stdout.take().expect("stdout");
         std::thread::spawn(move || {
@@ -153,7 +154,8 @@ fn main() {
             .ok()
             .map(|m| m.header.stamp.as_nanos())
     });
-    let cpu = cpu_secs(child.id());
+    // Read before the node exits (its /proc entry goes with it).
+    let (cpu, ran_secs) = (cpu_secs(child.id()), spawned.elapsed().as_secs_f64());
     let status = child.wait().expect("the node exits at its --duration-secs");
     let stopped = report.join().ok().flatten();
     println!("across processes (openarm-node --sim {extra}, Zenoh over a Unix socket), {secs} s:");
@@ -188,8 +190,8 @@ fn main() {
         None => println!("  the node's report: none (it exited with {status})"),
     }
     println!(
-        "  node CPU over its whole run (control + publisher + 4 simulated arms): {:.0} % of one core",
-        cpu / (secs + 3.0) * 100.0
+        "  node CPU from its start to the end of the measurement (control + publisher + 4 simulated arms): {:.0} % of one core",
+        cpu / ran_secs * 100.0
     );
 
     // 3. The reference: raw Zenoh one way, four keys at 1 kHz, same payload size.

@@ -27,6 +27,8 @@ pub enum RealtimeError {
         "--lock-memory: mlockall refused ({source}); raise the locked-memory limit or grant CAP_IPC_LOCK, or run without the option"
     )]
     LockMemory { source: io::Error },
+    #[error("the system refused to set a thread back to ordinary scheduling ({source})")]
+    Ordinary { source: io::Error },
 }
 
 /// Linux capability numbers (linux/capability.h).
@@ -77,8 +79,7 @@ pub fn set_current_thread_ordinary() -> Result<(), RealtimeError> {
     // SAFETY: as in `set_current_thread_fifo`.
     let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &param) };
     if rc != 0 {
-        return Err(RealtimeError::Priority {
-            priority: 0,
+        return Err(RealtimeError::Ordinary {
             source: io::Error::from_raw_os_error(rc),
         });
     }

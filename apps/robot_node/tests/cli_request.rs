@@ -366,20 +366,20 @@ fn where_allowed_the_control_thread_runs_under_sched_fifo_and_nothing_else_does(
     let mut lines = std::io::BufRead::lines(std::io::BufReader::new(child.stdout.take().unwrap()));
     let started = lines.next().and_then(Result::ok).unwrap_or_default();
     assert!(started.contains("\"started\""), "{started}");
+    // The thread exists, named, before it sets its own policy: poll /proc
+    // (nothing signals the change) until it is FIFO or the deadline passes.
+    const SCHED_FIFO: u64 = 1;
     let deadline = std::time::Instant::now() + Duration::from_secs(10);
     let control = loop {
-        if let Some(s) = thread_scheduling(child.id(), "node-control") {
-            break Some(s);
+        let seen = thread_scheduling(child.id(), "node-control");
+        if seen.is_some_and(|s| s.0 == SCHED_FIFO) || std::time::Instant::now() > deadline {
+            break seen;
         }
-        if std::time::Instant::now() > deadline {
-            break None;
-        }
-        std::thread::yield_now();
+        std::thread::sleep(Duration::from_millis(1));
     };
     let publisher = thread_scheduling(child.id(), "node-publisher");
     child.kill().ok();
     child.wait().ok();
-    const SCHED_FIFO: u64 = 1;
     assert_eq!(control, Some((SCHED_FIFO, 50)), "the control thread");
     assert_eq!(
         publisher.map(|p| p.0),
