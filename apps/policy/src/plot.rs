@@ -78,7 +78,7 @@ pub fn lines(path: &Path, title: &str, x_label: &str, series: &[(&str, Vec<(f64,
         if points.is_empty() || positive.is_empty() {
             return Err(e("nothing to plot".into()));
         }
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(root)
             .caption(title, (FONT, 22))
             .margin(12)
             .x_label_area_size(40)
@@ -126,7 +126,7 @@ pub fn heatmap(path: &Path, title: &str, rows: &[String], values: &[Vec<f64>]) -
     draw_png(path, (160 + 40 * cols as u32, 90 + 40 * rows.len() as u32), |root| {
         root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
         let max = values.iter().flatten().copied().fold(0.0, f64::max).max(1e-12);
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(root)
             .caption(title, (FONT, 18))
             .margin(10)
             .x_label_area_size(30)
@@ -168,7 +168,7 @@ pub fn axis_strips(path: &Path, title: &str, strips: &[(String, Vec<u8>)]) -> Re
     }
     draw_png(path, (1000, 120 + 60 * strips.len() as u32), |root| {
         root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(root)
             .caption(title, (FONT, 18))
             .margin(10)
             .x_label_area_size(35)
