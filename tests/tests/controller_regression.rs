@@ -20,7 +20,11 @@ use openarm_episode::Episode;
 #[test]
 fn a_recorded_session_still_produces_the_same_commands() {
     let dir = tempfile::tempdir().unwrap();
-    let episodes = [session_tests::record_teleop_episode(dir.path(), "regression", 1500).unwrap()];
+    // 1510 states per arm for a replay of at least 1500 cycles: the first
+    // state is the snapshot's cycle (the replay starts at the next), and a
+    // stop can land after a cycle's states but before its CAN frames (the
+    // node publishes states first), which ends the replay a cycle earlier.
+    let episodes = [session_tests::record_teleop_episode(dir.path(), "regression", 1510).unwrap()];
     // An episode driven by a policy replays too: the node records each
     // autonomous command as its loop took it (`command_taken`), and the
     // replay applies it at the same cycle with the same time.
