@@ -360,7 +360,15 @@ pub struct Variant {
     /// were base-frame).
     #[serde(default)]
     pub action_frame: ActionFrame,
+    /// Trained with yaw augmentation ([`YAW_AUGMENTATION_COPIES`] turned
+    /// copies of every demonstration, any turn; results written before
+    /// this field were not).
+    #[serde(default)]
+    pub yaw_augmented: bool,
 }
+
+/// Turned copies per demonstration of a yaw-augmented row.
+pub const YAW_AUGMENTATION_COPIES: usize = 4;
 
 impl Variant {
     /// `head` with the paper's per-prototype L_ortho, base-frame deltas.
@@ -369,6 +377,22 @@ impl Variant {
             head,
             ortho: OrthoVariant::PerPrototype,
             action_frame: ActionFrame::Base,
+            yaw_augmented: false,
+        }
+    }
+
+    /// The training of this row: `base` with its head, L_ortho, action
+    /// frame, augmentation and `seed`, no validation split.
+    pub fn train_config(&self, base: &TrainConfig, seed: u64) -> TrainConfig {
+        TrainConfig {
+            head: self.head,
+            ortho_variant: self.ortho,
+            action_frame: self.action_frame,
+            yaw_augmentation_copies: if self.yaw_augmented { YAW_AUGMENTATION_COPIES } else { 0 },
+            yaw_augmentation_max_rad: std::f64::consts::PI,
+            seed,
+            validation_every_nth_episode: 0,
+            ..base.clone()
         }
     }
 
@@ -381,6 +405,9 @@ impl Variant {
         if self.action_frame == ActionFrame::Tool {
             label += " [tool-frame deltas]";
         }
+        if self.yaw_augmented {
+            label += " [yaw-augmented]";
+        }
         label
     }
     /// Folder-safe name.
@@ -391,6 +418,9 @@ impl Variant {
         };
         if self.action_frame == ActionFrame::Tool {
             slug += "_tool";
+        }
+        if self.yaw_augmented {
+            slug += "_yawaug";
         }
         slug
     }
@@ -557,14 +587,7 @@ fn nominal_task_rates(trials: &[Trial]) -> [(TaskKind, f64); 3] {
 
 /// The training configuration of one row and seed of a benchmark.
 fn row_train_config(cfg: &SuiteConfig, variant: Variant, seed: u64) -> TrainConfig {
-    TrainConfig {
-        head: variant.head,
-        ortho_variant: variant.ortho,
-        action_frame: variant.action_frame,
-        seed,
-        validation_every_nth_episode: 0,
-        ..cfg.train.clone()
-    }
+    variant.train_config(&cfg.train, seed)
 }
 
 /// Success per perturbation family and level of one actor's trials, as a

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::PolicyError;
 use crate::features::{
     ACTION_LAYOUT, ARM_ACTION_DIMS, ARM_JOINTS, ARM_STATE_DIMS, ActionFrame, DataSpec, FEATURE_LAYOUT, Kinematics,
-    StepObservation, arm_action, hold_action,
+    StepObservation, arm_action, first_entry_xy, hold_action, turn_action_about_base_z, turn_state_about_vertical,
 };
 
 /// One episode, resampled to the policy rate. The state vectors and both
@@ -618,6 +618,115 @@ pub struct SampleSet {
     pub pairs: Vec<(u32, u32)>,
 }
 
+/// Yaw augmentation of the training samples (`yaw_augmentation_copies`
+/// and `yaw_augmentation_max_rad` of the training configuration): besides
+/// each episode as recorded, `copies` copies of it, each turned as a whole
+/// about the vertical line through its first scene entry's start position
+/// (the object the task is about; the base's own axis without one) by its
+/// own angle, drawn uniformly within ±`max_rad`
+/// ([`turn_state_about_vertical`]; base-frame deltas turn with it,
+/// tool-frame ones are the same in a turned world). The natural
+/// competitor of a learned action frame: invariance to the turn taught by
+/// data instead of by the head's structure.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct YawAugmentation {
+    /// Turned copies per episode (0: none).
+    pub copies: usize,
+    /// The largest turn, rad.
+    pub max_rad: f64,
+    /// Seeds the angles (the same run, the same angles).
+    pub seed: u64,
+}
+
+/// `episodes`, each followed by the turned copies `augmentation` makes of
+/// it (see [`YawAugmentation`]): the state vectors, the tool rotations
+/// and both kinds of labels turned by the copy's angle. The training
+/// statistics are then computed over the copies too: a turned tool
+/// rotation or position lies many recorded deviations away from the
+/// recorded ones, which would dwarf every other input. A copy's `steps`
+/// are the recorded observations (its turned state vectors are what it
+/// trains on); its path is the episode's with `#yaw<copy>` appended.
+pub fn augment_yaw(
+    episodes: Vec<LoadedEpisode>,
+    spec: &DataSpec,
+    augmentation: YawAugmentation,
+) -> Result<Vec<LoadedEpisode>, PolicyError> {
+    if augmentation.copies == 0 {
+        return Ok(episodes);
+    }
+    if spec.feature_layout < 2 {
+        return Err(PolicyError::Config(
+            "yaw augmentation needs the scene in the robot base frame (feature layout 2)".into(),
+        ));
+    }
+    let turn_labels = |labels: &EpisodeLabels, yaw_rad: f64| EpisodeLabels {
+        first: labels
+            .first
+            .iter()
+            .map(|step| step.iter().map(|a| turn_action_about_base_z(a, yaw_rad)).collect())
+            .collect(),
+        next: labels
+            .next
+            .iter()
+            .map(|step| step.iter().map(|a| turn_action_about_base_z(a, yaw_rad)).collect())
+            .collect(),
+    };
+    let mut out = Vec::with_capacity(episodes.len() * (1 + augmentation.copies));
+    for (episode, e) in episodes.into_iter().enumerate() {
+        // The pivot: the first scene entry where the episode starts (the
+        // object the task is about), else the base's own axis.
+        let pivot_m = e
+            .states
+            .first()
+            .and_then(|v| first_entry_xy(spec, v))
+            .unwrap_or([0.0, 0.0]);
+        let copies: Vec<LoadedEpisode> = (1..=augmentation.copies)
+            .map(|copy| {
+                let yaw_rad = augmentation.yaw_rad(episode, copy);
+                let turn = UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), yaw_rad);
+                let mut turned = e.clone();
+                turned.path = PathBuf::from(format!("{}#yaw{copy}", e.path.display()));
+                for v in &mut turned.states {
+                    turn_state_about_vertical(spec, v, yaw_rad, pivot_m);
+                }
+                turned.tool_rotations = e
+                    .tool_rotations
+                    .iter()
+                    .map(|step| step.iter().map(|r| turn * r).collect())
+                    .collect();
+                turned.achieved = turn_labels(&e.achieved, yaw_rad);
+                turned.recorded = e.recorded.as_ref().map(|l| turn_labels(l, yaw_rad));
+                turned
+            })
+            .collect();
+        out.push(e);
+        out.extend(copies);
+    }
+    Ok(out)
+}
+
+impl YawAugmentation {
+    /// No augmentation.
+    pub const NONE: Self = Self {
+        copies: 0,
+        max_rad: 0.0,
+        seed: 0,
+    };
+
+    /// The turn of copy `copy` (0: the episode as recorded) of episode
+    /// `episode`, rad.
+    pub fn yaw_rad(&self, episode: usize, copy: usize) -> f64 {
+        use rand::{Rng, SeedableRng};
+        if copy == 0 {
+            return 0.0;
+        }
+        let mut rng = rand::rngs::SmallRng::seed_from_u64(
+            self.seed ^ 0x9A17_0000_0000_0000 ^ ((episode as u64) << 16) ^ copy as u64,
+        );
+        rng.random_range(-self.max_rad..=self.max_rad)
+    }
+}
+
 impl SampleSet {
     /// Every step of every episode becomes a sample; its chunk holds the
     /// next `horizon` actions of `labels` (see [`EpisodeLabels`]), padded
@@ -691,6 +800,7 @@ impl SampleSet {
 mod tests {
     #![allow(clippy::unwrap_used, reason = "tests")]
     use super::*;
+    use crate::features::translation;
 
     fn spec() -> DataSpec {
         DataSpec {
@@ -704,6 +814,23 @@ mod tests {
             action_layout: ACTION_LAYOUT.iter().map(|s| (*s).to_owned()).collect(),
             feature_layout: FEATURE_LAYOUT,
             action_frame: ActionFrame::Base,
+        }
+    }
+
+    /// A reach episode of `steps`, labelled by the motion achieved.
+    fn reach_episode(kin: &Kinematics, steps: Vec<StepObservation>) -> LoadedEpisode {
+        let tools = tool_poses(kin, &steps);
+        let (achieved, recorded) = episode_labels(&steps, &tools, None);
+        LoadedEpisode {
+            path: PathBuf::from("synthetic.mcap"),
+            task: "reach".into(),
+            label: Label::Unlabelled,
+            states: steps.iter().map(|s| s.state_vector(kin)).collect(),
+            layout: FEATURE_LAYOUT,
+            tool_rotations: tools.iter().map(|t| vec![t[0].rotation]).collect(),
+            steps,
+            achieved,
+            recorded,
         }
     }
 
@@ -795,19 +922,7 @@ mod tests {
                 }
             })
             .collect();
-        let tools = tool_poses(&kin, &steps);
-        let (achieved, recorded) = episode_labels(&steps, &tools, None);
-        let episode = LoadedEpisode {
-            path: PathBuf::from("synthetic.mcap"),
-            task: "reach".into(),
-            label: Label::Unlabelled,
-            states: steps.iter().map(|s| s.state_vector(&kin)).collect(),
-            layout: FEATURE_LAYOUT,
-            tool_rotations: tools.iter().map(|t| vec![t[0].rotation]).collect(),
-            steps,
-            achieved,
-            recorded,
-        };
+        let episode = reach_episode(&kin, steps);
         let stats = NormStats::compute(&[episode], &kin, 1, ActionLabels::Auto).unwrap();
         assert_eq!(stats.state_std.len(), ARM_STATE_DIMS);
         assert!((stats.state_std[2] - 0.2).abs() < 1e-4, "{}", stats.state_std[2]);
@@ -817,5 +932,125 @@ mod tests {
         // The tool's height barely changes with J3 at J2 = 0: the metric floor, not the joint one.
         let smallest_tool = stats.state_std[ARM_JOINTS..].iter().copied().fold(f32::MAX, f32::min);
         assert_eq!(smallest_tool, STD_FLOOR);
+    }
+
+    /// A turned copy reads as the tools and the scene turned about the
+    /// vertical through the socket, built here from the poses themselves:
+    /// the joints as recorded, the tool pose and the socket turned (the
+    /// socket's position stays), and the socket's offset from the tool
+    /// turned with them.
+    #[test]
+    fn a_turned_state_is_the_tools_and_the_scene_turned_about_the_socket() {
+        use nalgebra::{Translation3, Vector3};
+        let mut spec = spec();
+        spec.scene_entries = vec!["socket".into()];
+        let kin = Kinematics::new(&spec).unwrap();
+        let socket = Isometry3::from_parts(
+            Translation3::new(0.35, -0.28, 0.38),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, 0.4),
+        );
+        let q = vec![0.2, 0.1, -0.1, 1.1, 0.3, 0.2, 0.5, 0.0];
+        let obs = StepObservation {
+            positions: vec![q.clone()],
+            scene: vec![socket],
+        };
+        let recorded = obs.state_vector(&kin);
+        assert_eq!(recorded.len(), spec.state_dim());
+        let yaw = 1.2;
+        let mut turned = recorded.clone();
+        let pivot = crate::features::first_entry_xy(&spec, &recorded).unwrap();
+        assert!((f64::from(pivot[0]) - 0.35).abs() < 1e-6 && (f64::from(pivot[1]) + 0.28).abs() < 1e-6);
+        crate::features::turn_state_about_vertical(&spec, &mut turned, yaw, pivot);
+        let rz = Translation3::new(0.35, -0.28, 0.0)
+            * Isometry3::from_parts(
+                Translation3::identity(),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+            )
+            * Translation3::new(-0.35, 0.28, 0.0);
+        let tool = rz * kin.base_from_tool(0, &q);
+        let socket = rz * socket;
+        let pose = |p: &Isometry3<f64>| {
+            let m = p.rotation.to_rotation_matrix();
+            let mut out: Vec<f64> = p.translation.vector.iter().copied().collect();
+            out.extend((0..2).flat_map(|j| (0..3).map(move |i| m[(i, j)])));
+            out
+        };
+        let mut want: Vec<f64> = q.clone();
+        want.extend(pose(&tool));
+        want.extend(pose(&socket));
+        want.extend((socket.translation.vector - tool.translation.vector).iter());
+        assert_eq!(turned.len(), want.len());
+        for (i, (got, want)) in turned.iter().zip(&want).enumerate() {
+            assert!((f64::from(*got) - want).abs() < 1e-5, "value {i}: {got} against {want}");
+        }
+        assert!(
+            (f64::from(turned[8]) - f64::from(recorded[8])).abs() > 0.01,
+            "the tool moved"
+        );
+    }
+
+    /// Yaw augmentation adds its copies whole (no pair crosses from one
+    /// copy into the next), keeps the recorded episode first and as it
+    /// was, and turns each copy's base-frame deltas: same length, same
+    /// height, turned by the copy's angle. Tool-frame deltas are the same
+    /// in a turned world.
+    #[test]
+    fn yaw_augmentation_adds_turned_copies_of_whole_episodes() {
+        let spec = spec();
+        let kin = Kinematics::new(&spec).unwrap();
+        let steps: Vec<StepObservation> = (0..20)
+            .map(|t| StepObservation {
+                positions: vec![vec![0.02 * t as f64, 0.1, 0.0, 1.0, 0.2, 0.1, 0.4, -0.2]],
+                scene: Vec::new(),
+            })
+            .collect();
+        let episode = reach_episode(&kin, steps);
+        let augmentation = YawAugmentation {
+            copies: 2,
+            max_rad: std::f64::consts::PI,
+            seed: 5,
+        };
+        let recorded = vec![episode];
+        let augmented = augment_yaw(recorded.clone(), &spec, augmentation).unwrap();
+        assert_eq!(augmented.len(), 3);
+        assert_eq!(
+            augmented[0].states, recorded[0].states,
+            "the recording first, as it was"
+        );
+        assert!(augmented[2].path.to_string_lossy().ends_with("#yaw2"));
+        let stats = NormStats::compute(&recorded, &kin, 1, ActionLabels::Auto).unwrap();
+        let build = |spec: &DataSpec, episodes: &[LoadedEpisode]| {
+            SampleSet::build(episodes, spec, &stats, &kin, 4, ActionLabels::Auto).unwrap()
+        };
+        let plain = build(&spec, &recorded);
+        let set = build(&spec, &augmented);
+        assert_eq!(set.len(), 3 * plain.len());
+        assert_eq!(set.pairs.len(), 3 * plain.pairs.len(), "no pair across copies");
+        let n = plain.len();
+        let chunk = |set: &SampleSet, i: usize| {
+            stats.denormalise_action(0, &set.chunks[i * set.chunk_dim..i * set.chunk_dim + ARM_ACTION_DIMS])
+        };
+        for copy in 1..=2 {
+            let yaw = augmentation.yaw_rad(0, copy);
+            assert!(yaw.abs() > 1e-3 && yaw.abs() <= std::f64::consts::PI, "{yaw}");
+            assert_ne!(yaw, augmentation.yaw_rad(0, 3 - copy), "each copy its own turn");
+            for sample in [0, 7, 15] {
+                let (a, b) = (chunk(&plain, sample), chunk(&set, copy * n + sample));
+                let (ta, tb) = (translation(&a), translation(&b));
+                assert!(ta.norm() > 1e-4, "the arm moves");
+                assert!((ta.z - tb.z).abs() < 1e-6, "same height");
+                let turned = UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), yaw) * ta;
+                assert!((turned - tb).norm() < 1e-6, "turned by the copy's yaw");
+            }
+        }
+        let mut tool_spec = spec.clone();
+        tool_spec.action_frame = ActionFrame::Tool;
+        let (plain, set) = (build(&tool_spec, &recorded), build(&tool_spec, &augmented));
+        for i in 0..plain.chunks.len() {
+            assert!(
+                (set.chunks[n * plain.chunk_dim + i] - plain.chunks[i]).abs() < 1e-4,
+                "value {i}"
+            );
+        }
     }
 }

@@ -391,6 +391,62 @@ pub fn arm_action(before: &Isometry3<f64>, after: &Isometry3<f64>, gripper_after
     [t.x, t.y, t.z, r.x, r.y, r.z, gripper_after_rad]
 }
 
+/// A raw layout-2 state vector of `spec`, as it reads with both tools and
+/// the whole scene turned by `yaw_rad` about the vertical line through
+/// `pivot_m` (x, y in the robot base frame): the tool and entry positions
+/// turn about it, every rotation column and tool offset turns with them;
+/// the joint positions stay as recorded (no joint motion turns a tool
+/// about that line). Yaw augmentation ([`crate::data::YawAugmentation`])
+/// uses it.
+pub fn turn_state_about_vertical(spec: &DataSpec, v: &mut [f32], yaw_rad: f64, pivot_m: [f32; 2]) {
+    let (sin, cos) = (yaw_rad.sin() as f32, yaw_rad.cos() as f32);
+    let turn = |c: &mut [f32]| {
+        let (x, y) = (c[0], c[1]);
+        c[0] = cos * x - sin * y;
+        c[1] = sin * x + cos * y;
+    };
+    let about_pivot = |c: &mut [f32]| {
+        c[0] -= pivot_m[0];
+        c[1] -= pivot_m[1];
+        turn(c);
+        c[0] += pivot_m[0];
+        c[1] += pivot_m[1];
+    };
+    let arms = spec.arms.len();
+    let arms_end = (arms * ARM_STATE_DIMS).min(v.len());
+    for arm in v[..arms_end].chunks_exact_mut(ARM_STATE_DIMS) {
+        // 8 joints, then the tool position and two rotation columns.
+        for (i, c) in arm[ARM_JOINTS..].chunks_exact_mut(3).enumerate() {
+            if i == 0 { about_pivot(c) } else { turn(c) }
+        }
+    }
+    // Each scene entry: its position, then two rotation columns and its
+    // offset from every tool.
+    if let Some(entries) = v.get_mut(arms_end..) {
+        for entry in entries.chunks_exact_mut(SCENE_ENTRY_DIMS + arms * SCENE_RELATIVE_DIMS) {
+            for (i, c) in entry.chunks_exact_mut(3).enumerate() {
+                if i == 0 { about_pivot(c) } else { turn(c) }
+            }
+        }
+    }
+}
+
+/// Where a layout-2 state vector of `spec` puts its first scene entry
+/// (x, y, robot base frame), `None` without one.
+pub fn first_entry_xy(spec: &DataSpec, v: &[f32]) -> Option<[f32; 2]> {
+    let at = spec.arms.len() * ARM_STATE_DIMS;
+    Some([*v.get(at)?, *v.get(at + 1)?])
+}
+
+/// A base-frame action turned by `yaw_rad` about the base's vertical axis
+/// (translation and rotation vector; the gripper as it was).
+pub fn turn_action_about_base_z(a: &[f64; ARM_ACTION_DIMS], yaw_rad: f64) -> [f64; ARM_ACTION_DIMS] {
+    let r = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_rad);
+    let t = r * Vector3::new(a[0], a[1], a[2]);
+    let w = r * Vector3::new(a[3], a[4], a[5]);
+    [t.x, t.y, t.z, w.x, w.y, w.z, a[6]]
+}
+
 /// A zero motion holding the gripper (padding past an episode's end).
 pub fn hold_action(gripper_rad: f64) -> [f64; ARM_ACTION_DIMS] {
     [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, gripper_rad]

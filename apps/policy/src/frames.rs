@@ -266,14 +266,7 @@ pub fn run(cfg: &FramesConfig, out: &Path, progress: bool) -> Result<Vec<FramesR
         }
     }
     let run_one = |condition: Condition, n: usize, variant: Variant, seed: u64| -> Result<FramesRun, PolicyError> {
-        let tc = TrainConfig {
-            head: variant.head,
-            ortho_variant: variant.ortho,
-            action_frame: variant.action_frame,
-            seed,
-            validation_every_nth_episode: 0,
-            ..cfg.train.clone()
-        };
+        let tc = variant.train_config(&cfg.train, seed);
         let dir = out
             .join("checkpoints")
             .join(format!("{}_{}_n{n}_seed{seed}", condition.as_str(), variant.slug()));
@@ -394,6 +387,12 @@ pub fn section(cfg: &FramesConfig, runs: &[FramesRun], heading: &str) -> String 
         cfg.rollouts,
         cfg.execution.describe(cfg.train.horizon),
     );
+    if cfg.variants.iter().any(|v| v.yaw_augmented) {
+        s += &format!(
+            "Rows marked *[yaw-augmented]* are the natural competitor of a learned frame: the same head trained with {} copies of every demonstration, each turned as a whole about the vertical through the socket by an angle drawn within ±180° (the tools, the socket's rotation and the base-frame deltas turn; the joints stay as recorded), so that invariance to the turn is taught by data instead of by the head.\n\n",
+            bench::YAW_AUGMENTATION_COPIES
+        );
+    }
     s += &format!("{heading} Findings (generated from the tables below)\n\n");
     s += &findings(cfg, runs);
     s += &format!("\n{heading} Success (%, Wilson 95 % interval, pooled over seeds)\n\n");
@@ -464,8 +463,8 @@ pub fn section(cfg: &FramesConfig, runs: &[FramesRun], heading: &str) -> String 
 }
 
 /// Generated text: the ceiling, each head per split at the largest count,
-/// and every head against the first (the paired bootstrap on the same
-/// instances and seeds).
+/// and the subject (the first MCF-Proto row, else the first row) against
+/// every other row (the paired bootstrap on the same instances and seeds).
 fn findings(cfg: &FramesConfig, runs: &[FramesRun]) -> String {
     let mut s = String::new();
     let n = cfg.demos.iter().copied().max().unwrap_or(0);
@@ -483,16 +482,21 @@ fn findings(cfg: &FramesConfig, runs: &[FramesRun]) -> String {
             s += &format!(" ({n} demonstrations).\n");
         }
     }
-    if let Some((first, rest)) = cfg.variants.split_first() {
-        for v in rest {
+    let subject = cfg
+        .variants
+        .iter()
+        .find(|v| v.head == mcf_proto::HeadKind::Full)
+        .or_else(|| cfg.variants.first());
+    if let Some(subject) = subject {
+        for other in cfg.variants.iter().filter(|v| *v != subject) {
             for condition in Condition::ALL {
                 for &split in condition.splits() {
                     for &k in &cfg.demos {
-                        let a: Vec<bool> = trials(runs, Some(*v), condition, k, split)
+                        let a: Vec<bool> = trials(runs, Some(*subject), condition, k, split)
                             .iter()
                             .map(|t| t.success)
                             .collect();
-                        let b: Vec<bool> = trials(runs, Some(*first), condition, k, split)
+                        let b: Vec<bool> = trials(runs, Some(*other), condition, k, split)
                             .iter()
                             .map(|t| t.success)
                             .collect();
@@ -503,8 +507,8 @@ fn findings(cfg: &FramesConfig, runs: &[FramesRun]) -> String {
                         let verdict = c.verdict();
                         s += &format!(
                             "* {} is {verdict} {} on {} / {} with {k} demonstrations: {:+.1} pp [{:+.1}, {:+.1}] (paired bootstrap, {} pairs).\n",
-                            v.label(),
-                            first.label(),
+                            subject.label(),
+                            other.label(),
                             condition.as_str(),
                             split.as_str(),
                             100.0 * c.difference,

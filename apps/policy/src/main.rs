@@ -285,6 +285,10 @@ enum BenchCommand {
         /// deltas (`none`, the default: see `policy bench frames --help`).
         #[arg(long, value_delimiter = ',', default_value = "none", value_parser = head_or_none)]
         frames_tool_frame_heads: Vec<Option<HeadKind>>,
+        /// The motion-frame suite's heads also trained with yaw
+        /// augmentation (`none`: none; see `policy bench frames --help`).
+        #[arg(long, value_delimiter = ',', default_value = "mlp", value_parser = head_or_none)]
+        frames_yaw_augmented_heads: Vec<Option<HeadKind>>,
         /// Leave the motion-frame suite out (the document then says so).
         #[arg(long)]
         no_frames: bool,
@@ -338,9 +342,18 @@ enum BenchCommand {
         /// Heads also trained with tool-frame deltas, e.g. `mlp` (`none`:
         /// none, the default: the suite's expert keeps the tool at its home
         /// orientation, so here the tool frame is the base frame turned by
-        /// a constant and the row would repeat the base-frame one).
+        /// a constant and the row would repeat the base-frame one; the
+        /// arm's wrist cannot turn the tool with the socket over the
+        /// suite's range: an expert that tried failed beyond 45°).
         #[arg(long, value_delimiter = ',', default_value = "none", value_parser = head_or_none)]
         tool_frame_heads: Vec<Option<HeadKind>>,
+        /// Heads also trained with yaw augmentation, the natural
+        /// competitor of a learned frame (`none`: none): each
+        /// demonstration with 4 copies turned as a whole about the
+        /// vertical through the socket by any angle (tools, scene and
+        /// deltas; the joints as recorded).
+        #[arg(long, value_delimiter = ',', default_value = "mlp", value_parser = head_or_none)]
+        yaw_augmented_heads: Vec<Option<HeadKind>>,
         /// Parallel runs.
         #[arg(long, default_value_t = 2)]
         jobs: usize,
@@ -448,6 +461,7 @@ struct FramesArgs {
     rollouts: usize,
     heads: Vec<HeadKind>,
     tool_frame_heads: Vec<Option<HeadKind>>,
+    yaw_augmented_heads: Vec<Option<HeadKind>>,
     jobs: usize,
     quick: bool,
     execution: bench::Execution,
@@ -468,7 +482,7 @@ fn frames_config(a: FramesArgs) -> policy::frames::FramesConfig {
         rollouts,
         execution: a.execution,
         demo_noise: a.demo_noise,
-        variants: head_variants(a.heads, &a.tool_frame_heads),
+        variants: head_variants(a.heads, &a.tool_frame_heads, &a.yaw_augmented_heads),
         train: bench_train_config(steps),
         jobs: a.jobs,
     }
@@ -476,13 +490,22 @@ fn frames_config(a: FramesArgs) -> policy::frames::FramesConfig {
 
 /// Each head with the per-prototype L_ortho (the paper's), base-frame
 /// deltas; then each of `tool_frame` (the command line's list, `none`
-/// entries dropped) with tool-frame deltas.
-fn head_variants(heads: Vec<HeadKind>, tool_frame: &[Option<HeadKind>]) -> Vec<Variant> {
+/// entries dropped) with tool-frame deltas, then each of `yaw_augmented`
+/// with yaw augmentation.
+fn head_variants(
+    heads: Vec<HeadKind>,
+    tool_frame: &[Option<HeadKind>],
+    yaw_augmented: &[Option<HeadKind>],
+) -> Vec<Variant> {
     heads
         .into_iter()
         .map(Variant::new)
         .chain(tool_frame.iter().flatten().map(|&head| Variant {
             action_frame: ActionFrame::Tool,
+            ..Variant::new(head)
+        }))
+        .chain(yaw_augmented.iter().flatten().map(|&head| Variant {
+            yaw_augmented: true,
             ..Variant::new(head)
         }))
         .collect()
@@ -952,6 +975,7 @@ fn bench_command(which: BenchCommand, output: Output) -> Result<()> {
             frames_steps,
             frames_heads,
             frames_tool_frame_heads,
+            frames_yaw_augmented_heads,
             no_frames,
             quick,
             write_benchmarks,
@@ -964,6 +988,7 @@ fn bench_command(which: BenchCommand, output: Output) -> Result<()> {
                     rollouts,
                     heads: frames_heads,
                     tool_frame_heads: frames_tool_frame_heads,
+                    yaw_augmented_heads: frames_yaw_augmented_heads,
                     jobs,
                     quick,
                     execution: execution(execute, ensemble_decay),
@@ -1037,6 +1062,7 @@ fn bench_command(which: BenchCommand, output: Output) -> Result<()> {
             rollouts,
             heads,
             tool_frame_heads,
+            yaw_augmented_heads,
             jobs,
             quick,
             write_benchmarks,
@@ -1048,6 +1074,7 @@ fn bench_command(which: BenchCommand, output: Output) -> Result<()> {
                 rollouts,
                 heads,
                 tool_frame_heads,
+                yaw_augmented_heads,
                 jobs,
                 quick,
                 execution: bench::Execution::like_policy_run(),
@@ -1137,7 +1164,7 @@ fn bench_command(which: BenchCommand, output: Output) -> Result<()> {
                 rollouts,
                 execution: bench::Execution::like_policy_run(),
                 demo_noise: demo_noise(false),
-                variants: head_variants(heads, &[]),
+                variants: head_variants(heads, &[], &[]),
                 train: bench_train_config(steps),
                 jobs,
             };

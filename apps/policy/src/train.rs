@@ -269,6 +269,9 @@ pub fn train(
     let kin = Kinematics::new(&spec)?;
     let arms = spec.arms.len();
     let (train_eps, val_eps) = split(episodes, config.validation_every_nth_episode);
+    // Turned copies of the training episodes only, before the statistics
+    // (validation stays on the episodes as recorded).
+    let train_eps = data::augment_yaw(train_eps, &spec, config.yaw_augmentation())?;
     let stats = match &resumed {
         Some(c) => c.meta.stats.clone(),
         None => NormStats::compute(&train_eps, &kin, arms, config.action_labels)?,
@@ -491,6 +494,19 @@ mod tests {
         let tool = TrainConfig::from_toml("action_frame = \"tool\"").unwrap();
         assert_eq!(tool.action_frame, ActionFrame::Tool);
         assert!(TrainConfig::from_toml("action_frame = \"wrist\"").is_err());
+        // Yaw augmentation: off by default, its numbers checked.
+        assert_eq!(TrainConfig::default().yaw_augmentation().copies, 0);
+        let turned = TrainConfig::from_toml("yaw_augmentation_copies = 4\nyaw_augmentation_max_rad = 1.0").unwrap();
+        turned.validate().unwrap();
+        assert_eq!(turned.yaw_augmentation().copies, 4);
+        for bad in [
+            "yaw_augmentation_copies = 17",
+            "yaw_augmentation_max_rad = 0.0",
+            "yaw_augmentation_max_rad = 4.0",
+        ] {
+            let e = TrainConfig::from_toml(bad).unwrap().validate().unwrap_err().to_string();
+            assert!(e.contains("yaw_augmentation"), "{bad}: {e}");
+        }
         for frame in ActionFrame::ALL {
             assert_eq!(frame.as_str().parse::<ActionFrame>(), Ok(frame));
         }

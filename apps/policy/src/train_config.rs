@@ -10,6 +10,9 @@ use crate::PolicyError;
 use crate::data::ActionLabels;
 use crate::features::{ARM_ACTION_DIMS, ActionFrame, DataSpec};
 
+/// The most turned copies of yaw augmentation a run may ask for.
+pub const MAX_YAW_AUGMENTATION_COPIES: usize = 16;
+
 /// Everything about a training run (`policy train --config FILE`, TOML;
 /// unknown keys are refused; missing keys take these defaults).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -74,6 +77,13 @@ pub struct TrainConfig {
     /// The frame of the tool deltas the head predicts: "base" (the robot
     /// base) or "tool" (the tool frame where each delta starts).
     pub action_frame: ActionFrame,
+    /// Yaw augmentation: this many copies of every training episode, each
+    /// turned as a whole about the vertical through its first scene entry
+    /// (tools, scene and base-frame deltas; the joints as recorded) by an angle
+    /// drawn within ±`yaw_augmentation_max_rad` (0, the default: none).
+    pub yaw_augmentation_copies: usize,
+    /// The largest turn of yaw augmentation, rad (default π: any turn).
+    pub yaw_augmentation_max_rad: f64,
 }
 
 /// How training batches draw their samples (`sampling` of the training
@@ -144,6 +154,8 @@ impl Default for TrainConfig {
             action_labels: ActionLabels::Auto,
             sampling: Sampling::Sqrt,
             action_frame: ActionFrame::Base,
+            yaw_augmentation_copies: 0,
+            yaw_augmentation_max_rad: std::f64::consts::PI,
         }
     }
 }
@@ -172,7 +184,24 @@ impl TrainConfig {
         if self.checkpoint_every == 0 || self.log_every == 0 {
             return bad("checkpoint_every and log_every must be at least 1");
         }
+        if self.yaw_augmentation_copies > MAX_YAW_AUGMENTATION_COPIES {
+            return bad(&format!(
+                "yaw_augmentation_copies must be at most {MAX_YAW_AUGMENTATION_COPIES} (each copy holds the whole training set again)"
+            ));
+        }
+        if !(self.yaw_augmentation_max_rad > 0.0 && self.yaw_augmentation_max_rad <= std::f64::consts::PI) {
+            return bad("yaw_augmentation_max_rad must be above 0 and at most π (3.14159...)");
+        }
         Ok(())
+    }
+
+    /// The run's yaw augmentation (its angles seeded by the run's seed).
+    pub fn yaw_augmentation(&self) -> crate::data::YawAugmentation {
+        crate::data::YawAugmentation {
+            copies: self.yaw_augmentation_copies,
+            max_rad: self.yaw_augmentation_max_rad,
+            seed: self.seed,
+        }
     }
 
     /// The network for data of `spec`.

@@ -719,6 +719,10 @@ fn the_motion_frame_suite_runs_end_to_end_with_its_ceiling_and_is_deterministic(
                 action_frame: ActionFrame::Tool,
                 ..Variant::new(HeadKind::Mlp)
             },
+            Variant {
+                yaw_augmented: true,
+                ..Variant::new(HeadKind::Mlp)
+            },
         ],
         train: small_config(HeadKind::Mlp, 0, 8),
         jobs: 2,
@@ -726,8 +730,8 @@ fn the_motion_frame_suite_runs_end_to_end_with_its_ceiling_and_is_deterministic(
     let run = |dir: &Path| frames::run(&cfg, dir, false).unwrap();
     let (a, b) = (run(&tmp.path().join("a")), run(&tmp.path().join("b")));
     // The expert's row per condition, then per condition a trained run of
-    // each head (base-frame and tool-frame deltas).
-    assert_eq!(a.len(), 6);
+    // each head (base-frame deltas, tool-frame deltas, yaw-augmented).
+    assert_eq!(a.len(), 8);
     for r in &a {
         let splits: Vec<Split> = r.condition.splits().to_vec();
         assert_eq!(r.trials.len(), 2 * splits.len(), "{:?}", r.condition);
@@ -759,6 +763,14 @@ fn the_motion_frame_suite_runs_end_to_end_with_its_ceiling_and_is_deterministic(
     assert!(text.contains("| turned | beyond | 3 | 100.0 [") && text.contains("| aligned | aligned | 3 |"));
     assert!(text.contains("*scripted expert*") && text.contains("BC w/ MLP head") && text.contains("test machine"));
     assert!(text.contains("| BC w/ MLP head [tool-frame deltas] |"), "{text}");
+    assert!(text.contains("| BC w/ MLP head [yaw-augmented] |"), "{text}");
+    assert!(text.contains("*[yaw-augmented]* are the natural competitor"), "{text}");
+    // The findings set the first row against each other one.
+    assert!(
+        text.contains("* BC w/ MLP head is ")
+            && text.contains(" BC w/ MLP head [yaw-augmented] on turned / inside with 3"),
+        "{text}"
+    );
     // Inside the ablation suite's document: the same tables a level down.
     let section = frames::section(&cfg, &a, "###");
     assert!(section.contains("### Findings") && !section.contains("\n## ") && !section.contains("# Benchmark"));
@@ -768,6 +780,13 @@ fn the_motion_frame_suite_runs_end_to_end_with_its_ceiling_and_is_deterministic(
     let tool = PolicyRunner::load(&tmp.path().join("a/checkpoints/turned_mlp_tool_n3_seed0")).unwrap();
     assert_eq!(base.spec().action_frame, ActionFrame::Base);
     assert_eq!(tool.spec().action_frame, ActionFrame::Tool);
+    // The yaw-augmented row's checkpoint records its augmentation.
+    let turned = PolicyRunner::load(&tmp.path().join("a/checkpoints/turned_mlp_yawaug_n3_seed0")).unwrap();
+    assert_eq!(
+        turned.meta().train.yaw_augmentation_copies,
+        bench::YAW_AUGMENTATION_COPIES
+    );
+    assert_eq!(base.meta().train.yaw_augmentation_copies, 0);
     // An insertion checkpoint in the ablation suite's evaluation: refused,
     // with where it is evaluated instead.
     let insertion = PolicyRunner::load(&tmp.path().join("a/checkpoints/turned_mlp_n3_seed0")).unwrap();
