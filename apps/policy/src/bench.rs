@@ -585,11 +585,6 @@ fn nominal_task_rates(trials: &[Trial]) -> [(TaskKind, f64); 3] {
     })
 }
 
-/// The training configuration of one row and seed of a benchmark.
-fn row_train_config(cfg: &SuiteConfig, variant: Variant, seed: u64) -> TrainConfig {
-    variant.train_config(&cfg.train, seed)
-}
-
 /// Success per perturbation family and level of one actor's trials, as a
 /// Markdown table (Wilson 95 % intervals).
 pub fn level_table(label: &str, trials: &[Trial]) -> String {
@@ -742,7 +737,7 @@ pub fn data_efficiency(
     }
 
     let run_one = |variant: Variant, n: usize, seed: u64| -> Result<CurvePoint, PolicyError> {
-        let tc = row_train_config(cfg, variant, seed);
+        let tc = variant.train_config(&cfg.train, seed);
         let dir = out
             .join("checkpoints")
             .join(format!("{}_n{n}_seed{seed}", variant.slug()));
@@ -829,7 +824,7 @@ pub fn run_suite(cfg: &SuiteConfig, out: &Path, progress: bool) -> Result<Vec<Ru
     }
     let heldout_files = data::episode_files(&[datasets.join("heldout")])?;
     let run_one = |variant: Variant, seed: u64| -> Result<RunResult, PolicyError> {
-        let tc = row_train_config(cfg, variant, seed);
+        let tc = variant.train_config(&cfg.train, seed);
         let dir = out.join("checkpoints").join(format!("{}_seed{seed}", variant.slug()));
         let report = train::train(&tc, &[datasets.join("train")], &dir, None, train::RunOptions::default())?;
         let runner = PolicyRunner::load(&dir)?;

@@ -706,13 +706,6 @@ pub fn augment_yaw(
 }
 
 impl YawAugmentation {
-    /// No augmentation.
-    pub const NONE: Self = Self {
-        copies: 0,
-        max_rad: 0.0,
-        seed: 0,
-    };
-
     /// The turn of copy `copy` (0: the episode as recorded) of episode
     /// `episode`, rad.
     pub fn yaw_rad(&self, episode: usize, copy: usize) -> f64 {
