@@ -416,8 +416,31 @@ pub fn decode_preview(camera: String, bytes: &[u8], received_unix_ns: u64) -> In
     if rgb.len() != (w * h * 3) as usize {
         return fail(camera, format!("{} bytes for {w}×{h} RGB", rgb.len()));
     }
-    // Whole-factor box filter down to the preview width.
+    // Whole-factor box filter down to the preview width, where the DCT's
+    // 1/8 did not get there (images over 3200 px wide). Skipped otherwise:
+    // this crate is built unoptimised in the tests, where a per-pixel copy
+    // of a 320-px preview took 27 ms, five times the decode itself.
     let factor = w.div_ceil(CAMERA_PREVIEW_WIDTH_PX).max(1);
+    let (pw, ph, out) = if factor == 1 {
+        (w, h, rgb)
+    } else {
+        box_filter(&rgb, w, h, factor)
+    };
+    Incoming::CameraFrame(Box::new(CameraFrame {
+        camera,
+        width_px: pw,
+        height_px: ph,
+        rgb: out,
+        source_width_px: source_w,
+        source_height_px: source_h,
+        stamp: image.header.stamp,
+        received_unix_ns,
+    }))
+}
+
+/// `rgb` (`w`×`h`, RGB) averaged over `factor`×`factor` blocks: the
+/// preview's width, height and pixels.
+fn box_filter(rgb: &[u8], w: u32, h: u32, factor: u32) -> (u32, u32, Vec<u8>) {
     let (pw, ph) = (w / factor, h / factor);
     let mut out = Vec::with_capacity((pw * ph * 3) as usize);
     for y in 0..ph {
@@ -435,14 +458,5 @@ pub fn decode_preview(camera: String, bytes: &[u8], received_unix_ns: u64) -> In
             out.extend(sum.map(|v| (v / n) as u8));
         }
     }
-    Incoming::CameraFrame(Box::new(CameraFrame {
-        camera,
-        width_px: pw,
-        height_px: ph,
-        rgb: out,
-        source_width_px: source_w,
-        source_height_px: source_h,
-        stamp: image.header.stamp,
-        received_unix_ns,
-    }))
+    (pw, ph, out)
 }

@@ -61,7 +61,10 @@ struct Args {
     #[arg(long)]
     fresh: bool,
     /// Save a PNG of the window after --screenshot-after-secs, print what
-    /// the console saw, and exit (documentation, CI).
+    /// the console saw in that frame, and exit (documentation, CI). With
+    /// --json: node/collector/policy alive, arms and cameras live (a
+    /// message younger than 1 s), each camera's preview count and age, the
+    /// inputs dropped and the longest gap between two frames.
     #[arg(long)]
     screenshot: Option<PathBuf>,
     /// Seconds after start for --screenshot.
@@ -117,8 +120,18 @@ fn zenoh_config(args: &Args) -> Result<openarm_transport::zenoh::Config> {
 
 enum Shot {
     Waiting(Instant),
-    Requested(Arc<Mutex<Option<Arc<egui::ColorImage>>>>),
+    /// Asked for; what the captured frame showed, and the slot the image lands in.
+    Requested(Seen, Arc<Mutex<Option<Arc<egui::ColorImage>>>>),
     Done,
+}
+
+/// What the console showed in the frame a screenshot captures, taken as
+/// that frame is drawn: the image arrives a frame later, and writing the
+/// PNG takes a while (long enough, on a loaded machine, to make every
+/// input look stale had they been judged after it).
+struct Seen {
+    json: serde_json::Map<String, serde_json::Value>,
+    line: String,
 }
 
 struct App {
@@ -128,13 +141,94 @@ struct App {
     failed: Arc<Mutex<Option<String>>>,
     /// --json: the screenshot's result as one JSON object.
     json: bool,
+    /// When the previous frame began, and the longest gap between two
+    /// frames so far (s): a stalled UI thread makes every input look stale.
+    frame_at: Option<Instant>,
+    longest_frame_gap_secs: f64,
+}
+
+/// Seconds rounded to the millisecond, for the JSON result.
+fn ms_rounded(secs: f64) -> f64 {
+    (secs * 1e3).round() / 1e3
 }
 
 impl App {
+    /// What the frame just drawn shows.
+    fn seen(&self, now: Instant) -> Seen {
+        let c = &self.ui.console;
+        let live = c
+            .arms
+            .iter()
+            .filter(|a| a.latest.as_ref().is_some_and(|s| s.is_fresh(now)))
+            .count();
+        let cameras_live = c
+            .cameras
+            .values()
+            .filter(|f| f.frame.as_ref().is_some_and(|s| s.is_fresh(now)))
+            .count();
+        let cameras = c.cameras.len();
+        // Each camera's preview age and count: what a shot with a camera
+        // not live says about why.
+        let camera_previews: serde_json::Map<String, serde_json::Value> = c
+            .cameras
+            .iter()
+            .map(|(name, f)| {
+                let age = f.frame.as_ref().map(|s| ms_rounded(s.age_secs(now)));
+                (
+                    name.clone(),
+                    serde_json::json!({"previews": f.previews, "age_secs": age}),
+                )
+            })
+            .collect();
+        let mode = c
+            .mode
+            .as_ref()
+            .map_or("unknown", |m| openarm_msgs::ModeState::mode_name(m.msg.mode));
+        let policy = match &c.telemetry {
+            Some(t) if operator_ui::synthetic::is_synthetic(&t.msg) => "synthetic",
+            Some(_) => "policy",
+            None => "none",
+        };
+        let serde_json::Value::Object(json) = serde_json::json!({
+            "node_alive": c.node_alive(now),
+            "collector_alive": c.collector_alive(now),
+            "policy_alive": c.policy_alive(now),
+            "telemetry": policy,
+            "arms_live": live,
+            "arms": c.arms.len(),
+            "cameras_live": cameras_live,
+            "cameras": cameras,
+            "camera_previews": camera_previews,
+            "inputs_dropped": c.inputs_dropped,
+            "longest_frame_gap_secs": ms_rounded(self.longest_frame_gap_secs),
+            "mode": mode,
+        }) else {
+            unreachable!("json! of an object literal is an object")
+        };
+        let line = format!(
+            "node {}, collector {}, policy {}{}, arms live {live}/{}, cameras live {cameras_live}/{cameras}, mode {mode}",
+            alive(c.node_alive(now)),
+            alive(c.collector_alive(now)),
+            alive(c.policy_alive(now)),
+            match policy {
+                "synthetic" => " (SYNTHETIC)",
+                "policy" => " (a policy)",
+                _ => "",
+            },
+            c.arms.len(),
+        );
+        Seen { json, line }
+    }
+
     fn screenshot(&mut self, ctx: &egui::Context) {
+        let seen = match &self.shot {
+            Some((_, Shot::Waiting(at))) if Instant::now() >= *at => Some(self.seen(Instant::now())),
+            _ => None,
+        };
         let Some((path, shot)) = &mut self.shot else { return };
         match shot {
-            Shot::Waiting(at) if Instant::now() >= *at => {
+            Shot::Waiting(_) => 'request: {
+                let Some(seen) = seen else { break 'request };
                 let slot: Arc<Mutex<Option<Arc<egui::ColorImage>>>> = Arc::default();
                 let sink = Arc::clone(&slot);
                 let repaint = ctx.clone();
@@ -144,67 +238,25 @@ impl App {
                     }
                     repaint.request_repaint();
                 });
-                *shot = Shot::Requested(slot);
+                *shot = Shot::Requested(seen, slot);
             }
-            Shot::Requested(slot) => {
+            Shot::Requested(seen, slot) => {
                 let image = slot.lock().ok().and_then(|mut s| s.take());
                 if let Some(image) = image {
-                    let result = operator_ui::screenshot::write_png(&image, path);
-                    let now = Instant::now();
-                    let c = &self.ui.console;
-                    let live = c
-                        .arms
-                        .iter()
-                        .filter(|a| a.latest.as_ref().is_some_and(|s| s.is_fresh(now)))
-                        .count();
-                    let cameras_live = c
-                        .cameras
-                        .values()
-                        .filter(|f| f.frame.as_ref().is_some_and(|s| s.is_fresh(now)))
-                        .count();
-                    let cameras = c.cameras.len();
-                    let mode = c
-                        .mode
-                        .as_ref()
-                        .map_or("unknown", |m| openarm_msgs::ModeState::mode_name(m.msg.mode));
-                    let policy = match &c.telemetry {
-                        Some(t) if operator_ui::synthetic::is_synthetic(&t.msg) => "synthetic",
-                        Some(_) => "policy",
-                        None => "none",
-                    };
-                    match result {
-                        Ok(()) if self.json => println!(
-                            "{}",
-                            serde_json::json!({
-                                "screenshot": path,
-                                "width_px": image.size[0],
-                                "height_px": image.size[1],
-                                "node_alive": c.node_alive(now),
-                                "collector_alive": c.collector_alive(now),
-                                "policy_alive": c.policy_alive(now),
-                                "telemetry": policy,
-                                "arms_live": live,
-                                "arms": c.arms.len(),
-                                "cameras_live": cameras_live,
-                                "cameras": cameras,
-                                "mode": mode,
-                            })
-                        ),
+                    match operator_ui::screenshot::write_png(&image, path) {
+                        Ok(()) if self.json => {
+                            let mut json = std::mem::take(&mut seen.json);
+                            json.insert("screenshot".into(), serde_json::json!(path));
+                            json.insert("width_px".into(), image.size[0].into());
+                            json.insert("height_px".into(), image.size[1].into());
+                            println!("{}", serde_json::Value::Object(json));
+                        }
                         Ok(()) => println!(
-                            "screenshot {} ({}x{} px): node {}, collector {}, policy {}{}, arms live {live}/{}, cameras live {cameras_live}/{cameras}, mode {}",
+                            "screenshot {} ({}x{} px): {}",
                             path.display(),
                             image.size[0],
                             image.size[1],
-                            alive(c.node_alive(now)),
-                            alive(c.collector_alive(now)),
-                            alive(c.policy_alive(now)),
-                            match &c.telemetry {
-                                Some(t) if operator_ui::synthetic::is_synthetic(&t.msg) => " (SYNTHETIC)",
-                                Some(_) => " (a policy)",
-                                None => "",
-                            },
-                            c.arms.len(),
-                            mode,
+                            seen.line
                         ),
                         Err(e) => {
                             if let Ok(mut f) = self.failed.lock() {
@@ -216,7 +268,7 @@ impl App {
                     ctx.send_viewport_cmd(egui::ViewportCommand::Close);
                 }
             }
-            _ => {}
+            Shot::Done => {}
         }
         ctx.request_repaint_after(Duration::from_millis(100));
     }
@@ -228,6 +280,10 @@ fn alive(b: bool) -> &'static str {
 
 impl eframe::App for App {
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        let now = Instant::now();
+        if let Some(before) = self.frame_at.replace(now) {
+            self.longest_frame_gap_secs = self.longest_frame_gap_secs.max((now - before).as_secs_f64());
+        }
         self.ui.frame(ui);
         let ctx = ui.ctx().clone();
         self.screenshot(&ctx);
@@ -304,6 +360,8 @@ fn run(args: Args) -> Result<ExitCode> {
                 shot,
                 failed: app_failed,
                 json: args.common.json,
+                frame_at: None,
+                longest_frame_gap_secs: 0.0,
             }))
         }),
     );

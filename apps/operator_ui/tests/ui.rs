@@ -516,6 +516,48 @@ fn the_cameras_tab_shows_every_camera_live_with_its_counters() {
 }
 
 #[test]
+fn a_camera_wider_than_the_dct_scaling_reaches_is_box_filtered_to_the_preview_width() {
+    // 4000×48 px: the JPEG decoder's 1/8 gives 500×6, over the 400-px
+    // preview, so the console averages 2×2 blocks to 250×3.
+    let (w, h, colour) = (4000u32, 48u32, [200u8, 64, 128]);
+    let mut rgb = Vec::with_capacity((w * h * 3) as usize);
+    for x in 0..w * h {
+        // Left half the colour, right half black: the averaged preview keeps the edge.
+        rgb.extend(if x % w < w / 2 { colour } else { [0, 0, 0] });
+    }
+    let image = openarm_camera::render::Image {
+        width_px: w,
+        height_px: h,
+        rgb,
+    };
+    let mut jpeg = Vec::new();
+    openarm_camera::encode_jpeg(&image, 95, &mut jpeg).unwrap();
+    let msg = openarm_msgs::CompressedImage {
+        header: openarm_msgs::Header::default(),
+        format: "jpeg".into(),
+        data: jpeg,
+    };
+    let operator_ui::model::Incoming::CameraFrame(frame) =
+        operator_ui::link::decode_preview("scene".into(), &openarm_msgs::encode(&msg), 0)
+    else {
+        panic!("the wide image did not decode")
+    };
+    assert_eq!((frame.source_width_px, frame.source_height_px), (w, h));
+    assert_eq!((frame.width_px, frame.height_px), (250, 3));
+    assert_eq!(frame.rgb.len(), 250 * 3 * 3);
+    let pixel = |x: u32, y: u32| &frame.rgb[((y * 250 + x) * 3) as usize..][..3];
+    for y in 0..3 {
+        // Away from the edge, where JPEG's ringing stays within a few levels.
+        for (x, want) in [(10, colour), (60, colour), (190, [0, 0, 0]), (240, [0, 0, 0])] {
+            let got = pixel(x, y);
+            for c in 0..3 {
+                assert!(got[c].abs_diff(want[c]) <= 6, "({x}, {y}): {got:?}, want {want:?}");
+            }
+        }
+    }
+}
+
+#[test]
 fn a_camera_image_that_does_not_decode_is_named_not_shown() {
     use openarm_msgs::{CompressedImage, Header};
     let bad = CompressedImage {
