@@ -189,22 +189,23 @@ impl App {
             Some(_) => "policy",
             None => "none",
         };
-        let serde_json::Value::Object(json) = serde_json::json!({
-            "node_alive": c.node_alive(now),
-            "collector_alive": c.collector_alive(now),
-            "policy_alive": c.policy_alive(now),
-            "telemetry": policy,
-            "arms_live": live,
-            "arms": c.arms.len(),
-            "cameras_live": cameras_live,
-            "cameras": cameras,
-            "camera_previews": camera_previews,
-            "inputs_dropped": c.inputs_dropped,
-            "longest_frame_gap_secs": ms_rounded(self.longest_frame_gap_secs),
-            "mode": mode,
-        }) else {
-            unreachable!("json! of an object literal is an object")
-        };
+        let json = serde_json::Map::from_iter([
+            ("node_alive".to_owned(), c.node_alive(now).into()),
+            ("collector_alive".to_owned(), c.collector_alive(now).into()),
+            ("policy_alive".to_owned(), c.policy_alive(now).into()),
+            ("telemetry".to_owned(), policy.into()),
+            ("arms_live".to_owned(), live.into()),
+            ("arms".to_owned(), c.arms.len().into()),
+            ("cameras_live".to_owned(), cameras_live.into()),
+            ("cameras".to_owned(), cameras.into()),
+            ("camera_previews".to_owned(), camera_previews.into()),
+            ("inputs_dropped".to_owned(), c.inputs_dropped.into()),
+            (
+                "longest_frame_gap_secs".to_owned(),
+                ms_rounded(self.longest_frame_gap_secs).into(),
+            ),
+            ("mode".to_owned(), mode.into()),
+        ]);
         let line = format!(
             "node {}, collector {}, policy {}{}, arms live {live}/{}, cameras live {cameras_live}/{cameras}, mode {mode}",
             alive(c.node_alive(now)),
