@@ -7,26 +7,36 @@
 # last Health), the collector's intake, and with cameras each camera's
 # frames, drops, capture-to-recorder latency and the camera process's CPU.
 #
-#   scripts/camera-bench.sh [--release] [--camera-nice N] [SECS]   (default 20 s per run)
+#   scripts/camera-bench.sh [--release] [--camera-nice N] [--node-realtime] [--pin] [SECS]
+#                                                       (default 20 s per run)
 #
 # --release builds and runs optimised binaries (minutes the first time);
 # without it the test build's binaries run (the renderer and JPEG crates
 # are optimised there too). Figures go to stdout with the commit, date and
-# machine. --camera-nice N runs the camera process at nice N (the node at 0),
-# and a third run does so.
+# machine. Each option adds a run with the three cameras:
+#   --camera-nice N   the camera process at nice N (the node at 0);
+#   --node-realtime   the node's control loop under SCHED_FIFO 50 with its
+#                     memory locked (--realtime-priority 50 --lock-memory;
+#                     the node says so in its log when the OS refuses);
+#   --pin             the node on the last CPU, the camera process and the
+#                     collector on the others (taskset), both at nice 0.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 secs=20
 release=false
 nice_level=
 expect_nice=false
+node_realtime=false
+pin=false
 for arg in "$@"; do
   if $expect_nice; then nice_level=$arg; expect_nice=false; continue; fi
   case "$arg" in
     --release) release=true ;;
     --camera-nice) expect_nice=true ;;
+    --node-realtime) node_realtime=true ;;
+    --pin) pin=true ;;
     -h | --help) sed -n '2,/^set -euo/p' "$0" | sed '$d; s/^# \{0,1\}//'; exit 0 ;;
-    *[!0-9]* | "") echo "camera-bench: unknown argument '$arg' (--release, SECS; --help)" >&2; exit 2 ;;
+    *[!0-9]* | "") echo "camera-bench: unknown argument '$arg' (--release, --camera-nice N, --node-realtime, --pin, SECS; --help)" >&2; exit 2 ;;
     *) secs=$arg ;;
   esac
 done
@@ -47,38 +57,69 @@ cpu_secs() { # utime + stime of a live process, s
   awk -v t="$ticks" '{ printf "%.2f", ($14 + $15) / t }' "/proc/$1/stat"
 }
 echo "camera-bench: $(git rev-parse --short HEAD)$(git diff --quiet HEAD -- . ':!*.md' || echo ' (modified)'), $(date -u +%Y-%m-%d), $(grep -m1 'model name' /proc/cpuinfo | sed 's/.*: //'), $(nproc) cores, $build, $secs s per run"
-runs=("0 0" "3 0")
-[[ -n $nice_level ]] && runs+=("3 $nice_level")
+$expect_nice && { echo "camera-bench: --camera-nice needs a niceness (e.g. 10)" >&2; exit 2; }
+if $pin && (($(nproc) < 2)); then
+  echo "camera-bench: --pin needs at least 2 CPUs (this machine has $(nproc))" >&2
+  exit 2
+fi
+# Each run: cameras, the camera process's niceness, how the node runs
+# (plain, realtime, pinned).
+runs=("0 0 plain" "3 0 plain")
+[[ -n $nice_level ]] && runs+=("3 $nice_level plain")
+$node_realtime && runs+=("3 0 realtime")
+$pin && runs+=("3 0 pinned")
+last_cpu=$(($(nproc) - 1))
+others_cpus=$( ((last_cpu == 1)) && echo 0 || echo "0-$((last_cpu - 1))")
 for spec in "${runs[@]}"; do
-  read -r cameras niceness <<<"$spec"
-  run="$work/run$cameras-$niceness"
+  read -r cameras niceness node_mode <<<"$spec"
+  run="$work/run$cameras-$niceness-$node_mode"
   mkdir -p "$run"
   endpoint="unixsock-stream/$run/node.sock"
-  "$bin/openarm-node" --sim --robot bench --listen "$endpoint" --stale-motor-ms 250 \
-    --duration-secs $((secs + 60)) 2>"$run/node.log" &
+  node_cmd=("$bin/openarm-node" --sim --robot bench --listen "$endpoint" --stale-motor-ms 250 \
+    --duration-secs $((secs + 60)))
+  others=()
+  case $node_mode in
+    realtime) node_cmd+=(--realtime-priority 50 --lock-memory) ;;
+    pinned)
+      node_cmd=(taskset -c "$last_cpu" "${node_cmd[@]}")
+      others=(taskset -c "$others_cpus")
+      ;;
+  esac
+  "${node_cmd[@]}" 2>"$run/node.log" &
   node=$!
   pids+=($node)
   camera=
   if ((cameras > 0)); then
-    nice -n "$niceness" "$bin/openarm-camera" --sim --robot bench --node "$endpoint" 2>"$run/camera.log" &
+    "${others[@]}" nice -n "$niceness" "$bin/openarm-camera" --sim --robot bench --node "$endpoint" 2>"$run/camera.log" &
     camera=$!
     pids+=($camera)
     wait_camera "$run/camera.log" "$camera"
     cam_cpu0=$(cpu_secs "$camera")
   fi
   node_cpu0=$(cpu_secs "$node")
-  "$bin/collector" record --robot bench --node "$endpoint" --datasets-dir "$run" --dataset b --reset-secs 0 \
+  t0=$(date +%s.%N)
+  "${others[@]}" "$bin/collector" record --robot bench --node "$endpoint" --datasets-dir "$run" --dataset b --reset-secs 0 \
     --no-fsync --start "camera bench" --duration-secs "$secs" >"$run/collector.log" 2>&1
-  node_cpu=$(awk -v a="$node_cpu0" -v b="$(cpu_secs "$node")" -v s="$secs" 'BEGIN { printf "%.0f", (b - a) / s * 100 }')
+  # CPU over the wall time between the two samples (the recording and the
+  # collector's start and stop), not over SECS.
+  elapsed=$(awk -v a="$t0" -v b="$(date +%s.%N)" 'BEGIN { printf "%.3f", b - a }')
+  node_cpu=$(awk -v a="$node_cpu0" -v b="$(cpu_secs "$node")" -v s="$elapsed" 'BEGIN { printf "%.0f", (b - a) / s * 100 }')
   if [[ -n $camera ]]; then
-    cam_cpu=$(awk -v a="$cam_cpu0" -v b="$(cpu_secs "$camera")" -v s="$secs" 'BEGIN { printf "%.0f", (b - a) / s * 100 }')
+    cam_cpu=$(awk -v a="$cam_cpu0" -v b="$(cpu_secs "$camera")" -v s="$elapsed" 'BEGIN { printf "%.0f", (b - a) / s * 100 }')
     kill -TERM "$camera"
     wait "$camera" || true
   fi
   kill -TERM "$node"
   wait "$node" || true
   echo
-  echo "== $cameras cameras$( ((cameras > 0)) && echo ", camera process at nice $niceness") =="
+  case $node_mode in
+    realtime) how=", the node's loop under SCHED_FIFO 50, memory locked" ;;
+    pinned) how=", the node on CPU $last_cpu, the camera process and the collector on CPU $others_cpus" ;;
+    *) how= ;;
+  esac
+  echo "== $cameras cameras$( ((cameras > 0)) && echo ", camera process at nice $niceness")$how =="
+  # The node says when the OS refused real-time scheduling or locked memory.
+  [[ $node_mode == realtime ]] && grep -iE 'refus|cannot|not permitted' "$run/node.log" | head -n 3 || true
   python3 - "$run/b/episode_000000.mcap" "$secs" <<'PY'
 import sys
 from mcap.reader import make_reader

@@ -110,8 +110,8 @@ section "Simulated cameras" \
   "The simulated rig's software renderer and JPEG encoder per camera, the followers moving through postures." \
   -- cargo bench -q --workspace --bench sim_camera -- "$frames"
 section "Cameras in the lab" \
-  "The robot node on simulated arms and the collector recording: without cameras, with the three simulated cameras (640×480, 30 fps), and with the camera process at nice 10: the node's loop, the collector's intake, each camera's frames, drops and capture-to-recorder latency, the processes' CPU." \
-  -- scripts/camera-bench.sh --release --camera-nice 10 "$secs"
+  "The robot node on simulated arms and the collector recording: without cameras, with the three simulated cameras (640×480, 30 fps), with the camera process at nice 10, with the node's loop under SCHED_FIFO and its memory locked, and with the node pinned to a CPU of its own: the node's loop, the collector's intake, each camera's frames, drops and capture-to-recorder latency, the processes' CPU." \
+  -- scripts/camera-bench.sh --release --camera-nice 10 --node-realtime --pin "$secs"
 section "LeRobot export" \
   "One episode of the simulated three-camera rig and both followers' states and actions, exported as LeRobot v3.0 (JPEG decode, H.264 encode, parquet)." \
   -- cargo bench -q --workspace --bench export -- "$secs"

@@ -90,9 +90,11 @@ struct Args {
     /// machine: a lighter simulated rig).
     #[arg(long)]
     rate_hz: Option<f64>,
-    /// Publish the followers' links and tools and the cameras' optical
-    /// frames as foxglove_msgs/FrameTransforms on openarm/<robot>/tf at this
-    /// rate, Hz (0: not at all), so Foxglove's 3D panel shows the arms and
+    /// Publish the scene's base (world -> base) and each camera's optical
+    /// frame on its mount as foxglove_msgs/FrameTransforms on
+    /// openarm/<robot>/camera/tf at this rate, Hz (0: not at all). The
+    /// robot node publishes the followers' links and tools on
+    /// openarm/<robot>/tf; together Foxglove's 3D panel shows the arms and
     /// where each camera looks from (with --device: only with --rig).
     #[arg(long, default_value_t = 10.0)]
     tf_rate_hz: f64,
@@ -263,14 +265,7 @@ fn run(args: Args) -> Result<ExitCode> {
                     d.spec = rig.cameras.iter().find(|c| c.name == d.name).cloned();
                 }
                 if args.tf_rate_hz > 0.0 {
-                    let world = world_of(&node_info(&session, &keys, &args, wait)?, args.table_z_m)?;
-                    Some(FrameTree::start(
-                        &session,
-                        &keys,
-                        &rig,
-                        Arc::new(world),
-                        args.tf_rate_hz,
-                    )?)
+                    Some(FrameTree::start(&session, &keys, &rig, args.tf_rate_hz)?)
                 } else {
                     None
                 }

@@ -31,8 +31,6 @@ pub const FOLLOWERS: [&str; 2] = ["left_follower", "right_follower"];
 #[derive(Debug, Default)]
 struct Latest {
     arms: [Option<ArmPose>; 2],
-    /// The stamps of the states in `arms`, UNIX ns.
-    stamps_ns: [u64; 2],
     scene: SceneView,
 }
 
@@ -41,8 +39,8 @@ struct Latest {
 pub struct SimOptions {
     /// How long to wait for both followers' first states.
     pub wait: Duration,
-    /// Publish the followers' links, tools and the cameras' optical
-    /// frames as `FrameTransforms` on `tf` at this rate (`None`: not at all).
+    /// Publish the scene's base and the cameras' optical frames as
+    /// `FrameTransforms` on `camera/tf` at this rate (`None`: not at all).
     pub tf_rate_hz: Option<f64>,
 }
 
@@ -140,7 +138,7 @@ impl SimCameras {
         }
         let tf = options
             .tf_rate_hz
-            .map(|rate_hz| FrameTree::start(session, keys, rig, Arc::clone(&world), rate_hz))
+            .map(|rate_hz| FrameTree::start(session, keys, rig, rate_hz))
             .transpose()?;
         Ok(Self {
             threads,
@@ -168,14 +166,15 @@ impl SimCameras {
     }
 }
 
-/// The frame tree on `tf` ([`transforms`]) at a fixed rate, from its own
-/// subscriptions to the followers' states and the scene, once both
-/// followers have published a state (every message places both); for simulated
+/// The cameras' part of the frame tree on `camera/tf` ([`transforms`]) at a
+/// fixed rate: `world` → `base` from the scene and each camera's optical
+/// frame on its mount. The followers' links and tools come from the robot
+/// node (`tf`), so Foxglove joins the two by frame name; for simulated
 /// cameras and for V4L2 cameras whose mounts a rig file gives. It stops
 /// when dropped.
 pub struct FrameTree {
     threads: CameraThreads,
-    _subscriptions: Vec<Subscription>,
+    _subscription: Subscription,
 }
 
 impl std::fmt::Debug for FrameTree {
@@ -185,37 +184,35 @@ impl std::fmt::Debug for FrameTree {
 }
 
 impl FrameTree {
-    /// Start publishing `rig`'s cameras and the followers of `world` on
-    /// `keys.tf()` at `rate_hz` (in (0, 1000]).
-    pub fn start(
-        session: &Session,
-        keys: &RobotKeys,
-        rig: &Rig,
-        world: Arc<SimWorld>,
-        rate_hz: f64,
-    ) -> Result<Self, CameraAppError> {
+    /// Start publishing `rig`'s cameras on `keys.camera_tf()` at `rate_hz`
+    /// (in (0, 1000]), placed in the latest scene of `keys` (the scene's
+    /// default before any `SceneState`).
+    pub fn start(session: &Session, keys: &RobotKeys, rig: &Rig, rate_hz: f64) -> Result<Self, CameraAppError> {
         if !(rate_hz > 0.0 && rate_hz <= 1000.0) {
             return Err(CameraAppError::Config(format!(
                 "the tf rate must be in (0, 1000] Hz, not {rate_hz}"
             )));
         }
-        let (shared, subscriptions) = follow(session, keys)?;
+        let scene: Arc<Mutex<SceneView>> = Arc::default();
+        let subscription = {
+            let scene = Arc::clone(&scene);
+            session.subscribe::<SceneState, _>(&keys.scene_state(), move |_, m| {
+                if let (Ok(m), Ok(mut latest)) = (m, scene.lock()) {
+                    *latest = SceneView::from_state(&m);
+                }
+            })?
+        };
         let mut threads = CameraThreads::new(Vec::new());
-        let publisher = session.publisher::<FrameTransforms>(&keys.tf(), true)?;
+        let publisher = session.publisher::<FrameTransforms>(&keys.camera_tf(), true)?;
         let (stop, errors, rig) = (threads.stop_flag(), threads.error_sink(), rig.clone());
         threads.spawn("camera-tf".into(), move || {
             let period = Duration::from_secs_f64(1.0 / rate_hz);
             while !stop.load(Ordering::SeqCst) {
-                let snapshot = shared.0.lock().map(|l| (l.arms, l.stamps_ns, l.scene.clone()));
-                let Ok((arms, stamps, scene)) = snapshot else { return };
-                // Every message places both followers: none before each has
-                // published a state.
-                if arms.iter().any(Option::is_none) {
-                    std::thread::sleep(period);
-                    continue;
-                }
-                let stamp = Time::from_nanos(stamps[0].max(stamps[1]));
-                if let Err(e) = publisher.put(&transforms(&world, &rig, &arms, &scene, stamp))
+                let Ok(view) = scene.lock().map(|s| s.clone()) else {
+                    return;
+                };
+                let stamp = Time::from_nanos(unix_now_ns());
+                if let Err(e) = publisher.put(&transforms(&rig, &view, stamp))
                     && let Ok(mut errors) = errors.lock()
                 {
                     errors.push(format!("tf: {e}"));
@@ -227,7 +224,7 @@ impl FrameTree {
         })?;
         Ok(Self {
             threads,
-            _subscriptions: subscriptions,
+            _subscription: subscription,
         })
     }
 
@@ -250,7 +247,6 @@ fn follow(session: &Session, keys: &RobotKeys) -> Result<(Shared, Vec<Subscripti
                 && let Ok(mut latest) = shared.0.lock()
             {
                 latest.arms[arm] = Some(pose);
-                latest.stamps_ns[arm] = m.header.stamp.as_nanos();
                 shared.1.notify_all();
             }
         })?);
@@ -378,38 +374,12 @@ fn transform(parent: &str, child: &str, pose: &nalgebra::Isometry3<f64>, stamp: 
     }
 }
 
-/// The frame tree Foxglove's 3D panel shows: `world` → `base` (the scene's
-/// robot base), `base` → `<follower>/link0..link7` and `<follower>/tool`
-/// (forward kinematics of the latest joints), and each camera's optical
-/// frame on its mount (`world` or `<follower>/tool`).
-pub fn transforms(
-    world: &SimWorld,
-    rig: &Rig,
-    arms: &[Option<ArmPose>; 2],
-    scene: &SceneView,
-    stamp: Time,
-) -> FrameTransforms {
+/// The cameras' frames for Foxglove's 3D panel: `world` → `base` (the
+/// scene's robot base) and each camera's optical frame on its mount
+/// (`world`, or `<follower>/tool`, which the robot node's `tf` places).
+pub fn transforms(rig: &Rig, scene: &SceneView, stamp: Time) -> FrameTransforms {
     use openarm_camera::rig::Mount;
     let mut out = vec![transform("world", "base", &scene.world_from_base, stamp)];
-    for (arm, pose) in arms.iter().enumerate() {
-        let Some(pose) = pose else { continue };
-        let model = world.arm_model(arm);
-        let links = model.link_poses(&pose.q_rad);
-        for (i, base_from_link) in links.base_from_link.iter().enumerate() {
-            out.push(transform(
-                "base",
-                &format!("{}/link{i}", FOLLOWERS[arm]),
-                base_from_link,
-                stamp,
-            ));
-        }
-        out.push(transform(
-            "base",
-            &format!("{}/tool", FOLLOWERS[arm]),
-            &model.base_from_tcp(&pose.q_rad),
-            stamp,
-        ));
-    }
     for camera in &rig.cameras {
         let parent = match camera.mount {
             Mount::World => "world".to_owned(),

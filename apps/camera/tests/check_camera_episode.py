@@ -108,21 +108,32 @@ for cam in cameras:
     print(f"{cam}: {len(images)} images {width}x{height} decoded, {dropped} dropped by the camera "
           f"in {elapsed_s:.1f} s between its statuses")
 
-tf_topic = f"{prefix}/tf"
-check(schemas.get(tf_topic) == "foxglove_msgs/msg/FrameTransforms", f"tf schema {schemas.get(tf_topic)}")
-tfs = [m for _l, m in by_topic.get(tf_topic, [])]
-check(len(tfs) > 0, "tf messages recorded")
-want = {f"{c}_optical" for c in cameras} | {"left_follower/tool", "right_follower/tool", "base"}
-for i, m in enumerate(tfs):
-    children = {t.child_frame_id for t in m.transforms}
-    if not want <= children:
-        check(False, f"tf message {i}: missing {sorted(want - children)}")
-        break
-print(f"tf: {len(tfs)} frame trees, each with {sorted(want)}")
+# The frame tree: the node's (each follower's links and tool) and the
+# camera process's (the scene's base, each camera on its mount), joined by
+# frame name.
+trees = {}
+for topic, want in ((f"{prefix}/tf", {"left_follower/tool", "right_follower/tool"}),
+                    (f"{prefix}/camera/tf", {f"{c}_optical" for c in cameras} | {"base"})):
+    check(schemas.get(topic) == "foxglove_msgs/msg/FrameTransforms", f"{topic} schema {schemas.get(topic)}")
+    msgs = [m for _l, m in by_topic.get(topic, [])]
+    check(len(msgs) > 0, f"{topic}: frame trees recorded")
+    for i, m in enumerate(msgs):
+        children = {t.child_frame_id for t in m.transforms}
+        if not want <= children:
+            check(False, f"{topic} message {i}: missing {sorted(want - children)}")
+            break
+    trees[topic] = msgs
+    print(f"{topic}: {len(msgs)} frame trees, each with {sorted(want)}")
+placed = {"world"} | {t.child_frame_id for msgs in trees.values() for msg in msgs[:1] for t in msg.transforms}
+for msg in trees[f"{prefix}/camera/tf"][:1]:
+    for t in msg.transforms:
+        check(t.parent_frame_id in placed, f"{t.child_frame_id} hangs from {t.parent_frame_id}, which no tree places")
 
 # 7. The sync report, recomputed from the decoded header stamps.
 report = json.loads(subprocess.run([collector, "info", "--json", path], check=True,
                                    capture_output=True, text=True).stdout)
+check(report.get("cameras_from") == "end metadata",
+      f"the sync report comes from the episode's end metadata, not {report.get('cameras_from')!r}")
 by_topic_report = {c["topic"]: c for c in report["cameras"]}
 joints = [sorted(stamp_ns(m.header) for _l, m in by_topic[t])
           for t in sorted(by_topic) if "/arm/" in t and t.endswith("_follower/state")]

@@ -5,7 +5,6 @@
 #![allow(clippy::unwrap_used, reason = "test helpers: a panic is a test failure")]
 
 use std::collections::BTreeMap;
-use std::sync::Arc;
 use std::sync::mpsc::channel;
 use std::time::{Duration, Instant};
 
@@ -205,73 +204,36 @@ fn without_follower_states_the_cameras_name_what_is_missing() {
 }
 
 #[test]
-fn the_frame_tree_holds_the_followers_links_tools_and_cameras() {
-    use openarm_msgs::{ArmState, FrameTransforms};
-    use std::collections::HashMap;
-    use std::sync::Mutex;
+fn the_cameras_hang_in_the_frame_tree_from_the_nodes_follower_tools() {
+    use openarm_msgs::FrameTransforms;
     let (_node, endpoint, robot) = start_node("tf");
     let keys = RobotKeys::new(&robot).unwrap();
     let listener = client(&endpoint);
-    // Every follower state by its stamp, to find the one a tf message reflects.
-    type ByStamp = HashMap<(usize, u64), Vec<f64>>;
-    let states: Arc<Mutex<ByStamp>> = Arc::default();
-    let mut subs = Vec::new();
-    for (arm, name) in camera::sim::FOLLOWERS.iter().enumerate() {
-        let states = Arc::clone(&states);
-        subs.push(
-            listener
-                .subscribe::<ArmState, _>(&keys.arm_state(name), move |_, m| {
-                    if let (Ok(m), Ok(mut s)) = (m, states.lock()) {
-                        s.insert((arm, m.header.stamp.as_nanos()), m.position);
-                    }
-                })
-                .unwrap(),
-        );
-    }
-    let (tx, rx) = channel();
-    subs.push(
+    let (node_tx, node_rx) = channel();
+    let (camera_tx, camera_rx) = channel();
+    let _subs = [
         listener
             .subscribe::<FrameTransforms, _>(&keys.tf(), move |_, m| {
-                tx.send(m.unwrap()).ok();
+                node_tx.send(m.unwrap()).ok();
             })
             .unwrap(),
-    );
+        listener
+            .subscribe::<FrameTransforms, _>(&keys.camera_tf(), move |_, m| {
+                camera_tx.send(m.unwrap()).ok();
+            })
+            .unwrap(),
+    ];
     let session = client(&endpoint);
     let rig = Rig::sim();
-    let model = RobotModel::v10();
-    let world = SimWorld::new(model.clone(), 0.30);
+    let world = SimWorld::new(RobotModel::v10(), 0.30);
     let _cameras = SimCameras::start(&session, &keys, &rig, world, &SimOptions::default()).unwrap();
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let (tf, arm, q) = loop {
-        let tf = rx
-            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
-            .expect("a tf message whose stamp is a follower state's");
-        let stamp = tf.transforms[0].timestamp.as_nanos();
-        let found = (0..2).find_map(|arm| states.lock().unwrap().get(&(arm, stamp)).map(|q| (arm, q.clone())));
-        if let Some((arm, q)) = found {
-            break (tf, arm, q);
-        }
-    };
+    let wait = Duration::from_secs(60);
+    let tf = camera_rx.recv_timeout(wait).expect("the cameras' frame tree");
     let by_child: BTreeMap<&str, &openarm_msgs::FrameTransform> =
         tf.transforms.iter().map(|t| (t.child_frame_id.as_str(), t)).collect();
-    // world → base, 8 links and the tool per follower, 3 cameras.
-    assert_eq!(tf.transforms.len(), 1 + 2 * 9 + 3);
+    // world → base, then the 3 cameras.
+    assert_eq!(tf.transforms.len(), 1 + 3);
     assert_eq!(by_child["base"].parent_frame_id, "world");
-    // The tool of the arm whose state the message carries is where FK puts it.
-    let name = camera::sim::FOLLOWERS[arm];
-    let side = if arm == 0 {
-        openarm_kinematics::Side::Left
-    } else {
-        openarm_kinematics::Side::Right
-    };
-    let joints = openarm_kinematics::JointVector::from_fn(|j, _| q[j]);
-    let want = model.arm(side).base_from_tcp(&joints).translation.vector;
-    let tool = by_child[format!("{name}/tool").as_str()];
-    assert_eq!(tool.parent_frame_id, "base");
-    assert_eq!(
-        [tool.translation.x, tool.translation.y, tool.translation.z],
-        [want.x, want.y, want.z]
-    );
     // A wrist camera hangs from its tool by the rig's mount; the scene camera from the world.
     let wrist = by_child["left_wrist_optical"];
     assert_eq!(wrist.parent_frame_id, "left_follower/tool");
@@ -280,10 +242,30 @@ fn the_frame_tree_holds_the_followers_links_tools_and_cameras() {
         [wrist.translation.x, wrist.translation.y, wrist.translation.z],
         [mount.x, mount.y, mount.z]
     );
+    assert_eq!(by_child["right_wrist_optical"].parent_frame_id, "right_follower/tool");
     assert_eq!(by_child["scene_optical"].parent_frame_id, "world");
     for t in &tf.transforms {
         let r = &t.rotation;
         let norm = (r.x * r.x + r.y * r.y + r.z * r.z + r.w * r.w).sqrt();
         assert!((norm - 1.0).abs() < 1e-9, "{}: |q| = {norm}", t.child_frame_id);
+    }
+    // Every frame a camera hangs from is `world`, `base` or one the node's
+    // tree places under `base` (its forward kinematics is tested in
+    // robot_node): the two trees join into one.
+    let node = node_rx.recv_timeout(wait).expect("the node's frame tree");
+    let placed: std::collections::BTreeSet<&str> = node
+        .transforms
+        .iter()
+        .inspect(|t| assert_eq!(t.parent_frame_id, "base"))
+        .map(|t| t.child_frame_id.as_str())
+        .chain(["world", "base"])
+        .collect();
+    for t in &tf.transforms {
+        assert!(
+            placed.contains(t.parent_frame_id.as_str()),
+            "{} hangs from {}, which no tree places",
+            t.child_frame_id,
+            t.parent_frame_id
+        );
     }
 }

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use camera::v4l::{DeviceCamera, V4lCameras};
 use openarm_msgs::keys::RobotKeys;
-use openarm_msgs::{ArmState, CameraInfo, CameraStatus, CompressedImage, Header, Time};
+use openarm_msgs::{CameraInfo, CameraStatus, CompressedImage};
 use openarm_transport::Session;
 use openarm_v4l2::{CaptureConfig, ClockOffset, PixelFormat};
 
@@ -146,8 +146,6 @@ fn a_vivid_camera_is_published_like_a_real_one() {
 fn a_rig_calibrates_a_vivid_camera_and_places_it_in_the_frame_tree() {
     use camera::sim::FrameTree;
     use openarm_camera::rig::Rig;
-    use openarm_camera::view::SimWorld;
-    use openarm_kinematics::RobotModel;
     use openarm_msgs::FrameTransforms;
     let device = vivid();
     let rig = Rig::from_toml_str(
@@ -179,7 +177,7 @@ up = [1.0, 0.0, 0.0]
                 .expect("subscribe")
         },
         listener
-            .subscribe::<FrameTransforms, _>(&keys.tf(), move |_, m| {
+            .subscribe::<FrameTransforms, _>(&keys.camera_tf(), move |_, m| {
                 tx.send(Err(m.expect("decodes"))).ok();
             })
             .expect("subscribe"),
@@ -196,32 +194,10 @@ up = [1.0, 0.0, 0.0]
         "{err}"
     );
     let cameras = V4lCameras::start(&publisher, &keys, &[camera]).expect("start");
-    let world = SimWorld::new(RobotModel::v10(), 0.30);
-    let tree = FrameTree::start(&publisher, &keys, &rig, std::sync::Arc::new(world), 10.0).expect("tf");
-    // The followers' states, as the node would publish them: the tree
-    // places the cameras only beside both arms.
-    let states: Vec<_> = camera::sim::FOLLOWERS
-        .iter()
-        .map(|arm| {
-            publisher
-                .publisher::<ArmState>(&keys.arm_state(arm), true)
-                .expect("publisher")
-        })
-        .collect();
+    let tree = FrameTree::start(&publisher, &keys, &rig, 10.0).expect("tf");
     let (mut info, mut tf) = (None, None);
     let deadline = Instant::now() + Duration::from_secs(60);
     while (info.is_none() || tf.is_none()) && Instant::now() < deadline {
-        for (p, arm) in states.iter().zip(camera::sim::FOLLOWERS) {
-            let state = ArmState {
-                header: Header {
-                    stamp: Time::from_nanos(openarm_episode::unix_now_ns()),
-                    frame_id: arm.into(),
-                },
-                position: vec![0.0; 8],
-                ..ArmState::default()
-            };
-            p.put(&state).expect("put");
-        }
         match rx.recv_timeout(Duration::from_millis(200)) {
             Ok(Ok(m)) => info = Some(m),
             Ok(Err(m)) => tf = Some(m),

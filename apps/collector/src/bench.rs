@@ -143,6 +143,7 @@ fn write_offline(dir: &Path, seconds: f64, fsync: bool, out: Output) -> Result<(
         stop_reason: "bench".into(),
         streams: w.streams(),
         exposure: None,
+        camera_sync: None,
     };
     let path = w.finish(&end)?;
     let wall = t0.elapsed().as_secs_f64();

@@ -547,7 +547,15 @@ fn info(path: &Path, json: bool) -> Result<ExitCode> {
     let start = ep.start()?;
     let end = ep.end()?;
     let robot = ep.robot()?;
-    let sync = openarm_episode::camera_sync(&ep, openarm_episode::sync::DEFAULT_TOLERANCE_NS)?;
+    // The report the recorder kept as it wrote (or the repair as it
+    // copied); files recorded before it did have it computed here.
+    let (sync, sync_from) = match end.as_ref().and_then(|e| e.camera_sync.clone()) {
+        Some(sync) => (sync, "end metadata"),
+        None => (
+            openarm_episode::camera_sync(&ep, openarm_episode::sync::DEFAULT_TOLERANCE_NS)?,
+            "computed from the messages",
+        ),
+    };
     if json {
         let value = serde_json::json!({
             "file": path.display().to_string(),
@@ -557,6 +565,7 @@ fn info(path: &Path, json: bool) -> Result<ExitCode> {
             "robot": robot,
             "end": end,
             "cameras": sync,
+            "cameras_from": sync_from,
             "recovery": ep.metadata(openarm_episode::format::META_RECOVERY),
         });
         println!("{value}");
@@ -601,8 +610,8 @@ fn info(path: &Path, json: bool) -> Result<ExitCode> {
     }
     if !sync.is_empty() {
         println!(
-            "cameras   capture stamps against the follower joint states (nearest state, tolerance {:.0} ms):",
-            openarm_episode::sync::DEFAULT_TOLERANCE_NS as f64 / 1e6
+            "cameras   capture stamps against the follower joint states (nearest state, tolerance {:.0} ms; {sync_from}):",
+            sync.first().map_or(0.0, |c| c.tolerance_s * 1e3)
         );
         println!(
             "  {:<40} {:>6} {:>7} {:>17} {:>9} {:>20} {:>9} {:>17} {:>7} {:>5}",

@@ -615,6 +615,23 @@ impl Worker {
                         s.missing
                     );
                 }
+                // The cameras' sync report, kept as the episode was written.
+                for c in end.camera_sync.iter().flatten() {
+                    tracing::info!(
+                        episode = index,
+                        "  {:<44} {} frames at {:.1} Hz, |offset| to the joints p50 {:.2} ms max {:.2} ms, \
+                         {} unmatched, capture → recorder p99 {:.1} ms, dropped {}, lost {}",
+                        c.topic,
+                        c.frames,
+                        c.rate_hz,
+                        c.offset_abs_p50_s * 1e3,
+                        c.offset_abs_max_s * 1e3,
+                        c.unmatched_frames,
+                        c.latency_p99_s * 1e3,
+                        c.dropped_by_camera.map_or("-".into(), |d| d.to_string()),
+                        c.lost_in_transit.map_or("-".into(), |d| d.to_string())
+                    );
+                }
                 self.last = Some(Finished {
                     index,
                     task,

@@ -80,6 +80,7 @@ fn episode(ds: &Dataset, index: u64, task: &str, label: Label, messages: u64) {
         stop_reason: "stopped".into(),
         streams: w.streams(),
         exposure: None,
+        camera_sync: None,
     };
     w.finish(&end).unwrap();
 }

@@ -225,6 +225,10 @@ fn default_kp_max() -> [f64; 8] {
     [300.0, 300.0, 300.0, 300.0, 50.0, 50.0, 50.0, 50.0]
 }
 
+fn default_tf_rate_hz() -> f64 {
+    10.0
+}
+
 fn default_kd_max() -> [f64; 8] {
     [5.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0, 1.0]
 }
@@ -243,6 +247,11 @@ pub struct RobotConfig {
     pub publish_divisor: u32,
     /// Health publish rate, Hz.
     pub health_rate_hz: f64,
+    /// The followers' frame tree (`openarm/<robot>/tf`: every link and the
+    /// tool by forward kinematics of the published joints) at this rate,
+    /// Hz; 0 turns it off. A file without the key means 10.
+    #[serde(default = "default_tf_rate_hz")]
+    pub tf_rate_hz: f64,
     /// Unilateral or bilateral.
     pub teleop: TeleopKind,
     /// Gravity feed-forward on followers.
@@ -340,6 +349,13 @@ impl RobotConfig {
             return bad(format!(
                 "health_rate_hz = {} must be in (0, rate_hz]",
                 self.health_rate_hz
+            ));
+        }
+        let state_rate_hz = self.rate_hz / f64::from(self.publish_divisor);
+        if !(self.tf_rate_hz >= 0.0 && self.tf_rate_hz <= state_rate_hz) {
+            return bad(format!(
+                "tf_rate_hz = {}: must be in [0, rate_hz / publish_divisor = {state_rate_hz}] (0 turns the frame tree off)",
+                self.tf_rate_hz
             ));
         }
         if self.bus.is_empty() {

@@ -12,7 +12,8 @@ use std::time::{Duration, Instant};
 use openarm_can::{LoggedFrame, SharedClock};
 use openarm_msgs::keys::RobotKeys;
 use openarm_msgs::{
-    ArmState, CanFrames, ControllerSnapshot, Health, JointCommand, Message, ModeRequest, ModeState, NodeInfo,
+    ArmState, CanFrames, ControllerSnapshot, FrameTransforms, Health, JointCommand, Message, ModeRequest, ModeState,
+    NodeInfo,
 };
 use openarm_transport::{Publisher, Session, Subscription, TransportError};
 
@@ -403,6 +404,14 @@ pub fn prepare(node: RobotNode, session: Session, clock: SharedClock) -> Result<
         .iter()
         .map(|b| session.publisher::<CanFrames>(&keys.can_frames(&b.name), true))
         .collect::<Result<_, _>>()?;
+    let tf = if config.tf_rate_hz > 0.0 {
+        let state_rate_hz = config.rate_hz / f64::from(config.publish_divisor);
+        let every = (state_rate_hz / config.tf_rate_hz).round().max(1.0) as u64;
+        let model = openarm_kinematics::RobotModel::builtin(config.model_version());
+        Some((session.publisher::<FrameTransforms>(&keys.tf(), true)?, model, every))
+    } else {
+        None
+    };
     let health = session.publisher::<Health>(&keys.health(), true)?;
     let mode_pub = session.publisher::<ModeState>(&keys.mode_state(), true)?;
 
@@ -428,6 +437,7 @@ pub fn prepare(node: RobotNode, session: Session, clock: SharedClock) -> Result<
             frames,
             health,
             mode: mode_pub,
+            tf,
             wall,
         },
     })

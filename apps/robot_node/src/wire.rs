@@ -8,12 +8,14 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use openarm_can::{BusEvent, ControllerState, FrameDirection, FrameFormat, LoggedFrame, MitCommand};
+use openarm_kinematics::{JOINT_COUNT, JointVector, RobotModel};
 use openarm_msgs::{
-    ArmState, BusHealth, CanFrame, CanFrames, Header, Health, JointCommand, ModeState, MotorLink, Time, motor_status,
+    ArmState, BusHealth, CanFrame, CanFrames, FrameTransform, FrameTransforms, Header, Health, JointCommand, ModeState,
+    MotorLink, Quaternion, Time, Vector3, motor_status,
 };
 use openarm_transport::{Publisher, TransportError};
 
-use crate::config::RobotConfig;
+use crate::config::{RobotConfig, Role};
 use crate::control::{ArmFault, ArmFeedback, AutonomousCommand, MOTORS};
 use crate::node::{ArmSnapshot, Snapshot};
 use crate::runtime::RuntimeStats;
@@ -199,19 +201,25 @@ pub(crate) fn action(name: &str, seq: u64, commanded: &[MitCommand; MOTORS], sta
     }
 }
 
+/// An arm's state stamp: its newest motor reply, on the UNIX clock (the
+/// frame tree of the same snapshot carries the same stamp).
+fn state_stamp(arm: &ArmSnapshot, wall: &WallClock) -> Time {
+    wall.stamp(
+        arm.states
+            .iter()
+            .flatten()
+            .map(|s| s.received_at)
+            .max()
+            .unwrap_or_default(),
+    )
+}
+
 pub(crate) fn arm_state(name: &str, seq: u64, arm: &ArmSnapshot, wall: &WallClock) -> ArmState {
-    let newest = arm
-        .states
-        .iter()
-        .flatten()
-        .map(|s| s.received_at)
-        .max()
-        .unwrap_or_default();
     let get =
         |f: fn(&openarm_can::MotorState) -> f64| arm.states.iter().map(|s| s.map_or(f64::NAN, |s| f(&s))).collect();
     ArmState {
         header: Header {
-            stamp: wall.stamp(newest),
+            stamp: state_stamp(arm, wall),
             frame_id: name.to_owned(),
         },
         seq,
@@ -360,6 +368,68 @@ pub(crate) fn health_msg(
 }
 
 /// Every publisher of the node's streams, owned by the publisher thread.
+/// The followers' frame tree at the end of `snapshot`, for Foxglove's 3D
+/// panel: per follower with all seven joints read, `base` →
+/// `<arm>/link0` … `<arm>/link7` and `base` → `<arm>/tool` by forward
+/// kinematics of the joints its `ArmState` carries, every transform of an
+/// arm stamped as that state (its newest feedback). `None` when no
+/// follower has all its joints.
+pub(crate) fn frame_tree(
+    config: &RobotConfig,
+    model: &RobotModel,
+    snapshot: &Snapshot,
+    wall: &WallClock,
+) -> Option<FrameTransforms> {
+    let mut transforms = Vec::new();
+    for (i, bus) in config.bus.iter().enumerate() {
+        let Some(arm) = snapshot.arms.get(i).copied().flatten() else {
+            continue;
+        };
+        if bus.role != Role::Follower {
+            continue;
+        }
+        let mut q_rad = JointVector::zeros();
+        let mut complete = true;
+        for (j, state) in arm.states.iter().take(JOINT_COUNT).enumerate() {
+            match state {
+                Some(s) if s.position_rad.is_finite() => q_rad[j] = s.position_rad,
+                _ => complete = false,
+            }
+        }
+        if !complete {
+            continue;
+        }
+        let stamp = state_stamp(&arm, wall);
+        let model = model.arm(bus.side.into());
+        let links = model.link_poses(&q_rad);
+        let poses = links
+            .base_from_link
+            .iter()
+            .enumerate()
+            .map(|(l, pose)| (format!("{}/link{l}", bus.name), *pose))
+            .chain(std::iter::once((
+                format!("{}/tool", bus.name),
+                model.base_from_tcp(&q_rad),
+            )));
+        for (child, pose) in poses {
+            let (t, r) = (pose.translation.vector, pose.rotation);
+            transforms.push(FrameTransform {
+                timestamp: stamp,
+                parent_frame_id: "base".to_owned(),
+                child_frame_id: child,
+                translation: Vector3 { x: t.x, y: t.y, z: t.z },
+                rotation: Quaternion {
+                    x: r.i,
+                    y: r.j,
+                    z: r.k,
+                    w: r.w,
+                },
+            });
+        }
+    }
+    (!transforms.is_empty()).then_some(FrameTransforms { transforms })
+}
+
 pub(crate) struct Publishers {
     pub(crate) states: Vec<Publisher<ArmState>>,
     /// Per bus: the action stream of a follower (`None` for leaders).
@@ -369,6 +439,9 @@ pub(crate) struct Publishers {
     pub(crate) frames: Vec<Publisher<CanFrames>>,
     pub(crate) health: Publisher<Health>,
     pub(crate) mode: Publisher<ModeState>,
+    /// The followers' frame tree (`None`: `tf_rate_hz = 0`), its model, and
+    /// every how many published states it goes out.
+    pub(crate) tf: Option<(Publisher<FrameTransforms>, RobotModel, u64)>,
     pub(crate) wall: WallClock,
 }
 
@@ -430,6 +503,13 @@ impl Publishers {
         if publish_states {
             for (i, bus, arm) in arms() {
                 report(self.states[i].put(&arm_state(&bus.name, snapshot.cycle / divisor, &arm, &self.wall)));
+            }
+            // The frame tree of states just published (its stamps are theirs).
+            if let Some((publisher, model, every)) = &self.tf
+                && (snapshot.cycle / divisor).is_multiple_of(*every)
+                && let Some(tree) = frame_tree(config, model, snapshot, &self.wall)
+            {
+                report(publisher.put(&tree));
             }
             for (i, bus, arm) in arms() {
                 if let (Some(publisher), Some(commanded)) = (&self.actions[i], &arm.commanded) {
@@ -542,6 +622,65 @@ mod tests {
         assert!(s.position[7].is_nan() && s.velocity[7].is_nan());
         assert_eq!(s.position[2], 0.2);
         assert_eq!(s.received_at[7], Time::default());
+    }
+
+    #[test]
+    fn the_frame_tree_places_each_complete_follower_by_forward_kinematics_of_its_state() {
+        let config = RobotConfig::default_config();
+        let model = RobotModel::builtin(config.model_version());
+        // Buses: right_leader, left_leader, right_follower, left_follower.
+        let mut left = snapshot_arm();
+        if let Some(s) = left.states[0].as_mut() {
+            s.received_at = Duration::from_secs(7);
+        }
+        let mut broken = snapshot_arm();
+        broken.states[4] = None;
+        let snapshot = Snapshot {
+            cycle: 3,
+            started_at: Duration::from_secs(6),
+            period_us: 1000.0,
+            busy_us: 100.0,
+            leader_to_follower_us: 10.0,
+            arms: [Some(snapshot_arm()), Some(snapshot_arm()), Some(broken), Some(left)],
+        };
+        let tree = frame_tree(&config, &model, &snapshot, &wall()).expect("the left follower is complete");
+        // Leaders have no frames; the right follower lacks joint 5.
+        let children: Vec<&str> = tree.transforms.iter().map(|t| t.child_frame_id.as_str()).collect();
+        let want: Vec<String> = (0..8)
+            .map(|l| format!("left_follower/link{l}"))
+            .chain(["left_follower/tool".to_owned()])
+            .collect();
+        assert_eq!(children, want);
+        // What a subscriber computes from the published state: the same
+        // stamp, and forward kinematics of its positions.
+        let state = arm_state("left_follower", 3, &snapshot.arms[3].unwrap(), &wall());
+        let q = JointVector::from_fn(|j, _| state.position[j]);
+        let arm = model.arm(openarm_kinematics::Side::Left);
+        let poses = arm.link_poses(&q);
+        for (t, pose) in tree
+            .transforms
+            .iter()
+            .zip(poses.base_from_link.iter().chain([&arm.base_from_tcp(&q)]))
+        {
+            assert_eq!(t.parent_frame_id, "base");
+            assert_eq!(t.timestamp, state.header.stamp, "{}", t.child_frame_id);
+            let v = pose.translation.vector;
+            assert_eq!([t.translation.x, t.translation.y, t.translation.z], [v.x, v.y, v.z]);
+            let r = pose.rotation;
+            assert_eq!(
+                [t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w],
+                [r.i, r.j, r.k, r.w]
+            );
+        }
+        // The tool is not at the base: the chain moved it.
+        let tool = &tree.transforms[8].translation;
+        assert!(tool.x.abs() + tool.y.abs() + tool.z.abs() > 0.1, "{tool:?}");
+        // No complete follower: no tree.
+        let none = Snapshot {
+            arms: [Some(snapshot_arm()), Some(snapshot_arm()), Some(broken), None],
+            ..snapshot
+        };
+        assert!(frame_tree(&config, &model, &none, &wall()).is_none());
     }
 
     #[test]

@@ -29,6 +29,18 @@ fn mistakes_are_named() {
     assert!(err(&with("rate_hz = 1000.0", "rate_hz = 1000.0\nrate = 5")).contains("unknown field `rate`"));
     assert!(err(&with("rate_hz = 1000.0", "rate_hz = 5.0")).contains("rate_hz = 5: must be within 10..2000"));
     assert!(err(&with("robot = \"openarm\"", "robot = \"lab/1\"")).contains("not a valid Zenoh key chunk"));
+    // The frame tree can go no faster than the states it is built from.
+    let fast_tf = with("publish_divisor = 1", "publish_divisor = 100");
+    RobotConfig::from_toml(&fast_tf).expect("10 Hz of states carry a 10 Hz tree");
+    let too_fast =
+        with("tf_rate_hz = 10.0", "tf_rate_hz = 20.0").replacen("publish_divisor = 1", "publish_divisor = 100", 1);
+    assert!(err(&too_fast).contains("tf_rate_hz = 20: must be in [0, rate_hz / publish_divisor = 10]"));
+    assert!(err(&with("tf_rate_hz = 10.0", "tf_rate_hz = -1.0")).contains("tf_rate_hz = -1"));
+    let off = RobotConfig::from_toml(&with("tf_rate_hz = 10.0", "tf_rate_hz = 0.0")).expect("0 turns it off");
+    assert_eq!(off.tf_rate_hz, 0.0);
+    // A file from before the key: 10 Hz.
+    let before = RobotConfig::from_toml(&with("tf_rate_hz = 10.0\n", "")).expect("the key is optional");
+    assert_eq!(before.tf_rate_hz, 10.0);
     assert!(err(&with("model = \"v10\"", "model = \"v3\"")).contains("expected \"v10\" or \"v20\""));
     assert!(
         err(&with(

@@ -561,3 +561,86 @@ fn followers_publish_the_action_they_were_sent_and_leaders_do_not() {
     }
     running.stop();
 }
+
+/// The followers' frame tree (`tf`) is forward kinematics of the states the
+/// node publishes: each follower's transforms carry the stamp of one of its
+/// published states, its tool sits where the model puts that state's
+/// joints, and at 1 kHz and `tf_rate_hz = 10` one tree goes out every 100
+/// states (the states' sequence numbers count them).
+#[test]
+fn the_frame_tree_is_forward_kinematics_of_published_follower_states() {
+    use openarm_kinematics::{JointVector, RobotModel, Side};
+    use openarm_msgs::FrameTransforms;
+    let (running, client, keys) = start("tf", 1000.0);
+    let (states, _s) = subscribe::<ArmState>(&client, &keys.all_arm_states());
+    let (trees, _t) = subscribe::<FrameTransforms>(&client, &keys.tf());
+    let model = RobotModel::builtin(RobotConfig::default_config().model_version());
+    // Every follower state by (arm, stamp): (seq, positions).
+    let mut by_stamp: std::collections::HashMap<(String, u64), (u64, Vec<f64>)> = Default::default();
+    let mut pending: Vec<FrameTransforms> = Vec::new();
+    // Per arm: the state seq each checked tree reflects, in arrival order.
+    let mut matched: BTreeMap<String, Vec<u64>> = BTreeMap::new();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while matched.values().map(Vec::len).min().unwrap_or(0) < 3 || matched.len() < 2 {
+        assert!(
+            Instant::now() < deadline,
+            "three trees matched to states within 60 s: {matched:?}"
+        );
+        while let Ok((_, s)) = states.try_recv() {
+            if s.header.frame_id.ends_with("_follower") {
+                by_stamp.insert(
+                    (s.header.frame_id.clone(), s.header.stamp.as_nanos()),
+                    (s.seq, s.position),
+                );
+            }
+        }
+        if let Ok((_, tree)) = trees.recv_timeout(Duration::from_millis(50)) {
+            pending.push(tree);
+        }
+        // A tree is checked once both its followers' states have arrived.
+        pending.retain(|tree| {
+            let tools: Vec<_> = tree
+                .transforms
+                .iter()
+                .filter(|t| t.child_frame_id.ends_with("/tool"))
+                .collect();
+            assert_eq!(tools.len(), 2, "both followers' tools in every tree");
+            assert_eq!(tree.transforms.len(), 2 * 9, "8 links and the tool per follower");
+            let found: Vec<_> = tools
+                .iter()
+                .map(|t| {
+                    let arm = t.child_frame_id.trim_end_matches("/tool").to_owned();
+                    by_stamp
+                        .get(&(arm.clone(), t.timestamp.as_nanos()))
+                        .map(|s| (arm, t, s.clone()))
+                })
+                .collect();
+            if found.iter().any(Option::is_none) {
+                return true;
+            }
+            for (arm, tool, (seq, position)) in found.into_iter().flatten() {
+                let side = if arm.starts_with("left") {
+                    Side::Left
+                } else {
+                    Side::Right
+                };
+                let q = JointVector::from_fn(|j, _| position[j]);
+                let want = model.arm(side).base_from_tcp(&q).translation.vector;
+                assert_eq!(tool.parent_frame_id, "base");
+                assert_eq!(
+                    [tool.translation.x, tool.translation.y, tool.translation.z],
+                    [want.x, want.y, want.z]
+                );
+                matched.entry(arm).or_default().push(seq);
+            }
+            false
+        });
+    }
+    for (arm, seqs) in &matched {
+        assert!(
+            seqs.iter().all(|s| s % 100 == 0) && seqs.windows(2).all(|w| w[1] > w[0]),
+            "{arm}: one tree every 100 states, got the states {seqs:?}"
+        );
+    }
+    running.stop();
+}

@@ -332,6 +332,12 @@ pub struct EpisodeEnd {
     /// What a crash or a power cut could have lost while recording (files
     /// written before schema 7 and recovered files have none).
     pub exposure: Option<Exposure>,
+    /// The cameras' sync report ([`crate::sync`]), kept by the writer as it
+    /// wrote (by the repair as it copied), at
+    /// [`crate::sync::DEFAULT_TOLERANCE_NS`]; empty without cameras. `None`
+    /// in files recorded before the key existed: [`crate::camera_sync`]
+    /// computes it from the messages.
+    pub camera_sync: Option<Vec<crate::CameraSync>>,
 }
 
 /// What a crash of the recorder (kill -9) or a power cut would lose:
@@ -392,6 +398,11 @@ impl EpisodeEnd {
         ])
         .into_iter()
         .chain(self.exposure.map(|e| ("exposure".to_owned(), to_json(&e))))
+        .chain(
+            self.camera_sync
+                .as_ref()
+                .map(|c| ("camera_sync".to_owned(), to_json(c))),
+        )
         .collect()
     }
 
@@ -406,6 +417,10 @@ impl EpisodeEnd {
             streams: json(map, "streams")?,
             exposure: match map.get("exposure") {
                 Some(_) => Some(json(map, "exposure")?),
+                None => None,
+            },
+            camera_sync: match map.get("camera_sync") {
+                Some(_) => Some(json(map, "camera_sync")?),
                 None => None,
             },
         })
@@ -456,6 +471,7 @@ mod tests {
             stop_reason: "stopped".into(),
             streams: vec![],
             exposure: None,
+            camera_sync: None,
         };
         assert_eq!(EpisodeEnd::from_map(&end.to_map()), Ok(end.clone()));
         // The exposure round-trips bit-exact, fsync off (None) included;
@@ -474,6 +490,47 @@ mod tests {
             };
             assert_eq!(EpisodeEnd::from_map(&with.to_map()), Ok(with));
         }
+        // The sync report round-trips, an empty one included; a figure
+        // without a sample (NaN, `null` in JSON) comes back NaN.
+        let camera = crate::CameraSync {
+            topic: "openarm/lab1/camera/scene/image".into(),
+            frames: 1,
+            rate_hz: 0.0,
+            interval_mean_s: f64::NAN,
+            interval_std_s: f64::NAN,
+            interval_max_s: f64::NAN,
+            offset_abs_p50_s: 0.000_3,
+            offset_abs_p99_s: 0.043_7,
+            offset_abs_max_s: 0.043_7,
+            unmatched_frames: 1,
+            tolerance_s: 0.005,
+            latency_p50_s: 0.004,
+            latency_p99_s: 0.004,
+            dropped_by_camera: None,
+            lost_in_transit: Some(2),
+        };
+        let empty = EpisodeEnd {
+            camera_sync: Some(vec![]),
+            ..end.clone()
+        };
+        assert_eq!(EpisodeEnd::from_map(&empty.to_map()), Ok(empty));
+        let with = EpisodeEnd {
+            camera_sync: Some(vec![camera.clone()]),
+            ..end.clone()
+        };
+        let back = EpisodeEnd::from_map(&with.to_map())
+            .expect("reads back")
+            .camera_sync
+            .expect("a report");
+        assert_eq!(back.len(), 1);
+        assert!(back[0].interval_mean_s.is_nan() && back[0].interval_std_s.is_nan() && back[0].interval_max_s.is_nan());
+        let finite = |c: &crate::CameraSync| crate::CameraSync {
+            interval_mean_s: 0.0,
+            interval_std_s: 0.0,
+            interval_max_s: 0.0,
+            ..c.clone()
+        };
+        assert_eq!(finite(&back[0]), finite(&camera));
         let mut broken = Map::new();
         broken.insert("label".into(), "maybe".into());
         let err = EpisodeEnd::from_map(&broken).expect_err("bad label");

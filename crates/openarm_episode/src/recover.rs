@@ -53,6 +53,7 @@ struct Copier {
     channels: HashMap<u16, (u16, String, String, BTreeMap<String, String>)>,
     mapped: HashMap<u16, u16>,
     trackers: BTreeMap<String, StreamTracker>,
+    sync: crate::sync::SyncTracker,
     types: HashMap<u16, String>,
     messages: u64,
     last_log_time_ns: u64,
@@ -84,6 +85,7 @@ impl Copier {
             channels: HashMap::new(),
             mapped: HashMap::new(),
             trackers: BTreeMap::new(),
+            sync: crate::sync::SyncTracker::default(),
             types: HashMap::new(),
             messages: 0,
             last_log_time_ns: 0,
@@ -132,6 +134,9 @@ impl Copier {
                     && let Some(t) = self.trackers.get_mut(topic)
                 {
                     t.observe(header.log_time, sequence_of(&ty, &data));
+                    if let Some(stream) = self.sync.stream(topic) {
+                        self.sync.observe(stream, header.publish_time, header.log_time, &data);
+                    }
                 }
                 self.writer
                     .write_to_known_channel(
@@ -302,6 +307,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, EpisodeErro
             stop_reason: "recovered".into(),
             streams: copier.trackers.values().map(StreamTracker::summary).collect(),
             exposure: None,
+            camera_sync: Some(copier.sync.report(crate::sync::DEFAULT_TOLERANCE_NS)),
         };
         copier.metadata(&Metadata {
             name: format::META_END.into(),

@@ -30,6 +30,7 @@ use mcap::write::NoSeek;
 use crate::error::EpisodeError;
 use crate::format::{self, EpisodeEnd, EpisodeStart, Exposure, RobotInfo};
 use crate::stats::{StreamSummary, StreamTracker, sequence_of, source_stamp_ns};
+use crate::sync::{SyncStream, SyncTracker};
 
 /// How an episode is written.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -234,6 +235,8 @@ struct Channel {
     type_name: &'static str,
     sequence: u32,
     tracker: StreamTracker,
+    /// What the topic is to the cameras' sync report.
+    sync: Option<SyncStream>,
 }
 
 /// Writes one episode.
@@ -254,6 +257,7 @@ pub struct EpisodeWriter {
     messages: u64,
     bytes: u64,
     skipped_topics: BTreeMap<String, u64>,
+    sync: SyncTracker,
 }
 
 impl std::fmt::Debug for EpisodeWriter {
@@ -345,6 +349,7 @@ impl EpisodeWriter {
             messages: 0,
             bytes: 0,
             skipped_topics: BTreeMap::new(),
+            sync: SyncTracker::default(),
         })
     }
 
@@ -382,6 +387,7 @@ impl EpisodeWriter {
                     type_name,
                     sequence: 0,
                     tracker: StreamTracker::new(topic, type_name),
+                    sync: self.sync.stream(topic),
                 },
             );
         }
@@ -398,6 +404,9 @@ impl EpisodeWriter {
         channel
             .tracker
             .observe(log_time_ns, sequence_of(channel.type_name, data));
+        if let Some(stream) = channel.sync {
+            self.sync.observe(stream, header.publish_time, log_time_ns, data);
+        }
         self.writer
             .write_to_known_channel(&header, data)
             .map_err(EpisodeError::mcap(&self.part_path, "cannot write a message"))?;
@@ -497,6 +506,12 @@ impl EpisodeWriter {
         &self.skipped_topics
     }
 
+    /// The cameras' sync report so far ([`crate::sync`], at the default
+    /// tolerance); empty before a camera's first frame.
+    pub fn camera_sync(&self) -> Vec<crate::CameraSync> {
+        self.sync.report(crate::sync::DEFAULT_TOLERANCE_NS)
+    }
+
     /// The cadence report so far, by topic.
     pub fn streams(&self) -> Vec<StreamSummary> {
         let mut out: Vec<StreamSummary> = self.channels.values().map(|c| c.tracker.summary()).collect();
@@ -544,6 +559,7 @@ impl EpisodeWriter {
             messages: self.messages,
             stop_reason: stop_reason.to_owned(),
             streams: self.streams(),
+            camera_sync: Some(self.camera_sync()),
         }
     }
 }

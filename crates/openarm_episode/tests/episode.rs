@@ -114,6 +114,7 @@ fn write_episode(dir: &Path, index: u64, count: u64, options: WriterOptions) -> 
         stop_reason: "stopped".into(),
         streams: w.streams(),
         exposure: None,
+        camera_sync: None,
     };
     w.finish(&end).expect("finish")
 }
@@ -638,11 +639,27 @@ fn the_camera_sync_report_lines_frames_up_with_the_joint_states() {
     assert!((r.latency_p99_s - 0.004).abs() < 1e-9);
     assert_eq!(r.dropped_by_camera, Some(4));
     assert_eq!(r.lost_in_transit, Some(2));
+    // The writer kept the same report as it wrote: the end metadata holds it.
+    let recorded = Episode::open(&path).unwrap().end().unwrap().expect("end metadata");
+    assert_eq!(recorded.camera_sync, Some(report.clone()));
+    // A recording cut off before its end (the writer dropped, never
+    // finished): the repair builds the report as it copies.
+    let cut_part = dir.path().join(format::part_file_name(2));
+    let cut_done = dir.path().join(format::episode_file_name(2));
+    let mut cut = EpisodeWriter::create(&cut_part, &cut_done, &start(2), &robot(), options()).unwrap();
+    for (log, topic, data) in &events {
+        assert!(cut.write(topic, *log, data).unwrap());
+    }
+    cut.close_chunk().unwrap();
+    drop(cut);
+    let repaired_path = dir.path().join("repaired.mcap");
+    recover(&cut_part, &repaired_path).expect("recover");
+    let repaired = Episode::open(&repaired_path).unwrap();
+    let end = repaired.end().unwrap().expect("the repair writes an end");
+    assert_eq!(end.stop_reason, "recovered");
+    assert_eq!(end.camera_sync, Some(report));
     // An episode without cameras has no report.
     let plain = write_episode(dir.path(), 1, 100, options());
-    assert!(
-        camera_sync(&Episode::open(&plain).unwrap(), sync::DEFAULT_TOLERANCE_NS)
-            .unwrap()
-            .is_empty()
-    );
+    let plain = Episode::open(&plain).unwrap();
+    assert!(camera_sync(&plain, sync::DEFAULT_TOLERANCE_NS).unwrap().is_empty());
 }

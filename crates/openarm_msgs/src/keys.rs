@@ -18,7 +18,8 @@
 //! | `openarm/<robot>/camera/<camera>/image` | [`crate::CompressedImage`] | camera process, each frame |
 //! | `openarm/<robot>/camera/<camera>/info` | [`crate::CameraInfo`] | camera process, 1 Hz |
 //! | `openarm/<robot>/camera/<camera>/status` | [`crate::CameraStatus`] | camera process, 1 Hz |
-//! | `openarm/<robot>/tf` | [`crate::FrameTransforms`] | camera process (`--sim`), 10 Hz: the followers' links, tools and cameras |
+//! | `openarm/<robot>/tf` | [`crate::FrameTransforms`] | robot node, 10 Hz (`tf_rate_hz`): `base` → each follower's links and tool, stamped as its state |
+//! | `openarm/<robot>/camera/tf` | [`crate::FrameTransforms`] | camera process (`--sim`, or `--rig`), 10 Hz: `world` → `base` (the scene) and each camera's optical frame on its mount |
 //!
 //! `<arm>` is one of [`ARMS`]. `<robot>` names the robot so that several
 //! share one network; it must be a single key chunk. Arms live under their
@@ -148,9 +149,13 @@ impl RobotKeys {
     pub fn camera_status(&self, camera: &str) -> String {
         format!("{ROOT}/{}/camera/{camera}/status", self.robot)
     }
-    /// `openarm/<robot>/tf`
+    /// `openarm/<robot>/tf`: the followers' frame tree (robot node).
     pub fn tf(&self) -> String {
         format!("{ROOT}/{}/tf", self.robot)
+    }
+    /// `openarm/<robot>/camera/tf`: the cameras' frames (camera process).
+    pub fn camera_tf(&self) -> String {
+        format!("{ROOT}/{}/camera/tf", self.robot)
     }
     /// `openarm/<robot>/camera/*/image`: every camera's frames.
     pub fn all_camera_images(&self) -> String {
@@ -210,7 +215,7 @@ pub fn topic_type(key: &str) -> Option<(&'static str, &'static str)> {
         ["camera", _, "image"] => of::<CompressedImage>(),
         ["camera", _, "info"] => of::<CameraInfo>(),
         ["camera", _, "status"] => of::<CameraStatus>(),
-        ["tf"] => of::<FrameTransforms>(),
+        ["tf"] | ["camera", "tf"] => of::<FrameTransforms>(),
         _ => None,
     }
 }

@@ -146,6 +146,7 @@ fn every_key_of_the_contract_has_its_type() {
         (k.camera_info("left_wrist"), CameraInfo::TYPE_NAME),
         (k.camera_status("right_wrist"), CameraStatus::TYPE_NAME),
         (k.tf(), FrameTransforms::TYPE_NAME),
+        (k.camera_tf(), FrameTransforms::TYPE_NAME),
     ];
     for (key, want) in cases {
         let (name, schema) = keys::topic_type(&key).unwrap_or_else(|| panic!("{key}: no type"));

@@ -199,7 +199,7 @@ impl Role {
                 "openarm/*/scene/state",
             ],
             Role::Collector => &["openarm/*/collector/state", "openarm/*/collector/control"],
-            Role::Camera => &["openarm/*/camera/**", "openarm/*/tf"],
+            Role::Camera => &["openarm/*/camera/**"],
         }
     }
 }
