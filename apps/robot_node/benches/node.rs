@@ -81,18 +81,33 @@ fn main() {
     // Parts 1 and 4 at most 10 s: the long runs are for the node's loop.
     let short_secs = secs.min(10.0);
     let cycles = (short_secs * 1000.0) as usize;
-    for _ in 0..cycles {
-        let s = node.cycle();
-        l2f.push(s.leader_to_follower_us);
-        busy.push(s.busy_us);
-        // The newest feedback of each arm (its ArmState's stamp) to the end
-        // of the cycle: what the node adds before the publisher has it.
-        let end = s.started_at + Duration::from_secs_f64(s.busy_us / 1e6);
-        for arm in s.arms.iter().flatten() {
+    // The newest feedback of each arm (its ArmState's stamp) to the moment
+    // the publisher can have it: the leaders' at their hand-over between
+    // the halves, the followers' at the end of the cycle.
+    let newest_to = |arms: &[Option<robot_node::node::ArmSnapshot>], at: Duration, tail: &mut Vec<f64>| {
+        for arm in arms.iter().flatten() {
             if let Some(newest) = arm.states.iter().flatten().map(|m| m.received_at).max() {
-                tail.push(end.saturating_sub(newest).as_secs_f64() * 1e6);
+                tail.push(at.saturating_sub(newest).as_secs_f64() * 1e6);
             }
         }
+    };
+    for _ in 0..cycles {
+        let mut handed: Option<robot_node::node::Snapshot> = None;
+        let s = node.cycle_with(Some(&mut |half| handed = Some(*half)));
+        l2f.push(s.leader_to_follower_us);
+        busy.push(s.busy_us);
+        let end = s.started_at + Duration::from_secs_f64(s.busy_us / 1e6);
+        let mut followers = s.arms;
+        if let Some(half) = handed {
+            let at = half.started_at + Duration::from_secs_f64(half.busy_us / 1e6);
+            newest_to(&half.arms, at, &mut tail);
+            for (slot, early) in followers.iter_mut().zip(&half.arms) {
+                if early.is_some() {
+                    *slot = None;
+                }
+            }
+        }
+        newest_to(&followers, end, &mut tail);
         next += period;
         if let Some(d) = next.checked_duration_since(Instant::now()) {
             std::thread::sleep(d);
@@ -110,7 +125,7 @@ fn main() {
         pct(&mut busy, 0.99)
     );
     println!(
-        "  an arm's newest feedback -> end of its cycle: p50 {:.0} us, p99 {:.0} us",
+        "  an arm's newest feedback -> its hand-over to the publisher (leaders between the halves, followers at the end): p50 {:.0} us, p99 {:.0} us",
         pct(&mut tail, 0.5),
         pct(&mut tail, 0.99)
     );
@@ -149,11 +164,19 @@ fn main() {
         })
     };
     let keys = RobotKeys::new("bench").expect("keys");
-    let (mut lat, size, wall) = one_way(&endpoint, &keys.all_arm_states(), secs, |payload| {
-        openarm_msgs::decode::<ArmState>(payload)
-            .ok()
-            .map(|m| m.header.stamp.as_nanos())
+    // Group 0: the leaders' states (published between the cycle's two
+    // halves), 1: the followers' (at its end).
+    let (tagged, size, wall) = one_way(&endpoint, &keys.all_arm_states(), secs, |payload| {
+        openarm_msgs::decode::<ArmState>(payload).ok().map(|m| {
+            (
+                m.header.stamp.as_nanos(),
+                u8::from(!m.header.frame_id.ends_with("_leader")),
+            )
+        })
     });
+    let of_group = |g: u8| -> Vec<f64> { tagged.iter().filter(|t| t.1 == g).map(|t| t.0).collect() };
+    let (mut leaders, mut followers) = (of_group(0), of_group(1));
+    let mut lat: Vec<f64> = tagged.iter().map(|t| t.0).collect();
     // Read before the node exits (its /proc entry goes with it).
     let (cpu, ran_secs) = (cpu_secs(child.id()), spawned.elapsed().as_secs_f64());
     let status = child.wait().expect("the node exits at its --duration-secs");
@@ -170,6 +193,13 @@ fn main() {
         "  CAN feedback stamp -> Zenoh receive: p50 {:.0} us, p99 {node_p99:.0} us, p99.9 {:.0} us",
         pct(&mut lat, 0.5),
         pct(&mut lat, 0.999)
+    );
+    println!(
+        "    leaders (sent between the halves): p50 {:.0} us, p99 {:.0} us; followers (sent at the cycle's end): p50 {:.0} us, p99 {:.0} us",
+        pct(&mut leaders, 0.5),
+        pct(&mut leaders, 0.99),
+        pct(&mut followers, 0.5),
+        pct(&mut followers, 0.99)
     );
     match stopped {
         Some(r) => {
@@ -203,11 +233,12 @@ fn main() {
         .stderr(Stdio::null())
         .spawn()
         .expect("the raw publisher starts");
-    let (mut raw, raw_size, raw_wall) = one_way(&ep_raw, &format!("{RAW_KEY}/*"), secs, |payload| {
+    let (raw, raw_size, raw_wall) = one_way(&ep_raw, &format!("{RAW_KEY}/*"), secs, |payload| {
         payload
             .get(..8)
-            .map(|b| u64::from_le_bytes(b.try_into().unwrap_or_default()))
+            .map(|b| (u64::from_le_bytes(b.try_into().unwrap_or_default()), 0))
     });
+    let mut raw: Vec<f64> = raw.into_iter().map(|t| t.0).collect();
     raw_child.wait().ok();
     let raw_p99 = pct(&mut raw, 0.99);
     println!("raw Zenoh one way, a child process publishing 4 keys at 1 kHz, Unix socket, {secs} s:");
@@ -284,10 +315,10 @@ fn one_way(
     endpoint: &str,
     key: &str,
     secs: f64,
-    stamp: impl Fn(&[u8]) -> Option<u64> + Send + Sync + 'static,
-) -> (Vec<f64>, usize, f64) {
+    stamp: impl Fn(&[u8]) -> Option<(u64, u8)> + Send + Sync + 'static,
+) -> (Vec<(f64, u8)>, usize, f64) {
     let session = Session::open(endpoints_config(&[], &[endpoint]).expect("config")).expect("session");
-    let (tx, rx) = channel::<(u64, u64, usize)>();
+    let (tx, rx) = channel::<((u64, u8), u64, usize)>();
     let _sub = session
         .zenoh()
         .declare_subscriber(key.to_owned())
@@ -308,8 +339,8 @@ fn one_way(
     let t0 = Instant::now();
     let (mut lat, mut size) = (Vec::new(), 0);
     while t0.elapsed().as_secs_f64() < secs {
-        if let Ok((sent, got, len)) = rx.recv_timeout(Duration::from_secs(5)) {
-            lat.push(got.saturating_sub(sent) as f64 / 1e3);
+        if let Ok(((sent, group), got, len)) = rx.recv_timeout(Duration::from_secs(5)) {
+            lat.push((got.saturating_sub(sent) as f64 / 1e3, group));
             size = len;
         }
     }
