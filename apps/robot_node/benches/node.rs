@@ -81,33 +81,18 @@ fn main() {
     // Parts 1 and 4 at most 10 s: the long runs are for the node's loop.
     let short_secs = secs.min(10.0);
     let cycles = (short_secs * 1000.0) as usize;
-    // The newest feedback of each arm (its ArmState's stamp) to the moment
-    // the publisher can have it: the leaders' at their hand-over between
-    // the halves, the followers' at the end of the cycle.
-    let newest_to = |arms: &[Option<robot_node::node::ArmSnapshot>], at: Duration, tail: &mut Vec<f64>| {
-        for arm in arms.iter().flatten() {
-            if let Some(newest) = arm.states.iter().flatten().map(|m| m.received_at).max() {
-                tail.push(at.saturating_sub(newest).as_secs_f64() * 1e6);
-            }
-        }
-    };
     for _ in 0..cycles {
-        let mut handed: Option<robot_node::node::Snapshot> = None;
-        let s = node.cycle_with(Some(&mut |half| handed = Some(*half)));
+        let s = node.cycle();
         l2f.push(s.leader_to_follower_us);
         busy.push(s.busy_us);
+        // The newest feedback of each arm (its ArmState's stamp) to the end
+        // of the cycle: what the node adds before the publisher has it.
         let end = s.started_at + Duration::from_secs_f64(s.busy_us / 1e6);
-        let mut followers = s.arms;
-        if let Some(half) = handed {
-            let at = half.started_at + Duration::from_secs_f64(half.busy_us / 1e6);
-            newest_to(&half.arms, at, &mut tail);
-            for (slot, early) in followers.iter_mut().zip(&half.arms) {
-                if early.is_some() {
-                    *slot = None;
-                }
+        for arm in s.arms.iter().flatten() {
+            if let Some(newest) = arm.states.iter().flatten().map(|m| m.received_at).max() {
+                tail.push(end.saturating_sub(newest).as_secs_f64() * 1e6);
             }
         }
-        newest_to(&followers, end, &mut tail);
         next += period;
         if let Some(d) = next.checked_duration_since(Instant::now()) {
             std::thread::sleep(d);
@@ -125,7 +110,7 @@ fn main() {
         pct(&mut busy, 0.99)
     );
     println!(
-        "  an arm's newest feedback -> its hand-over to the publisher (leaders between the halves, followers at the end): p50 {:.0} us, p99 {:.0} us",
+        "  an arm's newest feedback -> end of its cycle: p50 {:.0} us, p99 {:.0} us",
         pct(&mut tail, 0.5),
         pct(&mut tail, 0.99)
     );
@@ -164,8 +149,8 @@ fn main() {
         })
     };
     let keys = RobotKeys::new("bench").expect("keys");
-    // Group 0: the leaders' states (published between the cycle's two
-    // halves), 1: the followers' (at its end).
+    // Group 0: the leaders' states, 1: the followers'. Both leave at the
+    // end of the cycle; a leader's newest feedback is a half cycle older.
     let (tagged, size, wall) = one_way(&endpoint, &keys.all_arm_states(), secs, |payload| {
         openarm_msgs::decode::<ArmState>(payload).ok().map(|m| {
             (
@@ -195,7 +180,7 @@ fn main() {
         pct(&mut lat, 0.999)
     );
     println!(
-        "    leaders (sent between the halves): p50 {:.0} us, p99 {:.0} us; followers (sent at the cycle's end): p50 {:.0} us, p99 {:.0} us",
+        "    leaders (their half first): p50 {:.0} us, p99 {:.0} us; followers (the cycle's second half): p50 {:.0} us, p99 {:.0} us",
         pct(&mut leaders, 0.5),
         pct(&mut leaders, 0.99),
         pct(&mut followers, 0.5),

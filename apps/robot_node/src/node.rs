@@ -594,17 +594,6 @@ impl RobotNode {
     /// leader's feedback of this cycle drives the follower in the same
     /// cycle). Returns the snapshot to publish.
     pub fn cycle(&mut self) -> Snapshot {
-        self.cycle_with(None)
-    }
-
-    /// [`RobotNode::cycle`], handing `leaders_done` the leaders' part of
-    /// the snapshot (the other arms `None`) between the leaders' half and
-    /// the followers' half, when the node has leaders. What the cycle knows
-    /// of a leader is final by then (its feedback, frames and commands:
-    /// the followers' half touches only the followers' buses), so its
-    /// state can leave while the followers' half runs. The returned
-    /// snapshot holds every arm, the leaders as they were handed over.
-    pub fn cycle_with(&mut self, leaders_done: Option<&mut dyn FnMut(&Snapshot)>) -> Snapshot {
         let started_at = self.clock.now();
         let wall = Instant::now();
         for arm in &mut self.arms {
@@ -618,42 +607,21 @@ impl RobotNode {
         }
         // A bus error (interface gone, queue full) is not fatal here: the
         // arm's feedback turns stale and the controller holds.
+        let mut leaders_sent = None;
+        self.half_cycle(Role::Leader, started_at, &mut leaders_sent).ok();
+        let leaders_done = Instant::now();
+        let mut followers_sent = None;
+        self.half_cycle(Role::Follower, started_at, &mut followers_sent).ok();
+        let leader_to_follower_us =
+            followers_sent.map_or(0.0, |t| t.saturating_duration_since(leaders_done).as_secs_f64() * 1e6);
         let period_us = self
             .last_start
             .map_or(0.0, |t| (started_at.saturating_sub(t)).as_secs_f64() * 1e6);
-        let mut leaders_sent = None;
-        self.half_cycle(Role::Leader, started_at, &mut leaders_sent).ok();
-        let leaders_done_at = Instant::now();
-        let mut arms = [None; 4];
-        let leaders: Vec<usize> = (0..self.arms.len())
-            .filter(|&i| self.config.bus[i].role == Role::Leader)
-            .collect();
-        for &i in &leaders {
-            arms[i] = Some(self.arm_snapshot(i));
-        }
-        if let Some(hand_over) = leaders_done
-            && !leaders.is_empty()
-        {
-            hand_over(&Snapshot {
-                cycle: self.cycle + 1,
-                started_at,
-                period_us,
-                busy_us: wall.elapsed().as_secs_f64() * 1e6,
-                leader_to_follower_us: 0.0,
-                arms,
-            });
-        }
-        let mut followers_sent = None;
-        self.half_cycle(Role::Follower, started_at, &mut followers_sent).ok();
-        let leader_to_follower_us = followers_sent.map_or(0.0, |t| {
-            t.saturating_duration_since(leaders_done_at).as_secs_f64() * 1e6
-        });
         self.last_start = Some(started_at);
         self.cycle += 1;
+        let mut arms = [None; 4];
         for (i, slot) in arms.iter_mut().enumerate().take(self.arms.len()) {
-            if slot.is_none() {
-                *slot = Some(self.arm_snapshot(i));
-            }
+            *slot = Some(self.arm_snapshot(i));
         }
         Snapshot {
             cycle: self.cycle,

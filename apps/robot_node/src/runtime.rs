@@ -53,10 +53,6 @@ pub struct RuntimeStats {
 enum Item {
     /// The start-up exchange of every bus, published once as cycle 0.
     Startup(Vec<Vec<LoggedFrame>>),
-    /// The leaders' part of a cycle whose states are published, handed over
-    /// between its two halves ([`RobotNode::cycle_with`]): their states go
-    /// out while the followers' half runs.
-    Leaders(Box<Snapshot>),
     Cycle(Box<Snapshot>),
     Mode(ModeInfo),
     /// An autonomous command the loop took: the arm, the cycle it takes
@@ -488,7 +484,6 @@ fn control_loop(
     let stale_after = Duration::from_secs_f64(node.config().safety.remote_stale_ms / 1000.0);
     let mut remote_cache: Vec<Option<RemoteState>> = vec![None; inputs.remotes.len()];
     let period = node.config().period();
-    let divisor = u64::from(node.config().publish_divisor);
     let mut next = Instant::now();
     // The version last published; `None` until the start-up state is out
     // (sent again next cycle if the queue refused it, like any change).
@@ -545,23 +540,7 @@ fn control_loop(
             };
             node.set_remote_feedback(k, feedback);
         }
-        // On a cycle whose states are published, the leaders' go out from
-        // between the two halves: a leader's state then waits for its own
-        // half only, not for the followers' too.
-        let publishes = (node.cycles() + 1).is_multiple_of(divisor);
-        let mut hand_over = |half: &Snapshot| {
-            let boxed = match pool.try_recv() {
-                Ok(mut b) => {
-                    *b = *half;
-                    b
-                }
-                Err(_) => Box::new(*half),
-            };
-            if tx.try_send(Item::Leaders(boxed)).is_err() {
-                stats.snapshots_dropped.fetch_add(1, Ordering::Relaxed);
-            }
-        };
-        let snapshot = node.cycle_with(publishes.then_some(&mut hand_over as &mut dyn FnMut(&Snapshot)));
+        let snapshot = node.cycle();
         let cycle_start = snapshot.started_at;
         stats.cycles.fetch_add(1, Ordering::Relaxed);
         if snapshot.period_us > 0.0 {
@@ -614,8 +593,6 @@ fn publish_loop(
     let mut periods: Vec<f64> = Vec::with_capacity(4096);
     let mut last_mode: Option<ModeInfo> = None;
     let mut last_mode_sent = Instant::now();
-    // The cycle whose leaders' states went out early, and which arms those were.
-    let mut early: Option<(u64, [bool; 4])> = None;
     let mut report = |r: Result<(), TransportError>| {
         if r.is_err() {
             stats.publish_errors.fetch_add(1, Ordering::Relaxed);
@@ -666,16 +643,7 @@ fn publish_loop(
                 out.taken(config, arm, cycle, at, command, &mut report);
                 continue;
             }
-            Item::Leaders(s) => {
-                early = Some((s.cycle, out.leader_states(config, &s, &mut report)));
-                pool.try_send(s).ok();
-                continue;
-            }
             Item::Cycle(s) => s,
-        };
-        let published = match early.take() {
-            Some((cycle, arms)) if cycle == snapshot.cycle => arms,
-            _ => [false; 4],
         };
         if snapshot.period_us > 0.0 {
             if periods.len() == periods.capacity() {
@@ -683,7 +651,7 @@ fn publish_loop(
             }
             periods.push(snapshot.period_us);
         }
-        out.cycle(config, &snapshot, published, &mut report);
+        out.cycle(config, &snapshot, &mut report);
         if snapshot.cycle % health_every == 0 {
             report(
                 out.health

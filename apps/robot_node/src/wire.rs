@@ -480,36 +480,12 @@ impl Publishers {
         }
     }
 
-    /// The states of the arms a half snapshot holds (the leaders, handed
-    /// over between a cycle's halves); which ones went out.
-    pub(crate) fn leader_states(
-        &self,
-        config: &RobotConfig,
-        half: &Snapshot,
-        report: &mut dyn FnMut(Result<(), TransportError>),
-    ) -> [bool; 4] {
-        let divisor = u64::from(config.publish_divisor);
-        let mut sent = [false; 4];
-        if !half.cycle.is_multiple_of(divisor) {
-            return sent;
-        }
-        for (i, bus) in config.bus.iter().enumerate() {
-            if let (Some(arm), Some(publisher)) = (half.arms.get(i).copied().flatten(), self.states.get(i)) {
-                report(publisher.put(&arm_state(&bus.name, half.cycle / divisor, &arm, &self.wall)));
-                sent[i] = true;
-            }
-        }
-        sent
-    }
-
-    /// One cycle's states (every `publish_divisor` cycles; not those of
-    /// the arms in `published`, already sent from its half snapshot) and
-    /// frames of every arm; `report` hears each put's outcome.
+    /// One cycle's states (every `publish_divisor` cycles) and frames of
+    /// every arm; `report` hears each put's outcome.
     pub(crate) fn cycle(
         &self,
         config: &RobotConfig,
         snapshot: &Snapshot,
-        published: [bool; 4],
         report: &mut dyn FnMut(Result<(), TransportError>),
     ) {
         let divisor = u64::from(config.publish_divisor);
@@ -526,9 +502,7 @@ impl Publishers {
         // behind the other arms' frame logs.
         if publish_states {
             for (i, bus, arm) in arms() {
-                if !published[i] {
-                    report(self.states[i].put(&arm_state(&bus.name, snapshot.cycle / divisor, &arm, &self.wall)));
-                }
+                report(self.states[i].put(&arm_state(&bus.name, snapshot.cycle / divisor, &arm, &self.wall)));
             }
             // The frame tree of states just published (its stamps are theirs).
             if let Some((publisher, model, every)) = &self.tf
