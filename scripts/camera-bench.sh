@@ -119,7 +119,7 @@ for spec in "${runs[@]}"; do
   esac
   echo "== $cameras cameras$( ((cameras > 0)) && echo ", camera process at nice $niceness")$how =="
   # The node says when the OS refused real-time scheduling or locked memory.
-  [[ $node_mode == realtime ]] && grep -iE 'refus|cannot|not permitted' "$run/node.log" | head -n 3 || true
+  [[ $node_mode == realtime ]] && grep -E -- '--realtime-priority [0-9]+: |--lock-memory: ' "$run/node.log" | head -n 3 || true
   python3 - "$run/b/episode_000000.mcap" "$secs" <<'PY'
 import sys
 from mcap.reader import make_reader
