@@ -84,7 +84,7 @@ fn every_camera_publishes_valid_frames_that_follow_the_arms() {
     let _modes = listener
         .subscribe::<ModeState, _>(&keys.mode_state(), move |_, m| {
             if let Ok(m) = m {
-                mode_tx.send(m.mode).ok();
+                mode_tx.send(m).ok();
             }
         })
         .unwrap();
@@ -93,17 +93,61 @@ fn every_camera_publishes_valid_frames_that_follow_the_arms() {
         requests.wait_matched(Duration::from_secs(30)),
         "the node subscribes to mode requests"
     );
-    requests
-        .put(&ModeRequest {
-            header: Header::default(),
-            request_id: 1,
-            mode: ModeRequest::TELEOP,
-            requester: "camera test".into(),
-        })
-        .unwrap();
+    // Asked again until the node is in teleop, as an operator would: a
+    // request before the first cycle finds no valid feedback yet, and on a
+    // loaded machine the motors' comm watchdog may fire before the first
+    // cycle or during the hand-over, which the node then abandons for Hold
+    // (RESET clears that). Each answer is awaited by its request id.
     let deadline = Instant::now() + Duration::from_secs(60);
-    while mode_rx.recv_timeout(deadline.saturating_duration_since(Instant::now())) != Ok(ModeState::TELEOP) {
-        assert!(Instant::now() < deadline, "the node never reported teleop");
+    let mut id = 1;
+    let mut mode = ModeRequest::TELEOP;
+    let mut setbacks = Vec::new();
+    let mut last = None;
+    'teleop: loop {
+        requests
+            .put(&ModeRequest {
+                header: Header::default(),
+                request_id: id,
+                mode,
+                requester: "camera test".into(),
+            })
+            .unwrap();
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let Ok(m) = mode_rx.recv_timeout(left) else {
+                panic!("the node never reported teleop within 60 s; setbacks: {setbacks:?}; last mode state: {last:?}");
+            };
+            last = Some(m.clone());
+            if m.last_request_id != id {
+                continue;
+            }
+            if m.last_request_accepted && m.mode == ModeRequest::TELEOP {
+                if !setbacks.is_empty() {
+                    eprintln!("teleop after {} setbacks: {setbacks:?}", setbacks.len());
+                }
+                break 'teleop;
+            }
+            let abandoned = m.last_request_accepted
+                && mode == ModeRequest::TELEOP
+                && m.mode != ModeRequest::TELEOP
+                && m.target_mode != ModeRequest::TELEOP;
+            let reset_done = m.last_request_accepted && mode == ModeRequest::RESET;
+            if !m.last_request_accepted || abandoned || reset_done {
+                if !reset_done {
+                    setbacks.push(m.last_request_reason.clone());
+                }
+                let fault = ["communication lost", "has a fault", "latched", "holding"]
+                    .iter()
+                    .any(|f| m.last_request_reason.contains(f));
+                mode = if fault && mode == ModeRequest::TELEOP {
+                    ModeRequest::RESET
+                } else {
+                    ModeRequest::TELEOP
+                };
+                id += 1;
+                continue 'teleop;
+            }
+        }
     }
 
     // From teleop on, until every camera has 60 frames (2 s at 30 fps) and a status
