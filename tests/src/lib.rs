@@ -172,12 +172,13 @@ pub fn record_episode(dir: &Path, robot: &str, states: u64, drive: Drive) -> Res
     let mut config = RobotConfig::default_config();
     config.robot = robot.to_owned();
     // Simulated motors answer from threads of a busy machine: stale after
-    // 250 ms, not the shipped 20 (stale detection has tests of its own).
+    // 250 ms, not the shipped 20, and the motors' own comm-loss timeout
+    // (100 ms) with it (the watchdogs have tests of their own).
     config.safety.stale_motor_ms = 250.0;
     let keys = RobotKeys::new(robot).map_err(ctx("robot name"))?;
     let options = SimulatedOptions {
         operator: Some(ScriptedOperator::pick_and_place()),
-        ..SimulatedOptions::default()
+        ..SimulatedOptions::default().with_motor_comm_timeout_ms(250)
     };
     let running = SimulatedNode::start(config.clone(), &endpoint, options)
         .map_err(ctx("node"))?

@@ -46,12 +46,12 @@ fn rig_devices_and_errors_as_json() {
 fn a_run_prints_its_events_as_json_lines() {
     let mut config = robot_node::config::RobotConfig::default_config();
     config.robot = "cam_json".into();
-    config.safety.stale_motor_ms = 250.0;
+    config.safety.stale_motor_ms = 250.0; // and the motors' own comm-loss timeout (100 ms) with it
     let endpoint = openarm_transport::local_socket_endpoint("camera-json");
     let node = robot_node::simulated::SimulatedNode::start(
         config,
         &endpoint,
-        robot_node::simulated::SimulatedOptions::with_gentle_operator(),
+        robot_node::simulated::SimulatedOptions::with_gentle_operator().with_motor_comm_timeout_ms(250),
     )
     .unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_openarm-camera"))

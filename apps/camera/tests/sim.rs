@@ -26,9 +26,14 @@ fn start_node(name: &str) -> (Running, String, String) {
     config.robot = format!("cam_{name}");
     // Stale after 250 ms, not 20: a loaded machine's scheduling gaps are
     // not what this test is about (stale detection is robot_node's).
-    config.safety.stale_motor_ms = 250.0;
+    config.safety.stale_motor_ms = 250.0; // and the motors' own comm-loss timeout (100 ms) with it
     let endpoint = openarm_transport::local_socket_endpoint(&format!("camera-{name}"));
-    let node = SimulatedNode::start(config, &endpoint, SimulatedOptions::with_gentle_operator()).unwrap();
+    let node = SimulatedNode::start(
+        config,
+        &endpoint,
+        SimulatedOptions::with_gentle_operator().with_motor_comm_timeout_ms(250),
+    )
+    .unwrap();
     (node.running, node.endpoint, node.robot)
 }
 

@@ -55,9 +55,13 @@ fn unreachable_runner(dir: &std::path::Path) -> PolicyRunner {
 
 /// The robot node on simulated arms (no operator), serving Zenoh at `endpoint`.
 fn spawn_sim_node(config: &RobotConfig, endpoint: &str) -> robot_node::runtime::Running {
-    SimulatedNode::start(config.clone(), endpoint, SimulatedOptions::default())
-        .unwrap()
-        .running
+    // The motors' own comm-loss timeout (100 ms) no shorter than the node's
+    // stale threshold where a test raised that for a loaded machine.
+    let options = match config.safety.stale_motor_ms {
+        ms if ms > 100.0 => SimulatedOptions::default().with_motor_comm_timeout_ms(ms as u32),
+        _ => SimulatedOptions::default(),
+    };
+    SimulatedNode::start(config.clone(), endpoint, options).unwrap().running
 }
 
 /// Counts the joint commands `session` sees for both followers.

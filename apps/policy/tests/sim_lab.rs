@@ -53,9 +53,13 @@ fn the_shipped_policy_reaches_the_targets_from_the_console() {
     config.safety.command_timeout_ms = 200.0;
     let robot = config.robot.clone();
     let keys = RobotKeys::new(&robot).unwrap();
-    let node = SimulatedNode::start(config.clone(), &endpoint, SimulatedOptions::with_gentle_operator())
-        .unwrap()
-        .running;
+    let node = SimulatedNode::start(
+        config.clone(),
+        &endpoint,
+        SimulatedOptions::with_gentle_operator().with_motor_comm_timeout_ms(250),
+    )
+    .unwrap()
+    .running;
 
     let checkpoint = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("sim/reach");
     // The node runs in this process, as the lab's real-time part; the policy

@@ -49,9 +49,11 @@ fn demonstrate_train_hand_over_and_take_back() {
     config.robot = "whole_loop".into();
     // Everything of the lab shares this process and two cores: the test is
     // about the policy loop, so the node publishes at 500 Hz and a motor is
-    // stale only after 250 ms (the bus watchdog has tests of its own).
+    // stale only after 500 ms, the motors' own comm-loss timeout with it
+    // (the watchdogs have tests of their own; a loaded CI machine once
+    // tripped the motors' 100 ms here).
     config.publish_divisor = 2;
-    config.safety.stale_motor_ms = 250.0;
+    config.safety.stale_motor_ms = 500.0;
     // The policy learns from teleop recordings: in autonomous mode the
     // followers get the feed-forward they had in teleop (none, as in
     // Enactic's teleop), or the arm the policy drives is not the arm it saw.
@@ -66,7 +68,7 @@ fn demonstrate_train_hand_over_and_take_back() {
     };
     let options = SimulatedOptions {
         operator: Some(operator),
-        ..SimulatedOptions::default()
+        ..SimulatedOptions::default().with_motor_comm_timeout_ms(500)
     };
     let node = SimulatedNode::start(config.clone(), &endpoint, options)
         .unwrap()

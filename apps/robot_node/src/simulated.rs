@@ -23,6 +23,12 @@ pub struct SimulatedOptions {
     /// simulated motors answer from threads that share the machine with
     /// the test (the binary gives 40 % of the period).
     pub reply_timeout: Duration,
+    /// The simulated motors' own comm-loss timeout (their TIMEOUT
+    /// register; `None`: the motors' default, 100 ms). A test that shares
+    /// a loaded machine with the node and is not about the watchdogs
+    /// raises it with the node's `safety.stale_motor_ms`: a motor that
+    /// trips first would hold the arms all the same.
+    pub motor_comm_timeout_ms: Option<u32>,
 }
 
 impl Default for SimulatedOptions {
@@ -30,11 +36,20 @@ impl Default for SimulatedOptions {
         Self {
             operator: None,
             reply_timeout: Duration::from_millis(5),
+            motor_comm_timeout_ms: None,
         }
     }
 }
 
 impl SimulatedOptions {
+    /// With the simulated motors' comm-loss timeout at `timeout_ms`.
+    pub fn with_motor_comm_timeout_ms(self, timeout_ms: u32) -> Self {
+        Self {
+            motor_comm_timeout_ms: Some(timeout_ms),
+            ..self
+        }
+    }
+
     /// With the scripted operator's gentle motion on the leaders.
     pub fn with_gentle_operator() -> Self {
         Self {
@@ -129,6 +144,16 @@ impl SimulatedNode {
             clock.clone(),
             options.reply_timeout,
         )?;
+        if let Some(timeout_ms) = options.motor_comm_timeout_ms {
+            for sim in node.sims() {
+                let mut arm = sim.arm();
+                for i in 0..arm.motors().len() {
+                    if let Some(motor) = arm.motor_mut(i) {
+                        motor.set_comm_timeout_ms(timeout_ms);
+                    }
+                }
+            }
+        }
         let sims = node.sims().iter().map(|s| s.handle()).collect();
         let running = runtime::spawn(node, session, clock).map_err(SimulatedNodeError::Declare)?;
         Ok(Self {

@@ -644,3 +644,22 @@ fn the_frame_tree_is_forward_kinematics_of_published_follower_states() {
     }
     running.stop();
 }
+
+#[test]
+fn the_simulated_motors_comm_timeout_is_an_option_of_the_simulated_node() {
+    let timeouts = |options: SimulatedOptions, name: &str| -> Vec<u32> {
+        let mut config = RobotConfig::default_config();
+        config.robot = format!("test_{name}");
+        let node = SimulatedNode::start(config, &socket(name), options).unwrap();
+        let t = node
+            .sims
+            .iter()
+            .flat_map(|s| s.arm().motors().iter().map(|m| m.comm_timeout_ms()).collect::<Vec<_>>())
+            .collect();
+        node.running.stop();
+        t
+    };
+    assert_eq!(timeouts(SimulatedOptions::default(), "timeout_default"), [100; 32]);
+    let raised = SimulatedOptions::default().with_motor_comm_timeout_ms(250);
+    assert_eq!(timeouts(raised, "timeout_raised"), [250; 32]);
+}

@@ -319,3 +319,38 @@ fn a_stalled_simulator_thread_does_not_trip_the_motors_comm_loss_timer() {
 fn feedback_that_looks_like_a_flash_echo_is_feedback() {
     common::feedback_that_looks_like_a_flash_echo_is_feedback(&buses(true), true);
 }
+
+#[test]
+fn a_raised_timeout_register_lets_the_motors_ride_out_a_longer_silence() {
+    let mut rig = common::Rig::new(&buses(true), true, |_| {});
+    let q0 = openarm_kinematics::JointVector::from_row_slice(&common::HOLD_POSE);
+    rig.start_at(&q0);
+    {
+        let mut sim = rig.sim.arm();
+        for i in 0..sim.motors().len() {
+            sim.motor_mut(i).unwrap().set_comm_timeout_ms(300);
+        }
+    }
+    rig.arm.refresh_all().unwrap();
+    for _ in 0..50 {
+        let cmds = rig.hold_commands(&q0, true);
+        rig.cycle(&cmds);
+    }
+    // 150 ms without a frame: past the default 100 ms, inside 300 ms.
+    rig.clock.advance(Duration::from_millis(150));
+    rig.sim.arm().advance_to(openarm_can::Clock::now(&rig.clock));
+    let report = rig.arm.refresh_all().unwrap();
+    assert!(report.faults.is_empty(), "{report:?}");
+    assert!(rig.sim.arm().motors().iter().all(|m| m.is_enabled()));
+    // 350 ms: past the raised timeout, every motor trips.
+    rig.clock.advance(Duration::from_millis(350));
+    rig.sim.arm().advance_to(openarm_can::Clock::now(&rig.clock));
+    let report = rig.arm.refresh_all().unwrap();
+    assert_eq!(report.faults.len(), 8, "{report:?}");
+    assert!(
+        report
+            .faults
+            .iter()
+            .all(|(_, s)| *s == openarm_can::MotorStatus::CommunicationLost)
+    );
+}

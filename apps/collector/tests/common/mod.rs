@@ -30,11 +30,11 @@ pub fn start_node(name: &str) -> SimulatedNode {
     // machine a 20 ms scheduling gap of the simulated motors' threads is a
     // real stale motor and holds the node (the load test saw it hold a
     // replay here); stale detection has tests of its own (robot_node).
-    config.safety.stale_motor_ms = 250.0;
+    config.safety.stale_motor_ms = 250.0; // and the motors' own comm-loss timeout (100 ms) with it
     SimulatedNode::start(
         config,
         &socket(&format!("{name}-node")),
-        SimulatedOptions::with_gentle_operator(),
+        SimulatedOptions::with_gentle_operator().with_motor_comm_timeout_ms(250),
     )
     .unwrap()
 }

@@ -200,6 +200,18 @@ impl SimMotor {
         }
     }
 
+    /// Set the TIMEOUT register (milliseconds in this simulation; 0
+    /// disables the comm-loss protection), as a register write over CAN
+    /// would, without the frame.
+    pub fn set_comm_timeout_ms(&mut self, timeout_ms: u32) {
+        self.registers.insert(Rid::TIMEOUT.0, RegisterValue::U32(timeout_ms));
+    }
+
+    /// The TIMEOUT register: the comm-loss timeout, ms (0: off).
+    pub fn comm_timeout_ms(&self) -> u32 {
+        self.reg_u32(Rid::TIMEOUT)
+    }
+
     /// Configuration.
     pub fn config(&self) -> &SimMotorConfig {
         &self.config
