@@ -127,13 +127,21 @@ if command -v Xvfb >/dev/null; then
     DISPLAY=":$(cat "$work/display")" in_lab "$bin/openarm-console" --secure "$lab/console" --robot "$robot" \
         --node "$node" --screenshot "$work/console.png" --screenshot-after-secs 8 --json \
         >"$work/console.json" 2>"$work/console.log" || fail "the console failed in the secure profile"
-    python3 - "$work/console.json" <<'EOF' || fail "the console did not see the stack: $(cat "$work/console.json")"
+    python3 - "$work/console.json" "$work/node.log" <<'EOF' || fail "the console did not see the stack: $(cat "$work/console.json")"
 import json, sys
 r = json.loads(open(sys.argv[1]).read().strip().splitlines()[-1])
+node_log = open(sys.argv[2]).read()
 # What reached it through the secure profile: the node's mode and the
 # policy's telemetry (liveness at the screenshot's instant depends on the
-# machine's load, not on the profile).
-assert r["telemetry"] == "policy" and r["mode"] == "autonomous", r
+# machine's load, not on the profile). The mode is autonomous, or hold
+# where the node's own command watchdog held after the hand-over (the
+# policy process starved on a loaded machine: seen while the console
+# starts beside the stack on two cores), which the node's log then names.
+held = "autonomous commands for" in node_log and "; holding" in node_log
+assert r["telemetry"] == "policy", r
+assert r["mode"] == "autonomous" or (r["mode"] == "hold" and held), r
+if r["mode"] == "hold":
+    print("secure-netns-check: the node's command watchdog held the arms after the hand-over (a loaded machine); the console shows it")
 print(f"secure-netns-check: the console saw mode {r['mode']}, policy telemetry; "
       f"live at the screenshot: node {r['node_alive']}, collector {r['collector_alive']}, policy {r['policy_alive']}")
 EOF
