@@ -73,6 +73,11 @@ fn try_to_move(c: &Client, keys: &RobotKeys, n: usize) {
         .session
         .publisher::<JointCommand>(&keys.command("right_follower"), true)
         .unwrap();
+    try_to_move_with(c, keys, &command, n);
+}
+
+/// [`try_to_move`] with a command publisher made (and matched) beforehand.
+fn try_to_move_with(c: &Client, keys: &RobotKeys, command: &openarm_transport::Publisher<JointCommand>, n: usize) {
     let mode = c.session.publisher::<ModeRequest>(&keys.mode_request(), true).unwrap();
     for i in 0..n {
         command.put(&command_msg(i as u64)).unwrap();
@@ -275,7 +280,17 @@ fn only_named_members_move_the_arms_and_only_lab_certificates_connect() {
     // The policy's commands arrive; its mode requests do not.
     let policy = client(&setup.lab.join("policy"), &endpoint, &keys).unwrap();
     let requests_before = counters(stats).1;
-    try_to_move(&policy, &keys, 20);
+    // A put before the node's subscription is known to this new session
+    // goes nowhere (seen on a loaded machine: 3 of 20 arrived): wait for it.
+    let command = policy
+        .session
+        .publisher::<JointCommand>(&keys.command("right_follower"), true)
+        .unwrap();
+    assert!(
+        command.wait_matched(Duration::from_secs(20)),
+        "the policy's command publisher never matched the node's subscription"
+    );
+    try_to_move_with(&policy, &keys, &command, 20);
     let (commands, requests) = counters(stats);
     assert_eq!(commands, 20, "the policy's commands, all of them and only them");
     assert_eq!(requests, requests_before, "a policy's mode requests reached the node");
