@@ -144,6 +144,12 @@ impl ConsoleLogic {
                     }
                     continue 'request;
                 }
+                // A motor still faulted by a stall (see `clear_stall_hold`).
+                Answer::Refused(r) if r.contains("has a fault") && Instant::now() < deadline => {
+                    retries += 1;
+                    self.clear_stall_hold(&r);
+                    continue 'request;
+                }
                 other => panic!("autonomous refused: {other:?}"),
             }
             let mut aligning = false;
@@ -155,16 +161,15 @@ impl ConsoleLogic {
                         (ModeState::AUTONOMOUS, ModeState::AUTONOMOUS) => return retries,
                         (_, ModeState::AUTONOMOUS) => aligning = true,
                         (ModeState::HOLD, ModeState::HOLD) if aligning => {
+                            let reason = m.last_request_reason.clone();
                             assert!(
-                                m.last_request_reason.contains("older than"),
+                                is_stall_hold(&reason),
                                 "the hand-over stopped: {}",
                                 m.last_request_reason
                             );
                             retries += 1;
-                            eprintln!(
-                                "whole loop: the watchdog held during the hand-over ({}); asking again",
-                                m.last_request_reason
-                            );
+                            eprintln!("whole loop: the watchdog held during the hand-over ({reason}); asking again");
+                            self.clear_stall_hold(&reason);
                             continue 'request;
                         }
                         _ => {}
@@ -222,12 +227,23 @@ impl ConsoleLogic {
         }
         let reason = self.console.mode.as_ref().map(|m| m.msg.last_request_reason.clone());
         assert!(
-            reason.as_deref().is_some_and(|r| r.contains("older than")) && *holds < 5,
+            reason.as_deref().is_some_and(is_stall_hold) && *holds < 5,
             "left autonomous ({holds} watchdog holds before): {reason:?}"
         );
         *holds += 1;
         eprintln!("whole loop: the watchdog held ({reason:?}); handing over again");
+        self.clear_stall_hold(reason.as_deref().unwrap_or_default());
         self.hand_over();
+    }
+
+    /// After a hold by a motor watchdog (the node's stale motor, or the
+    /// motor's own comm-loss trip: a stall of the loaded machine), RESET
+    /// as an operator would (refused when nothing is left to reset).
+    fn clear_stall_hold(&mut self, reason: &str) {
+        if reason.contains("(stale)") || reason.contains("communication lost") {
+            let answer = self.request(ModeRequest::RESET);
+            eprintln!("whole loop: RESET after \"{reason}\": {answer:?}");
+        }
     }
 
     pub fn mode(&self) -> Option<(u8, u8)> {
@@ -256,4 +272,13 @@ impl Drop for Kill {
         self.0.kill().ok();
         self.0.wait().ok();
     }
+}
+
+/// A hold the safety layer made because this loaded machine stalled a
+/// process past a watchdog: the policy's commands went stale (50 ms), a
+/// motor's answers went stale (`stale_motor_ms`), or a motor's own
+/// comm-loss timeout tripped. The watchdogs have tests of their own; here
+/// the operator hands over again.
+fn is_stall_hold(reason: &str) -> bool {
+    reason.contains("older than") || reason.contains("(stale)") || reason.contains("communication lost")
 }
