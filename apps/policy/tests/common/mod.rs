@@ -219,7 +219,7 @@ impl ConsoleLogic {
     /// While the policy drives: if the node left autonomous because the
     /// policy's commands went stale (a starved policy process on a loaded
     /// machine: the watchdog working), hand over again, as an operator
-    /// would, at most five times in all (`holds` counts them); any other
+    /// would, at most ten times in all (a fresh CI machine beside the hog held six times in one run) (`holds` counts them); any other
     /// stop fails with the node's reason.
     pub fn keep_autonomous(&mut self, holds: &mut usize) {
         if self.mode() == Some((ModeState::AUTONOMOUS, ModeState::AUTONOMOUS)) {
@@ -227,7 +227,7 @@ impl ConsoleLogic {
         }
         let reason = self.console.mode.as_ref().map(|m| m.msg.last_request_reason.clone());
         assert!(
-            reason.as_deref().is_some_and(is_stall_hold) && *holds < 5,
+            reason.as_deref().is_some_and(is_stall_hold) && *holds < 10,
             "left autonomous ({holds} watchdog holds before): {reason:?}"
         );
         *holds += 1;
