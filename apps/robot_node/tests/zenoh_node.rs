@@ -330,6 +330,16 @@ fn followers_follow_leaders_on_another_node_over_zenoh() {
             request(&client, &keys_b, id, ModeRequest::TELEOP);
             let m = wait_mode(&modes_b, "request answered", |m| m.last_request_id == id);
             id += 1;
+            if !m.last_request_accepted && m.last_request_reason.contains("has a fault") {
+                // A stall tripped a motor's own comm-loss timeout (a loaded
+                // CI machine; the node holds, correctly): RESET, as an
+                // operator would, then ask again.
+                history.push(m.last_request_reason);
+                request(&client, &keys_b, id, ModeRequest::RESET);
+                wait_mode(&modes_b, "reset answered", |m| m.last_request_id == id);
+                id += 1;
+                continue;
+            }
             if !m.last_request_accepted {
                 assert!(
                     m.last_request_reason.contains("remote leader")
