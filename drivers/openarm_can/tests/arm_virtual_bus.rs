@@ -337,15 +337,11 @@ fn a_raised_timeout_register_lets_the_motors_ride_out_a_longer_silence() {
         rig.cycle(&cmds);
     }
     // 150 ms without a frame: past the default 100 ms, inside 300 ms.
-    rig.clock.advance(Duration::from_millis(150));
-    rig.sim.arm().advance_to(openarm_can::Clock::now(&rig.clock));
-    let report = rig.arm.refresh_all().unwrap();
+    let report = common::stall_then_refresh(&mut rig, Duration::from_millis(150));
     assert!(report.faults.is_empty(), "{report:?}");
     assert!(rig.sim.arm().motors().iter().all(|m| m.is_enabled()));
     // 350 ms: past the raised timeout, every motor trips.
-    rig.clock.advance(Duration::from_millis(350));
-    rig.sim.arm().advance_to(openarm_can::Clock::now(&rig.clock));
-    let report = rig.arm.refresh_all().unwrap();
+    let report = common::stall_then_refresh(&mut rig, Duration::from_millis(350));
     assert_eq!(report.faults.len(), 8, "{report:?}");
     assert!(
         report

@@ -201,6 +201,16 @@ pub fn track_trajectory(buses: Buses, fd: bool) {
     assert!(worst < 0.05, "tracking error {worst} rad");
 }
 
+/// No frame on the bus for `stall` (the controller stalls), then a refresh
+/// of every motor: its report. The stall is integrated before the refresh:
+/// in the VM (TCG) the simulated steps can take longer than the refresh's
+/// real-time deadline.
+pub fn stall_then_refresh(rig: &mut Rig, stall: Duration) -> openarm_can::CycleReport {
+    rig.clock.advance(stall);
+    rig.sim.arm().advance_to(openarm_can::Clock::now(&rig.clock));
+    rig.arm.refresh_all().unwrap()
+}
+
 /// No command for longer than the motor's TIMEOUT: the motor disables
 /// itself and reports 0xD; the driver reports it as a fault.
 pub fn comm_loss_is_reported(buses: Buses, fd: bool) {
@@ -213,11 +223,7 @@ pub fn comm_loss_is_reported(buses: Buses, fd: bool) {
         rig.cycle(&cmds);
     }
     // The controller stalls: 150 ms without a frame (TIMEOUT = 100 ms).
-    rig.clock.advance(Duration::from_millis(150));
-    // Integrate the stall here, before the refresh: in the VM (TCG) the 150
-    // simulated steps can take longer than the refresh's real-time deadline.
-    rig.sim.arm().advance_to(openarm_can::Clock::now(&rig.clock));
-    let report = rig.arm.refresh_all().unwrap();
+    let report = stall_then_refresh(&mut rig, Duration::from_millis(150));
     assert_eq!(report.faults.len(), 8, "{report:?}");
     assert!(report.faults.iter().all(|(_, s)| *s == MotorStatus::CommunicationLost));
     assert!(!rig.sim.arm().motors().iter().any(|m| m.is_enabled()));
