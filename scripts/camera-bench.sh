@@ -75,7 +75,7 @@ for spec in "${runs[@]}"; do
   run="$work/run$cameras-$niceness-$node_mode"
   mkdir -p "$run"
   endpoint="unixsock-stream/$run/node.sock"
-  node_cmd=("$bin/openarm-node" --sim --robot bench --listen "$endpoint" --stale-motor-ms 250 \
+  node_cmd=("$bin/openarm-node" --sim --robot bench --listen "$endpoint" --stale-motor-ms 250 --sim-motor-timeout-ms 250 \
     --duration-secs $((secs + 60)))
   others=()
   case $node_mode in

@@ -60,7 +60,7 @@ record_for() { sleep "$1"; }
     --start "replay test" --duration-secs 3 --no-fsync 2>"$work/first.log" &
 first=$!
 pids+=($first)
-"$bin/openarm-node" --sim --robot "$robot" --listen "$node" --stale-motor-ms 250 \
+"$bin/openarm-node" --sim --robot "$robot" --listen "$node" --stale-motor-ms 250 --sim-motor-timeout-ms 250 \
     --sim-fault right_follower:j4:over-current@30 --duration-secs 120 2>"$work/node.log" &
 pids+=($!)
 wait_for "$work/node.log" "Ctrl-C to stop" 60

@@ -43,7 +43,7 @@ node="unixsock-stream/$tmp/node.sock"
 # sent the node to hold in three CI runs ("right_leader: j1 (0x01): no
 # answer (stale)"). Here a motor is stale after 250 ms, as in run-sim.sh and
 # the policy's whole-loop test; stale detection has tests of its own.
-"$bin/openarm-node" --sim --stale-motor-ms 250 --robot "$robot" --listen "$node" >"$tmp/node.log" 2>&1 &
+"$bin/openarm-node" --sim --stale-motor-ms 250 --sim-motor-timeout-ms 250 --robot "$robot" --listen "$node" >"$tmp/node.log" 2>&1 &
 pids+=($!)
 "$bin/collector" record --dataset demo --datasets-dir "$tmp/datasets" --robot "$robot" --node "$node" \
   --no-fsync >"$tmp/collector.log" 2>&1 &

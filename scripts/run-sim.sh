@@ -62,7 +62,7 @@ if "$bin/openarm-node" --sim --no-operator --robot rt_probe --listen "unixsock-s
 else
   echo "run-sim: the node's control loop runs with ordinary scheduling (SCHED_FIFO is not allowed here; openarm-node --help, --realtime-priority)"
 fi
-"$bin/openarm-node" --sim --stale-motor-ms 250 "${node_rt[@]}" &
+"$bin/openarm-node" --sim --stale-motor-ms 250 --sim-motor-timeout-ms 250 "${node_rt[@]}" &
 pids+=($!)
 "$bin/collector" record --dataset sim &
 pids+=($!)

@@ -64,7 +64,7 @@ node=quic/10.231.0.1:7447
 # wait_for FILE PATTERN SECS
 source scripts/lib/wait-for.sh
 
-ip netns exec "$robot_ns" "$bin/openarm-node" --sim --robot "$robot" --secure "$lab/node" --listen "$node" --stale-motor-ms 250 \
+ip netns exec "$robot_ns" "$bin/openarm-node" --sim --robot "$robot" --secure "$lab/node" --listen "$node" --stale-motor-ms 250 --sim-motor-timeout-ms 250 \
     --duration-secs 300 --json >"$work/node.json" 2>"$work/node.log" &
 pids+=($!)
 node_pid=$!

@@ -29,12 +29,14 @@ if $under_load; then
   hog=$!
   trap 'kill "$hog" 2>/dev/null || true' EXIT
   echo "test.sh: cargo test --workspace with stress-ng --cpu $(nproc) beside it"
-  cargo test --workspace
+  # Every test binary runs even after one fails: a red run names all its
+  # failures at once (still red, at the end).
+  cargo test --workspace --no-fail-fast
   kill "$hog" 2>/dev/null || true
   wait "$hog" 2>/dev/null || true
   trap - EXIT
 else
-  cargo test --workspace
+  cargo test --workspace --no-fail-fast
 fi
 # The wire contract, decoded by an independent implementation.
 cargo run -q -p openarm_msgs --example dump_samples | python3 crates/openarm_msgs/tests/check_with_mcap_ros2.py

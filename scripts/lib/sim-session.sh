@@ -16,7 +16,7 @@ trap sim_session_cleanup EXIT
 start_sim_cameras() {
     local robot=$1 camera
     endpoint="unixsock-stream/$work/node.sock"
-    "$bin/openarm-node" --sim --robot "$robot" --listen "$endpoint" --stale-motor-ms 250 --duration-secs 300 \
+    "$bin/openarm-node" --sim --robot "$robot" --listen "$endpoint" --stale-motor-ms 250 --sim-motor-timeout-ms 250 --duration-secs 300 \
         2>"$work/node.log" &
     pids+=($!)
     "$bin/openarm-camera" --sim --robot "$robot" --node "$endpoint" 2>"$work/camera.log" &

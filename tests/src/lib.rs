@@ -222,27 +222,44 @@ pub fn record_episode(dir: &Path, robot: &str, states: u64, drive: Drive) -> Res
         Drive::Teleop => ModeRequest::TELEOP,
         Drive::Autonomous => ModeRequest::AUTONOMOUS,
     };
-    // The mode, asked again until the node is there (a refusal names why).
+    // The mode, asked again until the node is there: after a refusal (no
+    // valid feedback yet, a motor's fault) or a hand-over the node gave up
+    // (a watchdog on a loaded machine), with a RESET first where a
+    // watchdog stopped it, as an operator would.
     let mut id = 1;
+    let mut asking = mode;
+    let mut setbacks = Vec::new();
     'mode: loop {
         requests
             .put(&ModeRequest {
                 header: Header::default(),
                 request_id: id,
-                mode,
+                mode: asking,
                 requester: "session fixture".into(),
             })
             .map_err(ctx("mode request"))?;
         loop {
-            let m = modes
-                .recv_timeout(left())
-                .map_err(|_| format!("mode {mode} not reached within 60 s (last request {id})"))?;
-            if m.last_request_id == id && !m.last_request_accepted {
-                id += 1;
+            let m = modes.recv_timeout(left()).map_err(|_| {
+                format!("mode {mode} not reached within 60 s (last request {id}; setbacks {setbacks:?})")
+            })?;
+            if m.last_request_id != id {
+                continue;
+            }
+            if asking == ModeRequest::RESET {
+                (id, asking) = (id + 1, mode);
                 continue 'mode;
             }
-            if m.last_request_id == id && m.mode == mode {
+            if m.last_request_accepted && m.mode == mode {
                 break 'mode;
+            }
+            let abandoned = m.last_request_accepted && m.target_mode != mode;
+            if !m.last_request_accepted || abandoned {
+                if robot_node::simulated::is_watchdog_reason(&m.last_request_reason) {
+                    asking = ModeRequest::RESET;
+                }
+                setbacks.push(m.last_request_reason);
+                id += 1;
+                continue 'mode;
             }
         }
     }

@@ -321,6 +321,20 @@ pub fn drive_followers(
             if asked && state.last_request_id == request_id && state.mode == ModeRequest::AUTONOMOUS {
                 report.align_s = began.elapsed().as_secs_f64();
             }
+            // Accepted, then the ramp given up (a watchdog, a fault, a
+            // stop): the node holds and says why; waiting on gains nothing.
+            if asked
+                && state.last_request_id == request_id
+                && state.last_request_accepted
+                && state.mode != ModeRequest::AUTONOMOUS
+                && state.target_mode != ModeRequest::AUTONOMOUS
+            {
+                return Err(ReplayError::Refused(format!(
+                    "the node gave up aligning the followers (mode {}): {}",
+                    ModeState::mode_name(state.mode),
+                    state.last_request_reason
+                )));
+            }
         }
         if report.align_s > 0.0 {
             break;
@@ -351,8 +365,9 @@ pub fn drive_followers(
         while let Ok(state) = modes.try_recv() {
             if state.mode != ModeRequest::AUTONOMOUS && report.interrupted.is_none() {
                 report.interrupted = Some(format!(
-                    "the node left autonomous mode (mode {}): {}",
-                    state.mode, state.last_request_reason
+                    "the node left autonomous mode (now {}): {}",
+                    ModeState::mode_name(state.mode),
+                    state.last_request_reason
                 ));
             }
         }

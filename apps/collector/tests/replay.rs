@@ -10,12 +10,12 @@ use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use collector::replay::{DriveOptions, RepublishOptions, drive_followers, republish};
+use collector::replay::{DriveOptions, DriveReport, ReplayError, RepublishOptions, drive_followers, republish};
 use common::*;
 use openarm_episode::{Episode, EpisodeStart, EpisodeWriter, Label, RobotInfo, WriterOptions};
 use openarm_msgs::keys::RobotKeys;
 use openarm_msgs::{ArmState, Header, ModeRequest, ModeState, NodeInfo, Time};
-use openarm_transport::{Session, client_config};
+use openarm_transport::{Session, Subscription, client_config};
 
 fn state(arm: &str, seq: u64, q: [f64; 8], t_ns: u64) -> ArmState {
     let stamp = Time::from_nanos(t_ns);
@@ -86,6 +86,19 @@ fn write_episode(path: &std::path::Path, info: &NodeInfo, secs: f64, trajectory:
     w.finish(&end).unwrap();
 }
 
+/// Mode states as they come.
+fn mode_states(session: &Session, keys: &RobotKeys) -> (std::sync::mpsc::Receiver<ModeState>, Subscription) {
+    let (tx, rx) = std::sync::mpsc::channel::<ModeState>();
+    let sub = session
+        .subscribe::<ModeState, _>(&keys.mode_state(), move |_, m| {
+            if let Ok(m) = m {
+                tx.send(m).ok();
+            }
+        })
+        .unwrap();
+    (rx, sub)
+}
+
 fn node_info(session: &Session, robot: &str) -> NodeInfo {
     let keys = RobotKeys::new(robot).unwrap();
     session.get(&keys.node_info(), Duration::from_secs(10)).unwrap()
@@ -151,6 +164,65 @@ fn republish_sends_the_recorded_bytes_and_leaves_inputs_out() {
     node.running.stop();
 }
 
+/// [`drive_followers`], driven again when the node held for one of its
+/// watchdogs. This test's threads share a loaded machine (CI runs the suite
+/// beside a CPU hog): a stall past the node's 50 ms command watchdog, or
+/// past a simulated motor's comm-loss timeout, holds the arms, correctly,
+/// and the drive reports it. The watchdogs have tests of their own; here,
+/// as an operator would, RESET (awaited by its id) and drive again. Any
+/// other stop fails the test.
+fn drive_riding_out_stalls(
+    episode: &Episode,
+    session: &Session,
+    keys: &RobotKeys,
+    options: &DriveOptions,
+) -> DriveReport {
+    let requests = session.publisher::<ModeRequest>(&keys.mode_request(), true).unwrap();
+    let (answers, _answers) = mode_states(session, keys);
+    assert!(requests.wait_matched(Duration::from_secs(10)));
+    let stop = AtomicBool::new(false);
+    let mut setbacks = Vec::new();
+    loop {
+        let reason = match drive_followers(episode, session, options, &stop) {
+            Ok(report) => match report.interrupted {
+                None => {
+                    if !setbacks.is_empty() {
+                        eprintln!("drove after {} watchdog holds: {setbacks:?}", setbacks.len());
+                    }
+                    return report;
+                }
+                Some(reason) => reason,
+            },
+            Err(ReplayError::Refused(reason)) => reason,
+            Err(e) => panic!("{e}"),
+        };
+        assert!(
+            robot_node::simulated::is_watchdog_reason(&reason) && setbacks.len() < 5,
+            "{reason} (after {} watchdog holds: {setbacks:?})",
+            setbacks.len()
+        );
+        setbacks.push(reason);
+        // RESET clears a motor's comm-loss fault (refused, harmlessly, when
+        // there is nothing to clear); its answer comes before driving again.
+        let id = 1_000 + setbacks.len() as u64;
+        requests
+            .put(&ModeRequest {
+                header: Header::default(),
+                request_id: id,
+                mode: ModeRequest::RESET,
+                requester: "replay test".into(),
+            })
+            .unwrap();
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while answers
+            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+            .expect("the node answers a RESET")
+            .last_request_id
+            != id
+        {}
+    }
+}
+
 #[test]
 fn driving_the_followers_aligns_first_then_follows() {
     let node = start_node("drive");
@@ -184,17 +256,16 @@ fn driving_the_followers_aligns_first_then_follows() {
         })
         .unwrap();
     let stop = AtomicBool::new(false);
-    let report = drive_followers(
+    let report = drive_riding_out_stalls(
         &episode,
         &session,
+        &keys,
         &DriveOptions {
             speed: 1.0,
             robot: node.robot.clone(),
             align_timeout: Duration::from_secs(30),
         },
-        &stop,
-    )
-    .unwrap();
+    );
     assert!(report.interrupted.is_none(), "{:?}", report.interrupted);
     assert!(report.align_s > 0.0 && report.points > 50, "{report:?}");
     // The node ramped (hold → autonomous), then followed to the last pose.
@@ -244,5 +315,62 @@ fn driving_the_followers_aligns_first_then_follows() {
     )
     .unwrap_err();
     assert!(err.to_string().contains("rate_hz: dataset 250, robot 1000"), "{err}");
+    node.running.stop();
+}
+
+#[test]
+fn a_ramp_the_node_gives_up_is_reported_with_its_reason() {
+    let node = start_node("drive-fault");
+    let dir = tempfile::tempdir().unwrap();
+    let session = Session::open(client_config(&[&node.endpoint], None).unwrap()).unwrap();
+    let info = node_info(&session, &node.robot);
+    let keys = RobotKeys::new(&node.robot).unwrap();
+    // A first pose 1.2 rad of elbow away: the 0.5 rad/s ramp takes seconds.
+    let path = dir.path().join("far.mcap");
+    write_episode(&path, &info, 0.5, |_| [0.0, 0.0, 0.0, 1.2, 0.0, 0.0, 0.0, 0.0]);
+    let episode = Episode::open(&path).unwrap();
+    let (modes, _modes) = mode_states(&session, &keys);
+    let right_follower = robot_node::config::RobotConfig::default_config()
+        .bus
+        .iter()
+        .position(|b| b.name == "right_follower")
+        .unwrap();
+    let stop = AtomicBool::new(false);
+    let outcome = std::thread::scope(|scope| {
+        let drive = scope.spawn(|| {
+            drive_followers(
+                &episode,
+                &session,
+                &DriveOptions {
+                    speed: 1.0,
+                    robot: node.robot.clone(),
+                    align_timeout: Duration::from_secs(60),
+                },
+                &stop,
+            )
+        });
+        // Once the node ramps towards the first pose, the right follower's
+        // elbow trips over-current: the node gives the ramp up and holds.
+        let deadline = Instant::now() + Duration::from_secs(60);
+        loop {
+            let m = modes
+                .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+                .expect("the node never ramped towards autonomous");
+            if m.mode == ModeRequest::HOLD && m.target_mode == ModeRequest::AUTONOMOUS {
+                break;
+            }
+        }
+        node.sims[right_follower]
+            .arm()
+            .inject_fault(3, openarm_can::sim::MotorFault::OverCurrent);
+        drive.join().unwrap()
+    });
+    let err = outcome.expect_err("the drive went on after the node gave the ramp up");
+    let text = err.to_string();
+    assert!(
+        text.contains("gave up aligning the followers (mode hold)")
+            && text.contains("right_follower: j4 (0x04): over-current"),
+        "{text}"
+    );
     node.running.stop();
 }

@@ -416,6 +416,17 @@ fn after_a_failed_step_the_next_hand_over_approaches_and_commands_again() {
                 && m.msg.last_request_reason.contains("older than")
         })
     };
+    // During a hand-over any watchdog may hold a loaded machine: a starved
+    // approach (the command watchdog), or a starved motor thread (a stale
+    // motor, a motor's comm-loss trip, which RESET clears).
+    let held_by_a_watchdog = |c: &operator_ui::model::Console| {
+        c.mode.as_ref().and_then(|m| {
+            (m.msg.mode == ModeState::HOLD
+                && m.msg.target_mode == ModeState::HOLD
+                && robot_node::simulated::is_watchdog_reason(&m.msg.last_request_reason))
+            .then(|| m.msg.last_request_reason.clone())
+        })
+    };
     let hand_over_until_a_failed_step = |console: &mut ConsoleLogic, what: &str| {
         let failed = running.stats().failed_steps.load(Ordering::SeqCst);
         let deadline = Instant::now() + common::PATIENCE;
@@ -428,6 +439,9 @@ fn after_a_failed_step_the_next_hand_over_approaches_and_commands_again() {
                 Answer::Accepted => {}
                 other if Instant::now() < deadline => {
                     eprintln!("{what}: {other:?}; asking again");
+                    if let Answer::Refused(reason) = &other {
+                        console.clear_stall_hold(reason);
+                    }
                     console.wait_for("a moment", {
                         let again = Instant::now() + Duration::from_millis(100);
                         move || Instant::now() >= again
@@ -437,16 +451,18 @@ fn after_a_failed_step_the_next_hand_over_approaches_and_commands_again() {
                 other => panic!("{what}: autonomous refused: {other:?}"),
             }
             console.until(what, |c| {
-                running.stats().failed_steps.load(Ordering::SeqCst) > failed || hold_of_the_watchdog(c)
+                running.stats().failed_steps.load(Ordering::SeqCst) > failed || held_by_a_watchdog(c).is_some()
             });
             if running.stats().failed_steps.load(Ordering::SeqCst) > failed {
                 return;
             }
             assert!(
                 Instant::now() < deadline,
-                "{what}: the watchdog kept holding the approach"
+                "{what}: the watchdogs kept holding the approach"
             );
-            eprintln!("{what}: the watchdog held the approach; asking again");
+            let reason = held_by_a_watchdog(&console.console).unwrap_or_default();
+            eprintln!("{what}: a watchdog held the approach ({reason}); asking again");
+            console.clear_stall_hold(&reason);
         }
     };
     hand_over_until_a_failed_step(&mut console, "the first hand-over's failed step");

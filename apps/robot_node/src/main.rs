@@ -54,6 +54,15 @@ struct Args {
     /// without being silent: scripts/run-sim.sh passes 250.
     #[arg(long, value_name = "MS")]
     stale_motor_ms: Option<f64>,
+    /// With --sim: the simulated motors' comm-loss timeout (their TIMEOUT
+    /// register; the simulation's default is 100 ms: the real register's
+    /// unit and factory value are not documented, see docs/hardware.md). A
+    /// motor that hears no command for this long trips "communication
+    /// lost" (0xD) and needs a RESET. Raise it with --stale-motor-ms on a
+    /// busy machine, or the motors trip before the node's own watchdog:
+    /// scripts/run-sim.sh passes 250 for both. 0 turns it off.
+    #[arg(long, requires = "sim", value_name = "MS", value_parser = clap::value_parser!(u32).range(0..=60_000))]
+    sim_motor_timeout_ms: Option<u32>,
     /// With --sim: a fault drill, `ARM:MOTOR:FAULT@SECS` (repeatable): the
     /// simulated motor MOTOR (j1..j7, gripper) of ARM trips FAULT
     /// (over-current, over-temperature or no-answer) SECS seconds after the
@@ -436,6 +445,9 @@ fn run(args: Args) -> Result<ExitCode> {
         _ => open(),
     }
     .context("cannot start the robot")?;
+    if let Some(timeout_ms) = args.sim_motor_timeout_ms {
+        node.set_sim_motor_comm_timeout_ms(timeout_ms);
+    }
     let mut drills = Vec::new();
     for f in &args.sim_fault {
         let i = config

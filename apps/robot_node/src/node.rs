@@ -420,6 +420,21 @@ impl RobotNode {
         &self.sims
     }
 
+    /// Set every simulated motor's comm-loss timeout (its TIMEOUT register)
+    /// to `timeout_ms` (0 turns the protection off); nothing on hardware,
+    /// whose motors keep what was written to them. Call it between
+    /// [`RobotNode::open`] and the loop's start.
+    pub fn set_sim_motor_comm_timeout_ms(&self, timeout_ms: u32) {
+        for sim in &self.sims {
+            let mut arm = sim.arm();
+            for i in 0..arm.motors().len() {
+                if let Some(motor) = arm.motor_mut(i) {
+                    motor.set_comm_timeout_ms(timeout_ms);
+                }
+            }
+        }
+    }
+
     /// The virtual buses of a simulated robot (empty on hardware), to inject
     /// bus faults in tests.
     pub fn virtual_buses(&self) -> &[VirtualBus] {

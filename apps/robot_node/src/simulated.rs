@@ -145,14 +145,7 @@ impl SimulatedNode {
             options.reply_timeout,
         )?;
         if let Some(timeout_ms) = options.motor_comm_timeout_ms {
-            for sim in node.sims() {
-                let mut arm = sim.arm();
-                for i in 0..arm.motors().len() {
-                    if let Some(motor) = arm.motor_mut(i) {
-                        motor.set_comm_timeout_ms(timeout_ms);
-                    }
-                }
-            }
+            node.set_sim_motor_comm_timeout_ms(timeout_ms);
         }
         let sims = node.sims().iter().map(|s| s.handle()).collect();
         let running = runtime::spawn(node, session, clock).map_err(SimulatedNodeError::Declare)?;
@@ -162,5 +155,66 @@ impl SimulatedNode {
             robot,
             sims,
         })
+    }
+}
+
+/// Whether the node's hold or refusal `reason` names one of its watchdogs:
+/// the autonomous commands went stale ("… older than N ms"), a motor's
+/// answers or a remote leader's states went stale ("(stale)"), or a
+/// motor's own comm-loss timeout tripped ("communication lost", a fault
+/// RESET clears). Over-current, heat, limits, jumps and operators' stops
+/// are not watchdogs.
+///
+/// A simulated lab that shares a loaded machine sees these holds when a
+/// thread is starved, with nothing wrong with the arms: its tests and
+/// scripted operators RESET and ask again (the watchdogs have tests of
+/// their own). On real arms they are events to look into, not to retry.
+pub fn is_watchdog_reason(reason: &str) -> bool {
+    reason.contains(" older than ") || reason.contains("(stale)") || reason.contains("communication lost")
+}
+
+#[cfg(test)]
+mod tests {
+    use openarm_can::MotorStatus;
+
+    use super::is_watchdog_reason;
+    use crate::control::ArmFault;
+
+    #[test]
+    fn the_watchdogs_reasons_are_told_from_the_other_stops() {
+        let stale = ArmFault::Stale { motor: 1 }.to_string();
+        let lost = ArmFault::Motor {
+            motor: 0,
+            status: MotorStatus::CommunicationLost,
+        }
+        .to_string();
+        let remote = ArmFault::RemoteSilent.to_string();
+        for watchdog in [&stale, &lost, &remote] {
+            assert!(
+                is_watchdog_reason(&format!("right_follower: {watchdog}; holding")),
+                "{watchdog}"
+            );
+        }
+        let hot = ArmFault::Motor {
+            motor: 3,
+            status: MotorStatus::MosOverTemperature,
+        }
+        .to_string();
+        let current = ArmFault::Motor {
+            motor: 3,
+            status: MotorStatus::OverCurrent,
+        }
+        .to_string();
+        for other in [
+            hot.as_str(),
+            current.as_str(),
+            "bus-off",
+            "e-stop is latched: send RESET first",
+        ] {
+            assert!(
+                !is_watchdog_reason(&format!("left_follower: {other}; holding")),
+                "{other}"
+            );
+        }
     }
 }

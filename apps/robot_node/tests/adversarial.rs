@@ -285,6 +285,8 @@ fn every_frame_the_node_puts_on_the_bus_is_bounded_under_attack() {
             &endpoint,
             "--stale-motor-ms",
             "250",
+            "--sim-motor-timeout-ms",
+            "250",
         ])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -368,6 +370,10 @@ fn every_frame_the_node_puts_on_the_bus_is_bounded_under_attack() {
         })
         .collect();
     let mode_pub = session.publisher::<ModeRequest>(&keys.mode_request(), true).unwrap();
+    assert!(
+        mode_pub.wait_matched(Duration::from_secs(30)),
+        "the node subscribes to mode requests"
+    );
     let mut request_id = 0;
     let mut request = |mode: u8| {
         request_id += 1;
@@ -379,6 +385,7 @@ fn every_frame_the_node_puts_on_the_bus_is_bounded_under_attack() {
                 requester: "adversary".into(),
             })
             .unwrap();
+        request_id
     };
     let wait_positions = || {
         let usable = |p: &BTreeMap<String, Vec<f64>>| {
@@ -414,13 +421,26 @@ fn every_frame_the_node_puts_on_the_bus_is_bounded_under_attack() {
     };
     // 1. Teleop (the scripted operator moves the leaders), under a storm of
     //    wild commands the node must ignore or refuse.
-    request(ModeRequest::TELEOP);
-    assert!(
-        wait_mode(&modes, Instant::now() + Duration::from_secs(60), |m| m.mode
-            == ModeRequest::TELEOP)
-        .is_some(),
-        "teleop never started"
-    );
+    //    Asked again after a refusal (no valid feedback yet) or a hand-over
+    //    the node gave up (a motor's comm watchdog on a loaded machine),
+    //    with a RESET first, as an operator would.
+    let mut setbacks = Vec::new();
+    for attempt in 0..10 {
+        if attempt > 0 {
+            request(ModeRequest::RESET);
+        }
+        let id = request(ModeRequest::TELEOP);
+        let answer = wait_mode(&modes, Instant::now() + Duration::from_secs(60), |m| {
+            m.last_request_id == id
+                && (m.mode == ModeRequest::TELEOP || !m.last_request_accepted || m.target_mode != ModeRequest::TELEOP)
+        });
+        match answer {
+            Some(m) if m.mode == ModeRequest::TELEOP => break,
+            Some(m) => setbacks.push(m.last_request_reason),
+            None => panic!("request {id} (teleop) was never answered; setbacks: {setbacks:?}"),
+        }
+    }
+    assert!(setbacks.len() < 10, "teleop never started: {setbacks:?}");
     let until = Instant::now() + Duration::from_millis(1500);
     while Instant::now() < until {
         seq += 1;

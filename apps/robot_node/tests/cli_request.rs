@@ -25,6 +25,24 @@ fn spawn_node(robot: &str, endpoint: &str, extra: &[&str], stderr: std::process:
         .unwrap()
 }
 
+/// `openarm-node --robot <robot> request <mode> --node <endpoint>`, waiting
+/// up to `timeout_secs` for the answer.
+fn ask_node(robot: &str, endpoint: &str, mode: &str, timeout_secs: &str) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_openarm-node"))
+        .args([
+            "--robot",
+            robot,
+            "request",
+            mode,
+            "--node",
+            endpoint,
+            "--timeout-secs",
+            timeout_secs,
+        ])
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn request_prints_the_answer_and_sets_the_exit_code() {
     let endpoint = endpoint("cli");
@@ -34,21 +52,7 @@ fn request_prints_the_answer_and_sets_the_exit_code() {
     let running = SimulatedNode::start(config, &endpoint, SimulatedOptions::default())
         .unwrap()
         .running;
-    let ask = |mode: &str| {
-        Command::new(env!("CARGO_BIN_EXE_openarm-node"))
-            .args([
-                "--robot",
-                "cli_test",
-                "request",
-                mode,
-                "--node",
-                &endpoint,
-                "--timeout-secs",
-                "20",
-            ])
-            .output()
-            .unwrap()
-    };
+    let ask = |mode: &str| ask_node("cli_test", &endpoint, mode, "20");
     let o = ask("autonomous");
     assert_eq!(o.status.code(), Some(3), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stdout).contains("refused: autonomous needs a live command stream"));
@@ -175,7 +179,7 @@ fn the_node_logs_every_change_of_mode_with_its_reason() {
     let mut node = spawn_node(
         "cli_log",
         &endpoint,
-        &["--stale-motor-ms", "250"],
+        &["--stale-motor-ms", "250", "--sim-motor-timeout-ms", "250"],
         std::process::Stdio::piped(),
     );
     let (tx, lines) = std::sync::mpsc::channel::<String>();
@@ -199,19 +203,7 @@ fn the_node_logs_every_change_of_mode_with_its_reason() {
         }
     };
     let ask = |mode: &str| {
-        let o = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
-            .args([
-                "--robot",
-                "cli_log",
-                "request",
-                mode,
-                "--node",
-                &endpoint,
-                "--timeout-secs",
-                "30",
-            ])
-            .output()
-            .unwrap();
+        let o = ask_node("cli_log", &endpoint, mode, "30");
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     };
     ask("teleop");
@@ -253,6 +245,60 @@ fn stale_motor_ms_overrides_the_configuration_the_node_runs() {
 }
 
 #[test]
+fn sim_motor_timeout_ms_sets_how_long_the_simulated_motors_ride_out_a_silence() {
+    // The whole node stopped (SIGSTOP) for 400 ms: its simulated motors hear
+    // no command for that long. At the default 100 ms comm-loss timeout they
+    // trip, and teleop is refused with the fault; at 5000 ms they ride it
+    // out. The node's own stale-motor watchdog is out of the way in both.
+    for (robot, raised) in [("cli_motor_default", false), ("cli_motor_raised", true)] {
+        let endpoint = endpoint(robot);
+        let mut extra = vec!["--stale-motor-ms", "5000"];
+        if raised {
+            extra.extend(["--sim-motor-timeout-ms", "5000"]);
+        }
+        let mut node = spawn_node(robot, &endpoint, &extra, std::process::Stdio::null());
+        let session =
+            Session::open(openarm_transport::client_config(&[&endpoint], Some(Duration::from_secs(60))).unwrap())
+                .unwrap();
+        let keys = openarm_msgs::keys::RobotKeys::new(robot).unwrap();
+        let (tx, states) = std::sync::mpsc::channel();
+        let _states = session
+            .subscribe::<openarm_msgs::ArmState, _>(&keys.all_arm_states(), move |_, s| {
+                tx.send(s.is_ok()).ok();
+            })
+            .unwrap();
+        assert!(
+            states.recv_timeout(Duration::from_secs(60)).is_ok(),
+            "{robot}: the loop never published a state"
+        );
+        let signal = |sig: &str| {
+            let ok = Command::new("kill")
+                .args([sig, &node.id().to_string()])
+                .status()
+                .unwrap()
+                .success();
+            assert!(ok, "kill {sig}");
+        };
+        signal("-STOP");
+        std::thread::sleep(Duration::from_millis(400)); // the silence itself, not a wait for an event
+        signal("-CONT");
+        let o = ask_node(robot, &endpoint, "teleop", "30");
+        node.kill().ok();
+        node.wait().ok();
+        let answer = String::from_utf8_lossy(&o.stdout).into_owned();
+        if raised {
+            assert!(o.status.success() && answer.contains("accepted"), "{robot}: {answer}");
+        } else {
+            assert_eq!(o.status.code(), Some(3), "{robot}: {answer}");
+            assert!(
+                answer.contains("has a fault") && answer.contains("communication lost (0xD)"),
+                "{robot}: {answer}"
+            );
+        }
+    }
+}
+
+#[test]
 fn bad_numbers_on_the_command_line_are_refused_with_the_option_named() {
     let node = |args: &[&str]| {
         let o = Command::new(env!("CARGO_BIN_EXE_openarm-node"))
@@ -275,6 +321,20 @@ fn bad_numbers_on_the_command_line_are_refused_with_the_option_named() {
             "{args:?}: {stderr}"
         );
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    }
+    // The simulated motors' timeout: a whole number of ms, with --sim only.
+    for (args, words) in [
+        (&["--sim", "--sim-motor-timeout-ms=-5"][..], "--sim-motor-timeout-ms"),
+        (
+            &["--sim", "--sim-motor-timeout-ms", "2.5"][..],
+            "--sim-motor-timeout-ms",
+        ),
+        (&["--sim", "--sim-motor-timeout-ms", "70000"][..], "0..=60000"),
+        (&["--sim-motor-timeout-ms", "250"][..], "--sim"),
+    ] {
+        let (code, stderr) = node(args);
+        assert_eq!(code, Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(words), "{args:?}: {stderr}");
     }
     for ms in ["0", "nan", "inf"] {
         let (code, stderr) = node(&["--sim", "--stale-motor-ms", ms]);

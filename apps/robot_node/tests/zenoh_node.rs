@@ -29,7 +29,17 @@ fn start_with_sims(name: &str, rate_hz: f64) -> (Running, Session, RobotKeys, Ve
     config.robot = format!("test_{name}");
     config.rate_hz = rate_hz;
     config.health_rate_hz = 10.0;
-    let node = SimulatedNode::start(config, &socket(name), SimulatedOptions::default()).unwrap();
+    // A motor is stale after 250 ms, and the motors' own comm-loss timeout
+    // is 250 ms, not the shipped 20 and 100: these tests share a loaded
+    // machine (CI runs them beside a CPU hog), and stale detection has
+    // tests of its own (`injected_faults_are_published`, control_sim).
+    config.safety.stale_motor_ms = 250.0;
+    let node = SimulatedNode::start(
+        config,
+        &socket(name),
+        SimulatedOptions::default().with_motor_comm_timeout_ms(250),
+    )
+    .unwrap();
     let client = Session::open(openarm_transport::endpoints_config(&[], &[&node.endpoint]).unwrap()).unwrap();
     (node.running, client, RobotKeys::new(&node.robot).unwrap(), node.sims)
 }
@@ -183,29 +193,46 @@ fn modes_commands_watchdog_and_estop_over_zenoh() {
             .unwrap();
         }
     };
-    // Stream at 100 Hz until the node reports autonomous.
+    // Stream at 100 Hz until the node reports autonomous. A stall of this
+    // loaded machine past the 50 ms command watchdog during the hand-over
+    // makes the node give it up for hold (correctly, and it says so): ask
+    // again, a few times at most.
     let mut seq = 0;
-    let mut requested = false;
-    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut ask_at = 5;
+    let mut id = 12;
+    let mut setbacks = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(60);
     loop {
-        assert!(Instant::now() < deadline, "autonomous never reached");
+        assert!(
+            Instant::now() < deadline,
+            "autonomous never reached; setbacks: {setbacks:?}"
+        );
         send(seq);
         seq += 1;
-        if seq == 5 && !requested {
-            request(&client, &keys, 12, ModeRequest::AUTONOMOUS);
-            requested = true;
+        if seq == ask_at {
+            request(&client, &keys, id, ModeRequest::AUTONOMOUS);
         }
         // Pace the stream by the node's own mode messages (10 Hz) or 10 ms.
-        if let Ok((_, m)) = modes.recv_timeout(Duration::from_millis(10))
-            && m.mode == ModeRequest::AUTONOMOUS
-        {
-            assert_eq!(m.last_request_id, 12);
+        let Ok((_, m)) = modes.recv_timeout(Duration::from_millis(10)) else {
+            continue;
+        };
+        if m.mode == ModeRequest::AUTONOMOUS {
+            assert_eq!(m.last_request_id, id);
             break;
+        }
+        if m.last_request_id == id && m.target_mode != ModeRequest::AUTONOMOUS {
+            assert!(
+                robot_node::simulated::is_watchdog_reason(&m.last_request_reason) && setbacks.len() < 5,
+                "the hand-over stopped: {m:?}; setbacks: {setbacks:?}"
+            );
+            setbacks.push(m.last_request_reason);
+            (id, ask_at) = (id + 100, seq + 5);
         }
     }
     // The policy dies: the watchdog holds, and says why.
     let m = wait_mode(&modes, "the watchdog holds", |m| m.mode == ModeRequest::HOLD);
     assert!(m.last_request_reason.contains("older than 50 ms"), "{m:?}");
+    assert!(robot_node::simulated::is_watchdog_reason(&m.last_request_reason));
 
     // E-stop latches; teleop is refused until RESET.
     request(&client, &keys, 13, ModeRequest::ESTOP);
@@ -449,6 +476,12 @@ fn injected_faults_are_published() {
     };
     assert!(over_current.contains("j4 (0x04): over-current (0xA)"), "{over_current}");
     assert!(stale.contains("no answer (stale)"), "{stale}");
+    // The stale motor is a watchdog's stop; the over-current is not.
+    assert!(robot_node::simulated::is_watchdog_reason(&stale), "{stale}");
+    assert!(
+        !robot_node::simulated::is_watchdog_reason(&over_current),
+        "{over_current}"
+    );
     // The robot stays in its safe state: teleop is refused with the fault.
     request(&client, &keys, 21, ModeRequest::TELEOP);
     let m = wait_mode(&modes, "request 21 answered", |m| m.last_request_id == 21);

@@ -239,10 +239,10 @@ impl ConsoleLogic {
     /// After a hold by a motor watchdog (the node's stale motor, or the
     /// motor's own comm-loss trip: a stall of the loaded machine), RESET
     /// as an operator would (refused when nothing is left to reset).
-    fn clear_stall_hold(&mut self, reason: &str) {
+    pub fn clear_stall_hold(&mut self, reason: &str) {
         if reason.contains("(stale)") || reason.contains("communication lost") {
             let answer = self.request(ModeRequest::RESET);
-            eprintln!("whole loop: RESET after \"{reason}\": {answer:?}");
+            eprintln!("console: RESET after \"{reason}\": {answer:?}");
         }
     }
 
@@ -275,10 +275,9 @@ impl Drop for Kill {
 }
 
 /// A hold the safety layer made because this loaded machine stalled a
-/// process past a watchdog: the policy's commands went stale (50 ms), a
-/// motor's answers went stale (`stale_motor_ms`), or a motor's own
-/// comm-loss timeout tripped. The watchdogs have tests of their own; here
-/// the operator hands over again.
+/// process past a watchdog (the policy's commands, a motor's answers, a
+/// motor's own comm-loss timeout): the watchdogs have tests of their own;
+/// here the operator hands over again.
 fn is_stall_hold(reason: &str) -> bool {
-    reason.contains("older than") || reason.contains("(stale)") || reason.contains("communication lost")
+    robot_node::simulated::is_watchdog_reason(reason)
 }
