@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 
 use rustix::time::{ClockId, clock_gettime};
 use v4l::buffer::{Flags, Type};
-use v4l::io::traits::CaptureStream;
+use v4l::io::traits::{CaptureStream, Stream as _};
 use v4l::prelude::MmapStream;
 use v4l::video::Capture as _;
 use v4l::{Device, FourCC};
@@ -274,10 +274,19 @@ pub struct Capture {
     stride: usize,
     quality: u8,
     stream: MmapStream<'static>,
+    /// A frame has come since the stream started: one buffer is ours (the
+    /// last frame's), and the rest are with the driver.
+    streaming: bool,
     offset: ClockOffset,
     offset_at: Instant,
     sequence: SequenceTracker,
 }
+
+/// `POLLIN` (Linux's value): a filled buffer waits to be dequeued.
+const POLLIN: i16 = 0x001;
+
+/// The least wait for the stream's first frame, in the call that starts it.
+pub const FIRST_FRAME_WAIT: Duration = Duration::from_secs(5);
 
 impl std::fmt::Debug for Capture {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -450,6 +459,7 @@ impl Capture {
             stride,
             quality: config.jpeg_quality.clamp(1, 100),
             stream,
+            streaming: false,
             offset: ClockOffset::measure(),
             offset_at: Instant::now(),
             sequence: SequenceTracker::default(),
@@ -476,21 +486,60 @@ impl Capture {
         self.sequence
     }
 
-    /// The next frame, waiting at most `timeout`.
+    /// The next frame, waiting at most `timeout` (the call that starts the
+    /// stream waits at least [`FIRST_FRAME_WAIT`] for its first frame). A
+    /// timeout leaves the capture as it was: the next call goes on.
     pub fn next(&mut self, timeout: Duration) -> Result<CapturedFrame, CaptureError> {
         if self.offset_at.elapsed() >= Duration::from_secs(1) {
             self.offset = ClockOffset::measure();
             self.offset_at = Instant::now();
         }
         let path = self.negotiated.path.clone();
-        self.stream.set_timeout(timeout.max(Duration::from_millis(1)));
+        // The stream starts in the first call, and a camera's first frame
+        // after STREAMON can take far longer than a frame interval (USB
+        // cameras: hundreds of ms).
+        let timeout = if self.streaming {
+            timeout.max(Duration::from_millis(1))
+        } else {
+            timeout.max(FIRST_FRAME_WAIT)
+        };
+        let timed_out = |path: PathBuf| CaptureError::Timeout {
+            path,
+            timeout_ms: timeout.as_millis() as u64,
+        };
+        // `v4l`'s `next` gives the last frame's buffer back, then waits for
+        // the next one; after a wait that timed out it would give that
+        // buffer back a second time (the kernel refuses: EINVAL, and the
+        // camera stopped for good). So once streaming, the wait is done
+        // here, and `next` is called only when a frame is ready.
+        if self.streaming {
+            let ms = i32::try_from(timeout.as_millis()).unwrap_or(i32::MAX);
+            match self.stream.handle().poll(POLLIN, ms) {
+                Ok(0) => return Err(timed_out(path)),
+                Ok(_) => {}
+                Err(source) => {
+                    return Err(CaptureError::Device {
+                        path,
+                        what: "cannot wait for a frame".into(),
+                        source,
+                    });
+                }
+            }
+        }
+        self.stream.set_timeout(timeout);
         let (data, meta) = match CaptureStream::next(&mut self.stream) {
             Ok(x) => x,
             Err(e) if e.kind() == std::io::ErrorKind::TimedOut || e.kind() == std::io::ErrorKind::WouldBlock => {
-                return Err(CaptureError::Timeout {
-                    path,
-                    timeout_ms: timeout.as_millis() as u64,
-                });
+                // No first frame yet (or a ready frame gone again): stop
+                // the stream (STREAMOFF gives every buffer back) so that the
+                // next call starts it afresh with all of them queued once.
+                self.stream.stop().map_err(|source| CaptureError::Device {
+                    path: path.clone(),
+                    what: "cannot stop the stream after a wait that timed out".into(),
+                    source,
+                })?;
+                self.streaming = false;
+                return Err(timed_out(path));
             }
             Err(source) => {
                 return Err(CaptureError::Device {
@@ -500,6 +549,7 @@ impl Capture {
                 });
             }
         };
+        self.streaming = true;
         let received_ns = monotonic_now_ns();
         let used = (meta.bytesused as usize).min(data.len());
         let data = &data[..used];

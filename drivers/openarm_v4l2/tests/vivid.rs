@@ -151,3 +151,28 @@ fn a_size_the_driver_changes_is_refused_with_what_it_gave() {
         other => panic!("{other}"),
     }
 }
+
+#[test]
+fn frames_go_on_after_waits_that_time_out() {
+    // 10 fps: a frame every 100 ms, and waits of 5 ms between them time
+    // out (the first call, which starts the stream, waits for its first
+    // frame at least FIRST_FRAME_WAIT). Every wait after a timeout must go
+    // on to the next frame (`v4l`'s own wait gave a buffer back twice after
+    // a timeout, and the kernel refused: EINVAL, the camera stopped).
+    let mut cap = Capture::open(&config(320, 180, 10)).expect("open vivid");
+    let (mut frames, mut timeouts) = (Vec::new(), 0u32);
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    while frames.len() < 5 || timeouts < 3 {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "{} frames, {timeouts} timeouts in 60 s",
+            frames.len()
+        );
+        match cap.next(Duration::from_millis(5)) {
+            Ok(frame) => frames.push(frame.sequence),
+            Err(CaptureError::Timeout { .. }) => timeouts += 1,
+            Err(e) => panic!("after {} frames and {timeouts} timeouts: {e}", frames.len()),
+        }
+    }
+    assert!(frames.windows(2).all(|w| w[1] > w[0]), "{frames:?}");
+}
