@@ -186,8 +186,27 @@ fn record_session(dir: &Path) -> [PathBuf; 2] {
 
 /// Copy an episode, changing the data of one received frame of `bus` in
 /// cycle `cycle`.
-fn tamper(input: &Path, output: &Path, bus: &str, cycle: u64) {
+/// A copy of the episode at `input` with one J4 reply of `bus` changed: in
+/// the first cycle from `from_cycle` on whose next cycle has a J4 reply too
+/// (on a loaded machine a reply can come a cycle late, and then the
+/// changed position stands for two states); returns that cycle.
+fn tamper(input: &Path, output: &Path, bus: &str, from_cycle: u64) -> u64 {
     let ep = Episode::open(input).unwrap();
+    let is_j4_reply = |f: &CanFrame| f.direction == CanFrame::RX && f.id == 0x14;
+    let mut replied = std::collections::BTreeSet::new();
+    for m in ep.messages() {
+        let m = m.unwrap();
+        if m.topic().ends_with(&format!("/arm/{bus}/can")) {
+            let frames: CanFrames = m.decode().unwrap();
+            if frames.frames.iter().any(is_j4_reply) {
+                replied.insert(frames.seq);
+            }
+        }
+    }
+    let cycle = *replied
+        .iter()
+        .find(|&&c| c >= from_cycle && replied.contains(&(c + 1)))
+        .expect("two cycles in a row with a J4 reply");
     let mut w = EpisodeWriter::create(
         &output.with_extension("mcap.part"),
         output,
@@ -206,10 +225,7 @@ fn tamper(input: &Path, output: &Path, bus: &str, cycle: u64) {
         if m.topic().ends_with(&format!("/arm/{bus}/can")) {
             let mut frames: CanFrames = m.decode().unwrap();
             if frames.seq == cycle
-                && let Some(f) = frames
-                    .frames
-                    .iter_mut()
-                    .find(|f| f.direction == CanFrame::RX && f.id == 0x14)
+                && let Some(f) = frames.frames.iter_mut().find(|f| is_j4_reply(f))
             {
                 // The elbow (J4) position's last bit: 0.4 mrad, far below
                 // the jump latch, so only this side's commands change.
@@ -223,6 +239,7 @@ fn tamper(input: &Path, output: &Path, bus: &str, cycle: u64) {
     assert!(changed, "cycle {cycle} of {bus} holds a J4 reply");
     let end = w.end_now(Label::Unlabelled, "tampered copy");
     w.finish(&end).unwrap();
+    cycle
 }
 
 #[test]
@@ -290,7 +307,7 @@ fn a_recorded_teleop_session_replays_bit_for_bit() {
     // The comparison can fail: change one leader reply in the middle of the
     // session and the leader's state, then the follower's commands, differ.
     let tampered = dir.path().join("tampered.mcap");
-    tamper(&path, &tampered, "left_leader", 3000);
+    let cycle = tamper(&path, &tampered, "left_leader", 3000);
     let report = replay_can(&Episode::open(&tampered).unwrap()).unwrap();
     assert!(!report.is_exact());
     let leader = report.arms.iter().find(|a| a.name == "left_leader").unwrap();
@@ -303,7 +320,7 @@ fn a_recorded_teleop_session_replays_bit_for_bit() {
     let d = leader.first_difference.as_ref().unwrap();
     assert_eq!(
         (d.cycle, d.arm.as_str(), d.motor.as_deref(), d.field.as_str()),
-        (3000, "left_leader", Some("j4"), "position_rad"),
+        (cycle, "left_leader", Some("j4"), "position_rad"),
         "{d}"
     );
     let follower = report.arms.iter().find(|a| a.name == "left_follower").unwrap();
@@ -311,21 +328,21 @@ fn a_recorded_teleop_session_replays_bit_for_bit() {
         follower.sends.sends_mismatched >= 1,
         "the follower's J4 command follows the changed leader"
     );
-    assert_eq!(follower.sends.first_mismatches[0].step, 3000);
+    assert_eq!(follower.sends.first_mismatches[0].step, cycle);
     // The report names the follower's first changed command in its terms:
     // the cycle, the arm, the motor and the MIT field.
     let d = follower.first_send_difference.as_ref().unwrap();
     assert_eq!(
         (d.cycle, d.arm.as_str(), d.motor.as_deref()),
-        (3000, "left_follower", Some("j4")),
+        (cycle, "left_follower", Some("j4")),
         "{d}"
     );
     assert!(d.field.starts_with("command."), "{d}");
     let first = report.first_divergence().unwrap();
-    assert_eq!((first.cycle, first.arm.as_str()), (3000, "left_leader"), "{first}");
+    assert_eq!((first.cycle, first.arm.as_str()), (cycle, "left_leader"), "{first}");
     let message = report.check_exact().unwrap_err();
     assert!(
-        message.contains("cycle 3000, left_leader j4, position_rad"),
+        message.contains(&format!("cycle {cycle}, left_leader j4, position_rad")),
         "{message}"
     );
     let right = report.arms.iter().find(|a| a.name == "right_follower").unwrap();
@@ -391,9 +408,9 @@ fn a_recorded_teleop_session_replays_bit_for_bit() {
     let first = report.first_divergence().unwrap();
     assert_eq!(
         (first.cycle, first.arm.as_str(), first.field.as_str()),
-        (3000, "left_leader", "position_rad"),
+        (cycle, "left_leader", "position_rad"),
         "{first}"
     );
     let follower = report.arms.iter().find(|a| a.name == "left_follower").unwrap();
-    assert_eq!(follower.first_send_difference.as_ref().map(|d| d.cycle), Some(3000));
+    assert_eq!(follower.first_send_difference.as_ref().map(|d| d.cycle), Some(cycle));
 }
