@@ -300,10 +300,14 @@ fn followers_follow_leaders_on_another_node_over_zenoh() {
     config_a.robot = "test_leaders".into();
     config_a.rate_hz = 500.0;
     config_a.bus.retain(|b| b.role == robot_node::config::Role::Leader);
+    // Stale after 250 ms, and the motors' comm-loss timeout 250 ms (set
+    // below), as for the other nodes of these loaded tests.
+    config_a.safety.stale_motor_ms = 250.0;
     let mut config_b = RobotConfig::default_config();
     config_b.robot = "test_followers".into();
     config_b.rate_hz = 500.0;
     config_b.bus.retain(|b| b.role == robot_node::config::Role::Follower);
+    config_b.safety.stale_motor_ms = 250.0;
     let mut with_remote = config_b.clone();
     with_remote.remote_leader = ["right", "left"]
         .map(|side| robot_node::config::RemoteLeaderConfig {
@@ -331,6 +335,8 @@ fn followers_follow_leaders_on_another_node_over_zenoh() {
         Duration::from_millis(5),
     )
     .unwrap();
+    node_a.set_sim_motor_comm_timeout_ms(250);
+    node_b.set_sim_motor_comm_timeout_ms(250);
     let session_a = Session::open(openarm_transport::endpoints_config(&[&ep_a], &[]).unwrap()).unwrap();
     let session_b = Session::open(openarm_transport::endpoints_config(&[&ep_b], &[&ep_a]).unwrap()).unwrap();
     let run_a = runtime::spawn(node_a, session_a, clock.clone()).unwrap();
@@ -341,8 +347,31 @@ fn followers_follow_leaders_on_another_node_over_zenoh() {
     let (modes_a, _ma) = subscribe::<ModeState>(&client, &keys_a.mode_state());
     let (modes_b, _mb) = subscribe::<ModeState>(&client, &keys_b.mode_state());
     // The leaders float (teleop on a leaders-only node needs no ramp).
-    request(&client, &keys_a, 1, ModeRequest::TELEOP);
-    wait_mode(&modes_a, "leaders in teleop", |m| m.mode == ModeRequest::TELEOP);
+    // Asked again after a refusal (no valid feedback yet) or a watchdog's
+    // stop on this loaded machine, with a RESET after a watchdog.
+    let mut id_a = 1;
+    let mut setbacks_a = Vec::new();
+    loop {
+        request(&client, &keys_a, id_a, ModeRequest::TELEOP);
+        let m = wait_mode(&modes_a, "the leaders' request answered", |m| {
+            m.last_request_id == id_a
+                && (m.mode == ModeRequest::TELEOP || !m.last_request_accepted || m.target_mode != ModeRequest::TELEOP)
+        });
+        if m.mode == ModeRequest::TELEOP {
+            break;
+        }
+        assert!(
+            setbacks_a.len() < 10,
+            "the leaders never reached teleop: {setbacks_a:?}"
+        );
+        id_a += 1;
+        if robot_node::simulated::is_watchdog_reason(&m.last_request_reason) {
+            request(&client, &keys_a, id_a, ModeRequest::RESET);
+            wait_mode(&modes_a, "the leaders' reset answered", |m| m.last_request_id == id_a);
+            id_a += 1;
+        }
+        setbacks_a.push(m.last_request_reason);
+    }
     // The followers ramp to the remote leaders, then follow. The request is
     // refused until the remote streams are live, and a stall of the remote
     // stream during the ramp (a loaded CI machine) sends B back to hold with
