@@ -184,8 +184,6 @@ fn record_session(dir: &Path) -> [PathBuf; 2] {
     [0, 1].map(|i| dir.join("sessions").join(format!("episode_{i:06}.mcap")))
 }
 
-/// Copy an episode, changing the data of one received frame of `bus` in
-/// cycle `cycle`.
 /// A copy of the episode at `input` with one J4 reply of `bus` changed: in
 /// the first cycle from `from_cycle` on whose next cycle has a J4 reply too
 /// (on a loaded machine a reply can come a cycle late, and then the

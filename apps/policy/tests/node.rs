@@ -409,13 +409,6 @@ fn after_a_failed_step_the_next_hand_over_approaches_and_commands_again() {
     // policy steps, and every step fails. On a loaded machine the node's
     // watchdog may hold first, while a starved approach is late: that is
     // the safety layer working, and the operator asks again.
-    let hold_of_the_watchdog = |c: &operator_ui::model::Console| {
-        c.mode.as_ref().is_some_and(|m| {
-            m.msg.mode == ModeState::HOLD
-                && m.msg.target_mode == ModeState::HOLD
-                && m.msg.last_request_reason.contains("older than")
-        })
-    };
     // During a hand-over any watchdog may hold a loaded machine: a starved
     // approach (the command watchdog), or a starved motor thread (a stale
     // motor, a motor's comm-loss trip, which RESET clears).
@@ -427,6 +420,8 @@ fn after_a_failed_step_the_next_hand_over_approaches_and_commands_again() {
             .then(|| m.msg.last_request_reason.clone())
         })
     };
+    let hold_of_the_watchdog =
+        |c: &operator_ui::model::Console| held_by_a_watchdog(c).is_some_and(|reason| reason.contains("older than"));
     let hand_over_until_a_failed_step = |console: &mut ConsoleLogic, what: &str| {
         let failed = running.stats().failed_steps.load(Ordering::SeqCst);
         let deadline = Instant::now() + common::PATIENCE;
